@@ -1,0 +1,62 @@
+"""Contract → rclpy: QoS profiles, message classes, publishers and subscriptions by id."""
+
+from __future__ import annotations
+
+import importlib
+from collections.abc import Callable
+from typing import Any
+
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from pliant_core.contract import Contract, QosSpec, TopicSpec, load_contract
+
+_RELIABILITY = {"reliable": ReliabilityPolicy.RELIABLE, "best_effort": ReliabilityPolicy.BEST_EFFORT}
+_DURABILITY = {"volatile": DurabilityPolicy.VOLATILE, "transient_local": DurabilityPolicy.TRANSIENT_LOCAL}
+
+
+def qos_profile(spec: QosSpec) -> QoSProfile:
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=spec.depth,
+        reliability=_RELIABILITY[spec.reliability],
+        durability=_DURABILITY[spec.durability],
+    )
+
+
+def message_class(type_name: str) -> Any:
+    """``geometry_msgs/msg/PoseArray`` → the generated Python class."""
+    pkg, kind, name = type_name.split("/")
+    module = importlib.import_module(f"{pkg}.{kind}")
+    return getattr(module, name)
+
+
+def contract() -> Contract:
+    return load_contract()
+
+
+def topic(topic_id: str) -> TopicSpec:
+    return load_contract().topic(topic_id)
+
+
+def publisher(node: Node, topic_id: str) -> Any:
+    spec = topic(topic_id)
+    return node.create_publisher(message_class(spec.type), spec.name, qos_profile(spec.qos))
+
+
+def subscription(node: Node, topic_id: str, callback: Callable[[Any], None], *, raw: bool = False,
+                 **kwargs: Any) -> Any:
+    spec = topic(topic_id)
+    return node.create_subscription(
+        message_class(spec.type), spec.name, callback, qos_profile(spec.qos), raw=raw, **kwargs
+    )
+
+
+def service(node: Node, service_id: str, callback: Callable[[Any, Any], Any]) -> Any:
+    spec = load_contract().service(service_id)
+    return node.create_service(message_class(spec.type), spec.name, callback)
+
+
+def client(node: Node, service_id: str) -> Any:
+    spec = load_contract().service(service_id)
+    return node.create_client(message_class(spec.type), spec.name)

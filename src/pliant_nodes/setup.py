@@ -1,0 +1,29 @@
+from __future__ import annotations
+
+from setuptools import find_packages, setup
+
+PACKAGE = "pliant_nodes"
+
+# Every node is a console script; colcon installs them under lib/<package>/ so that
+# the orchestrator (and `ros2 run`, where it exists) can start them by package + executable.
+NODES = {
+    "pliant_probe": "pliant_nodes.probe:main",
+}
+
+setup(
+    name=PACKAGE,
+    version="0.1.0",
+    packages=find_packages(exclude=["test"]),
+    package_data={PACKAGE: ["py.typed"]},
+    data_files=[
+        ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
+        (f"share/{PACKAGE}", ["package.xml"]),
+    ],
+    install_requires=["pliant_core"],
+    zip_safe=True,
+    maintainer="Pliant developers",
+    maintainer_email="dev@pliant.invalid",
+    description="Pliant ROS 2 nodes",
+    license="Apache-2.0",
+    entry_points={"console_scripts": [f"{name} = {target}" for name, target in NODES.items()]},
+)

@@ -1,0 +1,151 @@
+"""The ``pliant`` command line (``scripts/pliant`` sets up the environment, then runs this)."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from pliant_core.errors import PliantError
+
+DEFAULT_SCENARIO = "sim_smoke"
+
+
+def _domain(value: str | None) -> int:
+    raw = value if value is not None else os.environ.get("ROS_DOMAIN_ID", "0")
+    try:
+        domain = int(raw)
+    except ValueError:
+        raise PliantError(f"domain id must be an integer 0–232, got {raw!r}") from None
+    if not 0 <= domain <= 232:
+        raise PliantError(f"domain id must be in 0–232 (0–101 are safe on Linux), got {domain}")
+    return domain
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from pliant_orchestrator.run import RunOptions, default_run_dir, run_scenario
+    from pliant_orchestrator.scenario import apply_overrides, describe, load_scenario
+
+    scenario = apply_overrides(load_scenario(args.scenario), args.set or [], args.duration)
+    run_dir = Path(args.run_dir) if args.run_dir else default_run_dir(scenario)
+    print(f"[pliant] scenario {scenario.name}: {describe(scenario)}", flush=True)
+    result = run_scenario(
+        scenario,
+        RunOptions(
+            domain_id=_domain(args.domain_id),
+            run_dir=run_dir,
+            localhost_only=not args.network_discovery,
+            sigint_timeout_s=args.stop_timeout,
+            sigterm_timeout_s=args.stop_timeout,
+            echo_nodes=not args.quiet,
+        ),
+    )
+    return result.exit_code
+
+
+def cmd_scenarios(_args: argparse.Namespace) -> int:
+    import yaml
+
+    from pliant_orchestrator.scenario import available_scenarios, scenario_path
+
+    for name in available_scenarios():
+        data = yaml.safe_load(scenario_path(name).read_text(encoding="utf-8")) or {}
+        default = " (default)" if name == DEFAULT_SCENARIO else ""
+        print(f"{name:<28}{data.get('description', '').strip().splitlines()[0] if data.get('description') else ''}{default}")
+    return 0
+
+
+def cmd_doctor(args: argparse.Namespace) -> int:
+    from pliant_orchestrator.doctor import doctor
+
+    return doctor(_domain(args.domain_id), timeout_s=args.timeout)
+
+
+def cmd_docs(args: argparse.Namespace) -> int:
+    from pliant_orchestrator.docs import update_readme
+
+    changed = update_readme(check=args.check)
+    if args.check and changed:
+        print("README.md is out of date with msg_definitions/contract.yaml: run scripts/pliant docs", file=sys.stderr)
+        return 1
+    print("README.md topics table " + ("is current" if not changed else "updated"))
+    return 0
+
+
+def cmd_test(args: argparse.Namespace) -> int:
+    from pliant_orchestrator.scenario import project_root
+
+    root = project_root()
+    py = sys.executable
+    steps: list[tuple[str, list[str]]] = [
+        ("ruff", [py, "-m", "ruff", "check", "src", "tests", "scripts"]),
+        ("mypy", [py, "-m", "mypy"]),
+        ("pytest", [py, "-m", "pytest", *args.pytest_args]),
+    ]
+    if args.fast:
+        steps = steps[2:]
+    t0 = time.monotonic()
+    for name, cmd in steps:
+        print(f"[pliant test] {name}: {' '.join(cmd[2:])}", flush=True)
+        t = time.monotonic()
+        code = subprocess.run(cmd, cwd=root, check=False).returncode
+        print(f"[pliant test] {name} finished in {time.monotonic() - t:.1f} s with exit code {code}", flush=True)
+        if name == "pytest" and code == 5:
+            print("[pliant test] pytest collected no tests: that is a failure", file=sys.stderr)
+            return 1
+        if code != 0:
+            return code
+    print(f"[pliant test] all checks passed in {time.monotonic() - t0:.1f} s", flush=True)
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="pliant", description="Pliant: run, test and inspect the node graph.")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    r = sub.add_parser("run", help="run a scenario's node graph (default: %s)" % DEFAULT_SCENARIO)
+    r.add_argument("scenario", nargs="?", default=DEFAULT_SCENARIO, help="scenario name or YAML path")
+    r.add_argument("--set", action="append", metavar="NODE.PARAM=VALUE", help="override a node parameter")
+    r.add_argument("--duration", type=float, help="override the run's duration, s")
+    r.add_argument("--domain-id", help="ROS_DOMAIN_ID (default: from the environment, else 0)")
+    r.add_argument("--run-dir", help="run directory (default runs/<timestamp>-<scenario>/)")
+    r.add_argument("--stop-timeout", type=float, default=5.0, help="s to wait after SIGINT and after SIGTERM")
+    r.add_argument("--network-discovery", action="store_true", help="discover beyond localhost")
+    r.add_argument("--quiet", action="store_true", help="do not echo node output (it is still logged)")
+    r.set_defaults(func=cmd_run)
+
+    s = sub.add_parser("scenarios", help="list the scenarios, one line each")
+    s.set_defaults(func=cmd_scenarios)
+
+    d = sub.add_parser("doctor", help="check ROS 2, the RMW and that two processes can talk")
+    d.add_argument("--domain-id")
+    d.add_argument("--timeout", type=float, default=15.0)
+    d.set_defaults(func=cmd_doctor)
+
+    g = sub.add_parser("docs", help="regenerate the README's topics table from the contract")
+    g.add_argument("--check", action="store_true", help="only check; exit 1 if out of date")
+    g.set_defaults(func=cmd_docs)
+
+    t = sub.add_parser("test", help="ruff, mypy and the whole pytest suite")
+    t.add_argument("--fast", action="store_true", help="pytest only")
+    t.add_argument("pytest_args", nargs=argparse.REMAINDER, help="extra pytest arguments")
+    t.set_defaults(func=cmd_test)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args))
+    except PliantError as exc:
+        print(f"pliant: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

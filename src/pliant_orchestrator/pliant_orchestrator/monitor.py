@@ -1,0 +1,132 @@
+"""The orchestrator's window on the graph: node presence, topic traffic, metrics, sim time.
+
+One rclpy node in its own context on the run's domain, spun in a background thread. It
+subscribes raw (no deserialisation) to the readiness topics and to the metrics and status
+topics of the contract.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Iterable
+from typing import Any
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticStatus
+from rclpy.context import Context
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message
+
+from pliant_core.contract import Contract, TopicSpec
+from pliant_nodes.interfaces import message_class, qos_profile
+
+
+class GraphMonitor:
+    def __init__(self, domain_id: int, contract: Contract, watch_topics: Iterable[tuple[str, str]] = (),
+                 *, watch_clock: bool = False) -> None:
+        self.context = Context()
+        rclpy.init(context=self.context, domain_id=domain_id, args=[])
+        self.node = Node("pliant_orchestrator", context=self.context,
+                         start_parameter_services=False, enable_rosout=False)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.lock = threading.Lock()
+        self.counts: dict[str, int] = {}
+        self.metrics: dict[str, dict[str, float]] = {}
+        self.status: dict[str, tuple[bool, str]] = {}
+        self.sim_time_s: float | None = None
+        self.new_data = threading.Event()
+        self._subs: list[Any] = []
+        for topic_id, name in watch_topics:
+            self._watch(contract.topic(topic_id), name)
+        self._subscribe(contract.topic("run_metrics"), self._on_metrics)
+        self._subscribe(contract.topic("run_status"), self._on_status)
+        if watch_clock:
+            from rosgraph_msgs.msg import Clock
+
+            qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
+            self._subs.append(self.node.create_subscription(Clock, "/clock", self._on_clock, qos))
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._thread.start()
+
+    def _spin(self) -> None:
+        try:
+            while self.context.ok():
+                self.executor.spin_once(timeout_sec=0.05)
+        except (ExternalShutdownException, KeyboardInterrupt):
+            pass
+        except Exception:  # context torn down under us at shutdown
+            if self.context.ok():
+                raise
+
+    def _watch(self, spec: TopicSpec, name: str) -> None:
+        """Count messages on ``name`` (a resolved name of contract topic ``spec``)."""
+
+        def on_msg(_raw: bytes, topic_id: str = name) -> None:
+            with self.lock:
+                self.counts[topic_id] = self.counts.get(topic_id, 0) + 1
+            self.new_data.set()
+
+        qos = qos_profile(spec.qos)
+        # Best-effort matches both reliable and best-effort publishers.
+        qos.reliability = ReliabilityPolicy.BEST_EFFORT
+        self._subs.append(self.node.create_subscription(message_class(spec.type), name, on_msg, qos, raw=True))
+
+    def _subscribe(self, spec: TopicSpec, cb: Any) -> None:
+        cls = message_class(spec.type)
+
+        def on_raw(raw: bytes) -> None:
+            cb(deserialize_message(raw, cls))
+            self.new_data.set()
+
+        self._subs.append(self.node.create_subscription(cls, spec.name, on_raw, qos_profile(spec.qos), raw=True))
+
+    def _on_metrics(self, msg: Any) -> None:
+        values: dict[str, float] = {}
+        for kv in msg.values:
+            try:
+                values[kv.key] = float(kv.value)
+            except ValueError:
+                continue
+        with self.lock:
+            self.metrics.setdefault(msg.name, {}).update(values)
+
+    def _on_status(self, msg: Any) -> None:
+        with self.lock:
+            # DiagnosticStatus.level is a ROS ``byte``: bytes in Python, compare with the constant.
+            self.status[msg.name] = (msg.level == DiagnosticStatus.OK, msg.message)
+
+    def _on_clock(self, msg: Any) -> None:
+        self.sim_time_s = msg.clock.sec + msg.clock.nanosec * 1e-9
+
+    def node_names(self) -> set[str]:
+        names = set()
+        for name, ns in self.node.get_node_names_and_namespaces():
+            names.add(f"{ns.rstrip('/')}/{name}")
+        return names
+
+    def topic_count(self, name: str) -> int:
+        """Messages seen so far on the resolved topic ``name``."""
+        with self.lock:
+            return self.counts.get(name, 0)
+
+    def flat_metrics(self) -> dict[str, float]:
+        """All nodes' metrics in one flat map (a later value of the same key wins)."""
+        with self.lock:
+            out: dict[str, float] = {}
+            for values in self.metrics.values():
+                out.update(values)
+            return out
+
+    def completed(self, node_fqn: str) -> tuple[bool, str] | None:
+        with self.lock:
+            return self.status.get(node_fqn)
+
+    def close(self) -> None:
+        try:
+            self.node.destroy_node()
+        finally:
+            rclpy.try_shutdown(context=self.context)
+            self._thread.join(timeout=2.0)

@@ -1,0 +1,295 @@
+"""One orchestrated run: resolve, start, wait for readiness, supervise, stop, summarise."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import sys
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import FrameType
+from typing import Any
+
+import yaml
+
+from pliant_core.contract import load_contract
+from pliant_orchestrator.errors import LaunchError
+from pliant_orchestrator.launcher import ManagedProcess, child_env, stop_all
+from pliant_orchestrator.scenario import NodeSpec, Scenario
+
+EXIT_OK, EXIT_FAILED, EXIT_CONFIG = 0, 1, 2
+EXIT_SIGNAL = {signal.SIGINT: 130, signal.SIGTERM: 143}
+
+
+@dataclass
+class RunOptions:
+    domain_id: int
+    run_dir: Path
+    localhost_only: bool = True
+    sigint_timeout_s: float = 5.0
+    sigterm_timeout_s: float = 5.0
+    echo_nodes: bool = True
+    progress_interval_s: float = 2.0
+    out: Callable[[str], None] | None = None
+
+
+@dataclass
+class RunResult:
+    ok: bool
+    exit_code: int
+    reason: str
+    summary: dict[str, Any] = field(default_factory=dict)
+
+
+def default_run_dir(scenario: Scenario, base: Path | None = None) -> Path:
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    return (base or Path.cwd() / "runs") / f"{stamp}-{scenario.name}"
+
+
+def _matches(key: str, spec: NodeSpec) -> bool:
+    return key in ("/**", spec.name, "/" + spec.name, spec.fqn, spec.fqn.lstrip("/"))
+
+
+def resolved_parameters(spec: NodeSpec) -> dict[str, Any]:
+    """Parameters as the node will see them: its files in order, then the overrides."""
+    merged: dict[str, Any] = {}
+    for f in spec.params_files:
+        data = yaml.safe_load(f.read_text(encoding="utf-8")) or {}
+        for key, block in data.items():
+            if isinstance(block, dict) and _matches(str(key), spec):
+                merged.update((block.get("ros__parameters") or {}))
+    merged.update(spec.parameters)
+    return merged
+
+
+class _Console:
+    """Serialises the prefixed lines of many readers onto one unbuffered stream."""
+
+    def __init__(self, out: Callable[[str], None] | None) -> None:
+        self.lock = threading.Lock()
+        self.out = out
+
+    def __call__(self, line: str) -> None:
+        with self.lock:
+            if self.out is not None:
+                self.out(line)
+            else:
+                sys.stdout.write(line + "\n")
+                sys.stdout.flush()
+
+
+def run_scenario(scenario: Scenario, opts: RunOptions) -> RunResult:
+    from pliant_orchestrator.monitor import GraphMonitor  # rclpy only when a run starts
+
+    console = _Console(opts.out)
+    say = lambda text: console(f"[pliant] {text}")  # noqa: E731
+    run_dir = opts.run_dir
+    (run_dir / "logs").mkdir(parents=True, exist_ok=True)
+    (run_dir / "params").mkdir(exist_ok=True)
+    (run_dir / "scenario.yaml").write_text(yaml.safe_dump(scenario.to_dict(), sort_keys=False), encoding="utf-8")
+    for spec in scenario.nodes:
+        (run_dir / "params" / f"{spec.name}.yaml").write_text(
+            yaml.safe_dump({spec.fqn: {"ros__parameters": resolved_parameters(spec)}}, sort_keys=False),
+            encoding="utf-8",
+        )
+
+    stop_signal: list[int] = []
+
+    def on_signal(signum: int, _frame: FrameType | None) -> None:
+        if not stop_signal:
+            stop_signal.append(signum)
+
+    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    env = child_env(opts.domain_id, localhost_only=opts.localhost_only,
+                    extra={"PLIANT_RUN_DIR": str(run_dir.resolve())})
+    if opts.localhost_only:
+        os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    contract = load_contract()
+    procs = [
+        ManagedProcess(spec=s, log_path=run_dir / "logs" / f"{s.name}.log", env=env,
+                       echo=console if opts.echo_nodes else None)
+        for s in scenario.nodes
+    ]
+    monitor = None
+    reason = "not started"
+    ok = False
+    started = time.time()
+    ready_after: float | None = None
+    elapsed = 0.0
+    try:
+        monitor = GraphMonitor(opts.domain_id, contract, scenario.ready_topics(contract),
+                               watch_clock=scenario.end.clock == "sim")
+        say(f"run {scenario.name} on ROS_DOMAIN_ID={opts.domain_id} → {run_dir}")
+        for p in procs:
+            p.start()
+        t_start = time.monotonic()
+        ok, reason, ready_after, elapsed = _supervise(scenario, procs, monitor, opts, say, stop_signal, t_start)
+    except LaunchError as exc:
+        reason = str(exc)
+        ok = False
+    except OSError as exc:  # e.g. an executable that cannot be started
+        reason = f"cannot start: {exc}"
+        ok = False
+    finally:
+        say("stopping nodes")
+        stop_all(procs, sigint_timeout_s=opts.sigint_timeout_s, sigterm_timeout_s=opts.sigterm_timeout_s, log=say)
+        metrics = monitor.flat_metrics() if monitor is not None else {}
+        if monitor is not None:
+            monitor.close()
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+
+    failed_exit = [p.name for p in procs if p.spec.required and p.last_exit_code not in (0, None)]
+    if ok and failed_exit:
+        ok = False
+        reason += f"; required node(s) ended with a non-zero exit code: {', '.join(failed_exit)}"
+    if stop_signal:
+        exit_code = EXIT_SIGNAL.get(signal.Signals(stop_signal[0]), EXIT_FAILED)
+    else:
+        exit_code = EXIT_OK if ok else EXIT_FAILED
+    summary = {
+        "scenario": scenario.name,
+        "ok": ok,
+        "reason": reason,
+        "exit_code": exit_code,
+        "domain_id": opts.domain_id,
+        "started_at": time.strftime("%Y-%m-%dT%H:%M:%S%z", time.localtime(started)),
+        "wall_time_s": round(time.time() - started, 3),
+        "ready_after_s": None if ready_after is None else round(ready_after, 3),
+        "run_time_s": round(elapsed, 3),
+        "nodes": {
+            p.name: {"exit_code": p.last_exit_code, "exit_codes": p.exit_codes, "restarts": p.restarts,
+                     "required": p.spec.required, "log": str(p.log_path.relative_to(run_dir))}
+            for p in procs
+        },
+        "metrics": {k: v for k, v in sorted(metrics.items()) if math.isfinite(v)},
+        "artefacts": sorted(
+            str(f.relative_to(run_dir)) for f in run_dir.rglob("*")
+            if f.is_file() and f.parts[len(run_dir.parts)] not in ("logs", "params")
+            and f.name not in ("summary.json", "scenario.yaml")
+        ),
+    }
+    (run_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
+    for line in format_summary(summary, run_dir).splitlines():
+        say(line)
+    return RunResult(ok=ok, exit_code=exit_code, reason=reason, summary=summary)
+
+
+def _supervise(scenario: Scenario, procs: list[ManagedProcess], monitor: Any, opts: RunOptions,
+               say: Callable[[str], None], stop_signal: list[int], t_start: float
+               ) -> tuple[bool, str, float | None, float]:
+    ready_at: float | None = None
+    run_start: float | None = None
+    sim_start: float | None = None
+    next_progress = 0.0
+    expected = {p.spec.fqn for p in procs}
+    ready_topics = scenario.ready_topics(load_contract())
+    while True:
+        now = time.monotonic()
+        if stop_signal:
+            return False, f"interrupted by {signal.Signals(stop_signal[0]).name}", _rel(ready_at, t_start), _rel(now, run_start)
+        # Process exits: respawn with backoff, or end the run for a required node.
+        for p in procs:
+            if p.proc is None and p.next_start is not None and now >= p.next_start:
+                say(f"respawning {p.name} (restart {p.restarts}/{p.spec.respawn_max})")
+                p.start()
+            code = p.poll()
+            if code is None:
+                continue
+            if p.spec.respawn and p.restarts < p.spec.respawn_max:
+                delay = p.spec.respawn_delay_s * (2 ** p.restarts)
+                p.restarts += 1
+                p.next_start = now + delay
+                say(f"node {p.name} exited with code {code}; respawn in {delay:.2f} s")
+            elif p.spec.required:
+                extra = f" after {p.restarts} restart(s)" if p.spec.respawn else ""
+                return False, f"required node {p.name} exited with code {code}{extra}", _rel(ready_at, t_start), _rel(now, run_start)
+            else:
+                say(f"node {p.name} exited with code {code} (not required; run goes on)")
+
+        if ready_at is None:
+            present = monitor.node_names()
+            missing = sorted(expected - present)
+            silent = [f"{name} ({tid})" for tid, name in ready_topics if monitor.topic_count(name) == 0]
+            if not missing and not silent:
+                ready_at = now
+                run_start = now
+                say(f"graph ready after {now - t_start:.2f} s: {len(expected)} nodes"
+                    + (f", topics {', '.join(n for _, n in ready_topics)} live" if ready_topics else ""))
+            elif now - t_start > scenario.ready.timeout_s:
+                parts = []
+                if missing:
+                    parts.append(f"nodes not in the graph: {', '.join(missing)}")
+                if silent:
+                    parts.append("topics without messages: " + ", ".join(silent))
+                raise LaunchError(f"graph not ready after {scenario.ready.timeout_s:g} s — " + "; ".join(parts))
+        else:
+            assert run_start is not None
+            end = scenario.end
+            elapsed = now - run_start
+            if end.clock == "sim" and monitor.sim_time_s is not None:
+                if sim_start is None:
+                    sim_start = monitor.sim_time_s
+                elapsed_run = monitor.sim_time_s - sim_start
+            elif end.clock == "sim":
+                elapsed_run = 0.0
+            else:
+                elapsed_run = elapsed
+            if end.on_complete:
+                states = [monitor.completed(scenario.node(n).fqn) for n in end.on_complete]
+                failed = [(n, s[1]) for n, s in zip(end.on_complete, states) if s is not None and not s[0]]
+                if failed:
+                    return False, "; ".join(f"{n} failed: {m}" for n, m in failed), _rel(ready_at, t_start), elapsed
+                if all(s is not None for s in states):
+                    return True, "complete: " + "; ".join(f"{n}: {s[1]}" for n, s in zip(end.on_complete, states) if s), _rel(ready_at, t_start), elapsed
+            if end.duration_s is not None and elapsed_run >= end.duration_s:
+                return True, f"duration reached ({end.duration_s:g} s {end.clock})", _rel(ready_at, t_start), elapsed
+            if elapsed > end.timeout_s:
+                return False, f"timed out after {end.timeout_s:g} s wall time", _rel(ready_at, t_start), elapsed
+            if now >= next_progress:
+                next_progress = now + opts.progress_interval_s
+                say(_progress_line(scenario, procs, monitor, elapsed_run))
+        monitor.new_data.wait(0.05)
+        monitor.new_data.clear()
+
+
+def _rel(t: float | None, t0: float | None) -> float:
+    return 0.0 if t is None or t0 is None else t - t0
+
+
+def _progress_line(scenario: Scenario, procs: list[ManagedProcess], monitor: Any, t: float) -> str:
+    end = scenario.end
+    total = f"/{end.duration_s:g}" if end.duration_s is not None else ""
+    up = sum(p.running for p in procs)
+    line = f"t={t:6.2f}{total} s ({end.clock})  nodes {up}/{len(procs)} up"
+    if scenario.progress_metric:
+        value = monitor.flat_metrics().get(scenario.progress_metric)
+        if value is not None:
+            line += f"  {scenario.progress_metric}={value:.4g}"
+    return line
+
+
+def format_summary(summary: dict[str, Any], run_dir: Path) -> str:
+    lines = [
+        "─" * 60,
+        f"scenario {summary['scenario']}: {'OK' if summary['ok'] else 'FAILED'} — {summary['reason']}",
+        f"wall time {summary['wall_time_s']:.1f} s, ready after {summary['ready_after_s']} s",
+        "nodes:",
+    ]
+    for name, n in summary["nodes"].items():
+        lines.append(f"  {name:<24} exit {n['exit_code']!s:<5} restarts {n['restarts']}")
+    if summary["metrics"]:
+        lines.append("metrics:")
+        for k, v in summary["metrics"].items():
+            lines.append(f"  {k:<32} {v:.6g}")
+    if summary["artefacts"]:
+        lines.append(f"artefacts: {', '.join(summary['artefacts'])}")
+    lines.append(f"run directory: {run_dir}")
+    lines.append("─" * 60)
+    return "\n".join(lines)
+
