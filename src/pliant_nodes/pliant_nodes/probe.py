@@ -18,8 +18,8 @@ import signal
 import sys
 
 import rclpy
-from rclpy.signals import SignalHandlerOptions
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
+from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import Header
 
 from pliant_nodes.interfaces import publisher

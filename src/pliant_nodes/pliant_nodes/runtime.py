@@ -13,6 +13,7 @@ from typing import TypeVar
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException, ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 
@@ -56,7 +57,9 @@ def run(factory: Callable[[], N], args: list[str] | None = None) -> int:
     try:
         try:
             node = factory()
-        except ValueError as exc:  # ConfigError and friends: a clear message, no traceback
+        except (ValueError, ParameterException, InvalidParameterValueException,
+                InvalidParameterTypeException) as exc:
+            # Bad configuration (ConfigError, out-of-range parameter): a clear message, no traceback.
             print(f"[FATAL] cannot start: {exc}", file=sys.stderr, flush=True)
             return 2
         executor = SingleThreadedExecutor()

@@ -54,7 +54,8 @@ def cmd_scenarios(_args: argparse.Namespace) -> int:
     for name in available_scenarios():
         data = yaml.safe_load(scenario_path(name).read_text(encoding="utf-8")) or {}
         default = " (default)" if name == DEFAULT_SCENARIO else ""
-        print(f"{name:<28}{data.get('description', '').strip().splitlines()[0] if data.get('description') else ''}{default}")
+        desc = str(data.get("description") or "").strip().splitlines()
+        print(f"{name:<28}{desc[0] if desc else ''}{default}")
     return 0
 
 
@@ -106,7 +107,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="pliant", description="Pliant: run, test and inspect the node graph.")
     sub = p.add_subparsers(dest="command", required=True)
 
-    r = sub.add_parser("run", help="run a scenario's node graph (default: %s)" % DEFAULT_SCENARIO)
+    r = sub.add_parser("run", help=f"run a scenario's node graph (default: {DEFAULT_SCENARIO})")
     r.add_argument("scenario", nargs="?", default=DEFAULT_SCENARIO, help="scenario name or YAML path")
     r.add_argument("--set", action="append", metavar="NODE.PARAM=VALUE", help="override a node parameter")
     r.add_argument("--duration", type=float, help="override the run's duration, s")

@@ -77,6 +77,7 @@ class ManagedProcess:
     proc: subprocess.Popen[bytes] | None = None
     restarts: int = 0
     exit_codes: list[int] = field(default_factory=list)
+    pids: list[int] = field(default_factory=list)
     next_start: float | None = None
     stopping: bool = False
     _reader: threading.Thread | None = None
@@ -104,6 +105,7 @@ class ManagedProcess:
             start_new_session=True,
             preexec_fn=_die_with_parent if sys.platform.startswith("linux") else None,
         )
+        self.pids.append(self.proc.pid)
         self.next_start = None
         self._reader = threading.Thread(target=self._pump, args=(self.proc,), daemon=True)
         self._reader.start()

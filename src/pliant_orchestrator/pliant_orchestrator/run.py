@@ -62,7 +62,7 @@ def resolved_parameters(spec: NodeSpec) -> dict[str, Any]:
         data = yaml.safe_load(f.read_text(encoding="utf-8")) or {}
         for key, block in data.items():
             if isinstance(block, dict) and _matches(str(key), spec):
-                merged.update((block.get("ros__parameters") or {}))
+                merged.update(block.get("ros__parameters") or {})
     merged.update(spec.parameters)
     return merged
 
@@ -87,7 +87,7 @@ def run_scenario(scenario: Scenario, opts: RunOptions) -> RunResult:
     from pliant_orchestrator.monitor import GraphMonitor  # rclpy only when a run starts
 
     console = _Console(opts.out)
-    say = lambda text: console(f"[pliant] {text}")  # noqa: E731
+    say = lambda text: console(f"[pliant] {text}")
     run_dir = opts.run_dir
     (run_dir / "logs").mkdir(parents=True, exist_ok=True)
     (run_dir / "params").mkdir(exist_ok=True)
@@ -164,6 +164,7 @@ def run_scenario(scenario: Scenario, opts: RunOptions) -> RunResult:
         "run_time_s": round(elapsed, 3),
         "nodes": {
             p.name: {"exit_code": p.last_exit_code, "exit_codes": p.exit_codes, "restarts": p.restarts,
+                     "pids": p.pids,
                      "required": p.spec.required, "log": str(p.log_path.relative_to(run_dir))}
             for p in procs
         },
@@ -183,16 +184,22 @@ def run_scenario(scenario: Scenario, opts: RunOptions) -> RunResult:
 def _supervise(scenario: Scenario, procs: list[ManagedProcess], monitor: Any, opts: RunOptions,
                say: Callable[[str], None], stop_signal: list[int], t_start: float
                ) -> tuple[bool, str, float | None, float]:
+    """Main loop; returns (ok, reason, ready_after_s, run_time_s)."""
     ready_at: float | None = None
     run_start: float | None = None
     sim_start: float | None = None
     next_progress = 0.0
     expected = {p.spec.fqn for p in procs}
     ready_topics = scenario.ready_topics(load_contract())
+    end = scenario.end
+
+    def done(ok: bool, reason: str) -> tuple[bool, str, float | None, float]:
+        return ok, reason, _rel(ready_at, t_start), _rel(time.monotonic(), run_start)
+
     while True:
         now = time.monotonic()
         if stop_signal:
-            return False, f"interrupted by {signal.Signals(stop_signal[0]).name}", _rel(ready_at, t_start), _rel(now, run_start)
+            return done(False, f"interrupted by {signal.Signals(stop_signal[0]).name}")
         # Process exits: respawn with backoff, or end the run for a required node.
         for p in procs:
             if p.proc is None and p.next_start is not None and now >= p.next_start:
@@ -208,19 +215,17 @@ def _supervise(scenario: Scenario, procs: list[ManagedProcess], monitor: Any, op
                 say(f"node {p.name} exited with code {code}; respawn in {delay:.2f} s")
             elif p.spec.required:
                 extra = f" after {p.restarts} restart(s)" if p.spec.respawn else ""
-                return False, f"required node {p.name} exited with code {code}{extra}", _rel(ready_at, t_start), _rel(now, run_start)
+                return done(False, f"required node {p.name} exited with code {code}{extra}")
             else:
                 say(f"node {p.name} exited with code {code} (not required; run goes on)")
 
         if ready_at is None:
-            present = monitor.node_names()
-            missing = sorted(expected - present)
+            missing = sorted(expected - monitor.node_names())
             silent = [f"{name} ({tid})" for tid, name in ready_topics if monitor.topic_count(name) == 0]
             if not missing and not silent:
-                ready_at = now
-                run_start = now
-                say(f"graph ready after {now - t_start:.2f} s: {len(expected)} nodes"
-                    + (f", topics {', '.join(n for _, n in ready_topics)} live" if ready_topics else ""))
+                ready_at = run_start = now
+                live = f", topics {', '.join(n for _, n in ready_topics)} live" if ready_topics else ""
+                say(f"graph ready after {now - t_start:.2f} s: {len(expected)} nodes{live}")
             elif now - t_start > scenario.ready.timeout_s:
                 parts = []
                 if missing:
@@ -230,27 +235,24 @@ def _supervise(scenario: Scenario, procs: list[ManagedProcess], monitor: Any, op
                 raise LaunchError(f"graph not ready after {scenario.ready.timeout_s:g} s — " + "; ".join(parts))
         else:
             assert run_start is not None
-            end = scenario.end
             elapsed = now - run_start
-            if end.clock == "sim" and monitor.sim_time_s is not None:
-                if sim_start is None:
+            if end.clock == "sim":
+                if sim_start is None and monitor.sim_time_s is not None:
                     sim_start = monitor.sim_time_s
-                elapsed_run = monitor.sim_time_s - sim_start
-            elif end.clock == "sim":
-                elapsed_run = 0.0
+                elapsed_run = 0.0 if sim_start is None else monitor.sim_time_s - sim_start
             else:
                 elapsed_run = elapsed
             if end.on_complete:
-                states = [monitor.completed(scenario.node(n).fqn) for n in end.on_complete]
-                failed = [(n, s[1]) for n, s in zip(end.on_complete, states) if s is not None and not s[0]]
+                states = {n: monitor.completed(scenario.node(n).fqn) for n in end.on_complete}
+                failed = [f"{n} failed: {s[1]}" for n, s in states.items() if s is not None and not s[0]]
                 if failed:
-                    return False, "; ".join(f"{n} failed: {m}" for n, m in failed), _rel(ready_at, t_start), elapsed
-                if all(s is not None for s in states):
-                    return True, "complete: " + "; ".join(f"{n}: {s[1]}" for n, s in zip(end.on_complete, states) if s), _rel(ready_at, t_start), elapsed
+                    return done(False, "; ".join(failed))
+                if all(s is not None for s in states.values()):
+                    return done(True, "complete: " + "; ".join(f"{n}: {s[1]}" for n, s in states.items() if s))
             if end.duration_s is not None and elapsed_run >= end.duration_s:
-                return True, f"duration reached ({end.duration_s:g} s {end.clock})", _rel(ready_at, t_start), elapsed
+                return done(True, f"duration reached ({end.duration_s:g} s {end.clock})")
             if elapsed > end.timeout_s:
-                return False, f"timed out after {end.timeout_s:g} s wall time", _rel(ready_at, t_start), elapsed
+                return done(False, f"timed out after {end.timeout_s:g} s wall time")
             if now >= next_progress:
                 next_progress = now + opts.progress_interval_s
                 say(_progress_line(scenario, procs, monitor, elapsed_run))

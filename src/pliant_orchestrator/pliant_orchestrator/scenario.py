@@ -317,7 +317,9 @@ def parse_scenario(data: Any, *, path: Path | None = None, cfg: Path | None = No
     names = {n.name for n in nodes}
     for c in on_complete:
         if c not in names:
-            raise ScenarioError(f"{where0}: end.on_complete names unknown node {c!r}; nodes: {', '.join(sorted(names))}")
+            raise ScenarioError(
+                f"{where0}: end.on_complete names unknown node {c!r}; nodes: {', '.join(sorted(names))}"
+            )
     if duration_v is None and not on_complete:
         raise ScenarioError(f"{where0}: end needs duration_s or on_complete (or both)")
     end = EndSpec(

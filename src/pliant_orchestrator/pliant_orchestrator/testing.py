@@ -1,0 +1,193 @@
+"""Graph test harness: unique domain ids, node processes, waiting on topics, clean teardown.
+
+Use from a conftest: ``pytest_plugins = ["pliant_orchestrator.testing"]``; then the
+fixtures ``ros_domain`` (a domain id held exclusively by this test, across processes) and
+``graph`` (a :class:`Graph` on that domain) are available. Waiting is event-driven with
+timeouts; no fixed sleeps.
+"""
+
+from __future__ import annotations
+
+import fcntl
+import os
+import threading
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from pliant_orchestrator.launcher import ManagedProcess, child_env, stop_all
+from pliant_orchestrator.scenario import NodeSpec
+
+DOMAIN_RANGE = range(1, 102)  # 0 is left to the user's own graph
+LOCK_DIR = Path(os.environ.get("PLIANT_DOMAIN_LOCKS", "/tmp/pliant-domain-locks"))
+
+
+@contextmanager
+def exclusive_domain_id() -> Iterator[int]:
+    """A ROS domain id that no other process using this harness holds (file locks)."""
+    LOCK_DIR.mkdir(parents=True, exist_ok=True)
+    ids = list(DOMAIN_RANGE)
+    offset = os.getpid() % len(ids)
+    for domain in ids[offset:] + ids[:offset]:
+        fh = (LOCK_DIR / f"{domain}.lock").open("w")
+        try:
+            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            fh.close()
+            continue
+        try:
+            yield domain
+        finally:
+            fcntl.flock(fh, fcntl.LOCK_UN)
+            fh.close()
+        return
+    raise RuntimeError(f"all ROS domain ids {DOMAIN_RANGE.start}-{DOMAIN_RANGE.stop - 1} are in use")
+
+
+def pids_alive(pids: list[int]) -> list[int]:
+    alive = []
+    for pid in pids:
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            continue
+        # A zombie is not a running process; it only waits to be reaped.
+        try:
+            state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+        except OSError:
+            continue
+        if state != "Z":
+            alive.append(pid)
+    return alive
+
+
+def processes_with_env(marker: str) -> list[int]:
+    """PIDs of processes whose environment contains ``marker`` (catches grandchildren too)."""
+    found = []
+    needle = marker.encode()
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit() or int(entry.name) == os.getpid():
+            continue
+        try:
+            if needle in (entry / "environ").read_bytes():
+                found.append(int(entry.name))
+        except OSError:
+            continue
+    return pids_alive(found)
+
+
+def wait_until(predicate: Callable[[], bool], timeout_s: float, poll_s: float = 0.05) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(poll_s)
+    return predicate()
+
+
+class Graph:
+    """Node processes plus an in-test rclpy listener, all on one domain id."""
+
+    def __init__(self, domain_id: int, log_dir: Path) -> None:
+        import rclpy
+        from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.node import Node
+
+        os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+        self.domain_id = domain_id
+        self.log_dir = log_dir
+        self.marker = f"PLIANT_TEST_GRAPH={os.getpid()}-{domain_id}-{id(self)}"
+        self.procs: list[ManagedProcess] = []
+        self.context = Context()
+        rclpy.init(context=self.context, domain_id=domain_id, args=[])
+        self.node = Node("pliant_test_listener", context=self.context, enable_rosout=False)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.lock = threading.Lock()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._thread.start()
+
+    def _spin(self) -> None:
+        while not self._stop.is_set() and self.context.ok():
+            try:
+                self.executor.spin_once(timeout_sec=0.05)
+            except Exception:
+                if self._stop.is_set():
+                    return
+                raise
+
+    def start(self, spec: NodeSpec) -> ManagedProcess:
+        key, value = self.marker.split("=", 1)
+        env = child_env(self.domain_id, extra={key: value})
+        proc = ManagedProcess(spec=spec, log_path=self.log_dir / f"{spec.name}.log", env=env)
+        proc.start()
+        self.procs.append(proc)
+        return proc
+
+    def collect(self, msg_type: Any, topic: str, qos: Any = 10) -> list[Any]:
+        """A list that fills with every message received on ``topic`` from now on."""
+        received: list[Any] = []
+        cond = threading.Condition()
+
+        def cb(msg: Any) -> None:
+            with cond:
+                received.append(msg)
+                cond.notify_all()
+
+        with self.lock:
+            self.node.create_subscription(msg_type, topic, cb, qos)
+        return received
+
+    def publisher(self, msg_type: Any, topic: str, qos: Any = 10) -> Any:
+        with self.lock:
+            return self.node.create_publisher(msg_type, topic, qos)
+
+    def wait_for(self, received: list[Any], count: int = 1, timeout_s: float = 15.0) -> list[Any]:
+        if not wait_until(lambda: len(received) >= count, timeout_s):
+            raise AssertionError(f"expected {count} message(s) within {timeout_s:g} s, got {len(received)}")
+        return received
+
+    def wait_for_subscribers(self, pub: Any, count: int = 1, timeout_s: float = 15.0) -> None:
+        if not wait_until(lambda: pub.get_subscription_count() >= count, timeout_s):
+            raise AssertionError(f"no subscriber matched {pub.topic_name} within {timeout_s:g} s")
+
+    def wait_for_nodes(self, fqns: list[str], timeout_s: float = 15.0) -> None:
+        def present() -> bool:
+            names = {f"{ns.rstrip('/')}/{n}" for n, ns in self.node.get_node_names_and_namespaces()}
+            return all(f in names for f in fqns)
+
+        if not wait_until(present, timeout_s):
+            raise AssertionError(f"nodes {fqns} not all in the graph within {timeout_s:g} s")
+
+    def close(self) -> list[int]:
+        """Stop every process; returns the PIDs still alive afterwards (should be none)."""
+        import rclpy
+
+        stop_all(self.procs, sigint_timeout_s=5.0, sigterm_timeout_s=3.0, log=lambda _m: None)
+        self._stop.set()
+        self._thread.join(timeout=2.0)
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+        return processes_with_env(self.marker)
+
+
+@pytest.fixture
+def ros_domain() -> Iterator[int]:
+    with exclusive_domain_id() as domain:
+        yield domain
+
+
+@pytest.fixture
+def graph(ros_domain: int, tmp_path: Path) -> Iterator[Graph]:
+    g = Graph(ros_domain, tmp_path / "logs")
+    try:
+        yield g
+    finally:
+        leftover = g.close()
+        assert not leftover, f"processes left behind: {leftover}"

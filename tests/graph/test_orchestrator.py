@@ -1,0 +1,200 @@
+"""The orchestrator end to end: real node processes, real DDS, each test on its own domain."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+from pathlib import Path
+from typing import Any
+
+import pytest
+import yaml
+
+from pliant_orchestrator.testing import pids_alive, wait_until
+
+pytestmark = pytest.mark.graph
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def probe(name: str, **params: Any) -> dict[str, Any]:
+    extra = {k: params.pop(k) for k in ("required", "respawn", "respawn_max", "respawn_delay_s", "namespace")
+             if k in params}
+    return {"name": name, "package": "pliant_nodes", "executable": "pliant_probe", "parameters": params, **extra}
+
+
+class Run:
+    """``pliant run`` as a child process, its output read line by line as it comes."""
+
+    def __init__(self, tmp: Path, domain: int, scenario: dict[str, Any], *extra: str) -> None:
+        self.path = tmp / "scenario.yaml"
+        self.path.write_text(yaml.safe_dump(scenario))
+        self.run_dir = tmp / "run"
+        self.lines: list[str] = []
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "pliant_orchestrator.cli", "run", str(self.path), "--domain-id", str(domain),
+             "--run-dir", str(self.run_dir), *extra],
+            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=ROOT,
+        )
+        self._t = threading.Thread(target=self._read, daemon=True)
+        self._t.start()
+
+    def _read(self) -> None:
+        assert self.proc.stdout is not None
+        for line in self.proc.stdout:
+            self.lines.append(line.rstrip("\n"))
+
+    def wait_line(self, text: str, timeout_s: float = 30.0) -> None:
+        assert wait_until(lambda: any(text in line for line in self.lines), timeout_s), (
+            f"{text!r} not printed within {timeout_s} s:\n" + "\n".join(self.lines))
+
+    def finish(self, timeout_s: float = 60.0) -> tuple[int, dict[str, Any]]:
+        code = self.proc.wait(timeout=timeout_s)
+        self._t.join(timeout=5)
+        summary = json.loads((self.run_dir / "summary.json").read_text())
+        return code, summary
+
+    def output(self) -> str:
+        return "\n".join(self.lines)
+
+
+def all_pids(summary: dict[str, Any]) -> list[int]:
+    return [pid for n in summary["nodes"].values() for pid in n["pids"]]
+
+
+def test_run_to_completion_writes_summary_logs_and_metrics(tmp_path: Path, ros_domain: int) -> None:
+    sc = {
+        "name": "t_complete",
+        "nodes": [probe("a", namespace="x", rate_hz=20.0, complete_after_s=1.0),
+                  probe("b", rate_hz=5.0)],
+        "ready": {"topics": ["probe_heartbeat"], "timeout_s": 30},
+        "end": {"on_complete": ["a"], "duration_s": 60},
+        "progress_metric": "probe_beats",
+    }
+    run = Run(tmp_path, ros_domain, sc, "--set", "b.rate_hz=7.0")
+    code, summary = run.finish()
+    assert code == 0, run.output()
+    assert summary["ok"] is True
+    assert summary["reason"].startswith("complete: a: complete after")
+    assert summary["metrics"]["probe_beats"] >= 15  # 1 s at 20 Hz
+    assert set(summary["nodes"]) == {"a", "b"}
+    assert all(n["exit_code"] == 0 and n["restarts"] == 0 for n in summary["nodes"].values())
+    out = run.output()
+    assert "[a] " in out and "[b] " in out and "graph ready after" in out
+    assert "/x/probe/heartbeat" in out and "/probe/heartbeat" in out
+    assert "probe up, heartbeat at 7 Hz" in (run.run_dir / "logs" / "b.log").read_text()
+    resolved = yaml.safe_load((run.run_dir / "params" / "b.yaml").read_text())
+    assert resolved == {"/b": {"ros__parameters": {"rate_hz": 7.0}}}
+    assert yaml.safe_load((run.run_dir / "scenario.yaml").read_text())["name"] == "t_complete"
+    assert not pids_alive(all_pids(summary))
+
+
+def test_duration_end_and_non_required_node_exit(tmp_path: Path, ros_domain: int) -> None:
+    sc = {
+        "nodes": [probe("main"), probe("flaky", required=False, exit_after_s=0.3, exit_code=4)],
+        "end": {"duration_s": 2.0},
+    }
+    run = Run(tmp_path, ros_domain, sc)
+    code, summary = run.finish()
+    assert code == 0, run.output()
+    assert summary["reason"] == "duration reached (2 s wall)"
+    assert summary["nodes"]["flaky"]["exit_code"] == 4
+    assert "not required; run goes on" in run.output()
+
+
+def test_respawn_with_backoff_then_required_exit_ends_the_run(tmp_path: Path, ros_domain: int) -> None:
+    sc = {
+        "nodes": [probe("main"),
+                  probe("crashy", respawn=True, respawn_max=2, respawn_delay_s=0.1, exit_after_s=0.2, exit_code=3)],
+        "end": {"duration_s": 60.0},
+    }
+    run = Run(tmp_path, ros_domain, sc)
+    code, summary = run.finish()
+    assert code == 1
+    assert summary["ok"] is False
+    assert summary["reason"] == "required node crashy exited with code 3 after 2 restart(s)"
+    crashy = summary["nodes"]["crashy"]
+    assert crashy["restarts"] == 2 and crashy["exit_codes"] == [3, 3, 3] and len(crashy["pids"]) == 3
+    assert "respawn in 0.10 s" in run.output() and "respawn in 0.20 s" in run.output()  # backoff doubles
+    assert not pids_alive(all_pids(summary))
+
+
+def test_readiness_timeout_names_what_is_missing(tmp_path: Path, ros_domain: int) -> None:
+    # The probe publishes heartbeats only every 10 s, so the topic stays silent.
+    sc = {"nodes": [probe("slow", rate_hz=0.1)], "ready": {"topics": ["probe_heartbeat"], "timeout_s": 3},
+          "end": {"duration_s": 5}}
+    run = Run(tmp_path, ros_domain, sc)
+    code, summary = run.finish()
+    assert code == 1
+    expected = "graph not ready after 3 s — topics without messages: /probe/heartbeat (probe_heartbeat)"
+    assert expected in summary["reason"]
+
+
+def test_out_of_range_parameter_stops_the_node_with_a_clear_message(tmp_path: Path, ros_domain: int) -> None:
+    run = Run(tmp_path, ros_domain, {"nodes": [probe("bad", rate_hz=0.01)], "end": {"duration_s": 5}})
+    code, summary = run.finish()
+    assert code == 1 and summary["nodes"]["bad"]["exit_code"] == 2
+    log = (run.run_dir / "logs" / "bad.log").read_text()
+    assert "[FATAL] cannot start" in log and "rate_hz out of range" in log and "Traceback" not in log
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_signal_stops_every_child_and_exits_non_zero(tmp_path: Path, ros_domain: int, sig: int) -> None:
+    sc = {"nodes": [probe("a"), probe("b", namespace="n")], "end": {"duration_s": 120}}
+    run = Run(tmp_path, ros_domain, sc)
+    run.wait_line("graph ready after")
+    run.proc.send_signal(sig)
+    code, summary = run.finish(timeout_s=30)
+    assert code == {signal.SIGINT: 130, signal.SIGTERM: 143}[sig]
+    assert summary["reason"] == f"interrupted by {signal.Signals(sig).name}"
+    assert all(n["exit_code"] == 0 for n in summary["nodes"].values()), summary["nodes"]  # clean SIGINT exit
+    assert "Traceback" not in run.output()
+    assert not pids_alive(all_pids(summary))
+
+
+def test_stubborn_node_is_escalated_to_sigkill(tmp_path: Path, ros_domain: int) -> None:
+    sc = {"nodes": [probe("stubborn", ignore_signals=True)], "end": {"duration_s": 1.0}}
+    run = Run(tmp_path, ros_domain, sc, "--stop-timeout", "0.5")
+    code, summary = run.finish(timeout_s=30)
+    assert "escalating to SIGTERM" in run.output() and "escalating to SIGKILL" in run.output()
+    assert summary["nodes"]["stubborn"]["exit_code"] == -signal.SIGKILL
+    assert code == 1 and summary["ok"] is False  # a required node that will not stop is a failure
+    assert not pids_alive(all_pids(summary))
+
+
+def test_killed_orchestrator_leaves_no_orphans(tmp_path: Path, ros_domain: int) -> None:
+    sc = {"nodes": [probe("a"), probe("b")], "end": {"duration_s": 120}}
+    run = Run(tmp_path, ros_domain, sc)
+    run.wait_line("graph ready after")
+    marker = f"PLIANT_RUN_DIR={run.run_dir.resolve()}".encode()
+
+    def children() -> list[int]:
+        found = []
+        for entry in Path("/proc").iterdir():
+            if entry.name.isdigit():
+                try:
+                    if marker in (entry / "environ").read_bytes():
+                        found.append(int(entry.name))
+                except OSError:
+                    pass
+        return pids_alive(found)
+
+    assert len(children()) == 2
+    os.kill(run.proc.pid, signal.SIGKILL)
+    run.proc.wait(timeout=10)
+    assert wait_until(lambda: not children(), 15.0), f"orphans: {children()}"
+
+
+def test_malformed_scenario_starts_nothing(tmp_path: Path, ros_domain: int) -> None:
+    path = tmp_path / "bad.yaml"
+    path.write_text(yaml.safe_dump({"nodes": [{"name": "x", "package": "pliant_nodes", "executable": "ghost"}],
+                                    "end": {"duration_s": 1}}))
+    result = subprocess.run([sys.executable, "-m", "pliant_orchestrator.cli", "run", str(path), "--domain-id",
+                             str(ros_domain), "--run-dir", str(tmp_path / "r")], capture_output=True, text=True,
+                            cwd=ROOT, check=False)
+    assert result.returncode == 2
+    assert "no executable 'ghost'" in result.stderr
+    assert not (tmp_path / "r").exists()

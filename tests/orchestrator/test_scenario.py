@@ -1,0 +1,114 @@
+"""Scenario validation happens before anything starts, with errors naming the bad field."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import pytest
+import yaml
+
+from pliant_orchestrator.docs import render_readme
+from pliant_orchestrator.launcher import ros_args
+from pliant_orchestrator.run import resolved_parameters
+from pliant_orchestrator.scenario import (
+    ScenarioError,
+    apply_overrides,
+    available_scenarios,
+    load_scenario,
+    parse_override,
+    parse_scenario,
+)
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def base() -> dict[str, Any]:
+    return {
+        "nodes": [{"name": "p", "package": "pliant_nodes", "executable": "pliant_probe"}],
+        "end": {"duration_s": 1.0},
+    }
+
+
+def test_every_shipped_scenario_validates() -> None:
+    names = available_scenarios()
+    assert "sim_smoke" in names
+    for name in names:
+        sc = load_scenario(name)
+        assert sc.nodes
+
+
+@pytest.mark.parametrize(
+    ("mutate", "message"),
+    [
+        (lambda d: d["nodes"][0].update(package="no_such_pkg"), r"node 'p'.*package 'no_such_pkg' is not installed"),
+        (lambda d: d["nodes"][0].update(executable="nope"), r"no executable 'nope'; it has: pliant_probe"),
+        (lambda d: d["nodes"][0].update(params_files=["params/missing.yaml"]), r"'params/missing.yaml' does not exist"),
+        (lambda d: d["nodes"][0].update(respawn="yes"), r"respawn: must be true or false"),
+        (lambda d: d["nodes"][0].update(colour="red"), r"unknown field\(s\) \['colour'\]"),
+        (lambda d: d["nodes"][0].pop("executable"), r"missing required field 'executable'"),
+        (lambda d: d["nodes"][0].update(parameters={"x": {"a": 1}}), r"parameters.x: a parameter must be"),
+        (lambda d: d["nodes"].append(dict(d["nodes"][0])), r"two nodes are named '/p'"),
+        (lambda d: d.update(end={}), r"end needs duration_s or on_complete"),
+        (lambda d: d.update(end={"duration_s": -3}), r"end.duration_s: must be a finite number > 0"),
+        (lambda d: d.update(end={"on_complete": ["ghost"]}), r"on_complete names unknown node 'ghost'"),
+        (lambda d: d.update(end={"duration_s": 1, "clock": "lunar"}), r"end.clock must be one of"),
+        (lambda d: d.update(ready={"topics": ["no_topic"]}), r"'no_topic' is not a topic id of the contract"),
+        (lambda d: d.update(nodes=[]), r"'nodes' must be a non-empty list"),
+        (lambda d: d.update(extra=1), r"unknown key\(s\) \['extra'\]"),
+    ],
+)
+def test_malformed_scenario_is_rejected_with_a_clear_error(mutate: Any, message: str) -> None:
+    data = base()
+    mutate(data)
+    with pytest.raises(ScenarioError, match=message):
+        parse_scenario(data, cfg=ROOT / "config")
+
+
+def test_malformed_yaml_params_file(tmp_path: Path) -> None:
+    (tmp_path / "bad.yaml").write_text("a: [1\n")
+    data = base()
+    data["nodes"][0]["params_files"] = ["bad.yaml"]
+    with pytest.raises(ScenarioError, match="malformed YAML"):
+        parse_scenario(data, cfg=tmp_path)
+
+
+def test_unknown_scenario_lists_the_available_ones() -> None:
+    with pytest.raises(ScenarioError, match=r"available: .*sim_smoke"):
+        load_scenario("no_such_scenario")
+
+
+def test_overrides_are_typed_and_checked() -> None:
+    assert parse_override("p.rate_hz=12.5") == ("p", "rate_hz", 12.5)
+    assert parse_override("p.name=abc") == ("p", "name", "abc")
+    assert parse_override("p.flag=true") == ("p", "flag", True)
+    sc = parse_scenario(base(), cfg=ROOT / "config")
+    sc2 = apply_overrides(sc, ["p.rate_hz=7"], duration_s=4.0)
+    assert sc2.node("p").parameters["rate_hz"] == 7
+    assert sc2.end.duration_s == 4.0
+    with pytest.raises(ScenarioError, match="has no node 'q'"):
+        apply_overrides(sc, ["q.rate_hz=7"])
+    with pytest.raises(ScenarioError, match=r"expected node\.param=value"):
+        parse_override("rate_hz=7")
+
+
+def test_ros_args_and_resolved_parameters(tmp_path: Path) -> None:
+    f = tmp_path / "p.yaml"
+    f.write_text(yaml.safe_dump({"/**": {"ros__parameters": {"rate_hz": 5.0, "exit_code": 1}},
+                                 "/other/node": {"ros__parameters": {"rate_hz": 99.0}}}))
+    data = base()
+    data["nodes"][0].update(namespace="ns", params_files=[str(f)], parameters={"rate_hz": 8.0},
+                            remappings={"probe/heartbeat": "beat"})
+    spec = parse_scenario(data, cfg=tmp_path).node("p")
+    assert spec.fqn == "/ns/p"
+    args = ros_args(spec)
+    assert args[:3] == ["--ros-args", "-r", "__node:=p"]
+    assert ["-r", "__ns:=/ns"] == args[3:5]
+    assert ["--params-file", str(f)] == args[5:7]
+    assert "rate_hz:=8.0" in args and "probe/heartbeat:=beat" in args
+    assert resolved_parameters(spec) == {"rate_hz": 8.0, "exit_code": 1}
+
+
+def test_readme_topics_table_is_current() -> None:
+    text = (ROOT / "README.md").read_text()
+    assert render_readme(text) == text, "README topics table is stale: run scripts/pliant docs"
