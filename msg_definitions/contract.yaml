@@ -7,6 +7,11 @@ version: 1
 nodes:
   orchestrator: "scripts/pliant run: starts the graph, waits for readiness, collects metrics"
   pliant_probe: "diagnostic node: heartbeat publisher used by doctor and the graph tests"
+  deformable_sim: "mass-spring-damper object and its fingers, simulated; also the simulated finger hardware"
+  finger_driver: "a real finger driver (any backend): same finger topics as deformable_sim"
+  finger_controller: "finger control (shape control or target manipulation): commands the fingers"
+  shape_planner: "desired contact points and shape error from the object state"
+  recorder: "bag recorder: subscribes to every topic"
 
 topics:
   - id: run_metrics
@@ -42,4 +47,112 @@ topics:
     subscribers: [orchestrator]
     description: "Heartbeat of the diagnostic probe node."
 
-services: []
+  - id: clock
+    name: /clock
+    type: rosgraph_msgs/msg/Clock
+    qos: {reliability: reliable, durability: volatile, depth: 10}
+    units: "s (simulation time)"
+    frame: ""
+    rate_hz: 50
+    publishers: [deformable_sim]
+    subscribers: ["*"]
+    description: "Simulation time; nodes with use_sim_time follow it. Published when publish_clock is true."
+
+  - id: object_boundary
+    name: object/boundary
+    type: geometry_msgs/msg/PolygonStamped
+    qos: {reliability: best_effort, durability: volatile, depth: 10}
+    units: "m"
+    frame: "world (frame_id parameter)"
+    rate_hz: 50
+    publishers: [deformable_sim]
+    subscribers: [shape_planner, finger_controller, recorder]
+    description: "Boundary points of the object, counter-clockwise; point i is where finger contacts are indexed."
+
+  - id: object_nodes
+    name: object/nodes
+    type: geometry_msgs/msg/PoseArray
+    qos: {reliability: best_effort, durability: volatile, depth: 10}
+    units: "m (positions; orientation identity)"
+    frame: "world"
+    rate_hz: 50
+    publishers: [deformable_sim]
+    subscribers: [shape_planner, recorder]
+    description: "Every mesh point: the boundary first, then the internal points."
+
+  - id: object_target
+    name: object/target
+    type: geometry_msgs/msg/PointStamped
+    qos: {reliability: best_effort, durability: volatile, depth: 10}
+    units: "m"
+    frame: "world"
+    rate_hz: 50
+    publishers: [deformable_sim]
+    subscribers: [finger_controller, recorder]
+    description: "The internal target point (barycentric in its rest triangle)."
+
+  - id: finger_state
+    name: fingers/state
+    type: sensor_msgs/msg/JointState
+    qos: {reliability: best_effort, durability: volatile, depth: 10}
+    units: "joints finger_<k>/x, finger_<k>/y: position m, velocity m/s, effort N (force applied on the object)"
+    frame: "world"
+    rate_hz: 50
+    publishers: [deformable_sim, finger_driver]
+    subscribers: [finger_controller, shape_planner, recorder]
+    description: "State of every finger."
+
+  - id: finger_command
+    name: fingers/command
+    type: sensor_msgs/msg/JointState
+    qos: {reliability: reliable, durability: volatile, depth: 100}
+    units: "joints finger_<k>/x, finger_<k>/y: position = targets m, or effort = forces N (one of the two)"
+    frame: "world"
+    rate_hz: 50
+    publishers: [finger_controller]
+    subscribers: [deformable_sim, finger_driver]
+    description: "Commands for any subset of fingers. NaN, unknown fingers, a missing axis or values beyond limits reject the message; fingers keep their last safe command and hold after command_timeout_s."
+
+  - id: object_markers
+    name: object/markers
+    type: visualization_msgs/msg/MarkerArray
+    qos: {reliability: reliable, durability: volatile, depth: 10}
+    units: "m"
+    frame: "world"
+    rate_hz: 10
+    publishers: [deformable_sim]
+    subscribers: [recorder]
+    description: "Outline, springs, fingers and target for RViz and Foxglove."
+
+  - id: sim_status
+    name: sim/status
+    type: diagnostic_msgs/msg/DiagnosticStatus
+    qos: {reliability: reliable, durability: volatile, depth: 10}
+    units: "sim_time_s s, real_time_factor, elastic_energy_j J, kinetic_energy_j J, commands_accepted, commands_rejected"
+    frame: ""
+    rate_hz: 1
+    publishers: [deformable_sim]
+    subscribers: [recorder]
+    description: "Simulator health: achieved real-time factor, energies, command counts; message running/paused."
+
+services:
+  - id: sim_reset
+    name: sim/reset
+    type: std_srvs/srv/Trigger
+    servers: [deformable_sim]
+    clients: []
+    description: "Object and fingers back to rest, sim time 0."
+
+  - id: sim_pause
+    name: sim/pause
+    type: std_srvs/srv/Trigger
+    servers: [deformable_sim]
+    clients: []
+    description: "Stop integrating (topics keep publishing the frozen state)."
+
+  - id: sim_resume
+    name: sim/resume
+    type: std_srvs/srv/Trigger
+    servers: [deformable_sim]
+    clients: []
+    description: "Integrate again from the paused state."

@@ -8,6 +8,7 @@ PACKAGE = "pliant_nodes"
 # the orchestrator (and `ros2 run`, where it exists) can start them by package + executable.
 NODES = {
     "pliant_probe": "pliant_nodes.probe:main",
+    "deformable_sim": "pliant_nodes.deformable_sim:main",
 }
 
 setup(

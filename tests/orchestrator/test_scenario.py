@@ -42,7 +42,7 @@ def test_every_shipped_scenario_validates() -> None:
     ("mutate", "message"),
     [
         (lambda d: d["nodes"][0].update(package="no_such_pkg"), r"node 'p'.*package 'no_such_pkg' is not installed"),
-        (lambda d: d["nodes"][0].update(executable="nope"), r"no executable 'nope'; it has: pliant_probe"),
+        (lambda d: d["nodes"][0].update(executable="nope"), r"no executable 'nope'; it has: .*pliant_probe"),
         (lambda d: d["nodes"][0].update(params_files=["params/missing.yaml"]), r"'params/missing.yaml' does not exist"),
         (lambda d: d["nodes"][0].update(respawn="yes"), r"respawn: must be true or false"),
         (lambda d: d["nodes"][0].update(colour="red"), r"unknown field\(s\) \['colour'\]"),

@@ -103,6 +103,17 @@ def cmd_test(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_bench(args: argparse.Namespace) -> int:
+    from pliant_orchestrator.scenario import project_root
+
+    bench_dir = project_root() / "scripts" / "bench"
+    script = bench_dir / f"{args.name}.py"
+    if not script.is_file():
+        names = sorted(p.stem for p in bench_dir.glob("*.py"))
+        raise PliantError(f"unknown benchmark {args.name!r}; available: {', '.join(names)}")
+    return subprocess.run([sys.executable, str(script), *args.bench_args], check=False).returncode
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="pliant", description="Pliant: run, test and inspect the node graph.")
     sub = p.add_subparsers(dest="command", required=True)
@@ -129,6 +140,11 @@ def build_parser() -> argparse.ArgumentParser:
     g = sub.add_parser("docs", help="regenerate the README's topics table from the contract")
     g.add_argument("--check", action="store_true", help="only check; exit 1 if out of date")
     g.set_defaults(func=cmd_docs)
+
+    b = sub.add_parser("bench", help="run a benchmark from scripts/bench (e.g. sim)")
+    b.add_argument("name")
+    b.add_argument("bench_args", nargs=argparse.REMAINDER)
+    b.set_defaults(func=cmd_bench)
 
     t = sub.add_parser("test", help="ruff, mypy and the whole pytest suite")
     t.add_argument("--fast", action="store_true", help="pytest only")

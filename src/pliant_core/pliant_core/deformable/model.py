@@ -411,14 +411,14 @@ class Simulator:
 
     # ---------------------------------------------------------------- stepping
     def step(self, n_steps: int = 1) -> None:
-        implicit = self.cfg.integrator == "implicit"
-        for _ in range(n_steps):
-            if self.command_timeout_s > 0 and self.nf:
+        advance = self._step_implicit if self.cfg.integrator == "implicit" else self._step_explicit
+        if self.command_timeout_s > 0 and self.nf:
+            for _ in range(n_steps):
                 self._apply_timeouts()
-            if implicit:
-                self._step_implicit()
-            else:
-                self._step_explicit()
+                advance()
+        else:
+            for _ in range(n_steps):
+                advance()
 
     def _apply_timeouts(self) -> None:
         s = self.state
@@ -442,9 +442,10 @@ class Simulator:
 
     def _step_explicit(self) -> None:
         s, dt = self.state, self.cfg.dt
-        F = self.forces(s.xv, s.q)
         xv = s.xv
-        xv[2:] += F.T * self._dt_inv_m
+        F = self.forces(xv, s.q).T if self.nf else self._spring_forces(xv, s.q)
+        F *= self._dt_inv_m
+        xv[2:] += F
         self._limit_finger_speed(xv)
         xv[:2] += dt * xv[2:]
         self._update_maxwell(xv)

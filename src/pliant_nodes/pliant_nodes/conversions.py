@@ -1,0 +1,125 @@
+"""Pure message ↔ numpy conversions (no node, no I/O): tested by round trips.
+
+Finger interface: one JointState topic for all fingers. Finger k is the pair of joints
+``finger_k/x`` and ``finger_k/y``; ``position`` in m, ``velocity`` in m/s, ``effort`` in N
+(on the state topic: the force the finger applies on the object). A command carries either
+``position`` (position targets) or ``effort`` (force commands) for any subset of fingers, so
+one controller for all fingers and one process per finger use the same topic.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+
+import numpy as np
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import Point, Point32, PointStamped, Polygon, PolygonStamped, Pose, PoseArray
+from numpy.typing import NDArray
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Header
+
+from pliant_core.errors import InputError
+
+FloatArray = NDArray[np.float64]
+
+
+def stamp_from_seconds(t: float) -> Time:
+    sec = math.floor(t)
+    return Time(sec=int(sec), nanosec=min(round((t - sec) * 1e9), 999_999_999))
+
+
+def seconds_from_stamp(stamp: Time) -> float:
+    return float(stamp.sec) + float(stamp.nanosec) * 1e-9
+
+
+def header(stamp: Time, frame_id: str) -> Header:
+    return Header(stamp=stamp, frame_id=frame_id)
+
+
+def polygon_stamped(points: FloatArray, h: Header) -> PolygonStamped:
+    return PolygonStamped(header=h, polygon=Polygon(
+        points=[Point32(x=float(x), y=float(y), z=0.0) for x, y in points]))
+
+
+def points_from_polygon(msg: PolygonStamped) -> FloatArray:
+    return np.array([[p.x, p.y] for p in msg.polygon.points], dtype=float).reshape(-1, 2)
+
+
+def pose_array(points: FloatArray, h: Header) -> PoseArray:
+    return PoseArray(header=h, poses=[Pose(position=Point(x=float(x), y=float(y), z=0.0)) for x, y in points])
+
+
+def points_from_pose_array(msg: PoseArray) -> FloatArray:
+    return np.array([[p.position.x, p.position.y] for p in msg.poses], dtype=float).reshape(-1, 2)
+
+
+def point_stamped(p: FloatArray, h: Header) -> PointStamped:
+    return PointStamped(header=h, point=Point(x=float(p[0]), y=float(p[1]), z=0.0))
+
+
+def finger_joint_names(n_fingers: int) -> list[str]:
+    return [f"finger_{k}/{axis}" for k in range(n_fingers) for axis in ("x", "y")]
+
+
+def finger_state(h: Header, positions: FloatArray, velocities: FloatArray, forces: FloatArray,
+                 fingers: Sequence[int] | None = None) -> JointState:
+    ids = list(range(len(positions))) if fingers is None else list(fingers)
+    names = [f"finger_{k}/{axis}" for k in ids for axis in ("x", "y")]
+    return JointState(header=h, name=names, position=np.asarray(positions, float).reshape(-1).tolist(),
+                      velocity=np.asarray(velocities, float).reshape(-1).tolist(),
+                      effort=np.asarray(forces, float).reshape(-1).tolist())
+
+
+def finger_command(h: Header, fingers: Sequence[int], values: FloatArray, *, mode: str) -> JointState:
+    """A command for ``fingers``: mode ``position`` (m) or ``force`` (N)."""
+    names = [f"finger_{k}/{axis}" for k in fingers for axis in ("x", "y")]
+    flat = np.asarray(values, float).reshape(-1).tolist()
+    if mode == "position":
+        return JointState(header=h, name=names, position=flat)
+    if mode == "force":
+        return JointState(header=h, name=names, effort=flat)
+    raise ValueError(f"mode must be 'position' or 'force', got {mode!r}")
+
+
+def parse_finger_joints(msg: JointState, n_fingers: int, field: str | None = None
+                        ) -> tuple[list[int], FloatArray, str]:
+    """(finger ids, (k, 2) values, mode) of a finger JointState; InputError names the problem.
+
+    ``field`` forces which array is read (``position``, ``velocity`` or ``effort``); by
+    default a command must carry exactly one of position or effort.
+    """
+    names = list(msg.name)
+    if field is None:
+        has_p, has_e = len(msg.position) > 0, len(msg.effort) > 0
+        if has_p == has_e:
+            raise InputError("finger command must carry either position (targets, m) or effort (forces, N), "
+                             "not both and not neither")
+        field = "position" if has_p else "effort"
+    values = list(getattr(msg, field))
+    if len(values) != len(names):
+        raise InputError(f"finger command: {len(names)} names but {len(values)} {field} values")
+    per: dict[int, dict[str, float]] = {}
+    for name, value in zip(names, values, strict=True):
+        finger, _, axis = name.partition("/")
+        if not finger.startswith("finger_") or axis not in ("x", "y") or not finger[7:].isdigit():
+            raise InputError(f"finger command: bad joint name {name!r} (expected finger_<k>/x or finger_<k>/y)")
+        k = int(finger[7:])
+        if k >= n_fingers:
+            raise InputError(f"finger command: finger {k} does not exist (0..{n_fingers - 1})")
+        if axis in per.setdefault(k, {}):
+            raise InputError(f"finger command: joint {name!r} given twice")
+        per[k][axis] = float(value)
+    ids = sorted(per)
+    missing = [f"finger_{k}/{a}" for k in ids for a in ("x", "y") if a not in per[k]]
+    if missing:
+        raise InputError(f"finger command: missing {', '.join(missing)} (both axes are needed)")
+    arr = np.array([[per[k]["x"], per[k]["y"]] for k in ids], dtype=float).reshape(-1, 2)
+    if not np.all(np.isfinite(arr)):
+        raise InputError("finger command: NaN or infinite value")
+    return ids, arr, "position" if field == "position" else "force" if field == "effort" else field
+
+
+def metrics_values(values: Mapping[str, float]) -> dict[str, float]:
+    """Only finite numbers are reported as metrics."""
+    return {k: float(v) for k, v in values.items() if math.isfinite(float(v))}

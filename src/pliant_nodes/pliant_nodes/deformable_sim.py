@@ -1,0 +1,201 @@
+"""``deformable_sim``: the planar deformable object and its fingers, simulated (SPEC §1).
+
+It is also the finger hardware in simulation: it takes ``fingers/command`` and publishes
+``fingers/state`` exactly as a real finger driver would. The core
+(:mod:`pliant_core.deformable`) integrates at its fixed ``dt``; this node advances it by
+wall time × ``real_time_factor`` on a timer, publishes the object at ``publish_rate_hz``,
+and (``publish_clock``) drives ``/clock`` so that nodes with ``use_sim_time`` follow it.
+
+Simulator parameters: see :data:`pliant_core.deformable.config.SIM_PARAMS` (README lists
+them); node parameters below.
+"""
+
+from __future__ import annotations
+
+import sys
+from typing import Any
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+from geometry_msgs.msg import Point
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
+from visualization_msgs.msg import Marker, MarkerArray
+
+from pliant_core.deformable.config import SIM_PARAMS, Param, build_simulator
+from pliant_core.errors import InputError
+from pliant_nodes import conversions as cv
+from pliant_nodes.interfaces import publisher, service, subscription
+from pliant_nodes.params import declare_table
+from pliant_nodes.runtime import PliantNode, run
+
+NODE_PARAMS: dict[str, Param] = {
+    "publish_rate_hz": Param(50.0, "object and finger state publishing rate, Hz", 1.0, 1000.0),
+    "marker_rate_hz": Param(10.0, "RViz/Foxglove markers rate, Hz (0 = none)", 0.0, 100.0),
+    "real_time_factor": Param(1.0, "simulated seconds per wall second", 0.01, 1000.0),
+    "publish_clock": Param(True, "publish /clock (sim time) and stamp messages with it"),
+    "frame_id": Param("world", "frame of every published position"),
+    "max_steps_per_tick": Param(20000, "cap on integration steps per timer tick (then it falls behind)", 1, 10**7),
+}
+
+
+class DeformableSim(PliantNode):
+    def __init__(self) -> None:
+        super().__init__("deformable_sim")
+        self.p = declare_table(self, NODE_PARAMS)
+        sim_params = declare_table(self, SIM_PARAMS)
+        self.sim = build_simulator(sim_params)  # ConfigError → clear message, exit code 2
+        self.frame = str(self.p["frame_id"])
+        self.rtf = float(self.p["real_time_factor"])
+        self.paused = False
+        self.rejected = 0
+        self.accepted = 0
+        self.steps = 0
+        self.sim_origin = 0.0
+        self.wall_origin = self.get_clock().now()
+        self.pub_boundary = publisher(self, "object_boundary")
+        self.pub_nodes = publisher(self, "object_nodes")
+        self.pub_target = publisher(self, "object_target")
+        self.pub_fingers = publisher(self, "finger_state")
+        self.pub_markers = publisher(self, "object_markers")
+        self.pub_status = publisher(self, "sim_status")
+        self.pub_clock = publisher(self, "clock") if self.p["publish_clock"] else None
+        self.sub_cmd = subscription(self, "finger_command", self.on_command)
+        self.srv = [service(self, "sim_reset", self.on_reset), service(self, "sim_pause", self.on_pause),
+                    service(self, "sim_resume", self.on_resume)]
+        self.timer = self.create_timer(1.0 / float(self.p["publish_rate_hz"]), self.tick)
+        rate = float(self.p["marker_rate_hz"])
+        self.marker_timer = self.create_timer(1.0 / rate, self.publish_markers) if rate > 0 else None
+        # Status and metrics once per simulated second (at most 10 Hz of wall time).
+        self.status_timer = self.create_timer(max(0.1, 1.0 / self.rtf), self.publish_status)
+        self.spring_pairs = self.sim.mesh.springs
+        m = self.sim.mesh
+        self.get_logger().info(
+            f"object: {m.n_points} points ({m.n_boundary} on the boundary), {m.n_springs} springs, "
+            f"{self.sim.nf} fingers; dt {self.sim.cfg.dt:g} s (stable below {self.sim.dt_limit:.3g} s), "
+            f"real-time factor {self.rtf:g}"
+        )
+        self.publish_state()
+
+    # --------------------------------------------------------------- time
+    def _stamp(self) -> Any:
+        if self.pub_clock is not None:
+            return cv.stamp_from_seconds(self.sim.t)
+        return self.get_clock().now().to_msg()
+
+    def tick(self) -> None:
+        now = self.get_clock().now()
+        if not self.paused:
+            wall = (now - self.wall_origin).nanoseconds * 1e-9
+            due = round((self.sim_origin + wall * self.rtf) / self.sim.cfg.dt) - self.steps
+            n = int(min(max(due, 0), int(self.p["max_steps_per_tick"])))
+            if n:
+                self.sim.step(n)
+                self.steps += n
+            if due > n:  # cannot keep up: re-anchor rather than racing to catch up
+                self.wall_origin = now
+                self.sim_origin = self.sim.t
+                self.steps = round(self.sim.t / self.sim.cfg.dt)
+        self.publish_state()
+
+    # --------------------------------------------------------------- publishing
+    def publish_state(self) -> None:
+        stamp = self._stamp()
+        h = cv.header(stamp, self.frame)
+        if self.pub_clock is not None:
+            self.pub_clock.publish(Clock(clock=stamp))
+        self.pub_boundary.publish(cv.polygon_stamped(self.sim.boundary(), h))
+        self.pub_nodes.publish(cv.pose_array(self.sim.positions(), h))
+        if self.sim.target_tri >= 0:
+            self.pub_target.publish(cv.point_stamped(self.sim.target_position(), h))
+        if self.sim.nf:
+            self.pub_fingers.publish(cv.finger_state(
+                h, self.sim.finger_positions(), self.sim.finger_velocities(), self.sim.contact_forces()))
+
+    def publish_markers(self) -> None:
+        h = cv.header(self._stamp(), self.frame)
+        pts = self.sim.positions()
+
+        def marker(mid: int, kind: int, scale: float, rgba: tuple[float, float, float, float]) -> Marker:
+            m = Marker(header=h, ns="deformable_sim", id=mid, type=kind, action=Marker.ADD)
+            m.pose.orientation.w = 1.0
+            m.scale.x = m.scale.y = m.scale.z = scale
+            m.color.r, m.color.g, m.color.b, m.color.a = rgba
+            return m
+
+        outline = marker(0, Marker.LINE_STRIP, 0.001, (0.1, 0.4, 0.9, 1.0))
+        b = self.sim.boundary()
+        outline.points = [Point(x=float(x), y=float(y)) for x, y in np.vstack([b, b[:1]])]
+        springs = marker(1, Marker.LINE_LIST, 0.0003, (0.6, 0.6, 0.6, 0.6))
+        springs.points = [Point(x=float(x), y=float(y)) for x, y in pts[self.spring_pairs.reshape(-1)]]
+        out = [outline, springs]
+        if self.sim.nf:
+            fingers = marker(2, Marker.SPHERE_LIST, 0.004, (0.9, 0.3, 0.1, 1.0))
+            fingers.points = [Point(x=float(x), y=float(y)) for x, y in self.sim.finger_positions()]
+            out.append(fingers)
+        if self.sim.target_tri >= 0:
+            target = marker(3, Marker.SPHERE, 0.004, (0.1, 0.8, 0.2, 1.0))
+            tp = self.sim.target_position()
+            target.pose.position = Point(x=float(tp[0]), y=float(tp[1]))
+            out.append(target)
+        self.pub_markers.publish(MarkerArray(markers=out))
+
+    def publish_status(self) -> None:
+        e = self.sim.energies()
+        wall = max((self.get_clock().now() - self.wall_origin).nanoseconds * 1e-9, 1e-9)
+        achieved = (self.sim.t - self.sim_origin) / wall
+        values = {"sim_time_s": self.sim.t, "real_time_factor": achieved, "elastic_energy_j": e["elastic_j"],
+                  "kinetic_energy_j": e["kinetic_j"], "commands_accepted": self.accepted,
+                  "commands_rejected": self.rejected}
+        self.pub_status.publish(DiagnosticStatus(
+            level=DiagnosticStatus.OK, name=self.get_fully_qualified_name(),
+            message="paused" if self.paused else "running",
+            values=[KeyValue(key=k, value=repr(float(v))) for k, v in values.items()]))
+        self.publish_metrics({"sim_time_s": self.sim.t, "sim_commands_rejected": self.rejected,
+                              "sim_elastic_energy_j": e["elastic_j"]})
+
+    # --------------------------------------------------------------- commands and services
+    def on_command(self, msg: JointState) -> None:
+        try:
+            ids, values, mode = cv.parse_finger_joints(msg, self.sim.nf)
+            if mode == "position":
+                self.sim.set_position_targets(ids, values)
+            else:
+                self.sim.set_forces(ids, values)
+            self.accepted += 1
+        except InputError as exc:
+            # Rejected whole: the fingers keep their last safe command.
+            self.rejected += 1
+            self.get_logger().warning(f"rejected finger command: {exc}", throttle_duration_sec=1.0)
+
+    def on_reset(self, _req: Trigger.Request, res: Trigger.Response) -> Trigger.Response:
+        self.sim.reset()
+        self.steps = 0
+        self.sim_origin = 0.0
+        self.wall_origin = self.get_clock().now()
+        self.publish_state()
+        res.success, res.message = True, "object and fingers reset to rest, sim time 0"
+        return res
+
+    def on_pause(self, _req: Trigger.Request, res: Trigger.Response) -> Trigger.Response:
+        self.paused = True
+        res.success, res.message = True, f"paused at sim time {self.sim.t:.3f} s"
+        return res
+
+    def on_resume(self, _req: Trigger.Request, res: Trigger.Response) -> Trigger.Response:
+        if self.paused:
+            self.paused = False
+            self.wall_origin = self.get_clock().now()
+            self.sim_origin = self.sim.t
+            self.steps = round(self.sim.t / self.sim.cfg.dt)
+        res.success, res.message = True, f"running from sim time {self.sim.t:.3f} s"
+        return res
+
+
+def main(args: list[str] | None = None) -> int:
+    return run(DeformableSim, args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,66 @@
+"""Message conversions round-trip exactly and reject malformed finger commands."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from rclpy.serialization import deserialize_message, serialize_message
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Header
+
+from pliant_core.errors import InputError
+from pliant_nodes import conversions as cv
+
+RNG = np.random.default_rng(7)
+
+
+def test_stamp_round_trip() -> None:
+    for t in (0.0, 1.5, 123.000000001, 7.999999999):
+        assert abs(cv.seconds_from_stamp(cv.stamp_from_seconds(t)) - t) < 1e-9
+    assert cv.stamp_from_seconds(7.9999999999).nanosec <= 999_999_999
+
+
+def test_geometry_round_trips_through_cdr() -> None:
+    pts = RNG.normal(scale=0.05, size=(36, 2))
+    h = cv.header(cv.stamp_from_seconds(2.25), "world")
+    for make, read, tol in ((cv.pose_array, cv.points_from_pose_array, 0.0),
+                            (cv.polygon_stamped, cv.points_from_polygon, 1e-8)):  # Point32 is float32
+        msg = make(pts, h)
+        back = deserialize_message(serialize_message(msg), type(msg))
+        assert np.abs(read(back) - pts).max() <= tol
+        assert back.header.frame_id == "world" and back.header.stamp.sec == 2
+
+
+def test_finger_command_round_trip_both_modes() -> None:
+    vals = RNG.normal(scale=0.01, size=(3, 2))
+    for mode in ("position", "force"):
+        msg = cv.finger_command(Header(), [4, 0, 2], vals, mode=mode)
+        ids, back, got_mode = cv.parse_finger_joints(msg, 5)
+        assert got_mode == mode and ids == [0, 2, 4]
+        assert np.array_equal(back, vals[[1, 2, 0]])
+
+
+def test_finger_state_parses_by_field() -> None:
+    p, v, f = (RNG.normal(size=(2, 2)) for _ in range(3))
+    msg = cv.finger_state(Header(), p, v, f)
+    for field, arr in (("position", p), ("velocity", v), ("effort", f)):
+        ids, back, _ = cv.parse_finger_joints(msg, 2, field)
+        assert ids == [0, 1] and np.array_equal(back, arr)
+
+
+@pytest.mark.parametrize(
+    ("msg", "message"),
+    [
+        (JointState(name=["finger_0/x", "finger_0/y"], position=[0.0, float("nan")]), "NaN"),
+        (JointState(name=["finger_0/x", "finger_0/y"], position=[0.0]), "2 names but 1 position"),
+        (JointState(name=["finger_0/x"], position=[0.0]), r"missing finger_0/y"),
+        (JointState(name=["finger_7/x", "finger_7/y"], position=[0.0, 0.0]), "finger 7 does not exist"),
+        (JointState(name=["thumb/x", "thumb/y"], position=[0.0, 0.0]), "bad joint name 'thumb/x'"),
+        (JointState(name=["finger_0/x", "finger_0/x"], position=[0.0, 0.0]), "given twice"),
+        (JointState(name=["finger_0/x", "finger_0/y"]), "either position"),
+        (JointState(name=["finger_0/x", "finger_0/y"], position=[0.0, 0.0], effort=[0.0, 0.0]), "not both"),
+    ],
+)
+def test_malformed_finger_commands(msg: JointState, message: str) -> None:
+    with pytest.raises(InputError, match=message):
+        cv.parse_finger_joints(msg, 3)
