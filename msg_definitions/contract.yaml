@@ -135,6 +135,39 @@ topics:
     subscribers: [recorder]
     description: "Simulator health: achieved real-time factor, energies, command counts; message running/paused."
 
+  - id: shape_desired_contacts
+    name: shape/desired_contacts
+    type: geometry_msgs/msg/PoseArray
+    qos: {reliability: reliable, durability: transient_local, depth: 1}
+    units: "m (positions; pose k = desired contact point of finger k)"
+    frame: "world"
+    rate_hz: 10
+    publishers: [shape_planner]
+    subscribers: [finger_controller, recorder]
+    description: "Where each finger should bring its contact point (latched: late controllers get it)."
+
+  - id: shape_rms_error
+    name: shape/rms_error
+    type: std_msgs/msg/Float64
+    qos: {reliability: reliable, durability: volatile, depth: 10}
+    units: "m"
+    frame: ""
+    rate_hz: 10
+    publishers: [shape_planner]
+    subscribers: [recorder]
+    description: "RMS over contacts of |p_c − p_d|."
+
+  - id: shape_contact_errors
+    name: shape/contact_errors
+    type: std_msgs/msg/Float64MultiArray
+    qos: {reliability: reliable, durability: volatile, depth: 10}
+    units: "m, one per finger (|p_c − p_d|)"
+    frame: ""
+    rate_hz: 10
+    publishers: [shape_planner]
+    subscribers: [recorder]
+    description: "Per-contact shape error."
+
 services:
   - id: sim_reset
     name: sim/reset

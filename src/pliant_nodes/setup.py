@@ -9,6 +9,8 @@ PACKAGE = "pliant_nodes"
 NODES = {
     "pliant_probe": "pliant_nodes.probe:main",
     "deformable_sim": "pliant_nodes.deformable_sim:main",
+    "shape_planner": "pliant_nodes.shape_planner:main",
+    "finger_controller": "pliant_nodes.finger_controller:main",
 }
 
 setup(

@@ -25,3 +25,7 @@ class InputError(PliantError, ValueError):
 
 class StabilityError(PliantError, ValueError):
     """An integration step would be numerically unstable."""
+
+
+class PlanningError(PliantError, RuntimeError):
+    """A planner could not produce a plan (infeasible problem, solver failure)."""

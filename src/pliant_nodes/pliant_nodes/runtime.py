@@ -51,7 +51,11 @@ class PliantNode(Node):
 
 def run(factory: Callable[[], N], args: list[str] | None = None) -> int:
     """Create the node with ``factory`` and spin it; returns the process exit code."""
-    rclpy.init(args=args if args is not None else sys.argv)
+    try:
+        rclpy.init(args=args if args is not None else sys.argv)
+    except Exception as exc:  # malformed --ros-args: rcl's own message, no traceback
+        print(f"[FATAL] cannot start: {exc}", file=sys.stderr, flush=True)
+        return 2
     node: N | None = None
     code = 0
     try:

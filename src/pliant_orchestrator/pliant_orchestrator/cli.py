@@ -8,10 +8,11 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 from pliant_core.errors import PliantError
 
-DEFAULT_SCENARIO = "sim_smoke"
+DEFAULT_SCENARIO = "shape_ellipse"
 
 
 def _domain(value: str | None) -> int:
@@ -25,11 +26,20 @@ def _domain(value: str | None) -> int:
     return domain
 
 
+def _scenario(args: argparse.Namespace) -> Any:
+    from pliant_orchestrator.scenario import apply_overrides, load_scenario, shape_override
+
+    scenario = apply_overrides(load_scenario(args.scenario), args.set or [], getattr(args, "duration", None))
+    if args.shape:
+        scenario = shape_override(scenario, args.shape)
+    return scenario
+
+
 def cmd_run(args: argparse.Namespace) -> int:
     from pliant_orchestrator.run import RunOptions, default_run_dir, run_scenario
-    from pliant_orchestrator.scenario import apply_overrides, describe, load_scenario
+    from pliant_orchestrator.scenario import describe
 
-    scenario = apply_overrides(load_scenario(args.scenario), args.set or [], args.duration)
+    scenario = _scenario(args)
     run_dir = Path(args.run_dir) if args.run_dir else default_run_dir(scenario)
     print(f"[pliant] scenario {scenario.name}: {describe(scenario)}", flush=True)
     result = run_scenario(
@@ -44,6 +54,16 @@ def cmd_run(args: argparse.Namespace) -> int:
         ),
     )
     return result.exit_code
+
+
+def cmd_experiment(args: argparse.Namespace) -> int:
+    from pliant_orchestrator.experiment import run_experiment
+    from pliant_orchestrator.run import default_run_dir
+
+    scenario = _scenario(args)
+    run_dir = Path(args.run_dir) if args.run_dir else default_run_dir(scenario)
+    code, _ = run_experiment(scenario, run_dir, say=lambda line: print(f"[pliant] {line}", flush=True))
+    return code
 
 
 def cmd_scenarios(_args: argparse.Namespace) -> int:
@@ -127,7 +147,16 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--stop-timeout", type=float, default=5.0, help="s to wait after SIGINT and after SIGTERM")
     r.add_argument("--network-discovery", action="store_true", help="discover beyond localhost")
     r.add_argument("--quiet", action="store_true", help="do not echo node output (it is still logged)")
+    r.add_argument("--shape", help="desired shape (JSON) for every shape_planner, e.g. '{\"kind\": \"square\", "
+                   "\"side\": 0.09}'")
     r.set_defaults(func=cmd_run)
+
+    e = sub.add_parser("experiment", help="run a scenario's core in one process, without DDS (deterministic)")
+    e.add_argument("scenario", nargs="?", default=DEFAULT_SCENARIO)
+    e.add_argument("--set", action="append", metavar="NODE.PARAM=VALUE")
+    e.add_argument("--run-dir")
+    e.add_argument("--shape", help="desired shape (JSON) for every shape_planner")
+    e.set_defaults(func=cmd_experiment)
 
     s = sub.add_parser("scenarios", help="list the scenarios, one line each")
     s.set_defaults(func=cmd_scenarios)

@@ -45,7 +45,9 @@ def ros_args(spec: NodeSpec, params_files: list[Path] | None = None) -> list[str
     for f in params_files if params_files is not None else spec.params_files:
         args += ["--params-file", str(f)]
     for key, value in spec.parameters.items():
-        args += ["-p", f"{key}:={json.dumps(value) if not isinstance(value, str) else value}"]
+        # The value is parsed as YAML: JSON-encode it so that strings stay strings ("true",
+        # "" and JSON text included) and numbers keep their type.
+        args += ["-p", f"{key}:={json.dumps(value)}"]
     for src, dst in spec.remappings.items():
         args += ["-r", f"{src}:={dst}"]
     return args

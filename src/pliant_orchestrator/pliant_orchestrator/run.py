@@ -144,6 +144,14 @@ def run_scenario(scenario: Scenario, opts: RunOptions) -> RunResult:
         for s, handler in previous.items():
             signal.signal(s, handler)
 
+    if scenario.report:
+        try:
+            from pliant_orchestrator.reports import make_report
+
+            figures = make_report(scenario.report, run_dir)
+            say(f"figures: {', '.join(f.name for f in figures) or 'none (no data was written)'}")
+        except Exception as exc:  # a figure must never lose the run's summary
+            say(f"figures could not be made: {exc}")
     failed_exit = [p.name for p in procs if p.spec.required and p.last_exit_code not in (0, None)]
     if ok and failed_exit:
         ok = False

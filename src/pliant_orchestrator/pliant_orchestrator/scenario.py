@@ -27,7 +27,8 @@ _NODE_KEYS = {
     "name", "package", "executable", "namespace", "params_files", "parameters", "remappings",
     "required", "respawn", "respawn_max", "respawn_delay_s", "description",
 }
-_TOP_KEYS = {"name", "description", "nodes", "ready", "end", "record", "progress_metric"}
+_TOP_KEYS = {"name", "description", "nodes", "ready", "end", "record", "progress_metric", "report"}
+REPORT_KINDS = ("shape",)
 _READY_KEYS = {"timeout_s", "topics"}
 _END_KEYS = {"duration_s", "clock", "on_complete", "timeout_s"}
 
@@ -93,6 +94,7 @@ class Scenario:
     record: Mapping[str, Any]
     progress_metric: str | None
     path: Path | None = None
+    report: str | None = None
 
     def node(self, name: str) -> NodeSpec:
         for n in self.nodes:
@@ -144,6 +146,7 @@ class Scenario:
             },
             "record": dict(self.record),
             "progress_metric": self.progress_metric,
+            "report": self.report,
         }
 
 
@@ -332,7 +335,11 @@ def parse_scenario(data: Any, *, path: Path | None = None, cfg: Path | None = No
     progress = data.get("progress_metric")
     if progress is not None:
         _type(progress, str, f"{where0}: progress_metric", "a metric name")
+    report = data.get("report")
+    if report is not None and report not in REPORT_KINDS:
+        raise ScenarioError(f"{where0}: report must be one of {REPORT_KINDS}, got {report!r}")
     return Scenario(
+        report=report,
         name=name,
         description=_type(data.get("description", ""), str, f"{where0}: description", "a string"),
         nodes=nodes,
@@ -396,6 +403,25 @@ def apply_overrides(scenario: Scenario, overrides: list[str], duration_s: float 
     if duration_s is not None:
         end = replace(end, duration_s=_positive(duration_s, "--duration"))
     return replace(scenario, nodes=tuple(nodes), end=end)
+
+
+def shape_override(scenario: Scenario, shape_json: str) -> Scenario:
+    """Set the desired shape of every shape_planner (validated now, before anything starts)."""
+    import json
+
+    from pliant_core.shape.curves import curve_from_config
+
+    try:
+        spec = json.loads(shape_json)
+    except json.JSONDecodeError as exc:
+        raise ScenarioError(f"--shape is not valid JSON: {exc}") from None
+    curve_from_config(spec)
+    planners = [n for n in scenario.nodes if n.executable == "shape_planner"]
+    if not planners:
+        raise ScenarioError(f"--shape: scenario {scenario.name!r} has no shape_planner")
+    nodes = tuple(replace(n, parameters={**n.parameters, "desired_shape": json.dumps(spec)})
+                  if n.executable == "shape_planner" else n for n in scenario.nodes)
+    return replace(scenario, nodes=nodes)
 
 
 def describe(scenario: Scenario) -> str:

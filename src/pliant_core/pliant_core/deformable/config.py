@@ -66,8 +66,8 @@ SIM_PARAMS: dict[str, Param] = {
 }
 
 
-def _check(name: str, value: Any) -> Any:
-    p = SIM_PARAMS[name]
+def check_value(name: str, p: Param, value: Any) -> Any:
+    """``value`` checked against parameter ``p``'s type, range and choices (ConfigError names it)."""
     d = p.default
     if isinstance(d, bool):
         if not isinstance(value, bool):
@@ -97,15 +97,20 @@ def _check(name: str, value: Any) -> Any:
     return value
 
 
-def resolve(params: Mapping[str, Any]) -> dict[str, Any]:
-    """Defaults overlaid with ``params``; unknown names and bad values raise ConfigError."""
-    unknown = set(params) - set(SIM_PARAMS)
+def resolve_table(table: Mapping[str, Param], params: Mapping[str, Any], what: str) -> dict[str, Any]:
+    """Defaults of ``table`` overlaid with ``params``; unknown names and bad values raise ConfigError."""
+    unknown = set(params) - set(table)
     if unknown:
-        raise ConfigError(f"unknown simulator parameter(s) {sorted(unknown)}; known: {', '.join(SIM_PARAMS)}")
-    out = {k: p.default for k, p in SIM_PARAMS.items()}
+        raise ConfigError(f"unknown {what} parameter(s) {sorted(unknown)}; known: {', '.join(table)}")
+    out = {k: p.default for k, p in table.items()}
     for k, v in params.items():
-        out[k] = _check(k, v)
+        out[k] = check_value(k, table[k], v)
     return out
+
+
+def resolve(params: Mapping[str, Any]) -> dict[str, Any]:
+    """Simulator parameters: defaults overlaid with ``params``."""
+    return resolve_table(SIM_PARAMS, params, "simulator")
 
 
 def parse_regions(text: str) -> tuple[Region, ...]:

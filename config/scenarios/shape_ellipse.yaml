@@ -1,0 +1,26 @@
+description: Circle → ellipse (120 × 80 mm), 36 fingers, optimization planner, PI + robust control, model stiffness +30 %
+nodes:
+  - name: deformable_sim
+    package: pliant_nodes
+    executable: deformable_sim
+    params_files: [params/deformable_sim.yaml, params/shape_object.yaml]
+    parameters:
+      publish_rate_hz: 100.0
+  - name: shape_planner
+    package: pliant_nodes
+    executable: shape_planner
+    params_files: [params/shape_object.yaml, params/shape_control.yaml]
+    parameters:
+      metric_prefix: ""
+  - name: finger_controller
+    package: pliant_nodes
+    executable: finger_controller
+    params_files: [params/shape_object.yaml, params/shape_control.yaml]
+ready:
+  timeout_s: 30
+  topics: [object_boundary, finger_state, clock]
+end:
+  on_complete: [shape_planner]
+  timeout_s: 120
+progress_metric: rms_error_m
+report: shape

@@ -1,0 +1,30 @@
+description: Circle → square (88.6 mm, same area), 36 fingers, optimization planner, PI + robust control, model stiffness −30 %
+nodes:
+  - name: deformable_sim
+    package: pliant_nodes
+    executable: deformable_sim
+    params_files: [params/deformable_sim.yaml, params/shape_object.yaml]
+    parameters:
+      publish_rate_hz: 100.0
+  - name: shape_planner
+    package: pliant_nodes
+    executable: shape_planner
+    params_files: [params/shape_object.yaml, params/shape_control.yaml]
+    parameters:
+      metric_prefix: ""
+      desired_shape: '{"kind": "square", "side": 0.0886}'
+      model_stiffness_scale: 0.7
+  - name: finger_controller
+    package: pliant_nodes
+    executable: finger_controller
+    params_files: [params/shape_object.yaml, params/shape_control.yaml]
+    parameters:
+      model_stiffness_scale: 0.7
+ready:
+  timeout_s: 30
+  topics: [object_boundary, finger_state, clock]
+end:
+  on_complete: [shape_planner]
+  timeout_s: 120
+progress_metric: rms_error_m
+report: shape

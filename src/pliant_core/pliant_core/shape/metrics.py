@@ -1,0 +1,71 @@
+"""Shape-control metrics: per-contact, total and RMS error; time to 5 % and 1 % of the
+initial RMS error (the earliest time after which it stays below); finger travel; peak force."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+
+
+def shape_errors(contacts: FloatArray, desired: FloatArray) -> FloatArray:
+    """|e_i| = |p_ci − p^d_i| per contact, m."""
+    return np.asarray(np.linalg.norm(np.asarray(contacts) - np.asarray(desired), axis=1))
+
+
+def rms(errors: FloatArray) -> float:
+    return float(np.sqrt(np.mean(np.square(errors))))
+
+
+def settle_time(t: FloatArray, values: FloatArray, threshold: float) -> float:
+    """Earliest time after which ``values`` stay ≤ ``threshold`` (NaN if they never do)."""
+    above = np.flatnonzero(values > threshold)
+    if above.size == 0:
+        return float(t[0])
+    k = int(above[-1]) + 1
+    return float(t[k]) if k < len(t) else math.nan
+
+
+class ShapeMetrics:
+    """Accumulates a run; ``summary`` gives the metrics of summary.json."""
+
+    def __init__(self, radius: float) -> None:
+        self.radius = radius
+        self.t: list[float] = []
+        self.rms: list[float] = []
+        self.total: list[float] = []
+        self.peak_force = 0.0
+        self.travel = 0.0
+        self._last: FloatArray | None = None
+        self.errors = np.zeros(0)
+
+    def update(self, t: float, contacts: FloatArray, desired: FloatArray, forces: FloatArray | None = None) -> float:
+        e = shape_errors(contacts, desired)
+        self.errors = e
+        self.t.append(float(t))
+        self.rms.append(rms(e))
+        self.total.append(float(e.sum()))
+        if forces is not None and len(forces):
+            self.peak_force = max(self.peak_force, float(np.max(np.linalg.norm(forces, axis=1))))
+        if self._last is not None:
+            self.travel += float(np.linalg.norm(np.asarray(contacts) - self._last, axis=1).sum())
+        self._last = np.array(contacts, dtype=float)
+        return self.rms[-1]
+
+    def summary(self) -> dict[str, float]:
+        t, r = np.asarray(self.t), np.asarray(self.rms)
+        r0 = float(r[0]) if len(r) else math.nan
+        return {
+            "rms_error_initial_m": r0,
+            "rms_error_final_m": float(r[-1]) if len(r) else math.nan,
+            "rms_error_final_rel": float(r[-1]) / self.radius if len(r) else math.nan,
+            "total_error_final_m": self.total[-1] if self.total else math.nan,
+            "max_contact_error_final_m": float(self.errors.max()) if self.errors.size else math.nan,
+            "time_to_5pct_s": settle_time(t, r, 0.05 * r0) - float(t[0]) if len(t) else math.nan,
+            "time_to_1pct_s": settle_time(t, r, 0.01 * r0) - float(t[0]) if len(t) else math.nan,
+            "peak_finger_force_n": self.peak_force,
+            "finger_travel_m": self.travel,
+        }

@@ -1,0 +1,288 @@
+"""Where the contacts should go (SPEC §2).
+
+- :class:`ShortestDistancePlanner` — each contact to its closest desired-curve point,
+  order preserved; computed once from the first contact positions.
+- :class:`OptimizationPlanner` — contact locations on the desired curve, s_i by arc length,
+  minimising Σ ½ k (|C(s_{i+1}) − C(s_i)| − l_i)² + w Σ |C(s_i) − p_i(0)|² subject to the
+  ordering s_i + gap ≤ s_{i+1}; solved by sequential QP: linearise C about the current s,
+  solve the QP in δs with OSQP (set up once; P, q and bounds updated; warm-started;
+  trust region), repeat until ‖δs‖ is small. Status checked: infeasible → PlanningError.
+- :class:`EstimationPlanner` — shape features f (radial distances of the boundary about the
+  desired centroid), shape Jacobian J = ∂f/∂p_c by finite differences on the linear static
+  model, refined online by Broyden's update; each call moves the desired contacts by
+  −λ J⁺ (f − f_d), step-limited.
+
+Every planner also gives the reference points p^d used for the shape error e_i = p_ci − p^d_i.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+import osqp
+import scipy.sparse as sp
+from numpy.typing import NDArray
+
+from pliant_core.deformable.statics import StaticModel
+from pliant_core.errors import ConfigError, PlanningError
+from pliant_core.shape.correspondence import ordered_params, shortest_distance_targets
+from pliant_core.shape.curves import Curve, radial_distances
+
+FloatArray = NDArray[np.float64]
+PLANNERS = ("optimization", "estimation", "shortest_distance")
+
+
+def check_reachable(targets: FloatArray, start: FloatArray, max_displacement: float) -> None:
+    dist = np.linalg.norm(targets - start, axis=1)
+    k = int(np.argmax(dist))
+    if dist[k] > max_displacement:
+        raise PlanningError(
+            f"desired shape is unreachable: contact {k} would move {dist[k] * 1e3:.1f} mm, more than "
+            f"max_contact_displacement = {max_displacement * 1e3:.1f} mm"
+        )
+
+
+class ShortestDistancePlanner:
+    name = "shortest_distance"
+
+    def __init__(self, curve: Curve, *, max_displacement: float = math.inf) -> None:
+        self.curve = curve
+        self.max_displacement = max_displacement
+        self.targets: FloatArray | None = None
+        self.solve_times: list[float] = []
+
+    def plan(self, contacts: FloatArray, boundary: FloatArray | None = None) -> FloatArray:
+        if self.targets is None:
+            t0 = time.perf_counter()
+            self.targets = shortest_distance_targets(self.curve, contacts)
+            self.solve_times.append(time.perf_counter() - t0)
+            check_reachable(self.targets, contacts, self.max_displacement)
+        return self.targets
+
+    def reference(self, contacts: FloatArray) -> FloatArray:
+        return self.plan(contacts)
+
+
+class OptimizationPlanner:
+    name = "optimization"
+
+    def __init__(self, curve: Curve, *, stiffness: float = 1.0, distance_weight: float = 0.2,
+                 trust_region: float | None = None, max_iterations: int = 50, tolerance: float = 1e-6,
+                 max_displacement: float = math.inf) -> None:
+        if stiffness <= 0 or distance_weight < 0:
+            raise ConfigError("optimization planner: stiffness must be > 0 and distance_weight >= 0")
+        self.curve = curve
+        self.k, self.w = float(stiffness), float(distance_weight) * float(stiffness)
+        self.trust = trust_region if trust_region is not None else 0.05 * curve.length
+        self.max_iterations, self.tol = max_iterations, tolerance
+        self.max_displacement = max_displacement
+        self.targets: FloatArray | None = None
+        self.params: FloatArray | None = None
+        self.iterations = 0
+        self.solve_times: list[float] = []
+        self._solver: osqp.OSQP | None = None
+        self._n = 0
+
+    def _structure(self, n: int) -> None:
+        """Fixed sparsity: P's upper triangle is cyclic tridiagonal; A holds the ordering
+        rows (s_{i+1} − s_i, the last wrapping to the first) and a trust region."""
+        entries = sorted({(min(i, j), max(i, j)) for i in range(n) for j in (i, (i + 1) % n)},
+                         key=lambda rc: (rc[1], rc[0]))  # CSC order: by column, then row
+        rows = np.array([r for r, _ in entries])
+        cols = np.array([c for _, c in entries])
+        self._P = sp.csc_matrix((np.ones(len(entries)), (rows, cols)), shape=(n, n))
+        self._P.sort_indices()
+        index = {}
+        for col in range(n):
+            for k in range(self._P.indptr[col], self._P.indptr[col + 1]):
+                index[(int(self._P.indices[k]), col)] = k
+        nxt = (np.arange(n) + 1) % n
+        self._nxt = nxt
+        self._diag = np.array([index[(i, i)] for i in range(n)])
+        self._off = np.array([index[(min(i, int(j)), max(i, int(j)))] for i, j in enumerate(nxt)])
+        ar = np.concatenate([np.arange(n), np.arange(n), n + np.arange(n)])
+        ac = np.concatenate([nxt, np.arange(n), np.arange(n)])
+        av = np.concatenate([np.ones(n), -np.ones(n), np.ones(n)])
+        self._A = sp.csc_matrix((av, (ar, ac)), shape=(2 * n, n))
+
+    def _qp(self, s: FloatArray, p0: FloatArray, rest: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """P's data (in the fixed sparsity) and q of the QP in δs about ``s``."""
+        C, T = self.curve.point_at(s), self.curve.tangent_at(s)
+        nxt = self._nxt
+        chord = C[nxt] - C
+        L = np.linalg.norm(chord, axis=1)
+        u = chord / np.maximum(L, 1e-12)[:, None]
+        # Chord length linearised: r_i(δ) ≈ (L_i − l_i) + a_i δ_{i+1} − b_i δ_i
+        a = np.einsum("ij,ij->i", u, T[nxt])
+        b = np.einsum("ij,ij->i", u, T)
+        r0 = L - rest
+        k, w = self.k, self.w
+        # Index sets below are permutations (no repeats), so plain fancy-index adds are exact.
+        data = np.zeros(self._P.nnz)
+        data[self._diag] = k * b**2 + 2 * w + 1e-9 * k
+        data[self._diag[nxt]] += k * a**2
+        data[self._off] += -k * a * b
+        q = -k * b * r0 + 2 * w * np.einsum("ij,ij->i", C - p0, T)
+        q[nxt] += k * a * r0
+        return data, q
+
+    def objective(self, s: FloatArray, p0: FloatArray, rest: FloatArray) -> float:
+        """The energy-like criterion Σ ½ k (|C_{i+1} − C_i| − l_i)² + w Σ |C_i − p_i(0)|²."""
+        C = self.curve.point_at(s)
+        d = C[self._nxt] - C
+        chord = np.sqrt(d[:, 0] ** 2 + d[:, 1] ** 2)
+        return float(0.5 * self.k * np.sum((chord - rest) ** 2) + self.w * np.sum((C - p0) ** 2))
+
+    def plan(self, contacts: FloatArray, boundary: FloatArray | None = None) -> FloatArray:
+        if self.targets is not None:
+            return self.targets
+        t0 = time.perf_counter()
+        p0 = np.asarray(contacts, dtype=float)
+        n = len(p0)
+        length = self.curve.length
+        gap = 0.05 * length / n
+        s = ordered_params(self.curve, p0, gap)
+        rest = np.linalg.norm(np.roll(p0, -1, axis=0) - p0, axis=1)
+        # Keep the rest spacing's proportions but let the total follow the new perimeter.
+        rest *= length / rest.sum()
+        if self._n != n:
+            self._structure(n)
+            self._solver = None
+        iters = 0
+        f0: float | None = None
+        for iters in range(1, self.max_iterations + 1):
+            data, q = self._qp(s, p0, rest)
+            gaps = np.roll(s, -1) - s
+            gaps[-1] += length
+            lower = np.concatenate([gap - gaps, -self.trust * np.ones(n)])
+            upper = np.concatenate([np.full(n, np.inf), self.trust * np.ones(n)])
+            if self._solver is None:
+                P = self._P.copy()
+                P.data = data
+                self._solver = osqp.OSQP()
+                self._solver.setup(P, q, self._A, lower, upper, verbose=False, eps_abs=1e-8, eps_rel=1e-6,
+                                   max_iter=20000, polishing=False, warm_starting=True)
+                self._n = n
+            else:
+                self._solver.update(Px=data, q=q, l=lower, u=upper)
+                # Steps shrink as SQP converges: warm-start the primal at zero, keep the duals.
+                self._solver.warm_start(x=np.zeros(n))
+            res = self._solver.solve()
+            if res.info.status_val not in (osqp.constant("OSQP_SOLVED"), osqp.constant("OSQP_SOLVED_INACCURATE")):
+                raise PlanningError(f"optimization planner: OSQP {res.info.status} at iteration {iters}"
+                                    + (" (contact ordering cannot be met)" if "infeasible" in res.info.status else ""))
+            step = np.asarray(res.x)
+            # Backtracking: the curve is a polyline, so at a vertex the linear model can
+            # overshoot to the other side and back; accept only steps that lower the criterion.
+            if f0 is None:
+                f0 = self.objective(s, p0, rest)
+            accepted = False
+            for _ in range(12):
+                f1 = self.objective(s + step, p0, rest)
+                if f1 <= f0:
+                    accepted = True
+                    f0 = f1
+                    break
+                step = 0.5 * step
+            if not accepted:
+                break  # stationary (at a kink of the polyline)
+            s = s + step
+            if np.max(np.abs(step)) < self.tol * length:
+                break
+        self.iterations = iters
+        self.params = s
+        self.targets = self.curve.point_at(s)
+        self.solve_times.append(time.perf_counter() - t0)
+        check_reachable(self.targets, p0, self.max_displacement)
+        return self.targets
+
+    def replan(self, contacts: FloatArray) -> FloatArray:
+        """Solve again from ``contacts`` (the OSQP workspace is reused and warm-started)."""
+        self.targets = None
+        return self.plan(contacts)
+
+    def reference(self, contacts: FloatArray) -> FloatArray:
+        return self.plan(contacts)
+
+
+class EstimationPlanner:
+    """Shape-Jacobian planner. Features: radial distances of the boundary along ``n_features``
+    rays from the desired centroid, plus each contact's polar angle (times the mean radius,
+    so in m) to hold the contacts' angular places — without them, motion along the boundary
+    is unobserved and drifts."""
+
+    name = "estimation"
+
+    def __init__(self, curve: Curve, model: StaticModel, *, n_features: int | None = None, gain: float = 0.5,
+                 max_step: float = 0.002, broyden: bool = True, fd_step: float = 1e-4,
+                 max_displacement: float = math.inf) -> None:
+        self.curve = curve
+        self.model = model
+        n_c = len(model.contact_nodes)
+        self.m = n_features if n_features is not None else 2 * n_c
+        self.angles = np.linspace(0.0, 2 * math.pi, self.m, endpoint=False)
+        self.centre = curve.centroid
+        rel = model.rest_contacts - self.centre
+        self.scale = float(np.mean(np.linalg.norm(rel, axis=1)))
+        self.phi0 = np.arctan2(rel[:, 1], rel[:, 0])
+        self.f_d = np.concatenate([curve.radial(self.centre, self.angles), self.scale * self.phi0])
+        self.gain, self.max_step, self.broyden = gain, max_step, broyden
+        self.max_displacement = max_displacement
+        self.J = self._jacobian(model.rest_contacts, fd_step)
+        self._last: tuple[FloatArray, FloatArray] | None = None
+        self.solve_times: list[float] = []
+        self.start: FloatArray | None = None
+
+    def features(self, boundary: FloatArray, contacts: FloatArray) -> FloatArray:
+        rel = contacts - self.centre
+        phi = np.arctan2(rel[:, 1], rel[:, 0])
+        phi = self.phi0 + np.angle(np.exp(1j * (phi - self.phi0)))  # nearest branch to the start
+        return np.concatenate([radial_distances(boundary, self.centre, self.angles), self.scale * phi])
+
+    def _boundary(self, contacts: FloatArray) -> FloatArray:
+        return self.model.points(contacts)[: self.model.mesh.n_boundary]
+
+    def _jacobian(self, contacts: FloatArray, h: float) -> FloatArray:
+        """∂f/∂p_c by central finite differences on the linear static model (m/m)."""
+        flat = contacts.reshape(-1)
+        J = np.zeros((len(self.f_d), flat.size))
+        for k in range(flat.size):
+            plus, minus = flat.copy(), flat.copy()
+            plus[k] += h
+            minus[k] -= h
+            pp, pm = plus.reshape(-1, 2), minus.reshape(-1, 2)
+            J[:, k] = (self.features(self._boundary(pp), pp) - self.features(self._boundary(pm), pm)) / (2 * h)
+        return J
+
+    def plan(self, contacts: FloatArray, boundary: FloatArray | None = None) -> FloatArray:
+        """Desired contacts for the next interval, from the measured boundary."""
+        t0 = time.perf_counter()
+        pc = np.asarray(contacts, dtype=float)
+        if self.start is None:
+            self.start = pc.copy()
+        b = boundary if boundary is not None else self._boundary(pc)
+        f = self.features(b, pc)
+        if self.broyden and self._last is not None:
+            f_prev, p_prev = self._last
+            dr = (pc - p_prev).reshape(-1)
+            ds = f - f_prev
+            nr = float(dr @ dr)
+            if nr > 1e-12:  # only from real motion, not from sensor noise
+                self.J += np.outer(ds - self.J @ dr, dr) / nr
+        self._last = (f, pc.copy())
+        sol: FloatArray = np.linalg.lstsq(self.J, f - self.f_d, rcond=1e-6)[0]
+        step = -self.gain * sol.reshape(-1, 2)
+        norms = np.linalg.norm(step, axis=1)
+        scale = np.minimum(1.0, self.max_step / np.maximum(norms, 1e-15))
+        target: FloatArray = pc + step * scale[:, None]
+        check_reachable(target, self.start, self.max_displacement)
+        self.solve_times.append(time.perf_counter() - t0)
+        return target
+
+    def reference(self, contacts: FloatArray) -> FloatArray:
+        return shortest_distance_targets(self.curve, contacts)
+
+    def feature_error(self, boundary: FloatArray, contacts: FloatArray) -> float:
+        return float(np.sqrt(np.mean((self.features(boundary, contacts) - self.f_d) ** 2)))

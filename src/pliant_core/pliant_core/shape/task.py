@@ -1,0 +1,107 @@
+"""The shape-control task's flat parameters (shared by the nodes and the experiment mode)
+and the builders that turn them into a curve, a planner, a controller and a model."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping
+from typing import Any
+
+from pliant_core.deformable.config import Param, build_mesh, finger_nodes, resolve_table
+from pliant_core.deformable.config import resolve as resolve_sim
+from pliant_core.deformable.statics import StaticModel
+from pliant_core.errors import ConfigError
+from pliant_core.shape.control import MODES, FingerController, FingerGains
+from pliant_core.shape.curves import Curve, curve_from_config
+from pliant_core.shape.planners import (
+    PLANNERS,
+    EstimationPlanner,
+    OptimizationPlanner,
+    ShortestDistancePlanner,
+)
+
+PLANNER_PARAMS: dict[str, Param] = {
+    "planner": Param("optimization", "optimization | estimation | shortest_distance", choices=PLANNERS),
+    "desired_shape": Param('{"kind": "ellipse", "a": 0.06, "b": 0.04}',
+                           "desired closed curve as JSON: ellipse {a, b}, circle {radius}, rectangle {width, "
+                           "height}, square {side}, polygon {vertices}, parametric {x, y: expressions of t}; "
+                           "optional centre [x, y] m and rotation rad"),
+    "plan_rate_hz": Param(10.0, "planning rate (the estimation planner moves the targets at this rate), Hz",
+                          0.1, 1000.0),
+    "distance_weight": Param(0.2, "optimization planner: weight of |C(s_i) − p_i(0)|² relative to k", 0.0, 1e6),
+    "estimation_gain": Param(0.5, "estimation planner: λ of −λ J⁺ (f − f_d) per planning step", 1e-6, 1.0),
+    "estimation_max_step": Param(0.002, "estimation planner: largest target move per planning step, m",
+                                 1e-6, 1.0),
+    "broyden": Param(True, "estimation planner: refine the shape Jacobian online (Broyden)"),
+    "max_contact_displacement": Param(0.03, "refuse a plan that moves a contact farther than this, m",
+                                      1e-6, 10.0),
+    "model_stiffness_scale": Param(1.0, "planner/controller model stiffness ÷ the nominal object stiffness",
+                                   0.01, 100.0),
+    "task_duration_s": Param(10.0, "sim time after which the task is reported complete, s", 0.1, 1e6),
+}
+
+CONTROLLER_PARAMS: dict[str, Param] = {
+    "control_mode": Param("robust", "pi | pd | robust (PI + robust term) | position (position-based)",
+                          choices=MODES),
+    "control_rate_hz": Param(100.0, "control rate, Hz", 1.0, 10000.0),
+    "kp": Param(150.0, "position gain, N/m", 0.0, 1e7),
+    "ki": Param(300.0, "integral gain, N/(m·s)", 0.0, 1e7),
+    "kd": Param(6.0, "damping gain, N·s/m", 0.0, 1e6),
+    "rho": Param(0.2, "robust term magnitude, N", 0.0, 1e4),
+    "epsilon": Param(0.001, "robust term boundary layer, m", 1e-9, 1.0),
+    "integral_limit": Param(5.0, "largest integral contribution, N", 1e-6, 1e5),
+    "feedforward": Param(True, "add the model's static contact forces for the desired contacts"),
+    "model_stiffness_scale": PLANNER_PARAMS["model_stiffness_scale"],
+    "fingers": Param([-1], "finger ids this controller drives ([-1] = all)"),
+}
+
+
+def resolve(table: Mapping[str, Param], params: Mapping[str, Any], what: str) -> dict[str, Any]:
+    return resolve_table(table, params, what)
+
+
+def desired_curve(text: str) -> Curve:
+    try:
+        spec = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise ConfigError(f"desired_shape is not valid JSON: {exc}") from None
+    return curve_from_config(spec)
+
+
+def object_model(sim_params: Mapping[str, Any], stiffness_scale: float) -> StaticModel:
+    """The controller's model: the nominal object (no regions: it does not know them)."""
+    p = resolve_sim(sim_params)
+    mesh = build_mesh({**p, "regions": "[]"})
+    return StaticModel(mesh, p["stiffness"] * stiffness_scale, finger_nodes(p, mesh.n_boundary))
+
+
+def make_planner(planner_params: Mapping[str, Any], sim_params: Mapping[str, Any]
+                 ) -> ShortestDistancePlanner | OptimizationPlanner | EstimationPlanner:
+    p = resolve(PLANNER_PARAMS, planner_params, "shape_planner")
+    curve = desired_curve(p["desired_shape"])
+    reach = p["max_contact_displacement"]
+    sim = resolve_sim(sim_params)
+    if p["planner"] == "shortest_distance":
+        return ShortestDistancePlanner(curve, max_displacement=reach)
+    if p["planner"] == "optimization":
+        return OptimizationPlanner(curve, stiffness=sim["stiffness"] * p["model_stiffness_scale"],
+                                   distance_weight=p["distance_weight"], max_displacement=reach)
+    return EstimationPlanner(curve, object_model(sim_params, p["model_stiffness_scale"]),
+                             gain=p["estimation_gain"], max_step=p["estimation_max_step"],
+                             broyden=p["broyden"], max_displacement=reach)
+
+
+def make_controller(controller_params: Mapping[str, Any], sim_params: Mapping[str, Any]
+                    ) -> tuple[FingerController, list[int], dict[str, Any]]:
+    p = resolve(CONTROLLER_PARAMS, controller_params, "finger_controller")
+    sim = resolve_sim(sim_params)
+    n_all = len(finger_nodes(sim, build_mesh(sim).n_boundary))
+    ids = [int(v) for v in p["fingers"]]
+    if ids == [-1]:
+        ids = list(range(n_all))
+    bad = [i for i in ids if not 0 <= i < n_all]
+    if bad or len(set(ids)) != len(ids):
+        raise ConfigError(f"fingers {ids}: each must be a distinct finger id in 0..{n_all - 1}")
+    gains = FingerGains(kp=p["kp"], ki=p["ki"], kd=p["kd"], rho=p["rho"], epsilon=p["epsilon"],
+                        force_limit=sim["finger_force_limit"], integral_limit=p["integral_limit"])
+    return FingerController(len(ids), gains, p["control_mode"]), ids, p

@@ -1,0 +1,42 @@
+"""What a shape-control run leaves behind for figures: a small .npz written by the node
+graph (shape_planner) and by the experiment mode alike."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass
+class ShapeTrace:
+    label: str
+    desired_curve: FloatArray
+    boundary_initial: FloatArray
+    t: list[float] = field(default_factory=list)
+    rms: list[float] = field(default_factory=list)
+    boundary_final: FloatArray | None = None
+    contacts_final: FloatArray | None = None
+    desired_contacts: FloatArray | None = None
+
+    def save(self, path: Path) -> Path:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        empty = np.zeros((0, 2))
+        np.savez(path, label=np.array(self.label), desired_curve=self.desired_curve,
+                 boundary_initial=self.boundary_initial, t=np.asarray(self.t), rms=np.asarray(self.rms),
+                 boundary_final=self.boundary_final if self.boundary_final is not None else empty,
+                 contacts_final=self.contacts_final if self.contacts_final is not None else empty,
+                 desired_contacts=self.desired_contacts if self.desired_contacts is not None else empty)
+        return path
+
+    @classmethod
+    def load(cls, path: Path) -> ShapeTrace:
+        with np.load(path) as d:
+            return cls(label=str(d["label"]), desired_curve=d["desired_curve"],
+                       boundary_initial=d["boundary_initial"], t=d["t"].tolist(), rms=d["rms"].tolist(),
+                       boundary_final=d["boundary_final"], contacts_final=d["contacts_final"],
+                       desired_contacts=d["desired_contacts"])

@@ -1,0 +1,132 @@
+"""``shape_planner``: desired contact points and the shape error, from the object state (SPEC §2).
+
+Subscribes to ``object/boundary`` and ``fingers/state``; at ``plan_rate_hz`` (node clock —
+sim time with use_sim_time) publishes ``shape/desired_contacts`` (finger k's desired point
+is pose k), ``shape/rms_error`` and ``shape/contact_errors``. It accumulates the run's
+metrics and, after ``task_duration_s`` of sim time, writes ``shape_trace.npz`` into the
+run directory, publishes the metrics and reports the task complete.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+
+import numpy as np
+from geometry_msgs.msg import PolygonStamped
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64, Float64MultiArray
+
+from pliant_core.deformable.config import SIM_PARAMS, Param
+from pliant_core.errors import InputError, PlanningError
+from pliant_core.shape.metrics import ShapeMetrics
+from pliant_core.shape.task import PLANNER_PARAMS, make_planner
+from pliant_core.shape.trace import ShapeTrace
+from pliant_nodes import conversions as cv
+from pliant_nodes.interfaces import publisher, subscription
+from pliant_nodes.params import declare_table
+from pliant_nodes.runtime import PliantNode, run
+
+NODE_PARAMS = {"metric_prefix": Param("", "prefix of this planner's run metrics (e.g. 'proposed.')")}
+
+
+class ShapePlanner(PliantNode):
+    def __init__(self) -> None:
+        super().__init__("shape_planner")
+        self.p = declare_table(self, PLANNER_PARAMS)
+        self.prefix = str(declare_table(self, NODE_PARAMS)["metric_prefix"])
+        # The object's description (the same parameter file as deformable_sim).
+        self.sim_params = declare_table(self, SIM_PARAMS)
+        self.planner = make_planner(self.p, self.sim_params)  # ConfigError → exit 2 with the reason
+        self.boundary: np.ndarray | None = None
+        self.contacts: np.ndarray | None = None
+        self.n_fingers = 0
+        self.desired: np.ndarray | None = None
+        self.metrics: ShapeMetrics | None = None
+        self.trace: ShapeTrace | None = None
+        self.t0: float | None = None
+        self.done = False
+        self.failed = False
+        self.forces: np.ndarray | None = None
+        self.pub_desired = publisher(self, "shape_desired_contacts")
+        self.pub_rms = publisher(self, "shape_rms_error")
+        self.pub_errors = publisher(self, "shape_contact_errors")
+        self.sub_b = subscription(self, "object_boundary", self.on_boundary)
+        self.sub_f = subscription(self, "finger_state", self.on_fingers)
+        self.timer = self.create_timer(1.0 / float(self.p["plan_rate_hz"]), self.tick)
+        self.get_logger().info(f"{self.planner.name} planner for {self.planner.curve.description}")
+
+    def on_boundary(self, msg: PolygonStamped) -> None:
+        self.boundary = cv.points_from_polygon(msg)
+
+    def on_fingers(self, msg: JointState) -> None:
+        try:
+            n = len(msg.name) // 2
+            ids, pos, _ = cv.parse_finger_joints(msg, n, "position")
+            _, force, _ = cv.parse_finger_joints(msg, n, "effort")
+        except InputError as exc:
+            self.get_logger().warning(f"ignored finger state: {exc}", throttle_duration_sec=2.0)
+            return
+        if ids != list(range(n)):
+            self.get_logger().warning("finger state must list every finger", throttle_duration_sec=2.0)
+            return
+        self.n_fingers, self.contacts, self.forces = n, pos, force
+
+    def tick(self) -> None:
+        if self.done or self.contacts is None or self.boundary is None:
+            return
+        now = self.get_clock().now()
+        t = now.nanoseconds * 1e-9
+        try:
+            self.desired = self.planner.plan(self.contacts, self.boundary)
+        except PlanningError as exc:
+            self.get_logger().error(str(exc))
+            self.failed = self.done = True
+            self.report_status(False, str(exc))
+            return
+        ref = self.planner.reference(self.contacts)
+        if self.metrics is None:
+            radius = float(np.max(np.linalg.norm(self.boundary - self.boundary.mean(axis=0), axis=1)))
+            self.metrics = ShapeMetrics(radius)
+            self.trace = ShapeTrace(label=self.prefix.rstrip(".") or "shape",
+                                    desired_curve=self.planner.curve.vertices, boundary_initial=self.boundary)
+            self.t0 = t
+        rms = self.metrics.update(t, self.contacts, ref, self.forces)
+        assert self.trace is not None
+        self.trace.t.append(t)
+        self.trace.rms.append(rms)
+        h = cv.header(now.to_msg(), "world")
+        self.pub_desired.publish(cv.pose_array(self.desired, h))
+        self.pub_rms.publish(Float64(data=rms))
+        self.pub_errors.publish(Float64MultiArray(data=self.metrics.errors.tolist()))
+        if len(self.metrics.t) % max(1, round(float(self.p["plan_rate_hz"]))) == 1:  # about once a second
+            self.publish_metrics({f"{self.prefix}rms_error_m": rms})
+        if self.t0 is not None and t - self.t0 >= float(self.p["task_duration_s"]):
+            self.finish()
+
+    def finish(self) -> None:
+        assert self.metrics is not None and self.trace is not None
+        self.done = True
+        self.trace.boundary_final = self.boundary
+        self.trace.contacts_final = self.contacts
+        self.trace.desired_contacts = self.planner.reference(self.contacts) if self.contacts is not None else None
+        summary = self.metrics.summary()
+        self.publish_metrics({f"{self.prefix}{k}": v for k, v in summary.items() if np.isfinite(v)})
+        run_dir = os.environ.get("PLIANT_RUN_DIR")
+        if run_dir:
+            name = f"shape_trace{'_' + self.prefix.rstrip('.') if self.prefix else ''}.npz"
+            self.trace.save(Path(run_dir) / name)
+        self.get_logger().info(
+            f"task complete: RMS shape error {summary['rms_error_final_m'] * 1e3:.3f} mm "
+            f"({summary['rms_error_final_rel'] * 100:.2f} % of the radius)")
+        self.report_status(True, f"rms_error_final_m={summary['rms_error_final_m']:.3e}")
+
+
+def main(args: list[str] | None = None) -> int:
+    return run(ShapePlanner, args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
+

@@ -1,0 +1,80 @@
+"""``pliant experiment SCENARIO``: the scenario's core in one process, without DDS.
+
+Reads the same scenario file and parameter files as ``pliant run``, resolves every node's
+parameters the same way (files, then overrides), and runs each task group (a namespace with
+a deformable_sim, a shape_planner and a finger_controller) deterministically.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from pliant_core.deformable.config import SIM_PARAMS
+from pliant_core.shape.experiment import run_shape_experiment
+from pliant_core.shape.task import CONTROLLER_PARAMS, PLANNER_PARAMS
+from pliant_orchestrator.errors import ScenarioError
+from pliant_orchestrator.reports import make_report
+from pliant_orchestrator.run import format_summary, resolved_parameters
+from pliant_orchestrator.scenario import NodeSpec, Scenario
+
+
+def _pick(params: dict[str, Any], table: dict[str, Any]) -> dict[str, Any]:
+    return {k: v for k, v in params.items() if k in table}
+
+
+def shape_groups(scenario: Scenario) -> list[dict[str, NodeSpec]]:
+    groups: dict[str, dict[str, NodeSpec]] = {}
+    for n in scenario.nodes:
+        if n.executable in ("deformable_sim", "shape_planner", "finger_controller"):
+            ns = n.fqn.rsplit("/", 1)[0]
+            groups.setdefault(ns, {})[n.executable] = n
+    complete = [g for g in groups.values() if len(g) == 3]
+    if not complete:
+        raise ScenarioError(f"scenario {scenario.name!r} has no shape-control group (deformable_sim, shape_planner "
+                            "and finger_controller in one namespace): experiment mode cannot run it")
+    return complete
+
+
+def run_experiment(scenario: Scenario, run_dir: Path, say: Callable[[str], None] = print) -> tuple[int, dict[str, Any]]:
+    run_dir.mkdir(parents=True, exist_ok=True)
+    (run_dir / "scenario.yaml").write_text(yaml.safe_dump(scenario.to_dict(), sort_keys=False), encoding="utf-8")
+    started = time.time()
+    metrics: dict[str, float] = {}
+    ok, reason = True, "complete"
+    for group in shape_groups(scenario):
+        sim_p = _pick(resolved_parameters(group["deformable_sim"]), SIM_PARAMS)
+        plan_all = resolved_parameters(group["shape_planner"])
+        plan_p = _pick(plan_all, PLANNER_PARAMS)
+        ctrl_p = _pick(resolved_parameters(group["finger_controller"]), CONTROLLER_PARAMS)
+        prefix = str(plan_all.get("metric_prefix", ""))
+        label = prefix.rstrip(".") or "shape"
+        say(f"experiment {scenario.name}/{label}: {plan_p.get('planner', PLANNER_PARAMS['planner'].default)} planner,"
+            f" {ctrl_p.get('control_mode', CONTROLLER_PARAMS['control_mode'].default)} control")
+
+        def progress(t: float, rms: float) -> None:
+            say(f"  t={t:6.2f} s  rms_error_m={rms:.4g}")
+
+        result = run_shape_experiment(sim_p, plan_p, ctrl_p, label=label, progress=progress)
+        name = f"shape_trace{'_' + label if prefix else ''}.npz"
+        result.trace.save(run_dir / name)
+        for k, v in result.metrics.items():
+            metrics[f"{prefix}{k}"] = v
+    artefacts = [str(p.relative_to(run_dir)) for p in make_report("shape", run_dir)]
+    finite = {k: v for k, v in sorted(metrics.items()) if isinstance(v, float) and math.isfinite(v)}
+    summary = {
+        "scenario": scenario.name, "mode": "experiment", "ok": ok, "reason": reason, "exit_code": 0 if ok else 1,
+        "wall_time_s": round(time.time() - started, 3), "ready_after_s": 0.0, "nodes": {},
+        "metrics": finite, "metrics_not_reached": sorted(k for k in metrics if k not in finite),
+        "artefacts": sorted(artefacts + [p.name for p in run_dir.glob("shape_trace*.npz")]),
+    }
+    (run_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
+    for line in format_summary(summary, run_dir).splitlines():
+        say(line)
+    return (0 if ok else 1), summary

@@ -1,0 +1,70 @@
+"""Figures of a run, made from the data files the nodes (or the experiment mode) left in
+its run directory: the same figures for an orchestrated run and for an experiment."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+
+from pliant_core.shape.trace import ShapeTrace
+
+REPORTS = ("shape",)
+
+
+def _closed(p: np.ndarray) -> np.ndarray:
+    return np.vstack([p, p[:1]]) if len(p) else p
+
+
+def shape_report(run_dir: Path) -> list[Path]:
+    traces = sorted(run_dir.glob("shape_trace*.npz"))
+    if not traces:
+        return []
+    loaded = [ShapeTrace.load(p) for p in traces]
+    out: list[Path] = []
+    fig, axes = plt.subplots(1, len(loaded), figsize=(5.2 * len(loaded), 5), squeeze=False)
+    for ax, tr in zip(axes[0], loaded, strict=True):
+        mm = 1e3
+        ax.plot(*(_closed(tr.boundary_initial) * mm).T, "--", color="0.55", label="initial")
+        ax.plot(*(_closed(tr.desired_curve) * mm).T, "-", color="tab:green", lw=2, label="desired")
+        if tr.boundary_final is not None and len(tr.boundary_final):
+            ax.plot(*(_closed(tr.boundary_final) * mm).T, "-", color="tab:blue", label="final")
+        if tr.contacts_final is not None and len(tr.contacts_final):
+            ax.plot(*(tr.contacts_final * mm).T, "o", ms=3, color="tab:red", label="contacts (final)")
+        final = tr.rms[-1] * 1e3 if tr.rms else float("nan")
+        ax.set_title(f"{tr.label}: final RMS error {final:.3f} mm")
+        ax.set_aspect("equal")
+        ax.set_xlabel("x [mm]")
+        ax.set_ylabel("y [mm]")
+        ax.grid(alpha=0.3)
+        ax.legend(loc="upper right", fontsize=8)
+    fig.tight_layout()
+    out.append(run_dir / "shapes.png")
+    fig.savefig(out[-1], dpi=110)
+    plt.close(fig)
+
+    fig, ax = plt.subplots(figsize=(6.5, 4))
+    for tr in loaded:
+        t = np.asarray(tr.t)
+        if len(t):
+            ax.semilogy(t - t[0], np.maximum(np.asarray(tr.rms), 1e-9) * 1e3, label=tr.label)
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("RMS shape error [mm]")
+    ax.set_title("RMS shape error vs time")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend()
+    fig.tight_layout()
+    out.append(run_dir / "rms_error.png")
+    fig.savefig(out[-1], dpi=110)
+    plt.close(fig)
+    return out
+
+
+def make_report(kind: str, run_dir: Path) -> list[Path]:
+    if kind == "shape":
+        return shape_report(run_dir)
+    raise ValueError(f"unknown report {kind!r}; known: {REPORTS}")
