@@ -80,10 +80,10 @@ def test_run_to_completion_writes_summary_logs_and_metrics(tmp_path: Path, ros_d
     assert summary["ok"] is True
     assert summary["reason"].startswith("complete: a: complete after")
     assert summary["metrics"]["probe_beats"] >= 15  # 1 s at 20 Hz
-    assert set(summary["nodes"]) == {"a", "b"}
+    assert set(summary["nodes"]) == {"x.a", "b"}  # keyed by namespace.name
     assert all(n["exit_code"] == 0 and n["restarts"] == 0 for n in summary["nodes"].values())
     out = run.output()
-    assert "[a] " in out and "[b] " in out and "graph ready after" in out
+    assert "[x.a] " in out and "[b] " in out and "graph ready after" in out
     assert "/x/probe/heartbeat" in out and "/probe/heartbeat" in out
     assert "probe up, heartbeat at 7 Hz" in (run.run_dir / "logs" / "b.log").read_text()
     resolved = yaml.safe_load((run.run_dir / "params" / "b.yaml").read_text())

@@ -12,6 +12,7 @@ them); node parameters below.
 
 from __future__ import annotations
 
+import math
 import sys
 from typing import Any
 
@@ -36,7 +37,8 @@ NODE_PARAMS: dict[str, Param] = {
     "real_time_factor": Param(1.0, "simulated seconds per wall second", 0.01, 1000.0),
     "publish_clock": Param(True, "publish /clock (sim time) and stamp messages with it"),
     "frame_id": Param("world", "frame of every published position"),
-    "max_steps_per_tick": Param(20000, "cap on integration steps per timer tick (then it falls behind)", 1, 10**7),
+    "max_steps_per_tick": Param(0, "cap on integration steps per timer tick; beyond it sim time slows down "
+                                "rather than racing to catch up (0 = two nominal ticks)", 0, 10**7),
 }
 
 
@@ -48,6 +50,10 @@ class DeformableSim(PliantNode):
         self.sim = build_simulator(sim_params)  # ConfigError → clear message, exit code 2
         self.frame = str(self.p["frame_id"])
         self.rtf = float(self.p["real_time_factor"])
+        nominal = self.rtf / float(self.p["publish_rate_hz"]) / self.sim.cfg.dt
+        # A stalled process must not integrate a long stretch on one stale command (it would
+        # open a closed loop): past two nominal ticks, sim time slows down instead.
+        self.max_steps = int(self.p["max_steps_per_tick"]) or max(1, math.ceil(2 * nominal))
         self.paused = False
         self.rejected = 0
         self.accepted = 0
@@ -89,7 +95,7 @@ class DeformableSim(PliantNode):
         if not self.paused:
             wall = (now - self.wall_origin).nanoseconds * 1e-9
             due = round((self.sim_origin + wall * self.rtf) / self.sim.cfg.dt) - self.steps
-            n = int(min(max(due, 0), int(self.p["max_steps_per_tick"])))
+            n = int(min(max(due, 0), self.max_steps))
             if n:
                 self.sim.step(n)
                 self.steps += n

@@ -13,6 +13,7 @@ from typing import TypeVar
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+from rclpy._rclpy_pybind11 import RCLError
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException, ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
@@ -69,7 +70,14 @@ def run(factory: Callable[[], N], args: list[str] | None = None) -> int:
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         while rclpy.ok() and node.exit_code is None:
-            executor.spin_once(timeout_sec=0.1)
+            try:
+                executor.spin_once(timeout_sec=0.1)
+            except (RCLError, RuntimeError):
+                # rclpy (Jazzy) can fail inside a take or timer creation when the signal
+                # handler shuts the context down mid-call; that is a clean stop, not a crash.
+                if rclpy.ok():
+                    raise
+                break
         if node.exit_code is not None:
             code = node.exit_code
     except (KeyboardInterrupt, ExternalShutdownException):

@@ -29,17 +29,25 @@ def _pick(params: dict[str, Any], table: dict[str, Any]) -> dict[str, Any]:
     return {k: v for k, v in params.items() if k in table}
 
 
-def shape_groups(scenario: Scenario) -> list[dict[str, NodeSpec]]:
-    groups: dict[str, dict[str, NodeSpec]] = {}
-    for n in scenario.nodes:
-        if n.executable in ("deformable_sim", "shape_planner", "finger_controller"):
-            ns = n.fqn.rsplit("/", 1)[0]
-            groups.setdefault(ns, {})[n.executable] = n
-    complete = [g for g in groups.values() if len(g) == 3]
-    if not complete:
-        raise ScenarioError(f"scenario {scenario.name!r} has no shape-control group (deformable_sim, shape_planner "
-                            "and finger_controller in one namespace): experiment mode cannot run it")
-    return complete
+def shape_groups(scenario: Scenario) -> list[tuple[NodeSpec, NodeSpec, list[NodeSpec]]]:
+    """(simulator, planner, controllers) per task group: a namespace with a deformable_sim and
+    a shape_planner, and the finger_controllers in it — or, when the scenario has one group,
+    every finger_controller (e.g. one per finger, each in its own namespace)."""
+    ns = lambda n: n.fqn.rsplit("/", 1)[0]
+    sims = {ns(n): n for n in scenario.nodes if n.executable == "deformable_sim"}
+    planners = {ns(n): n for n in scenario.nodes if n.executable == "shape_planner"}
+    ctrls = [n for n in scenario.nodes if n.executable == "finger_controller"]
+    spaces = sorted(set(sims) & set(planners))
+    if not spaces or not ctrls:
+        raise ScenarioError(f"scenario {scenario.name!r} has no shape-control group (a deformable_sim, a shape_planner"
+                            " and finger_controllers): experiment mode cannot run it")
+    groups = []
+    for space in spaces:
+        own = [c for c in ctrls if ns(c) == space] or (ctrls if len(spaces) == 1 else [])
+        if not own:
+            raise ScenarioError(f"scenario {scenario.name!r}: no finger_controller for the group {space or '/'}")
+        groups.append((sims[space], planners[space], own))
+    return groups
 
 
 def run_experiment(scenario: Scenario, run_dir: Path, say: Callable[[str], None] = print) -> tuple[int, dict[str, Any]]:
@@ -48,11 +56,12 @@ def run_experiment(scenario: Scenario, run_dir: Path, say: Callable[[str], None]
     started = time.time()
     metrics: dict[str, float] = {}
     ok, reason = True, "complete"
-    for group in shape_groups(scenario):
-        sim_p = _pick(resolved_parameters(group["deformable_sim"]), SIM_PARAMS)
-        plan_all = resolved_parameters(group["shape_planner"])
+    for sim_spec, plan_spec, ctrl_specs in shape_groups(scenario):
+        sim_p = _pick(resolved_parameters(sim_spec), SIM_PARAMS)
+        plan_all = resolved_parameters(plan_spec)
         plan_p = _pick(plan_all, PLANNER_PARAMS)
-        ctrl_p = _pick(resolved_parameters(group["finger_controller"]), CONTROLLER_PARAMS)
+        ctrl_ps = [_pick(resolved_parameters(c), CONTROLLER_PARAMS) for c in ctrl_specs]
+        ctrl_p = ctrl_ps[0]
         prefix = str(plan_all.get("metric_prefix", ""))
         label = prefix.rstrip(".") or "shape"
         say(f"experiment {scenario.name}/{label}: {plan_p.get('planner', PLANNER_PARAMS['planner'].default)} planner,"
@@ -61,7 +70,7 @@ def run_experiment(scenario: Scenario, run_dir: Path, say: Callable[[str], None]
         def progress(t: float, rms: float) -> None:
             say(f"  t={t:6.2f} s  rms_error_m={rms:.4g}")
 
-        result = run_shape_experiment(sim_p, plan_p, ctrl_p, label=label, progress=progress)
+        result = run_shape_experiment(sim_p, plan_p, ctrl_ps, label=label, progress=progress)
         name = f"shape_trace{'_' + label if prefix else ''}.npz"
         result.trace.save(run_dir / name)
         for k, v in result.metrics.items():

@@ -87,7 +87,7 @@ class ManagedProcess:
 
     @property
     def name(self) -> str:
-        return self.spec.name
+        return self.spec.label
 
     def command(self) -> list[str]:
         return executable_command(self.spec.package, self.spec.executable) + ros_args(self.spec)

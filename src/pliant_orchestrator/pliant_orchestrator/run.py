@@ -93,7 +93,7 @@ def run_scenario(scenario: Scenario, opts: RunOptions) -> RunResult:
     (run_dir / "params").mkdir(exist_ok=True)
     (run_dir / "scenario.yaml").write_text(yaml.safe_dump(scenario.to_dict(), sort_keys=False), encoding="utf-8")
     for spec in scenario.nodes:
-        (run_dir / "params" / f"{spec.name}.yaml").write_text(
+        (run_dir / "params" / f"{spec.label}.yaml").write_text(
             yaml.safe_dump({spec.fqn: {"ros__parameters": resolved_parameters(spec)}}, sort_keys=False),
             encoding="utf-8",
         )
@@ -111,7 +111,7 @@ def run_scenario(scenario: Scenario, opts: RunOptions) -> RunResult:
         os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     contract = load_contract()
     procs = [
-        ManagedProcess(spec=s, log_path=run_dir / "logs" / f"{s.name}.log", env=env,
+        ManagedProcess(spec=s, log_path=run_dir / "logs" / f"{s.label}.log", env=env,
                        echo=console if opts.echo_nodes else None)
         for s in scenario.nodes
     ]

@@ -63,6 +63,11 @@ class NodeSpec:
     respawn_delay_s: float = 0.5
 
     @property
+    def label(self) -> str:
+        """Unique, file-name-safe name: ``name`` at the root, ``ns.name`` in a namespace."""
+        return self.fqn.lstrip("/").replace("/", ".")
+
+    @property
     def fqn(self) -> str:
         ns = self.namespace.rstrip("/")
         if ns and not ns.startswith("/"):
@@ -98,7 +103,7 @@ class Scenario:
 
     def node(self, name: str) -> NodeSpec:
         for n in self.nodes:
-            if n.name == name:
+            if name in (n.label, n.name):
                 return n
         raise ScenarioError(
             f"scenario {self.name!r} has no node {name!r}; nodes: {', '.join(n.name for n in self.nodes)}"
@@ -396,9 +401,11 @@ def apply_overrides(scenario: Scenario, overrides: list[str], duration_s: float 
     nodes = list(scenario.nodes)
     for text in overrides:
         node, param, value = parse_override(text)
-        spec = scenario.node(node)
-        idx = nodes.index(next(n for n in nodes if n.name == spec.name))
-        nodes[idx] = replace(nodes[idx], parameters={**nodes[idx].parameters, param: value})
+        scenario.node(node)  # a clear error when no node has that name
+        # By label (one node) or by name (every node of that name, e.g. one per finger).
+        for idx, n in enumerate(nodes):
+            if node in (n.label, n.name):
+                nodes[idx] = replace(n, parameters={**n.parameters, param: value})
     end = scenario.end
     if duration_s is not None:
         end = replace(end, duration_s=_positive(duration_s, "--duration"))

@@ -8,13 +8,14 @@ simulator at its own dt in between.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from pliant_core.deformable.config import build_simulator
+from pliant_core.errors import ConfigError
 from pliant_core.shape.metrics import ShapeMetrics
 from pliant_core.shape.task import (
     CONTROLLER_PARAMS,
@@ -34,15 +35,22 @@ class ShapeResult:
 
 
 def run_shape_experiment(sim_params: Mapping[str, Any], planner_params: Mapping[str, Any],
-                         controller_params: Mapping[str, Any], *, label: str = "shape",
+                         controller_params: Mapping[str, Any] | Sequence[Mapping[str, Any]], *, label: str = "shape",
                          progress: Callable[[float, float], None] | None = None) -> ShapeResult:
     sim = build_simulator(sim_params)
     pp = resolve(PLANNER_PARAMS, planner_params, "shape_planner")
-    cp = resolve(CONTROLLER_PARAMS, controller_params, "finger_controller")
     planner = make_planner(pp, sim_params)
-    controller, ids, cp = make_controller(cp, sim_params)
-    model = object_model(sim_params, cp["model_stiffness_scale"]) if cp["feedforward"] else None
-    ids_arr = np.asarray(ids)
+    # One controller per finger_controller node (each drives its own fingers, as in the graph).
+    groups = [controller_params] if isinstance(controller_params, Mapping) else list(controller_params)
+    controllers = []
+    for params in groups:
+        ctrl, ids, cp = make_controller(resolve(CONTROLLER_PARAMS, params, "finger_controller"), sim_params)
+        model = object_model(sim_params, cp["model_stiffness_scale"]) if cp["feedforward"] else None
+        controllers.append((ctrl, ids, np.asarray(ids), model))
+    covered = sorted(i for _, ids, _, _ in controllers for i in ids)
+    if covered != list(range(sim.nf)):
+        raise ConfigError(f"the finger controllers drive fingers {covered}; every finger 0..{sim.nf - 1} "
+                          "must be driven exactly once")
     dt_c = 1.0 / cp["control_rate_hz"]
     sub = max(1, round(dt_c / sim.cfg.dt))
     dt_c = sub * sim.cfg.dt
@@ -64,12 +72,14 @@ def run_shape_experiment(sim_params: Mapping[str, Any], planner_params: Mapping[
         trace.rms.append(r)
         if k == steps:
             break
-        ff = model.contact_forces(desired)[ids_arr] if model is not None else None
-        u = controller.update(contacts[ids_arr], sim.finger_velocities()[ids_arr], desired[ids_arr], dt_c, ff)
-        if controller.mode == "position":
-            sim.set_position_targets(ids, u)
-        else:
-            sim.set_forces(ids, u)
+        velocities = sim.finger_velocities()
+        for controller, ids, ids_arr, model in controllers:
+            ff = model.contact_forces(desired)[ids_arr] if model is not None else None
+            u = controller.update(contacts[ids_arr], velocities[ids_arr], desired[ids_arr], dt_c, ff)
+            if controller.mode == "position":
+                sim.set_position_targets(ids, u)
+            else:
+                sim.set_forces(ids, u)
         sim.step(sub)
         if progress is not None and k % max(1, steps // 20) == 0:
             progress(sim.t, r)

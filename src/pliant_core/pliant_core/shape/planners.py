@@ -32,6 +32,7 @@ from pliant_core.shape.curves import Curve, radial_distances
 
 FloatArray = NDArray[np.float64]
 PLANNERS = ("optimization", "estimation", "shortest_distance")
+_SOLVED = (int(osqp.SolverStatus.OSQP_SOLVED), int(osqp.SolverStatus.OSQP_SOLVED_INACCURATE))
 
 
 def check_reachable(targets: FloatArray, start: FloatArray, max_displacement: float) -> None:
@@ -70,7 +71,7 @@ class OptimizationPlanner:
 
     def __init__(self, curve: Curve, *, stiffness: float = 1.0, distance_weight: float = 0.2,
                  trust_region: float | None = None, max_iterations: int = 50, tolerance: float = 1e-6,
-                 max_displacement: float = math.inf) -> None:
+                 max_displacement: float = math.inf, osqp_max_iter: int = 20000) -> None:
         if stiffness <= 0 or distance_weight < 0:
             raise ConfigError("optimization planner: stiffness must be > 0 and distance_weight >= 0")
         self.curve = curve
@@ -78,6 +79,7 @@ class OptimizationPlanner:
         self.trust = trust_region if trust_region is not None else 0.05 * curve.length
         self.max_iterations, self.tol = max_iterations, tolerance
         self.max_displacement = max_displacement
+        self.osqp_max_iter = osqp_max_iter
         self.targets: FloatArray | None = None
         self.params: FloatArray | None = None
         self.iterations = 0
@@ -163,14 +165,14 @@ class OptimizationPlanner:
                 P.data = data
                 self._solver = osqp.OSQP()
                 self._solver.setup(P, q, self._A, lower, upper, verbose=False, eps_abs=1e-8, eps_rel=1e-6,
-                                   max_iter=20000, polishing=False, warm_starting=True)
+                                   max_iter=self.osqp_max_iter, polishing=False, warm_starting=True)
                 self._n = n
             else:
                 self._solver.update(Px=data, q=q, l=lower, u=upper)
                 # Steps shrink as SQP converges: warm-start the primal at zero, keep the duals.
                 self._solver.warm_start(x=np.zeros(n))
-            res = self._solver.solve()
-            if res.info.status_val not in (osqp.constant("OSQP_SOLVED"), osqp.constant("OSQP_SOLVED_INACCURATE")):
+            res = self._solver.solve(raise_error=False)
+            if res.info.status_val not in _SOLVED:
                 raise PlanningError(f"optimization planner: OSQP {res.info.status} at iteration {iters}"
                                     + (" (contact ordering cannot be met)" if "infeasible" in res.info.status else ""))
             step = np.asarray(res.x)

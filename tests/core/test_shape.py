@@ -1,0 +1,218 @@
+"""Shape-control core (SPEC §2): curves, correspondence, planners, finger control, metrics
+and the closed loop in experiment mode."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from pliant_core.deformable import disc_mesh
+from pliant_core.deformable.statics import StaticModel
+from pliant_core.errors import ConfigError, InputError, PlanningError
+from pliant_core.shape.control import FingerController, FingerGains
+from pliant_core.shape.correspondence import isotonic, ordered_params, shortest_distance_targets
+from pliant_core.shape.curves import curve_from_config
+from pliant_core.shape.experiment import run_shape_experiment
+from pliant_core.shape.metrics import ShapeMetrics, settle_time
+from pliant_core.shape.planners import EstimationPlanner, OptimizationPlanner, ShortestDistancePlanner
+
+R = 0.05
+ELLIPSE = {"kind": "ellipse", "a": 0.06, "b": 0.04}
+SQUARE = {"kind": "square", "side": 0.0886}
+CIRCLE = disc_mesh(R, 36).boundary
+SIM = {"finger_mass": 0.2}
+
+
+# ------------------------------------------------------------------ curves
+def test_curves_have_the_right_size_and_orientation() -> None:
+    e = curve_from_config(ELLIPSE)
+    assert abs(e.area - math.pi * 0.06 * 0.04) / (math.pi * 0.06 * 0.04) < 1e-4
+    sq = curve_from_config({**SQUARE, "rotation": 0.3, "centre": [0.01, -0.02]})
+    assert abs(sq.area - 0.0886**2) < 1e-9 and abs(sq.length - 4 * 0.0886) < 1e-9
+    assert np.allclose(sq.centroid, [0.01, -0.02], atol=1e-12)
+    cw = curve_from_config({"kind": "polygon", "vertices": [[0, 0], [0, 1], [1, 1], [1, 0]]})
+    assert cw.area > 0, "a clockwise polygon is reoriented"
+    p = curve_from_config({"kind": "parametric", "x": "0.05*cos(t)", "y": "0.03*sin(t) + 0.005*sin(3*t)"})
+    assert abs(p.area - math.pi * 0.05 * 0.03) / p.area < 1e-3
+    s = np.array([0.0, 0.01, 0.1, e.length - 1e-3, e.length + 0.02])
+    pts = e.point_at(s)
+    assert np.allclose(pts[0], [0.06, 0.0]) and np.allclose(pts[-1], e.point_at(0.02)[0])
+    _, d = e.closest(pts)
+    assert d.max() < 1e-12
+
+
+@pytest.mark.parametrize(
+    ("spec", "message"),
+    [
+        ({"kind": "polygon", "vertices": [[0, 0], [1, 1], [1, 0], [0, 1]]}, "intersects itself"),
+        ({"kind": "parametric", "x": "0.05*cos(t + 0.013)", "y": "0.05*sin(2*t)"}, "intersects itself"),
+        ({"kind": "ellipse", "a": 0.06, "b": 1e-9}, "degenerate"),
+        ({"kind": "ellipse", "a": 0.06}, "missing 'b'"),
+        ({"kind": "ellipse", "a": 0.06, "b": 0.04, "colour": 1}, r"unknown key\(s\) \['colour'\]"),
+        ({"kind": "blob"}, "kind 'blob' not in"),
+        ({"kind": "square", "side": -1}, "side must be a finite number > 0"),
+        ({"kind": "parametric", "x": "__import__('os')", "y": "t"}, "only the functions"),
+        ({"kind": "parametric", "x": "cos(t) + q", "y": "t"}, "unknown name 'q'"),
+    ],
+)
+def test_bad_desired_shapes_get_clear_errors(spec: dict[str, object], message: str) -> None:
+    with pytest.raises(ConfigError, match=message):
+        curve_from_config(spec)
+
+
+# ------------------------------------------------------------------ correspondence
+def test_isotonic_regression() -> None:
+    assert np.allclose(isotonic(np.array([1.0, 3.0, 2.0, 4.0])), [1.0, 2.5, 2.5, 4.0])
+    y = np.random.default_rng(0).normal(size=50)
+    fit = isotonic(y)
+    assert np.all(np.diff(fit) >= -1e-15) and abs(fit.sum() - y.sum()) < 1e-9
+
+
+def test_shortest_distance_keeps_the_contacts_in_order_on_the_curve() -> None:
+    for spec in (ELLIPSE, SQUARE, {**ELLIPSE, "rotation": 2.0}):
+        c = curve_from_config(spec)
+        s = ordered_params(c, CIRCLE, 1e-3)
+        assert np.all(np.diff(s) >= 1e-3 - 1e-12) and s[-1] - s[0] < c.length
+        targets = shortest_distance_targets(c, CIRCLE)
+        assert c.closest(targets)[1].max() < 1e-12
+
+
+# ------------------------------------------------------------------ planners
+def _criterion(planner: OptimizationPlanner, targets: np.ndarray) -> float:
+    c = planner.curve
+    s, _ = c.closest(targets)
+    s = np.unwrap(s / c.length * 2 * np.pi) * c.length / (2 * np.pi)
+    rest = np.linalg.norm(np.roll(CIRCLE, -1, axis=0) - CIRCLE, axis=1)
+    return planner.objective(s, CIRCLE, rest * c.length / rest.sum())
+
+
+@pytest.mark.parametrize("spec", [ELLIPSE, SQUARE])
+def test_optimization_planner_beats_shortest_distance_on_its_criterion(spec: dict[str, object]) -> None:
+    c = curve_from_config(spec)
+    opt = OptimizationPlanner(c, stiffness=50.0)
+    t_opt = opt.plan(CIRCLE)
+    t_sd = ShortestDistancePlanner(c).plan(CIRCLE)
+    assert c.closest(t_opt)[1].max() < 1e-12, "targets lie on the desired curve"
+    s = ordered_params(c, t_opt, 0.0)
+    assert np.all(np.diff(s) > 0), "contact order preserved"
+    assert _criterion(opt, t_opt) < _criterion(opt, t_sd)
+    spacing = np.linalg.norm(np.roll(t_opt, -1, axis=0) - t_opt, axis=1)
+    spacing_sd = np.linalg.norm(np.roll(t_sd, -1, axis=0) - t_sd, axis=1)
+    assert spacing.std() < spacing_sd.std(), "more even spacing than the nearest points"
+    # Set up once, then re-solved warm with the same workspace.
+    solver = opt._solver
+    again = opt.replan(CIRCLE)
+    assert opt._solver is solver and np.abs(again - t_opt).max() < 1e-9
+
+
+def test_planner_failures_are_clear_errors() -> None:
+    c = curve_from_config(ELLIPSE)
+    with pytest.raises(PlanningError, match=r"unreachable: contact \d+ would move"):
+        OptimizationPlanner(c, max_displacement=0.005).plan(CIRCLE)
+    with pytest.raises(PlanningError, match="OSQP maximum iterations reached"):
+        OptimizationPlanner(c, osqp_max_iter=1).plan(CIRCLE)
+    with pytest.raises(PlanningError, match="unreachable"):
+        big = curve_from_config({"kind": "circle", "radius": 0.2})
+        ShortestDistancePlanner(big, max_displacement=0.03).plan(CIRCLE)
+
+
+def test_estimation_planner_jacobian_matches_the_model() -> None:
+    mesh = disc_mesh(R, 36)
+    model = StaticModel(mesh, 50.0, list(range(36)))
+    est = EstimationPlanner(curve_from_config(ELLIPSE), model, broyden=False)
+    rng = np.random.default_rng(2)
+    d = rng.normal(scale=5e-5, size=(36, 2))
+    p1 = CIRCLE + d
+    f0 = est.features(model.points(CIRCLE)[:36], CIRCLE)
+    f1 = est.features(model.points(p1)[:36], p1)
+    pred = f0 + est.J @ d.reshape(-1)
+    # Radial features are piecewise linear (a ray may change edge), hence the tolerance.
+    assert np.abs(f1 - pred).max() < 0.15 * np.abs(f1 - f0).max(), "first-order model of the features"
+    step = est.plan(CIRCLE, CIRCLE) - CIRCLE
+    assert np.linalg.norm(step, axis=1).max() <= 0.002 + 1e-12, "step limited"
+
+
+# ------------------------------------------------------------------ finger control
+def test_controller_laws_and_independence() -> None:
+    g = FingerGains(kp=100.0, ki=0.0, kd=0.0, rho=0.5, epsilon=0.002)
+    p = np.array([[0.01, 0.0], [0.0, 0.0]])
+    pd = FingerController(2, g, "pd").update(p, np.zeros((2, 2)), np.zeros((2, 2)), 0.01)
+    assert np.allclose(pd[0], [-1.0, 0.0]) and np.allclose(pd[1], 0.0)
+    rob = FingerController(2, g, "robust").update(p, np.zeros((2, 2)), np.zeros((2, 2)), 0.01)
+    assert np.allclose(rob[0], [-1.5, 0.0]), "full robust term outside the boundary layer"
+    inside = FingerController(1, g, "robust").update(np.array([[0.001, 0.0]]), np.zeros((1, 2)),
+                                                     np.zeros((1, 2)), 0.01)
+    assert np.allclose(inside[0], [-0.1 - 0.25, 0.0]), "scaled inside the boundary layer (no chattering)"
+    a = FingerController(2, FingerGains(), "robust")
+    b = FingerController(2, FingerGains(), "robust")
+    pa = np.array([[0.01, 0.0], [0.0, 0.02]])
+    pb = np.array([[0.01, 0.0], [0.05, -0.03]])
+    ua = a.update(pa, np.zeros((2, 2)), np.zeros((2, 2)), 0.01)
+    ub = b.update(pb, np.zeros((2, 2)), np.zeros((2, 2)), 0.01)
+    assert np.array_equal(ua[0], ub[0]), "finger 0 ignores finger 1's data"
+    with pytest.raises(InputError, match="desired must be finite"):
+        a.update(pa, np.zeros((2, 2)), np.full((2, 2), np.nan), 0.01)
+
+
+def test_anti_windup_stops_the_integrator_while_saturated() -> None:
+    g = FingerGains(kp=10.0, ki=10.0, kd=0.0, rho=0.0, force_limit=1.0, integral_limit=50.0)
+    c = FingerController(1, g, "pi")
+    far = np.array([[1.0, 0.0]])  # 1 m of error: saturated at once
+    for _ in range(100):
+        u = c.update(far, np.zeros((1, 2)), np.zeros((1, 2)), 0.01)
+        assert np.linalg.norm(u) <= 1.0 + 1e-12
+    assert np.linalg.norm(c.integral) <= 0.011, "integrated only until saturation"
+    # Back near the target the output leaves saturation at once (no wound-up integral).
+    u = c.update(np.array([[0.001, 0.0]]), np.zeros((1, 2)), np.zeros((1, 2)), 0.01)
+    assert np.linalg.norm(u) < 1.0
+
+
+def test_settle_time_and_metrics() -> None:
+    t = np.arange(6.0)
+    assert settle_time(t, np.array([5, 1, 0.1, 2, 0.05, 0.01]), 0.5) == 4.0
+    assert math.isnan(settle_time(t, np.ones(6), 0.5))
+    m = ShapeMetrics(R)
+    m.update(0.0, np.zeros((2, 2)), np.ones((2, 2)) * 0.003, np.array([[1.0, 0.0], [0.0, 2.0]]))
+    m.update(1.0, np.ones((2, 2)) * 0.003, np.ones((2, 2)) * 0.003)
+    s = m.summary()
+    assert abs(s["rms_error_initial_m"] - 0.003 * math.sqrt(2)) < 1e-15 and s["rms_error_final_m"] == 0.0
+    assert s["peak_finger_force_n"] == 2.0 and abs(s["finger_travel_m"] - 2 * 0.003 * math.sqrt(2)) < 1e-15
+    assert s["time_to_1pct_s"] == 1.0
+
+
+# ------------------------------------------------------------------ closed loop
+@pytest.mark.parametrize("spec", [ELLIPSE, SQUARE])
+@pytest.mark.parametrize("scale", [0.7, 1.3])
+def test_shape_control_converges_with_the_model_stiffness_off_by_30_percent(spec: dict[str, object],
+                                                                            scale: float) -> None:
+    res = run_shape_experiment(SIM, {"desired_shape": json.dumps(spec), "model_stiffness_scale": scale,
+                                     "task_duration_s": 6.0}, {"model_stiffness_scale": scale})
+    m = res.metrics
+    assert m["rms_error_final_rel"] < 0.01, m
+    assert m["rms_error_final_m"] < 0.01 * m["rms_error_initial_m"]
+    assert m["peak_finger_force_n"] <= 10.0
+    assert m["time_to_1pct_s"] < 4.0
+
+
+def test_experiment_is_deterministic_and_estimation_planner_converges() -> None:
+    args = (SIM, {"planner": "estimation", "task_duration_s": 5.0}, {})
+    a, b = run_shape_experiment(*args), run_shape_experiment(*args)
+    timing = ("planner_solve_time_max_s", "planner_solve_time_p99_s")  # wall-clock, not state
+    same = [json.dumps({k: v for k, v in r.metrics.items() if k not in timing}, sort_keys=True) for r in (a, b)]
+    assert same[0] == same[1]  # NaN-safe comparison
+    assert a.trace.rms == b.trace.rms
+    assert a.metrics["rms_error_final_rel"] < 0.01
+    assert a.metrics["rms_error_final_m"] < 0.05 * a.metrics["rms_error_initial_m"]
+
+
+def test_position_based_control_leaves_an_error_on_a_heterogeneous_object() -> None:
+    sim = {**SIM, "dt": 0.002, "regions": json.dumps([{"kind": "half_plane", "normal": [1, 0], "offset": 0.0,
+                                          "stiffness_scale": 4.0}])}
+    plan = {"task_duration_s": 6.0}
+    pos = run_shape_experiment(sim, plan, {"control_mode": "position"}).metrics
+    rob = run_shape_experiment(sim, plan, {"control_mode": "robust"}).metrics
+    assert rob["rms_error_final_rel"] < 0.01
+    assert pos["rms_error_final_m"] > 5 * rob["rms_error_final_m"], (pos, rob)
