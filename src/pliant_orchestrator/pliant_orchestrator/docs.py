@@ -9,14 +9,51 @@ from pliant_orchestrator.scenario import project_root
 
 BEGIN = "<!-- BEGIN topics: generated from msg_definitions/contract.yaml by `scripts/pliant docs` -->"
 END = "<!-- END topics -->"
+PBEGIN = "<!-- BEGIN parameters: generated from the nodes' parameter tables by `scripts/pliant docs` -->"
+PEND = "<!-- END parameters -->"
+
+
+def _fmt(value: object) -> str:
+    text = repr(value) if not isinstance(value, str) else (f"`{value}`" if value else "`\"\"`")
+    return text.replace("|", "\\|")
+
+
+def parameters_markdown() -> str:
+    """One table per node, from the same ``Param`` tables the nodes declare."""
+    from pliant_core.deformable.config import SIM_PARAMS
+    from pliant_core.shape.task import CONTROLLER_PARAMS, PLANNER_PARAMS
+    from pliant_nodes.deformable_sim import NODE_PARAMS as SIM_NODE
+    from pliant_nodes.shape_planner import NODE_PARAMS as PLANNER_NODE
+
+    sections = [
+        ("deformable_sim", "pliant_nodes/deformable_sim.py", {**SIM_NODE, **SIM_PARAMS}),
+        ("shape_planner", "pliant_nodes/shape_planner.py (also reads the object parameters above)",
+         {**PLANNER_PARAMS, **PLANNER_NODE}),
+        ("finger_controller", "pliant_nodes/finger_controller.py (also reads the object parameters above)",
+         CONTROLLER_PARAMS),
+    ]
+    out = []
+    for node, where, table in sections:
+        out += [f"### `{node}` ({where})", "", "| parameter | default | range | meaning |", "|---|---|---|---|"]
+        for name, p in table.items():
+            rng = " \\| ".join(p.choices) if p.choices else (
+                f"{p.lo:g} – {p.hi:g}" if p.lo is not None and p.hi is not None else "")
+            out.append(f"| `{name}` | {_fmt(p.default)} | {rng} | {p.description.replace('|', '/')} |")
+        out.append("")
+    return "\n".join(out)
+
+
+def _replace(text: str, begin: str, end: str, body: str) -> str:
+    if begin not in text or end not in text:
+        raise ValueError(f"README.md lacks the markers {begin!r} … {end!r}")
+    head, rest = text.split(begin, 1)
+    _, tail = rest.split(end, 1)
+    return f"{head}{begin}\n{body}{end}{tail}"
 
 
 def render_readme(text: str) -> str:
-    if BEGIN not in text or END not in text:
-        raise ValueError(f"README.md lacks the markers {BEGIN!r} … {END!r}")
-    head, rest = text.split(BEGIN, 1)
-    _, tail = rest.split(END, 1)
-    return f"{head}{BEGIN}\n{topics_markdown(load_contract())}{END}{tail}"
+    text = _replace(text, BEGIN, END, topics_markdown(load_contract()))
+    return _replace(text, PBEGIN, PEND, parameters_markdown())
 
 
 def update_readme(*, check: bool = False, path: Path | None = None) -> bool:

@@ -322,7 +322,7 @@ def parse_scenario(data: Any, *, path: Path | None = None, cfg: Path | None = No
     if isinstance(on_complete, str):
         on_complete = [on_complete]
     _type(on_complete, list, f"{where0}: end.on_complete", "a node name or a list of node names")
-    names = {n.name for n in nodes}
+    names = {n.name for n in nodes} | {n.label for n in nodes}
     for c in on_complete:
         if c not in names:
             raise ScenarioError(

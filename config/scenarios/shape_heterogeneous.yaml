@@ -1,0 +1,52 @@
+description: Heterogeneous object (right half 4x stiffer) → ellipse; position-based control vs the proposed PI + robust controller, side by side (Fig. 4.19)
+nodes:
+  - name: deformable_sim
+    namespace: position_based
+    package: pliant_nodes
+    executable: deformable_sim
+    params_files: [params/deformable_sim.yaml, params/shape_object.yaml, params/shape_heterogeneous.yaml]
+    parameters: {publish_rate_hz: 100.0}
+    remappings: {/clock: /position_based/clock}
+  - name: shape_planner
+    namespace: position_based
+    package: pliant_nodes
+    executable: shape_planner
+    params_files: [params/shape_object.yaml, params/shape_heterogeneous.yaml, params/shape_control.yaml]
+    parameters: {metric_prefix: position_based.}
+    remappings: {/clock: /position_based/clock}
+  - name: finger_controller
+    namespace: position_based
+    package: pliant_nodes
+    executable: finger_controller
+    params_files: [params/shape_object.yaml, params/shape_heterogeneous.yaml, params/shape_control.yaml]
+    parameters: {control_mode: position}
+    remappings: {/clock: /position_based/clock}
+  - name: deformable_sim
+    namespace: proposed
+    package: pliant_nodes
+    executable: deformable_sim
+    params_files: [params/deformable_sim.yaml, params/shape_object.yaml, params/shape_heterogeneous.yaml]
+    parameters: {publish_rate_hz: 100.0}
+    remappings: {/clock: /proposed/clock}
+  - name: shape_planner
+    namespace: proposed
+    package: pliant_nodes
+    executable: shape_planner
+    params_files: [params/shape_object.yaml, params/shape_heterogeneous.yaml, params/shape_control.yaml]
+    parameters: {metric_prefix: proposed.}
+    remappings: {/clock: /proposed/clock}
+  - name: finger_controller
+    namespace: proposed
+    package: pliant_nodes
+    executable: finger_controller
+    params_files: [params/shape_object.yaml, params/shape_heterogeneous.yaml, params/shape_control.yaml]
+    parameters: {control_mode: robust}
+    remappings: {/clock: /proposed/clock}
+ready:
+  timeout_s: 60
+  topics: [object_boundary, finger_state]
+end:
+  on_complete: [position_based.shape_planner, proposed.shape_planner]
+  timeout_s: 180
+progress_metric: proposed.rms_error_m
+report: shape
