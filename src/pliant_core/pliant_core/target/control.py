@@ -1,0 +1,120 @@
+"""Target-point control with three pushing fingers (SPEC §3).
+
+- :class:`LineTrajectory`: straight line from start to goal at a limited speed.
+- :class:`TargetPI`: desired force on the target F = Kp e + Ki ∫e + Kd ė (e = x_d − x),
+  allocated push-only to the three fingers (:func:`~pliant_core.target.contacts.allocate`).
+- :class:`PassivityPort`: one finger's time-domain passivity observer and controller
+  (Hannaford–Ryu form, non-collocated): the port is the finger's push force f ≥ 0 and the
+  conjugate velocity v = u·(ẋ_d − ẋ) of the target along its push direction u.
+      E(n) = E(n−1) + ΔT f'(n) v(n)
+  When E would fall below zero, the controller adds damping α = −E_obs/(ΔT v²) (with a
+  low-velocity floor and a cap) — f' = f + α v — and if the capped α is not enough it lowers
+  the force to the most that keeps E(n) ≥ 0 (never below 0 N: still push-only). Hence
+  E(n) ≥ 0 at every step.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from pliant_core.errors import ConfigError, InputError
+from pliant_core.target.contacts import allocate
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class LineTrajectory:
+    start: tuple[float, float]
+    goal: tuple[float, float]
+    speed: float = 0.01      # m/s
+    t0: float = 0.0          # s
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.speed) and self.speed > 0):
+            raise ConfigError(f"trajectory speed must be > 0 m/s, got {self.speed!r}")
+
+    @property
+    def duration(self) -> float:
+        return float(np.linalg.norm(np.subtract(self.goal, self.start))) / self.speed
+
+    def at(self, t: float) -> tuple[FloatArray, FloatArray]:
+        """(position m, velocity m/s) at time t."""
+        a, b = np.asarray(self.start, float), np.asarray(self.goal, float)
+        dist = float(np.linalg.norm(b - a))
+        if dist == 0:
+            return a, np.zeros(2)
+        s = min(max((t - self.t0) * self.speed, 0.0), dist)
+        direction = (b - a) / dist
+        moving = 0.0 < (t - self.t0) * self.speed < dist
+        return a + s * direction, direction * (self.speed if moving else 0.0)
+
+
+@dataclass(frozen=True)
+class TargetGains:
+    kp: float = 60.0            # N/m
+    ki: float = 60.0            # N/(m·s)
+    kd: float = 8.0             # N·s/m
+    preload: float = 0.05       # N, least push of each finger (keeps contact)
+    force_limit: float = 10.0   # N per finger
+    integral_limit: float = 5.0  # N
+
+
+class TargetPI:
+    """Target position PI(D), push-only allocation to three fingers."""
+
+    def __init__(self, directions: FloatArray, gains: TargetGains | None = None) -> None:
+        self.u = np.asarray(directions, dtype=float)
+        self.g = gains or TargetGains()
+        self.integral = np.zeros(2)
+
+    def update(self, x: FloatArray, v: FloatArray, x_d: FloatArray, v_d: FloatArray, dt: float) -> FloatArray:
+        """Push forces (3,) N ≥ 0 for the three fingers."""
+        for name, a in (("target position", x), ("target velocity", v), ("desired", x_d)):
+            if np.shape(a) != (2,) or not np.all(np.isfinite(a)):
+                raise InputError(f"target controller: {name} must be 2 finite numbers")
+        g = self.g
+        e = np.asarray(x_d) - np.asarray(x)
+        self.integral += e * dt
+        lim = g.integral_limit / max(g.ki, 1e-12)
+        norm = float(np.linalg.norm(self.integral))
+        if norm > lim:
+            self.integral *= lim / norm
+        force = g.kp * e + g.ki * self.integral + g.kd * (np.asarray(v_d) - np.asarray(v))
+        lam = allocate(self.u, force, preload=g.preload)
+        top = float(lam.max())
+        if top > g.force_limit:
+            lam *= g.force_limit / top
+        return lam
+
+
+class PassivityPort:
+    """Passivity observer + controller of one finger's port."""
+
+    def __init__(self, dt: float, *, velocity_floor: float = 1e-4, damping_cap: float = 200.0) -> None:
+        if not (dt > 0 and velocity_floor > 0 and damping_cap > 0):
+            raise ConfigError("passivity port: dt, velocity_floor and damping_cap must be > 0")
+        self.dt, self.v_floor, self.alpha_max = dt, velocity_floor, damping_cap
+        self.energy = 0.0
+        self.alpha = 0.0
+
+    def step(self, force: float, velocity: float, dt: float | None = None, *, enabled: bool = True) -> float:
+        """The force to apply (≥ 0). With ``enabled`` False it only observes (PI baseline)."""
+        h = self.dt if dt is None else dt
+        f = max(float(force), 0.0)
+        observed = self.energy + h * f * velocity
+        self.alpha = 0.0
+        if enabled and observed < 0.0:
+            alpha = min(-observed / (h * max(velocity * velocity, self.v_floor**2)), self.alpha_max)
+            f_new = max(f + alpha * velocity, 0.0)
+            if self.energy + h * f_new * velocity < 0.0:
+                # The capped damping was not enough: the most force that keeps E ≥ 0.
+                f_new = max(0.0, min(f_new, self.energy / (h * -velocity))) if velocity < 0 else f_new
+            self.alpha = (f_new - f) / velocity if velocity != 0 else 0.0
+            f = f_new
+        self.energy += h * f * velocity
+        return f
