@@ -14,7 +14,7 @@ from typing import Any
 import pytest
 import yaml
 
-from pliant_orchestrator.testing import pids_alive, wait_until
+from pliant_orchestrator.testing import pids_alive, processes_with_env, wait_until
 
 pytestmark = pytest.mark.graph
 ROOT = Path(__file__).resolve().parents[2]
@@ -169,18 +169,10 @@ def test_killed_orchestrator_leaves_no_orphans(tmp_path: Path, ros_domain: int) 
     sc = {"nodes": [probe("a"), probe("b")], "end": {"duration_s": 120}}
     run = Run(tmp_path, ros_domain, sc)
     run.wait_line("graph ready after")
-    marker = f"PLIANT_RUN_DIR={run.run_dir.resolve()}".encode()
+    marker = f"PLIANT_RUN_DIR={run.run_dir.resolve()}"
 
     def children() -> list[int]:
-        found = []
-        for entry in Path("/proc").iterdir():
-            if entry.name.isdigit():
-                try:
-                    if marker in (entry / "environ").read_bytes():
-                        found.append(int(entry.name))
-                except OSError:
-                    pass
-        return pids_alive(found)
+        return processes_with_env(marker)
 
     assert len(children()) == 2
     os.kill(run.proc.pid, signal.SIGKILL)

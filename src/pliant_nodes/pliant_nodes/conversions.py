@@ -120,6 +120,26 @@ def parse_finger_joints(msg: JointState, n_fingers: int, field: str | None = Non
     return ids, arr, "position" if field == "position" else "force" if field == "effort" else field
 
 
+def parse_finger_state(msg: JointState, wanted: Sequence[int] | None = None
+                       ) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """(positions, velocities, forces), each (k, 2), of fingers ``wanted`` (default: all,
+    which the message must then list as 0..n-1). InputError names what is wrong."""
+    n = len(msg.name) // 2
+    ids, pos, _ = parse_finger_joints(msg, n, "position")
+    _, vel, _ = parse_finger_joints(msg, n, "velocity")
+    _, eff, _ = parse_finger_joints(msg, n, "effort")
+    index = {k: i for i, k in enumerate(ids)}
+    if wanted is None:
+        if ids != list(range(n)):
+            raise InputError("finger state must list every finger 0..n-1")
+        return pos, vel, eff
+    missing = [k for k in wanted if k not in index]
+    if missing:
+        raise InputError(f"finger state lacks finger(s) {missing}")
+    rows = [index[k] for k in wanted]
+    return pos[rows], vel[rows], eff[rows]
+
+
 def metrics_values(values: Mapping[str, float]) -> dict[str, float]:
     """Only finite numbers are reported as metrics."""
     return {k: float(v) for k, v in values.items() if math.isfinite(float(v))}

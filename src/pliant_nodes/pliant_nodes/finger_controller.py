@@ -47,18 +47,11 @@ class FingerControllerNode(PliantNode):
 
     def on_state(self, msg: JointState) -> None:
         try:
-            n = len(msg.name) // 2
-            ids, pos, _ = cv.parse_finger_joints(msg, n, "position")
-            _, vel, _ = cv.parse_finger_joints(msg, n, "velocity")
+            pos, vel, _ = cv.parse_finger_state(msg, self.ids)
         except InputError as exc:
             self.get_logger().warning(f"ignored finger state: {exc}", throttle_duration_sec=2.0)
             return
-        index = {k: i for i, k in enumerate(ids)}
-        if not all(k in index for k in self.ids):
-            self.get_logger().warning("finger state lacks some of my fingers", throttle_duration_sec=2.0)
-            return
-        rows = [index[k] for k in self.ids]
-        self.state = (pos[rows], vel[rows])
+        self.state = (pos, vel)
 
     def on_desired(self, msg: PoseArray) -> None:
         pts = cv.points_from_pose_array(msg)

@@ -62,16 +62,11 @@ class ShapePlanner(PliantNode):
 
     def on_fingers(self, msg: JointState) -> None:
         try:
-            n = len(msg.name) // 2
-            ids, pos, _ = cv.parse_finger_joints(msg, n, "position")
-            _, force, _ = cv.parse_finger_joints(msg, n, "effort")
+            pos, _, force = cv.parse_finger_state(msg)
         except InputError as exc:
             self.get_logger().warning(f"ignored finger state: {exc}", throttle_duration_sec=2.0)
             return
-        if ids != list(range(n)):
-            self.get_logger().warning("finger state must list every finger", throttle_duration_sec=2.0)
-            return
-        self.n_fingers, self.contacts, self.forces = n, pos, force
+        self.n_fingers, self.contacts, self.forces = len(pos), pos, force
 
     def tick(self) -> None:
         if self.done or self.contacts is None or self.boundary is None:

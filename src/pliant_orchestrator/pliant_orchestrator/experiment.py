@@ -11,6 +11,7 @@ import json
 import math
 import time
 from collections.abc import Callable
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
@@ -53,7 +54,8 @@ def shape_groups(scenario: Scenario) -> list[tuple[NodeSpec, NodeSpec, list[Node
 def run_experiment(scenario: Scenario, run_dir: Path, say: Callable[[str], None] = print) -> tuple[int, dict[str, Any]]:
     run_dir.mkdir(parents=True, exist_ok=True)
     (run_dir / "scenario.yaml").write_text(yaml.safe_dump(scenario.to_dict(), sort_keys=False), encoding="utf-8")
-    started = time.time()
+    started_at = datetime.now(UTC).astimezone()
+    started = time.monotonic()
     metrics: dict[str, float] = {}
     ok, reason = True, "complete"
     for sim_spec, plan_spec, ctrl_specs in shape_groups(scenario):
@@ -78,8 +80,9 @@ def run_experiment(scenario: Scenario, run_dir: Path, say: Callable[[str], None]
     artefacts = [str(p.relative_to(run_dir)) for p in make_report("shape", run_dir)]
     finite = {k: v for k, v in sorted(metrics.items()) if isinstance(v, float) and math.isfinite(v)}
     summary = {
-        "scenario": scenario.name, "mode": "experiment", "ok": ok, "reason": reason, "exit_code": 0 if ok else 1,
-        "wall_time_s": round(time.time() - started, 3), "ready_after_s": 0.0, "nodes": {},
+        "scenario": scenario.name, "mode": "experiment",
+        "started_at": started_at.isoformat(timespec="seconds"), "ok": ok, "reason": reason, "exit_code": 0 if ok else 1,
+        "wall_time_s": round(time.monotonic() - started, 3), "ready_after_s": 0.0, "nodes": {},
         "metrics": finite, "metrics_not_reached": sorted(k for k in metrics if k not in finite),
         "artefacts": sorted(artefacts + [p.name for p in run_dir.glob("shape_trace*.npz")]),
     }

@@ -44,10 +44,9 @@ class GraphMonitor:
         self._subscribe(contract.topic("run_metrics"), self._on_metrics)
         self._subscribe(contract.topic("run_status"), self._on_status)
         if watch_clock:
-            from rosgraph_msgs.msg import Clock
-
+            spec = contract.topic("clock")
             qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
-            self._subs.append(self.node.create_subscription(Clock, "/clock", self._on_clock, qos))
+            self._subs.append(self.node.create_subscription(message_class(spec.type), spec.name, self._on_clock, qos))
         self._thread = threading.Thread(target=self._spin, daemon=True)
         self._thread.start()
 

@@ -11,6 +11,7 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from datetime import UTC, datetime
 from pathlib import Path
 from types import FrameType
 from typing import Any
@@ -118,7 +119,8 @@ def run_scenario(scenario: Scenario, opts: RunOptions) -> RunResult:
     monitor = None
     reason = "not started"
     ok = False
-    started = time.time()
+    started_at = datetime.now(UTC).astimezone()
+    started = time.monotonic()
     ready_after: float | None = None
     elapsed = 0.0
     try:
@@ -166,8 +168,8 @@ def run_scenario(scenario: Scenario, opts: RunOptions) -> RunResult:
         "reason": reason,
         "exit_code": exit_code,
         "domain_id": opts.domain_id,
-        "started_at": time.strftime("%Y-%m-%dT%H:%M:%S%z", time.localtime(started)),
-        "wall_time_s": round(time.time() - started, 3),
+        "started_at": started_at.isoformat(timespec="seconds"),
+        "wall_time_s": round(time.monotonic() - started, 3),
         "ready_after_s": None if ready_after is None else round(ready_after, 3),
         "run_time_s": round(elapsed, 3),
         "nodes": {
