@@ -56,10 +56,10 @@ class LineTrajectory:
 
 @dataclass(frozen=True)
 class TargetGains:
-    kp: float = 60.0            # N/m
-    ki: float = 60.0            # N/(m·s)
-    kd: float = 8.0             # N·s/m
-    preload: float = 0.05       # N, least push of each finger (keeps contact)
+    kp: float = 20.0            # N/m
+    ki: float = 10.0            # N/(m·s)
+    kd: float = 1.0             # N·s/m
+    preload: float = 0.2        # N, least push of each finger (keeps contact)
     force_limit: float = 10.0   # N per finger
     integral_limit: float = 5.0  # N
 
