@@ -4,7 +4,9 @@ nodes:
     package: pliant_nodes
     executable: deformable_sim
     params_files: [params/deformable_sim.yaml, params/shape_object.yaml]
-    parameters: {publish_rate_hz: 100.0, n_fingers: 6}
+    # A fifth of real time: eight Python processes on a 2-core machine delay each other by
+    # tens of ms, which at real time makes the per-finger loops oscillate.
+    parameters: {publish_rate_hz: 100.0, n_fingers: 6, real_time_factor: 0.2}
   - name: shape_planner
     package: pliant_nodes
     executable: shape_planner

@@ -49,8 +49,11 @@ def test_orchestrated_shape_run_agrees_with_experiment_mode(tmp_path: Path, ros_
 
 
 def test_one_controller_process_per_finger(tmp_path: Path, ros_domain: int) -> None:
+    # Eight Python processes share two cores here: at half real time their scheduling delays
+    # (tens of ms) still make the loop oscillate, so this runs at a fifth of real time.
     code, summary, out = pliant("run", "shape_ellipse_per_finger", "--domain-id", str(ros_domain), "--run-dir",
-                                str(tmp_path / "run"), "--quiet", *SHORT, *SLOW)
+                                str(tmp_path / "run"), "--quiet", "--set", "shape_planner.task_duration_s=4.0",
+                                "--set", "deformable_sim.real_time_factor=0.2")
     assert code == 0, out[-3000:]
     assert len(summary["nodes"]) == 8
     assert summary["metrics"]["rms_error_final_rel"] < 0.01

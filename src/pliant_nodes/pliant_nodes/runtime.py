@@ -69,15 +69,22 @@ def run(factory: Callable[[], N], args: list[str] | None = None) -> int:
             return 2
         executor = SingleThreadedExecutor()
         executor.add_node(node)
+        failures = 0
         while rclpy.ok() and node.exit_code is None:
             try:
                 executor.spin_once(timeout_sec=0.1)
-            except (RCLError, RuntimeError):
-                # rclpy (Jazzy) can fail inside a take or timer creation when the signal
-                # handler shuts the context down mid-call; that is a clean stop, not a crash.
-                if rclpy.ok():
+                failures = 0
+            except (RCLError, RuntimeError) as exc:
+                # rclpy (Jazzy) can fail inside a take or a timer creation while the signal
+                # handler is shutting the context down; the loop condition then ends it
+                # cleanly. A failed take that is not shutdown is logged and spinning goes on,
+                # unless it repeats without end.
+                if not rclpy.ok():
+                    break
+                failures += 1
+                if failures > 100:
                     raise
-                break
+                node.get_logger().warning(f"spin failed ({exc}); continuing", throttle_duration_sec=5.0)
         if node.exit_code is not None:
             code = node.exit_code
     except (KeyboardInterrupt, ExternalShutdownException):

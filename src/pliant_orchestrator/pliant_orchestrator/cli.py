@@ -177,13 +177,17 @@ def build_parser() -> argparse.ArgumentParser:
 
     t = sub.add_parser("test", help="ruff, mypy and the whole pytest suite")
     t.add_argument("--fast", action="store_true", help="pytest only")
-    t.add_argument("pytest_args", nargs=argparse.REMAINDER, help="extra pytest arguments")
-    t.set_defaults(func=cmd_test)
+    t.set_defaults(func=cmd_test, pytest_args=[])  # any further arguments go to pytest
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args, extra = parser.parse_known_args(argv)
+    if extra:
+        if args.command != "test":
+            parser.error(f"unrecognized arguments: {' '.join(extra)}")
+        args.pytest_args = extra  # e.g. scripts/pliant test -k shape -x
     try:
         return int(args.func(args))
     except PliantError as exc:
