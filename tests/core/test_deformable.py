@@ -17,6 +17,15 @@ def undamped(**kw: float) -> ModelConfig:
     return ModelConfig(damping=0.0, ground_damping=0.0, **kw)  # type: ignore[arg-type]
 
 
+def energy_trace(sim: Simulator, samples: int, every: int) -> np.ndarray:
+    """Total energy sampled every ``every`` steps, ``samples`` times (J)."""
+    out = []
+    for _ in range(samples):
+        sim.step(every)
+        out.append(sim.energies()["total_j"])
+    return np.asarray(out)
+
+
 def cross2(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
 
@@ -73,17 +82,11 @@ def test_rest_shape_is_an_equilibrium() -> None:
 
 
 def test_energy_drift_is_bounded_without_damping() -> None:
-    cfg = undamped()
-    probe = Simulator(disc_mesh(R, 36), ModelConfig(damping=0.0, ground_damping=0.0, dt=1e-3))
-    sim = Simulator(disc_mesh(R, 36), ModelConfig(damping=0.0, ground_damping=0.0, dt=0.25 * probe.dt_limit))
-    assert cfg.damping == 0.0
+    probe = Simulator(disc_mesh(R, 36), undamped(dt=1e-3))
+    sim = Simulator(disc_mesh(R, 36), undamped(dt=0.25 * probe.dt_limit))
     perturbed(sim)
     e0 = sim.energies()["total_j"]
-    energies = []
-    for _ in range(400):
-        sim.step(25)
-        energies.append(sim.energies()["total_j"])
-    e = np.asarray(energies)
+    e = energy_trace(sim, 400, 25)
     assert np.max(np.abs(e - e0)) / e0 < 0.05, "symplectic Euler: bounded oscillation"
     assert abs(e[-40:].mean() - e[:40].mean()) / e0 < 0.01, "no secular drift"
 
@@ -92,10 +95,7 @@ def test_energy_decays_with_damping() -> None:
     sim = Simulator(disc_mesh(R, 36), ModelConfig())
     perturbed(sim)
     e0 = sim.energies()["total_j"]
-    trace = []
-    for _ in range(200):
-        sim.step(2)
-        trace.append(sim.energies()["total_j"])
+    trace = energy_trace(sim, 200, 2).tolist()
     assert max(trace) <= e0 * (1 + 1e-9)
     assert trace[-1] < 1e-6 * e0
     # The numerical energy of symplectic Euler oscillates within a period; sampled every

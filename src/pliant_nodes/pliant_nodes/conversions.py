@@ -10,7 +10,7 @@ one controller for all fingers and one process per finger use the same topic.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 
 import numpy as np
 from builtin_interfaces.msg import Time
@@ -57,9 +57,6 @@ def points_from_pose_array(msg: PoseArray) -> FloatArray:
 def point_stamped(p: FloatArray, h: Header) -> PointStamped:
     return PointStamped(header=h, point=Point(x=float(p[0]), y=float(p[1]), z=0.0))
 
-
-def finger_joint_names(n_fingers: int) -> list[str]:
-    return [f"finger_{k}/{axis}" for k in range(n_fingers) for axis in ("x", "y")]
 
 
 def finger_state(h: Header, positions: FloatArray, velocities: FloatArray, forces: FloatArray,
@@ -139,7 +136,3 @@ def parse_finger_state(msg: JointState, wanted: Sequence[int] | None = None
     rows = [index[k] for k in wanted]
     return pos[rows], vel[rows], eff[rows]
 
-
-def metrics_values(values: Mapping[str, float]) -> dict[str, float]:
-    """Only finite numbers are reported as metrics."""
-    return {k: float(v) for k, v in values.items() if math.isfinite(float(v))}

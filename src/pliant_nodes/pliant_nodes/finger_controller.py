@@ -33,11 +33,9 @@ class FingerControllerNode(PliantNode):
         self.ctrl, self.ids, self.p = make_controller(p, sim_params)
         self.ids_arr = np.asarray(self.ids)
         self.model = object_model(sim_params, self.p["model_stiffness_scale"]) if self.p["feedforward"] else None
-        self.n_all = len(self.model.contact_nodes) if self.model is not None else None
         self.state: tuple[np.ndarray, np.ndarray] | None = None
         self.desired: np.ndarray | None = None
         self.last_t: float | None = None
-        self.peak = 0.0
         self.pub = publisher(self, "finger_command")
         self.sub_s = subscription(self, "finger_state", self.on_state)
         self.sub_d = subscription(self, "shape_desired_contacts", self.on_desired)
@@ -78,8 +76,6 @@ class FingerControllerNode(PliantNode):
             self.get_logger().warning(f"no command: {exc}", throttle_duration_sec=2.0)
             return
         mode = "position" if self.ctrl.mode == "position" else "force"
-        if mode == "force":
-            self.peak = max(self.peak, float(np.max(np.linalg.norm(u, axis=1))))
         self.pub.publish(cv.finger_command(cv.header(self.get_clock().now().to_msg(), "world"), self.ids, u,
                                            mode=mode))
 

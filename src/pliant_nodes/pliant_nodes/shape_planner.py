@@ -47,7 +47,6 @@ class ShapePlanner(PliantNode):
         self.trace: ShapeTrace | None = None
         self.t0: float | None = None
         self.done = False
-        self.failed = False
         self.forces: np.ndarray | None = None
         self.pub_desired = publisher(self, "shape_desired_contacts")
         self.pub_rms = publisher(self, "shape_rms_error")
@@ -77,7 +76,7 @@ class ShapePlanner(PliantNode):
             self.desired = self.planner.plan(self.contacts, self.boundary)
         except PlanningError as exc:
             self.get_logger().error(str(exc))
-            self.failed = self.done = True
+            self.done = True
             self.report_status(False, str(exc))
             return
         ref = self.planner.reference(self.contacts)

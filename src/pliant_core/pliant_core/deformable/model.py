@@ -38,7 +38,6 @@ from pliant_core.errors import ConfigError, InputError, StabilityError
 FloatArray = NDArray[np.float64]
 INTEGRATORS = ("semi_implicit", "implicit")
 CONTACT_MODES = ("attached", "pushing")
-INPUT_MODES = ("position", "force")
 
 
 class _Matvec:

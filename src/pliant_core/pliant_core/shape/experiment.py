@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from pliant_core.deformable.config import build_simulator
+from pliant_core.deformable.config import build_simulator, resolve_table
 from pliant_core.errors import ConfigError
 from pliant_core.shape.metrics import ShapeMetrics
 from pliant_core.shape.task import (
@@ -23,7 +23,6 @@ from pliant_core.shape.task import (
     make_controller,
     make_planner,
     object_model,
-    resolve,
 )
 from pliant_core.shape.trace import ShapeTrace
 
@@ -38,13 +37,13 @@ def run_shape_experiment(sim_params: Mapping[str, Any], planner_params: Mapping[
                          controller_params: Mapping[str, Any] | Sequence[Mapping[str, Any]], *, label: str = "shape",
                          progress: Callable[[float, float], None] | None = None) -> ShapeResult:
     sim = build_simulator(sim_params)
-    pp = resolve(PLANNER_PARAMS, planner_params, "shape_planner")
+    pp = resolve_table(PLANNER_PARAMS, planner_params, "shape_planner")
     planner = make_planner(pp, sim_params)
     # One controller per finger_controller node (each drives its own fingers, as in the graph).
     groups = [controller_params] if isinstance(controller_params, Mapping) else list(controller_params)
     controllers = []
     for params in groups:
-        ctrl, ids, cp = make_controller(resolve(CONTROLLER_PARAMS, params, "finger_controller"), sim_params)
+        ctrl, ids, cp = make_controller(resolve_table(CONTROLLER_PARAMS, params, "finger_controller"), sim_params)
         model = object_model(sim_params, cp["model_stiffness_scale"]) if cp["feedforward"] else None
         controllers.append((ctrl, ids, np.asarray(ids), model))
     covered = sorted(i for _, ids, _, _ in controllers for i in ids)

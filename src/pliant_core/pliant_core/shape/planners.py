@@ -285,6 +285,3 @@ class EstimationPlanner:
 
     def reference(self, contacts: FloatArray) -> FloatArray:
         return shortest_distance_targets(self.curve, contacts)
-
-    def feature_error(self, boundary: FloatArray, contacts: FloatArray) -> float:
-        return float(np.sqrt(np.mean((self.features(boundary, contacts) - self.f_d) ** 2)))

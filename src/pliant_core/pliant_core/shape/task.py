@@ -56,10 +56,6 @@ CONTROLLER_PARAMS: dict[str, Param] = {
 }
 
 
-def resolve(table: Mapping[str, Param], params: Mapping[str, Any], what: str) -> dict[str, Any]:
-    return resolve_table(table, params, what)
-
-
 def desired_curve(text: str) -> Curve:
     try:
         spec = json.loads(text)
@@ -77,7 +73,7 @@ def object_model(sim_params: Mapping[str, Any], stiffness_scale: float) -> Stati
 
 def make_planner(planner_params: Mapping[str, Any], sim_params: Mapping[str, Any]
                  ) -> ShortestDistancePlanner | OptimizationPlanner | EstimationPlanner:
-    p = resolve(PLANNER_PARAMS, planner_params, "shape_planner")
+    p = resolve_table(PLANNER_PARAMS, planner_params, "shape_planner")
     curve = desired_curve(p["desired_shape"])
     reach = p["max_contact_displacement"]
     sim = resolve_sim(sim_params)
@@ -93,7 +89,7 @@ def make_planner(planner_params: Mapping[str, Any], sim_params: Mapping[str, Any
 
 def make_controller(controller_params: Mapping[str, Any], sim_params: Mapping[str, Any]
                     ) -> tuple[FingerController, list[int], dict[str, Any]]:
-    p = resolve(CONTROLLER_PARAMS, controller_params, "finger_controller")
+    p = resolve_table(CONTROLLER_PARAMS, controller_params, "finger_controller")
     sim = resolve_sim(sim_params)
     n_all = len(finger_nodes(sim, build_mesh(sim).n_boundary))
     ids = [int(v) for v in p["fingers"]]
