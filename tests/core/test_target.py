@@ -1,18 +1,21 @@
 """Target-point core (SPEC §3): feasibility, push-only allocation, optimal contacts and the
-passivity property. (Closed-loop accuracy goals are not met yet: see issue notes.)"""
+passivity property, convergence, per-finger independence, metrics and traces."""
 
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from pliant_core.deformable import disc_mesh
-from pliant_core.errors import PlanningError
+from pliant_core.deformable.config import build_simulator, replace_fingers
+from pliant_core.errors import ConfigError, InputError, PlanningError
 from pliant_core.target.contacts import allocate, null_vector, optimal_contacts, positively_spanning
-from pliant_core.target.control import LineTrajectory, PassivityPort
-from pliant_core.target.experiment import run_target_experiment
+from pliant_core.target.control import LineTrajectory, PassivityPort, TargetGains, TargetPI
+from pliant_core.target.experiment import TargetResult, run_target_experiment
+from pliant_core.target.task import TargetFinger, TargetMetrics, TargetTrace, plan_contacts
 
 MESH = disc_mesh(0.05, 36)
 B, N = MESH.boundary, MESH.inward_normals()
@@ -90,16 +93,88 @@ def test_passivity_port_keeps_the_observed_energy_non_negative() -> None:
     assert observer.energy < 0, "an observer alone records active (negative) energy"
 
 
-@pytest.mark.parametrize("passivity", [False, True])
-def test_closed_loop_never_pulls_and_passivity_holds_at_every_step(passivity: bool) -> None:
-    rng = np.random.default_rng(9)
-    for a in rng.uniform(0, 2 * np.pi, 2):
-        res = run_target_experiment({"dt": 0.002}, (0.012 * math.cos(a), 0.012 * math.sin(a)),
-                                    passivity=passivity, duration_s=3.0)
-        assert res.metrics["max_pull_force_n"] == 0.0
-        assert np.all(np.asarray(res.forces) >= 0.0)
-        energies = np.asarray(res.energies)
-        if passivity:
-            assert energies.min() >= -1e-9, "every observer energy >= -1e-9 J at every step"
+SIM = {"dt": 0.002, "finger_mode": "pushing", "n_fingers": 0}
+
+
+def move(angle: float, distance: float, control: str, **planner: object) -> TargetResult:
+    goal = [distance * math.cos(angle), distance * math.sin(angle)]
+    return run_target_experiment(SIM, {"goal": goal, **planner}, {"target_control": control})
+
+
+@pytest.mark.parametrize("control", ["pi", "passivity"])
+def test_closed_loop_converges_never_pulls_and_passivity_holds_at_every_step(control: str) -> None:
+    """Goal: < 0.5 mm final error for moves of 30 % of the radius in seeded directions."""
+    for a in np.random.default_rng(9).uniform(0, 2 * np.pi, 4):
+        res = move(a, 0.015, control)
+        m = res.metrics
+        assert m["target_error_final_m"] < 0.5e-3, f"direction {a:.2f} rad"
+        assert m["time_to_1mm_s"] < 5.0
+        assert m["max_pull_force_n"] == 0.0, "contact forces checked at every step"
+        ports = np.concatenate([np.asarray(v) for v in res.trace.ports.values()])
+        assert np.all(ports[:, 3] >= 0.0), "every commanded force is a push"
+        if control == "passivity":
+            assert ports[:, 1].min() >= -1e-9, "every observer energy >= -1e-9 J at every step"
+            assert m["min_observer_energy_j"] >= -1e-9
         else:
-            assert energies.min() < -1e-6, "under PI alone the observers go negative"
+            assert ports[:, 1].min() < -1e-4, "under PI alone the observers go negative"
+
+
+def test_each_finger_alone_computes_its_share_of_the_joint_allocation() -> None:
+    plan = plan_contacts(B, N, np.zeros(2), np.array([0.01, 0.004]))
+    fingers = [TargetFinger(k, plan.directions, {}) for k in range(3)]
+    joint = TargetPI(plan.directions, TargetGains())
+    rng = np.random.default_rng(10)
+    x_prev = np.zeros(2)
+    for f in fingers:
+        f.update(0.0, x_prev, np.zeros(2), np.zeros(2))
+    for step in range(1, 50):
+        x = x_prev + rng.normal(scale=1e-4, size=2)
+        x_d, v_d = np.array([0.001 * step, 0.0]), np.array([0.01, 0.0])
+        lam = joint.update(x, (x - x_prev) / 0.01, x_d, v_d, 0.01)
+        got = [f.update(0.01 * step, x, x_d, v_d) for f in fingers]
+        assert np.allclose(got, lam, atol=1e-12), "PI mode: exactly the joint push-only shares"
+        x_prev = x
+    with pytest.raises(InputError, match="target position"):
+        fingers[0].update(1.0, np.array([np.nan, 0.0]), np.zeros(2), np.zeros(2))
+
+
+def test_plan_contacts_refuses_bad_goals() -> None:
+    with pytest.raises(ConfigError, match="goal must be"):
+        plan_contacts(B, N, np.zeros(2), np.array([np.nan, 0.0]))
+    with pytest.raises(PlanningError, match="non-zero"):
+        plan_contacts(B, N, np.zeros(2), np.zeros(2))
+    with pytest.raises(ConfigError, match="finger_mode: pushing"):
+        run_target_experiment({"dt": 0.002}, {}, {})
+
+
+def test_metrics_time_to_1mm_counts_the_last_entry_and_trace_round_trips(tmp_path: Path) -> None:
+    m = TargetMetrics(goal=np.zeros(2), t0=1.0)
+    for t, x in [(1.0, 5e-3), (2.0, 0.5e-3), (2.5, 2e-3), (3.0, 0.9e-3), (4.0, 0.1e-3)]:
+        m.observe_target(t, np.array([x, 0.0]))
+    m.observe_port(-0.5, 2.0)
+    m.observe_port(0.1, 1.0)
+    m.observe_contacts(np.array([0.3, -0.02, 0.0]))
+    s = m.summary()
+    assert s["time_to_1mm_s"] == pytest.approx(2.0) and s["target_error_final_m"] == pytest.approx(1e-4)
+    assert s["min_observer_energy_j"] == -0.5 and s["peak_finger_force_n"] == 2.0
+    assert s["max_pull_force_n"] == pytest.approx(0.02)
+    res = move(0.5, 0.005, "pi", task_duration_s=0.5)
+    path = res.trace.save(tmp_path / "t.npz")
+    back = TargetTrace.load(path)
+    assert np.array_equal(np.asarray(back.target), np.asarray(res.trace.target))
+    assert np.array_equal(np.asarray(back.ports[2]), np.asarray(res.trace.ports[2]))
+    assert np.array_equal(back.contacts, res.trace.contacts) and back.label == "target"
+
+
+def test_placing_fingers_continues_the_object_state_and_time() -> None:
+    sim = build_simulator({"finger_mode": "pushing", "n_fingers": 0, "dt": 0.002})
+    sim.state.xv[0, :] += 1e-3  # a displaced object
+    sim.step(10)
+    placed = replace_fingers(sim, {"finger_mode": "pushing", "dt": 0.002}, [0, 12, 24])
+    assert placed.t == sim.t and placed.nf == 3
+    assert np.array_equal(placed.positions(), sim.positions())
+    assert np.allclose(placed.finger_positions(), sim.boundary()[[0, 12, 24]])
+    placed.step(50)  # held where placed: no push, no pull
+    assert np.abs(placed.contact_forces()).max() < 1e-2
+    with pytest.raises(ConfigError, match="distinct"):
+        replace_fingers(sim, {"finger_mode": "pushing"}, [3, 3, 4])

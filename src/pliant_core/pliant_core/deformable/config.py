@@ -185,3 +185,29 @@ def build_simulator(params: Mapping[str, Any]) -> Simulator:
         raise ConfigError(f"target_point must be [x, y] or [], got {target}")
     return Simulator(mesh, model, fingers, target_point=(target[0], target[1]) if target else None,
                      command_timeout_s=p["command_timeout_s"])
+
+
+def replace_fingers(sim: Simulator, params: Mapping[str, Any], nodes: list[int]) -> Simulator:
+    """A simulator of the same object with its fingers at boundary points ``nodes`` instead
+    (e.g. pushing fingers placed at planned contacts), continuing from ``sim``'s object state
+    and time: the fingers start at their nodes' current positions (less the configured gap),
+    at rest, holding there until their first command."""
+    p = resolve(params)
+    if len(set(nodes)) != len(nodes):
+        raise ConfigError(f"finger placement {nodes}: the boundary points must be distinct")
+    new = build_simulator({**p, "finger_nodes": list(nodes) if nodes else [], "n_fingers": len(nodes)})
+    if new.n != sim.n:
+        raise ConfigError("replace_fingers: the parameters describe another object than the simulator's")
+    s, o = new.state, sim.state
+    s.t = o.t
+    s.xv[:, : new.n] = o.xv[:, : sim.n]
+    s.q[:] = o.q
+    pushing = new.push
+    if pushing.size:
+        gaps = np.array([new.fingers[k].gap for k in pushing])
+        s.xv[:2, new.n:] = (s.xv[:2, new.contact_nodes[pushing]].T - gaps[:, None] * new.normals[pushing]).T
+        s.xv[2:, new.n:] = 0.0
+    s.last_command_t[:] = o.t
+    s.inputs[:] = s.x[new.fp]  # hold where placed until the first command
+    new.reset_inputs()
+    return new

@@ -248,7 +248,11 @@ class Simulator:
 
     def reset(self) -> None:
         self.state = self.initial_state()
-        self._any_force = False
+        self.reset_inputs()
+
+    def reset_inputs(self) -> None:
+        """Refresh what is derived from the state's inputs (after the state was edited)."""
+        self._any_force = bool(self.state.force_mode.any())
         self._inT = np.ascontiguousarray(self.state.inputs.T)
         self.forces(self.state.xv, self.state.q)
 

@@ -56,9 +56,11 @@ class LineTrajectory:
 
 @dataclass(frozen=True)
 class TargetGains:
-    kp: float = 20.0            # N/m
-    ki: float = 10.0            # N/(m·s)
-    kd: float = 1.0             # N·s/m
+    kp: float = 25.0            # N/m
+    ki: float = 50.0            # N/(m·s)
+    # Off by default: the target velocity is differenced from positions, and a D term on it
+    # made 1–3 of 16 seeded moves stall 0.5–2.7 mm short (the object's own damping suffices).
+    kd: float = 0.0             # N·s/m
     preload: float = 0.2        # N, least push of each finger (keeps contact)
     force_limit: float = 10.0   # N per finger
     integral_limit: float = 5.0  # N

@@ -1,90 +1,89 @@
-"""Target-point experiment: plan three contacts, push the target along a line, in one process."""
+"""Experiment mode of the target-point task: plan three contacts, place pushing fingers
+there, push the target along a line — in one process, no DDS, deterministic.
+
+The same core objects as the node graph: :func:`plan_contacts` (the ``target_planner``
+node), one :class:`TargetFinger` per finger (one ``finger_controller`` process each), the
+simulator (``deformable_sim``) with its pushing fingers placed at the plan, and the same
+timeline — fingers placed at t = 0, the motion starting ``settle_s`` later.
+"""
 
 from __future__ import annotations
 
-import math
-from collections.abc import Mapping
-from dataclasses import dataclass, field
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
-from pliant_core.deformable.config import build_mesh, build_simulator
+from pliant_core.deformable.config import build_simulator, replace_fingers, resolve_table
 from pliant_core.deformable.config import resolve as resolve_sim
-from pliant_core.target.contacts import ContactPlan, optimal_contacts
-from pliant_core.target.control import LineTrajectory, PassivityPort, TargetGains, TargetPI
-
-FloatArray = NDArray[np.float64]
+from pliant_core.errors import ConfigError
+from pliant_core.target.control import LineTrajectory
+from pliant_core.target.task import (
+    CONTROL_PARAMS,
+    PLANNER_PARAMS,
+    TargetFinger,
+    TargetMetrics,
+    TargetTrace,
+    plan_contacts,
+)
 
 
 @dataclass
 class TargetResult:
     metrics: dict[str, float]
-    plan: ContactPlan
-    t: list[float] = field(default_factory=list)
-    target: list[FloatArray] = field(default_factory=list)
-    desired: list[FloatArray] = field(default_factory=list)
-    forces: list[FloatArray] = field(default_factory=list)
-    energies: list[FloatArray] = field(default_factory=list)
-    alphas: list[FloatArray] = field(default_factory=list)
+    trace: TargetTrace
 
 
-def run_target_experiment(sim_params: Mapping[str, Any], goal: tuple[float, float], *, passivity: bool,
-                          speed: float = 0.01, duration_s: float = 6.0, control_rate_hz: float = 100.0,
-                          gains: TargetGains | None = None) -> TargetResult:
+def run_target_experiment(sim_params: Mapping[str, Any], planner_params: Mapping[str, Any],
+                          control_params: Mapping[str, Any] | Sequence[Mapping[str, Any]], *,
+                          label: str = "target", progress: Callable[[float, float], None] | None = None
+                          ) -> TargetResult:
+    """``control_params``: one mapping for all three fingers, or one per finger (0, 1, 2)."""
     sp = resolve_sim(sim_params)
-    mesh = build_mesh(sp)
-    start = tuple(float(v) for v in sp["target_point"])
-    motion = np.subtract(goal, start)
-    plan = optimal_contacts(mesh.boundary, mesh.inward_normals(), motion)
-    sim = build_simulator({**sim_params, "finger_nodes": list(plan.indices), "finger_mode": "pushing",
-                           "command_timeout_s": 0.0})
-    g = gains or TargetGains(force_limit=float(sp["finger_force_limit"]))
-    ctrl = TargetPI(plan.directions, g)
-    sub = max(1, round(1.0 / control_rate_hz / sim.cfg.dt))
-    h = sub * sim.cfg.dt
-    ports = [PassivityPort(h) for _ in range(3)]
-    traj = LineTrajectory(start=(start[0], start[1]), goal=(float(goal[0]), float(goal[1])), speed=speed)
-    res = TargetResult(metrics={}, plan=plan)
-    x_prev = sim.target_position()
-    max_pull = 0.0
-    peak = 0.0
-    within: float | None = None
-    steps = round(duration_s / h)
-    for k in range(steps):
+    pp = resolve_table(PLANNER_PARAMS, planner_params, "target_planner")
+    per_finger = [control_params] * 3 if isinstance(control_params, Mapping) else list(control_params)
+    if len(per_finger) != 3:
+        raise ConfigError(f"the target task has three finger controllers, got {len(per_finger)} parameter sets")
+    cps = [resolve_table(CONTROL_PARAMS, {**c, "finger": k}, "finger_controller (target)")
+           for k, c in enumerate(per_finger)]
+    sim = build_simulator({**sim_params, "n_fingers": 0, "finger_nodes": []})
+    if not sp["target_point"]:
+        raise ConfigError("the target task needs a target_point in the object parameters")
+    start = sim.target_position()
+    goal = np.asarray(pp["goal"], dtype=float)
+    plan = plan_contacts(sim.boundary(), sim.mesh.inward_normals(), start, goal,
+                         min_separation=pp["min_separation"])
+    if sp["finger_mode"] != "pushing":
+        raise ConfigError("the target task needs finger_mode: pushing in the object parameters")
+    sim = replace_fingers(sim, sim_params, list(plan.indices))
+    fingers = [TargetFinger(k, plan.directions, cps[k]) for k in range(3)]
+    traj = LineTrajectory(start=(float(start[0]), float(start[1])), goal=(float(goal[0]), float(goal[1])),
+                          speed=pp["speed"], t0=pp["settle_s"])
+    sub = max(1, round(1.0 / cps[0]["control_rate_hz"] / sim.cfg.dt))
+    metrics = TargetMetrics(goal=goal, t0=pp["settle_s"])
+    trace = TargetTrace(label=label, boundary_initial=sim.boundary(), contacts=plan.points,
+                        directions=plan.directions, start=start, goal=goal)
+    end = pp["settle_s"] + pp["task_duration_s"]
+    next_progress = 1.0
+    while sim.t < end - 1e-9:
         t = sim.t
         x = sim.target_position()
-        v = (x - x_prev) / h if k else np.zeros(2)
-        x_prev = x
         x_d, v_d = traj.at(t)
-        lam = ctrl.update(x, v, x_d, v_d, h)
-        applied = np.array([port.step(lam[i], float(plan.directions[i] @ (v_d - v)), h, enabled=passivity)
-                            for i, port in enumerate(ports)])
-        sim.set_forces([0, 1, 2], applied[:, None] * plan.directions)
+        forces = np.array([f.update(t, x, x_d, v_d) for f in fingers])
+        sim.set_forces([0, 1, 2], forces[:, None] * plan.directions)
+        for k, f in enumerate(fingers):
+            trace.add_port(k, t, f.port.energy, f.port.alpha, f.force)
+            metrics.observe_port(f.port.energy, f.force)
         sim.step(sub)
-        fc = sim.contact_forces()
-        along = np.einsum("ij,ij->i", fc, plan.directions)
-        max_pull = max(max_pull, float(np.max(-along, initial=0.0)))
-        peak = max(peak, float(np.max(applied)))
-        err = float(np.linalg.norm(sim.target_position() - np.asarray(goal)))
-        if err <= 1e-3 and within is None:
-            within = sim.t
-        elif err > 1e-3:
-            within = None
-        res.t.append(sim.t)
-        res.target.append(sim.target_position())
-        res.desired.append(x_d)
-        res.forces.append(applied)
-        res.energies.append(np.array([p.energy for p in ports]))
-        res.alphas.append(np.array([p.alpha for p in ports]))
-    energies = np.asarray(res.energies)
-    res.metrics = {
-        "target_error_final_m": float(np.linalg.norm(sim.target_position() - np.asarray(goal))),
-        "time_to_1mm_s": within if within is not None else math.nan,
-        "min_observer_energy_j": float(energies.min()),
-        "peak_finger_force_n": peak,
-        "max_pull_force_n": max_pull,
-        "target_displacement_m": float(np.linalg.norm(motion)),
-    }
-    return res
+        metrics.observe_contacts(np.einsum("ij,ij->i", sim.contact_forces(), plan.directions))
+        err = metrics.observe_target(sim.t, sim.target_position())
+        trace.t.append(sim.t)
+        trace.target.append(sim.target_position())
+        trace.desired.append(x_d)
+        if progress is not None and sim.t >= next_progress:
+            progress(sim.t, err)
+            next_progress += 1.0
+    out = metrics.summary()
+    out["target_displacement_m"] = float(np.linalg.norm(goal - start))
+    return TargetResult(metrics=out, trace=trace)

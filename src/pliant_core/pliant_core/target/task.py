@@ -1,0 +1,186 @@
+"""The target-point task's flat parameters (shared by the nodes and the experiment mode), the
+per-finger controller that a ``finger_controller`` process in target mode runs, the task
+metrics and the trace left behind for figures.
+
+Each finger's controller sees only the target measurement, the reference and the contact
+plan (the three push directions). It runs the same target PI law as the other two — so all
+three compute the same desired force from the same data — and applies its own push-only
+share, through its own passivity port. No finger uses another finger's data.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from pliant_core.deformable.config import Param, resolve_table
+from pliant_core.errors import ConfigError, InputError
+from pliant_core.target.contacts import ContactPlan, optimal_contacts
+from pliant_core.target.control import PassivityPort, TargetGains, TargetPI
+
+FloatArray = NDArray[np.float64]
+
+TARGET_CONTROLS = ("pi", "passivity")
+
+PLANNER_PARAMS: dict[str, Param] = {
+    "goal": Param([0.012, 0.009], "where the target point is to go [x, y], m (world frame)"),
+    "speed": Param(0.01, "reference speed along the straight line from the start to the goal, m/s", 1e-6, 10.0),
+    "reference_rate_hz": Param(100.0, "rate of target/desired, Hz", 1.0, 10000.0),
+    "task_duration_s": Param(6.0, "sim time from the start of the motion to the end of the task, s", 0.1, 1e6),
+    "min_separation": Param(1, "chosen contacts are at least this many boundary points apart", 1, 1000),
+    "finger_namespace": Param("/finger_{k}", "namespace of finger k's controller, whose target/port this node "
+                              "reads for the metrics ({k} = 0, 1, 2)"),
+    "settle_s": Param(0.3, "wait this long after the fingers are placed before the motion starts, s", 0.0, 100.0),
+}
+
+CONTROL_PARAMS: dict[str, Param] = {
+    "finger": Param(0, "which of the three planned contacts this controller drives (0, 1, 2)", 0, 2),
+    "control_rate_hz": Param(100.0, "control rate, Hz", 1.0, 10000.0),
+    "target_control": Param("pi", "pi (baseline, observer only) | passivity (observer + passivity controller)",
+                            choices=TARGET_CONTROLS),
+    "target_kp": Param(TargetGains.kp, "target position gain, N/m", 0.0, 1e6),
+    "target_ki": Param(TargetGains.ki, "target integral gain, N/(m·s)", 0.0, 1e6),
+    "target_kd": Param(TargetGains.kd, "target damping gain, N·s/m", 0.0, 1e5),
+    "preload": Param(TargetGains.preload, "least push of each finger (keeps it in contact), N", 0.0, 100.0),
+    "target_force_limit": Param(TargetGains.force_limit, "largest push of a finger, N", 1e-6, 1e5),
+    "target_integral_limit": Param(TargetGains.integral_limit, "largest integral contribution, N", 1e-6, 1e5),
+    "velocity_floor": Param(1e-4, "passivity controller: low-velocity floor of α = −E/(ΔT v²), m/s", 1e-9, 10.0),
+    "damping_cap": Param(200.0, "passivity controller: largest damping α, N·s/m", 1e-6, 1e7),
+}
+
+
+def plan_contacts(boundary: FloatArray, normals: FloatArray, start: FloatArray, goal: FloatArray, *,
+                  min_separation: int = 1) -> ContactPlan:
+    """The contact plan for moving the target from ``start`` to ``goal`` (a clear error when
+    the goal is not finite or equals the start)."""
+    s, g = np.asarray(start, dtype=float).reshape(-1), np.asarray(goal, dtype=float).reshape(-1)
+    if g.size != 2 or not np.all(np.isfinite(g)):
+        raise ConfigError(f"goal must be [x, y] with finite numbers (m), got {goal!r}")
+    return optimal_contacts(boundary, normals, g - s, min_separation=min_separation)
+
+
+class TargetFinger:
+    """One finger's target controller: the target PI law, this finger's share, its port.
+
+    ``update`` takes the measured target position with its time (s) and the reference; the
+    target velocity is differenced from successive measurements (the measured dt), the
+    reference velocity is given.
+    """
+
+    def __init__(self, index: int, directions: FloatArray, params: Mapping[str, Any]) -> None:
+        p = resolve_table(CONTROL_PARAMS, {**params, "finger": index}, "finger_controller (target)")
+        u = np.asarray(directions, dtype=float)
+        if u.shape != (3, 2) or not np.all(np.isfinite(u)):
+            raise InputError(f"contact plan must give 3 finite push directions, got shape {u.shape}")
+        self.index = index
+        self.u = u / np.linalg.norm(u, axis=1, keepdims=True)
+        self.passivity = p["target_control"] == "passivity"
+        gains = TargetGains(kp=p["target_kp"], ki=p["target_ki"], kd=p["target_kd"], preload=p["preload"],
+                            force_limit=p["target_force_limit"], integral_limit=p["target_integral_limit"])
+        self.law = TargetPI(self.u, gains)
+        self.port = PassivityPort(0.01, velocity_floor=p["velocity_floor"], damping_cap=p["damping_cap"])
+        self.t_prev: float | None = None
+        self.x_prev: FloatArray | None = None
+        self.force = 0.0
+
+    def update(self, t: float, x: FloatArray, x_d: FloatArray, v_d: FloatArray) -> float:
+        """Push force of this finger, N (≥ 0), along its direction ``u[index]``."""
+        x = np.asarray(x, dtype=float)
+        for name, a in (("target position", x), ("reference position", x_d), ("reference velocity", v_d)):
+            if np.shape(a) != (2,) or not np.all(np.isfinite(a)):
+                raise InputError(f"target controller: {name} must be 2 finite numbers, got {a!r}")
+        if self.t_prev is None or self.x_prev is None:
+            self.t_prev, self.x_prev = t, x
+            return self.force
+        dt = t - self.t_prev
+        if dt <= 0:
+            return self.force  # time did not advance (paused or a repeated sample)
+        v = (x - self.x_prev) / dt
+        self.t_prev, self.x_prev = t, x
+        lam = self.law.update(x, v, np.asarray(x_d, float), np.asarray(v_d, float), dt)
+        port_velocity = float(self.u[self.index] @ (np.asarray(v_d, float) - v))
+        self.force = self.port.step(float(lam[self.index]), port_velocity, dt, enabled=self.passivity)
+        return self.force
+
+
+@dataclass
+class TargetMetrics:
+    """The run's numbers, fed as data arrives (in any order, from any finger)."""
+
+    goal: FloatArray
+    t0: float = 0.0
+    error: float = math.nan
+    within_since: float | None = None
+    min_energy: float = math.inf
+    peak_force: float = 0.0
+    max_pull: float = 0.0
+
+    def observe_target(self, t: float, x: FloatArray) -> float:
+        self.error = float(np.linalg.norm(np.asarray(x) - self.goal))
+        if self.error <= 1e-3:
+            if self.within_since is None:
+                self.within_since = t
+        else:
+            self.within_since = None
+        return self.error
+
+    def observe_port(self, energy: float, force: float) -> None:
+        self.min_energy = min(self.min_energy, energy)
+        self.peak_force = max(self.peak_force, force)
+
+    def observe_contacts(self, along: FloatArray) -> None:
+        """Contact forces along the push directions, N (negative = pulling)."""
+        self.max_pull = max(self.max_pull, float(np.max(-np.asarray(along), initial=0.0)))
+
+    def summary(self) -> dict[str, float]:
+        return {
+            "target_error_final_m": self.error,
+            "time_to_1mm_s": self.within_since - self.t0 if self.within_since is not None else math.nan,
+            "min_observer_energy_j": self.min_energy if math.isfinite(self.min_energy) else math.nan,
+            "peak_finger_force_n": self.peak_force,
+            "max_pull_force_n": self.max_pull,
+        }
+
+
+@dataclass
+class TargetTrace:
+    """What a target run leaves for figures (``target_trace.npz``)."""
+
+    label: str
+    boundary_initial: FloatArray
+    contacts: FloatArray
+    directions: FloatArray
+    start: FloatArray
+    goal: FloatArray
+    t: list[float] = field(default_factory=list)
+    target: list[FloatArray] = field(default_factory=list)
+    desired: list[FloatArray] = field(default_factory=list)
+    ports: dict[int, list[tuple[float, float, float, float]]] = field(default_factory=dict)  # t, E, α, f
+
+    def add_port(self, k: int, t: float, energy: float, alpha: float, force: float) -> None:
+        self.ports.setdefault(k, []).append((t, energy, alpha, force))
+
+    def save(self, path: Path) -> Path:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        arrays: dict[str, Any] = {f"port{k}": np.asarray(v, dtype=float).reshape(-1, 4)
+                                  for k, v in self.ports.items()}
+        arrays.update(label=np.array(self.label), boundary_initial=self.boundary_initial, contacts=self.contacts,
+                      directions=self.directions, start=self.start, goal=self.goal, t=np.asarray(self.t),
+                      target=np.asarray(self.target).reshape(-1, 2), desired=np.asarray(self.desired).reshape(-1, 2))
+        np.savez(path, **arrays)
+        return path
+
+    @classmethod
+    def load(cls, path: Path) -> TargetTrace:
+        with np.load(path) as d:
+            ports = {int(k[4:]): [tuple(r) for r in d[k].tolist()] for k in d.files if k.startswith("port")}
+            return cls(label=str(d["label"]), boundary_initial=d["boundary_initial"], contacts=d["contacts"],
+                       directions=d["directions"], start=d["start"], goal=d["goal"], t=d["t"].tolist(),
+                       target=list(d["target"]), desired=list(d["desired"]),
+                       ports=ports)
