@@ -11,6 +11,7 @@ nodes:
   finger_driver: "a real finger driver (any backend): same finger topics as deformable_sim"
   finger_controller: "finger control (shape control or target manipulation): commands the fingers"
   shape_planner: "desired contact points and shape error from the object state"
+  target_planner: "target task: optimal contacts, finger placement, the target reference, task metrics"
   recorder: "bag recorder: subscribes to every topic"
 
 topics:
@@ -167,6 +168,50 @@ topics:
     publishers: [shape_planner]
     subscribers: [recorder]
     description: "Per-contact shape error."
+
+  - id: finger_placement
+    name: fingers/placement
+    type: std_msgs/msg/Int32MultiArray
+    qos: {reliability: reliable, durability: transient_local, depth: 1}
+    units: "boundary point indices; data[k] = where finger k is placed"
+    frame: ""
+    rate_hz: 0
+    publishers: [target_planner]
+    subscribers: [deformable_sim, finger_driver, recorder]
+    description: "Place the (pushing) fingers at these boundary points before the task starts (latched). The simulator re-places its fingers there, holding, at the current sim time."
+
+  - id: target_contacts
+    name: target/contacts
+    type: geometry_msgs/msg/PoseArray
+    qos: {reliability: reliable, durability: transient_local, depth: 1}
+    units: "m; pose k: position = contact point of finger k, orientation = yaw of its push direction (about z)"
+    frame: "world"
+    rate_hz: 0
+    publishers: [target_planner]
+    subscribers: [finger_controller, recorder]
+    description: "The optimal contacts of the three pushing fingers and their (inward) push directions (latched)."
+
+  - id: target_desired
+    name: target/desired
+    type: geometry_msgs/msg/PointStamped
+    qos: {reliability: reliable, durability: volatile, depth: 10}
+    units: "m"
+    frame: "world"
+    rate_hz: 100
+    publishers: [target_planner]
+    subscribers: [finger_controller, recorder]
+    description: "Reference of the target point: a straight line from the start to the goal at a limited speed."
+
+  - id: target_port
+    name: target/port
+    type: geometry_msgs/msg/Vector3Stamped
+    qos: {reliability: reliable, durability: volatile, depth: 100}
+    units: "x = observer energy J, y = passivity damping α N·s/m, z = commanded push force N (≥ 0)"
+    frame: ""
+    rate_hz: 100
+    publishers: [finger_controller]
+    subscribers: [target_planner, recorder]
+    description: "One finger's passivity port, in its controller's namespace (e.g. /finger_0/target/port)."
 
 services:
   - id: sim_reset

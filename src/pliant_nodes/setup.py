@@ -11,6 +11,7 @@ NODES = {
     "deformable_sim": "pliant_nodes.deformable_sim:main",
     "shape_planner": "pliant_nodes.shape_planner:main",
     "finger_controller": "pliant_nodes.finger_controller:main",
+    "target_planner": "pliant_nodes.target_planner:main",
 }
 
 setup(

@@ -141,8 +141,11 @@ def test_each_finger_alone_computes_its_share_of_the_joint_allocation() -> None:
 def test_plan_contacts_refuses_bad_goals() -> None:
     with pytest.raises(ConfigError, match="goal must be"):
         plan_contacts(B, N, np.zeros(2), np.array([np.nan, 0.0]))
-    with pytest.raises(PlanningError, match="non-zero"):
+    with pytest.raises(PlanningError, match="already is"):
         plan_contacts(B, N, np.zeros(2), np.zeros(2))
+    with pytest.raises(PlanningError, match="outside the object"):
+        plan_contacts(B, N, np.zeros(2), np.array([0.2, 0.0]))
+    assert plan_contacts(B, N, np.zeros(2), np.array([0.045, 0.0])).cost > 0
     with pytest.raises(ConfigError, match="finger_mode: pushing"):
         run_target_experiment({"dt": 0.002}, {}, {})
 

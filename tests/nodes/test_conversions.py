@@ -64,3 +64,23 @@ def test_finger_state_parses_by_field() -> None:
 def test_malformed_finger_commands(msg: JointState, message: str) -> None:
     with pytest.raises(InputError, match=message):
         cv.parse_finger_joints(msg, 3)
+
+
+def test_contacts_round_trip_with_push_directions_as_yaw() -> None:
+    from geometry_msgs.msg import PointStamped, PoseArray
+
+    angles = RNG.uniform(-np.pi, np.pi, 3)
+    u = np.stack([np.cos(angles), np.sin(angles)], axis=1)
+    pts = RNG.normal(scale=0.05, size=(3, 2))
+    msg = cv.contacts_pose_array(pts, u, cv.header(cv.stamp_from_seconds(1.0), "world"))
+    back_p, back_u = cv.parse_contacts(deserialize_message(serialize_message(msg), PoseArray))
+    assert np.array_equal(back_p, pts) and np.abs(back_u - u).max() < 1e-12
+    msg.poses[1].orientation.x = 0.5
+    with pytest.raises(InputError, match="rotation about z"):
+        cv.parse_contacts(msg)
+    msg.poses[1].position.x = float("nan")
+    with pytest.raises(InputError, match="NaN"):
+        cv.parse_contacts(msg)
+    with pytest.raises(InputError, match="non-finite"):
+        cv.point_from_msg(cv.point_stamped(np.array([np.inf, 0.0]), cv.header(cv.stamp_from_seconds(0.0), "w")))
+    assert np.array_equal(cv.point_from_msg(PointStamped()), np.zeros(2))

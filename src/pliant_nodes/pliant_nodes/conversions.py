@@ -14,7 +14,7 @@ from collections.abc import Sequence
 
 import numpy as np
 from builtin_interfaces.msg import Time
-from geometry_msgs.msg import Point, Point32, PointStamped, Polygon, PolygonStamped, Pose, PoseArray
+from geometry_msgs.msg import Point, Point32, PointStamped, Polygon, PolygonStamped, Pose, PoseArray, Quaternion
 from numpy.typing import NDArray
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
@@ -52,6 +52,38 @@ def pose_array(points: FloatArray, h: Header) -> PoseArray:
 
 def points_from_pose_array(msg: PoseArray) -> FloatArray:
     return np.array([[p.position.x, p.position.y] for p in msg.poses], dtype=float).reshape(-1, 2)
+
+
+def contacts_pose_array(points: FloatArray, directions: FloatArray, h: Header) -> PoseArray:
+    """Contact points with their push directions as the yaw of each pose (about z)."""
+    poses = []
+    for (x, y), (ux, uy) in zip(points, directions, strict=True):
+        half = 0.5 * math.atan2(float(uy), float(ux))
+        poses.append(Pose(position=Point(x=float(x), y=float(y), z=0.0),
+                          orientation=Quaternion(x=0.0, y=0.0, z=math.sin(half), w=math.cos(half))))
+    return PoseArray(header=h, poses=poses)
+
+
+def parse_contacts(msg: PoseArray) -> tuple[FloatArray, FloatArray]:
+    """(points (n, 2) m, unit directions (n, 2)); InputError for NaN or a non-planar orientation."""
+    pts = points_from_pose_array(msg)
+    q = np.array([[p.orientation.x, p.orientation.y, p.orientation.z, p.orientation.w] for p in msg.poses],
+                 dtype=float).reshape(-1, 4)
+    if not (np.all(np.isfinite(pts)) and np.all(np.isfinite(q))):
+        raise InputError("contacts: NaN or infinite values")
+    norm = np.linalg.norm(q, axis=1)
+    if np.any(np.abs(norm - 1.0) > 1e-3) or np.any(np.abs(q[:, :2]) > 1e-6):
+        raise InputError("contacts: each orientation must be a unit rotation about z (push direction as yaw)")
+    yaw = 2.0 * np.arctan2(q[:, 2], q[:, 3])
+    return pts, np.stack([np.cos(yaw), np.sin(yaw)], axis=1)
+
+
+def point_from_msg(msg: PointStamped) -> FloatArray:
+    """(2,) m; InputError for NaN or infinite values."""
+    p = np.array([msg.point.x, msg.point.y], dtype=float)
+    if not np.all(np.isfinite(p)):
+        raise InputError(f"point: non-finite value {p.tolist()}")
+    return p
 
 
 def point_stamped(p: FloatArray, h: Header) -> PointStamped:

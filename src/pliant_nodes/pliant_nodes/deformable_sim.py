@@ -1,7 +1,8 @@
 """``deformable_sim``: the planar deformable object and its fingers, simulated (SPEC §1).
 
 It is also the finger hardware in simulation: it takes ``fingers/command`` and publishes
-``fingers/state`` exactly as a real finger driver would. The core
+``fingers/state`` exactly as a real finger driver would, and re-places its fingers where
+``fingers/placement`` says (the target task's planned contacts). The core
 (:mod:`pliant_core.deformable`) integrates at its fixed ``dt``; this node advances it by
 wall time × ``real_time_factor`` on a timer, publishes the object at ``publish_rate_hz``,
 and (``publish_clock``) drives ``/clock`` so that nodes with ``use_sim_time`` follow it.
@@ -21,11 +22,12 @@ from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Int32MultiArray
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import Marker, MarkerArray
 
-from pliant_core.deformable.config import SIM_PARAMS, Param, build_simulator
-from pliant_core.errors import InputError
+from pliant_core.deformable.config import SIM_PARAMS, Param, build_simulator, replace_fingers
+from pliant_core.errors import ConfigError, InputError
 from pliant_nodes import conversions as cv
 from pliant_nodes.interfaces import publisher, service, subscription
 from pliant_nodes.params import declare_table
@@ -46,8 +48,8 @@ class DeformableSim(PliantNode):
     def __init__(self) -> None:
         super().__init__("deformable_sim")
         self.p = declare_table(self, NODE_PARAMS)
-        sim_params = declare_table(self, SIM_PARAMS)
-        self.sim = build_simulator(sim_params)  # ConfigError → clear message, exit code 2
+        self.sim_params = declare_table(self, SIM_PARAMS)
+        self.sim = build_simulator(self.sim_params)  # ConfigError → clear message, exit code 2
         self.frame = str(self.p["frame_id"])
         self.rtf = float(self.p["real_time_factor"])
         nominal = self.rtf / float(self.p["publish_rate_hz"]) / self.sim.cfg.dt
@@ -68,6 +70,7 @@ class DeformableSim(PliantNode):
         self.pub_status = publisher(self, "sim_status")
         self.pub_clock = publisher(self, "clock") if self.p["publish_clock"] else None
         self.sub_cmd = subscription(self, "finger_command", self.on_command)
+        self.sub_place = subscription(self, "finger_placement", self.on_placement)
         self.srv = [service(self, "sim_reset", self.on_reset), service(self, "sim_pause", self.on_pause),
                     service(self, "sim_resume", self.on_resume)]
         self.timer = self.create_timer(1.0 / float(self.p["publish_rate_hz"]), self.tick)
@@ -174,6 +177,18 @@ class DeformableSim(PliantNode):
             # Rejected whole: the fingers keep their last safe command.
             self.rejected += 1
             self.get_logger().warning(f"rejected finger command: {exc}", throttle_duration_sec=1.0)
+
+    def on_placement(self, msg: Int32MultiArray) -> None:
+        nodes = [int(v) for v in msg.data]
+        try:
+            self.sim = replace_fingers(self.sim, self.sim_params, nodes)
+        except ConfigError as exc:
+            self.rejected += 1
+            self.get_logger().warning(f"rejected finger placement {nodes}: {exc}")
+            return
+        self.get_logger().info(f"fingers placed at boundary points {nodes} ({self.sim_params['finger_mode']}), "
+                               f"holding, at sim time {self.sim.t:.3f} s")
+        self.publish_state()
 
     def on_reset(self, _req: Trigger.Request, res: Trigger.Response) -> Trigger.Response:
         self.sim.reset()

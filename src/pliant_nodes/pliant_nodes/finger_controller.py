@@ -1,11 +1,19 @@
-"""``finger_controller``: position PI / PD / robust control of a group of fingers (SPEC §2).
+"""``finger_controller``: finger control for either task, chosen by the ``task`` parameter.
 
-Drives the fingers listed in ``fingers`` (all by default) toward ``shape/desired_contacts``
-from their own ``fingers/state``: one process for all fingers, or one process per finger
-(each in its own namespace, topics remapped to the shared ones) — the law is per finger and
-no finger uses another's data. Publishes ``fingers/command`` (forces, or position targets
-in ``position`` mode) on a timer at ``control_rate_hz`` of node-clock time, with the
-measured dt. Stale or missing inputs → no command (the finger driver then holds).
+``task: shape`` — position PI / PD / robust control of a group of fingers (SPEC §2). Drives
+the fingers listed in ``fingers`` (all by default) toward ``shape/desired_contacts`` from
+their own ``fingers/state``: one process for all fingers, or one process per finger (each in
+its own namespace, topics remapped to the shared ones) — the law is per finger and no finger
+uses another's data. Publishes ``fingers/command`` (forces, or position targets in
+``position`` mode) on a timer at ``control_rate_hz`` of node-clock time, with the measured
+dt. Stale or missing inputs → no command (the finger driver then holds).
+
+``task: target`` — one pushing finger of the target task (SPEC §3): finger ``finger`` of the
+plan on ``target/contacts``. From ``object/target`` (its stamp gives the measured dt) and
+``target/desired`` it runs the target PI law, takes its own push-only share and passes it
+through its passivity port (observer only under ``target_control: pi``); publishes the
+force command for its finger on ``fingers/command`` and ``target/port`` (observer energy,
+α, force). One process per finger, each in its own namespace; nothing from the other fingers.
 """
 
 from __future__ import annotations
@@ -13,21 +21,38 @@ from __future__ import annotations
 import sys
 
 import numpy as np
-from geometry_msgs.msg import PoseArray
+from geometry_msgs.msg import PointStamped, PoseArray, Vector3, Vector3Stamped
 from sensor_msgs.msg import JointState
 
-from pliant_core.deformable.config import SIM_PARAMS
+from pliant_core.deformable.config import SIM_PARAMS, Param
 from pliant_core.errors import InputError
 from pliant_core.shape.task import CONTROLLER_PARAMS, make_controller, object_model
+from pliant_core.target.task import CONTROL_PARAMS as TARGET_PARAMS
+from pliant_core.target.task import TargetFinger
 from pliant_nodes import conversions as cv
 from pliant_nodes.interfaces import publisher, subscription
 from pliant_nodes.params import declare_table
 from pliant_nodes.runtime import PliantNode, run
 
+TASK_PARAMS: dict[str, Param] = {
+    "task": Param("shape", "shape (shape control, SPEC §2) | target (one pushing finger of the target task, §3)",
+                  choices=("shape", "target")),
+    "input_timeout_s": Param(0.25, "target task: no command when the target measurement is older than this, s",
+                             1e-3, 100.0),
+}
+
 
 class FingerControllerNode(PliantNode):
     def __init__(self) -> None:
         super().__init__("finger_controller")
+        self.task = declare_table(self, TASK_PARAMS)
+        self.pub = publisher(self, "finger_command")
+        if self.task["task"] == "target":
+            self.init_target()
+        else:
+            self.init_shape()
+
+    def init_shape(self) -> None:
         p = declare_table(self, CONTROLLER_PARAMS)
         sim_params = declare_table(self, SIM_PARAMS)
         self.ctrl, self.ids, self.p = make_controller(p, sim_params)
@@ -36,7 +61,6 @@ class FingerControllerNode(PliantNode):
         self.state: tuple[np.ndarray, np.ndarray] | None = None
         self.desired: np.ndarray | None = None
         self.last_t: float | None = None
-        self.pub = publisher(self, "finger_command")
         self.sub_s = subscription(self, "finger_state", self.on_state)
         self.sub_d = subscription(self, "shape_desired_contacts", self.on_desired)
         self.timer = self.create_timer(1.0 / float(self.p["control_rate_hz"]), self.tick)
@@ -78,6 +102,74 @@ class FingerControllerNode(PliantNode):
         mode = "position" if self.ctrl.mode == "position" else "force"
         self.pub.publish(cv.finger_command(cv.header(self.get_clock().now().to_msg(), "world"), self.ids, u,
                                            mode=mode))
+
+
+    # ------------------------------------------------------------------ target task
+    def init_target(self) -> None:
+        self.tp = declare_table(self, TARGET_PARAMS)
+        self.k = int(self.tp["finger"])
+        self.finger: TargetFinger | None = None
+        self.u: np.ndarray | None = None
+        self.x: tuple[float, np.ndarray] | None = None  # (stamp s, position m)
+        self.ref: tuple[float, np.ndarray, np.ndarray] | None = None  # (stamp, x_d, v_d)
+        self.pub_port = publisher(self, "target_port")
+        self.sub_c = subscription(self, "target_contacts", self.on_contacts)
+        self.sub_x = subscription(self, "object_target", self.on_target)
+        self.sub_r = subscription(self, "target_desired", self.on_reference)
+        self.timer = self.create_timer(1.0 / float(self.tp["control_rate_hz"]), self.tick_target)
+        self.get_logger().info(f"target task: finger {self.k}, {self.tp['target_control']} control at "
+                               f"{self.tp['control_rate_hz']:g} Hz; waiting for the contact plan")
+
+    def on_contacts(self, msg: PoseArray) -> None:
+        try:
+            _, u = cv.parse_contacts(msg)
+            if len(u) != 3:
+                raise InputError(f"the plan has {len(u)} contacts, the target task 3")
+            finger = TargetFinger(self.k, u, self.tp)
+        except InputError as exc:
+            self.get_logger().warning(f"ignored contact plan: {exc}", throttle_duration_sec=2.0)
+            return
+        self.finger, self.u = finger, finger.u[self.k]
+        self.get_logger().info(f"plan received: push direction ({self.u[0]:.3f}, {self.u[1]:.3f})")
+
+    def on_target(self, msg: PointStamped) -> None:
+        try:
+            self.x = (cv.seconds_from_stamp(msg.header.stamp), cv.point_from_msg(msg))
+        except InputError as exc:
+            self.get_logger().warning(f"ignored target: {exc}", throttle_duration_sec=2.0)
+
+    def on_reference(self, msg: PointStamped) -> None:
+        try:
+            x_d = cv.point_from_msg(msg)
+        except InputError as exc:
+            self.get_logger().warning(f"ignored reference: {exc}", throttle_duration_sec=2.0)
+            return
+        t = cv.seconds_from_stamp(msg.header.stamp)
+        v_d = np.zeros(2)
+        if self.ref is not None and t > self.ref[0]:
+            v_d = (x_d - self.ref[1]) / (t - self.ref[0])
+        self.ref = (t, x_d, v_d)
+
+    def tick_target(self) -> None:
+        if self.finger is None or self.u is None or self.x is None or self.ref is None:
+            return
+        t_x, x = self.x
+        now = self.get_clock().now()
+        if now.nanoseconds * 1e-9 - t_x > float(self.task["input_timeout_s"]):
+            self.get_logger().warning("target measurement is stale: no command", throttle_duration_sec=2.0)
+            return
+        fresh = self.finger.t_prev != t_x
+        try:
+            f = self.finger.update(t_x, x, self.ref[1], self.ref[2])
+        except InputError as exc:
+            self.get_logger().warning(f"no command: {exc}", throttle_duration_sec=2.0)
+            return
+        h = cv.header(now.to_msg(), "world")
+        self.pub.publish(cv.finger_command(h, [self.k], (f * self.u)[None, :], mode="force"))
+        if fresh:  # the port stepped on a new measurement
+            port = self.finger.port
+            self.pub_port.publish(Vector3Stamped(header=cv.header(cv.stamp_from_seconds(t_x), ""),
+                                                 vector=Vector3(x=port.energy, y=port.alpha, z=f)))
 
 
 def main(args: list[str] | None = None) -> int:

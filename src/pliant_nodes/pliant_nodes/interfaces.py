@@ -45,10 +45,14 @@ def publisher(node: Node, topic_id: str) -> Any:
 
 
 def subscription(node: Node, topic_id: str, callback: Callable[[Any], None], *, raw: bool = False,
-                 **kwargs: Any) -> Any:
+                 namespace: str | None = None, **kwargs: Any) -> Any:
+    """``namespace``: read a relative topic in another namespace (e.g. another node's port)."""
     spec = topic(topic_id)
+    name = spec.name
+    if namespace is not None and not name.startswith("/"):
+        name = f"{namespace.rstrip('/')}/{name}"
     return node.create_subscription(
-        message_class(spec.type), spec.name, callback, qos_profile(spec.qos), raw=raw, **kwargs
+        message_class(spec.type), name, callback, qos_profile(spec.qos), raw=raw, **kwargs
     )
 
 

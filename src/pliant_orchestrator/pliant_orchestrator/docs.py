@@ -22,15 +22,21 @@ def parameters_markdown() -> str:
     """One table per node, from the same ``Param`` tables the nodes declare."""
     from pliant_core.deformable.config import SIM_PARAMS
     from pliant_core.shape.task import CONTROLLER_PARAMS, PLANNER_PARAMS
+    from pliant_core.target.task import CONTROL_PARAMS as TARGET_CONTROL
+    from pliant_core.target.task import PLANNER_PARAMS as TARGET_PLANNER
     from pliant_nodes.deformable_sim import NODE_PARAMS as SIM_NODE
+    from pliant_nodes.finger_controller import TASK_PARAMS
     from pliant_nodes.shape_planner import NODE_PARAMS as PLANNER_NODE
 
     sections = [
         ("deformable_sim", "pliant_nodes/deformable_sim.py", {**SIM_NODE, **SIM_PARAMS}),
         ("shape_planner", "pliant_nodes/shape_planner.py (also reads the object parameters above)",
          {**PLANNER_PARAMS, **PLANNER_NODE}),
-        ("finger_controller", "pliant_nodes/finger_controller.py (also reads the object parameters above)",
-         CONTROLLER_PARAMS),
+        ("finger_controller", "pliant_nodes/finger_controller.py; `task: shape` reads these and the object "
+         "parameters above", {**TASK_PARAMS, **CONTROLLER_PARAMS}),
+        ("finger_controller (task: target)", "pliant_nodes/finger_controller.py with `task: target`",
+         TARGET_CONTROL),
+        ("target_planner", "pliant_nodes/target_planner.py", TARGET_PLANNER),
     ]
     out = []
     for node, where, table in sections:

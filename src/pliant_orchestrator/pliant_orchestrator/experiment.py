@@ -2,7 +2,8 @@
 
 Reads the same scenario file and parameter files as ``pliant run``, resolves every node's
 parameters the same way (files, then overrides), and runs each task group (a namespace with
-a deformable_sim, a shape_planner and a finger_controller) deterministically.
+a deformable_sim, a shape_planner and a finger_controller) deterministically — or the target task (a
+deformable_sim, a target_planner and three finger_controllers in target mode).
 """
 
 from __future__ import annotations
@@ -20,6 +21,9 @@ import yaml
 from pliant_core.deformable.config import SIM_PARAMS
 from pliant_core.shape.experiment import run_shape_experiment
 from pliant_core.shape.task import CONTROLLER_PARAMS, PLANNER_PARAMS
+from pliant_core.target.experiment import run_target_experiment
+from pliant_core.target.task import CONTROL_PARAMS as TARGET_CONTROL_PARAMS
+from pliant_core.target.task import PLANNER_PARAMS as TARGET_PLANNER_PARAMS
 from pliant_orchestrator.errors import ScenarioError
 from pliant_orchestrator.reports import make_report
 from pliant_orchestrator.run import format_summary, resolved_parameters
@@ -56,8 +60,55 @@ def run_experiment(scenario: Scenario, run_dir: Path, say: Callable[[str], None]
     (run_dir / "scenario.yaml").write_text(yaml.safe_dump(scenario.to_dict(), sort_keys=False), encoding="utf-8")
     started_at = datetime.now(UTC).astimezone()
     started = time.monotonic()
-    metrics: dict[str, float] = {}
     ok, reason = True, "complete"
+    if any(n.executable == "target_planner" for n in scenario.nodes):
+        metrics = _run_target(scenario, run_dir, say)
+        kind, traces = "target", ["target_trace.npz"]
+    else:
+        metrics = _run_shape(scenario, run_dir, say)
+        kind, traces = "shape", [p.name for p in run_dir.glob("shape_trace*.npz")]
+    artefacts = [str(p.relative_to(run_dir)) for p in make_report(kind, run_dir)]
+    finite = {k: v for k, v in sorted(metrics.items()) if isinstance(v, float) and math.isfinite(v)}
+    summary = {
+        "scenario": scenario.name, "mode": "experiment",
+        "started_at": started_at.isoformat(timespec="seconds"), "ok": ok, "reason": reason, "exit_code": 0 if ok else 1,
+        "wall_time_s": round(time.monotonic() - started, 3), "ready_after_s": 0.0, "nodes": {},
+        "metrics": finite, "metrics_not_reached": sorted(k for k in metrics if k not in finite),
+        "artefacts": sorted(artefacts + traces),
+    }
+    (run_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
+    for line in format_summary(summary, run_dir).splitlines():
+        say(line)
+    return (0 if ok else 1), summary
+
+
+def _run_target(scenario: Scenario, run_dir: Path, say: Callable[[str], None]) -> dict[str, float]:
+    """The target task: a deformable_sim, a target_planner and three finger_controllers."""
+    sims = [n for n in scenario.nodes if n.executable == "deformable_sim"]
+    planners = [n for n in scenario.nodes if n.executable == "target_planner"]
+    ctrl_ps = [resolved_parameters(n) for n in scenario.nodes if n.executable == "finger_controller"]
+    if len(sims) != 1 or len(planners) != 1 or len(ctrl_ps) != 3:
+        raise ScenarioError(f"scenario {scenario.name!r}: a target task has one deformable_sim, one target_planner "
+                            f"and three finger_controllers (got {len(sims)}, {len(planners)}, {len(ctrl_ps)})")
+    by_finger = sorted(ctrl_ps, key=lambda p: int(p.get("finger", 0)))
+    if sorted(int(p.get("finger", 0)) for p in by_finger) != [0, 1, 2]:
+        raise ScenarioError(f"scenario {scenario.name!r}: the three finger_controllers must drive fingers 0, 1, 2")
+    sim_p = _pick(resolved_parameters(sims[0]), SIM_PARAMS)
+    plan_p = _pick(resolved_parameters(planners[0]), TARGET_PLANNER_PARAMS)
+    controls = [_pick(p, TARGET_CONTROL_PARAMS) for p in by_finger]
+    say(f"experiment {scenario.name}: target to {plan_p.get('goal', TARGET_PLANNER_PARAMS['goal'].default)} m, "
+        f"{controls[0].get('target_control', 'pi')} control")
+
+    def progress(t: float, err: float) -> None:
+        say(f"  t={t:6.2f} s  target_error_m={err:.4g}")
+
+    result = run_target_experiment(sim_p, plan_p, controls, progress=progress)
+    result.trace.save(run_dir / "target_trace.npz")
+    return dict(result.metrics)
+
+
+def _run_shape(scenario: Scenario, run_dir: Path, say: Callable[[str], None]) -> dict[str, float]:
+    metrics: dict[str, float] = {}
     for sim_spec, plan_spec, ctrl_specs in shape_groups(scenario):
         sim_p = _pick(resolved_parameters(sim_spec), SIM_PARAMS)
         plan_all = resolved_parameters(plan_spec)
@@ -77,16 +128,4 @@ def run_experiment(scenario: Scenario, run_dir: Path, say: Callable[[str], None]
         result.trace.save(run_dir / name)
         for k, v in result.metrics.items():
             metrics[f"{prefix}{k}"] = v
-    artefacts = [str(p.relative_to(run_dir)) for p in make_report("shape", run_dir)]
-    finite = {k: v for k, v in sorted(metrics.items()) if isinstance(v, float) and math.isfinite(v)}
-    summary = {
-        "scenario": scenario.name, "mode": "experiment",
-        "started_at": started_at.isoformat(timespec="seconds"), "ok": ok, "reason": reason, "exit_code": 0 if ok else 1,
-        "wall_time_s": round(time.monotonic() - started, 3), "ready_after_s": 0.0, "nodes": {},
-        "metrics": finite, "metrics_not_reached": sorted(k for k in metrics if k not in finite),
-        "artefacts": sorted(artefacts + [p.name for p in run_dir.glob("shape_trace*.npz")]),
-    }
-    (run_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
-    for line in format_summary(summary, run_dir).splitlines():
-        say(line)
-    return (0 if ok else 1), summary
+    return metrics

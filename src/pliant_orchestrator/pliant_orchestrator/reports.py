@@ -12,8 +12,8 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from pliant_core.shape.trace import ShapeTrace
-
-REPORTS = ("shape",)
+from pliant_core.target.task import TargetTrace
+from pliant_orchestrator.scenario import REPORT_KINDS
 
 
 def _closed(p: np.ndarray) -> np.ndarray:
@@ -64,7 +64,69 @@ def shape_report(run_dir: Path) -> list[Path]:
     return out
 
 
+def target_report(run_dir: Path) -> list[Path]:
+    """target_path.png (object, contacts, pushes, reference and path), finger_forces.png and
+    observer_energies.png (per finger, vs time from the start of the motion)."""
+    path = run_dir / "target_trace.npz"
+    if not path.exists():
+        return []
+    tr = TargetTrace.load(path)
+    mm = 1e3
+    out: list[Path] = []
+    fig, ax = plt.subplots(figsize=(5.6, 5.4))
+    ax.plot(*(_closed(tr.boundary_initial) * mm).T, "-", color="0.6", label="object (initial)")
+    for k, (p, u) in enumerate(zip(tr.contacts, tr.directions, strict=True)):
+        ax.annotate("", xy=p * mm + u * 8, xytext=p * mm - u * 4,
+                    arrowprops={"arrowstyle": "->", "color": "tab:red", "lw": 2})
+        lx, ly = p * mm - u * 9
+        ax.text(float(lx), float(ly), f"finger {k}", ha="center", va="center", fontsize=8, color="tab:red")
+    target = np.asarray(tr.target).reshape(-1, 2)
+    desired = np.asarray(tr.desired).reshape(-1, 2)
+    if len(desired):
+        ax.plot(*(desired * mm).T, "--", color="tab:green", label="reference")
+    if len(target):
+        ax.plot(*(target * mm).T, "-", color="tab:blue", label="target path")
+        err = float(np.linalg.norm(target[-1] - tr.goal)) * mm
+    else:
+        err = float("nan")
+    ax.plot(*(tr.start * mm), "ko", ms=4, label="start")
+    ax.plot(*(tr.goal * mm), "*", color="tab:green", ms=12, label="goal")
+    ax.set_title(f"{tr.label}: final target error {err:.3f} mm")
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [mm]")
+    ax.set_ylabel("y [mm]")
+    ax.grid(alpha=0.3)
+    ax.legend(loc="upper right", fontsize=8)
+    fig.tight_layout()
+    out.append(run_dir / "target_path.png")
+    fig.savefig(out[-1], dpi=110)
+    plt.close(fig)
+    t0 = float(tr.t[0]) if tr.t else 0.0
+    for column, name, ylabel, title in ((3, "finger_forces.png", "push force [N]", "Finger forces (push only)"),
+                                        (1, "observer_energies.png", "observer energy [mJ]",
+                                         "Passivity observers (≥ 0: passive)")):
+        fig, ax = plt.subplots(figsize=(6.5, 4))
+        scale = 1e3 if column == 1 else 1.0
+        for k in sorted(tr.ports):
+            rows = np.asarray(tr.ports[k], dtype=float).reshape(-1, 4)
+            ax.plot(rows[:, 0] - t0, rows[:, column] * scale, label=f"finger {k}")
+        if column == 1:
+            ax.axhline(0.0, color="k", lw=0.8)
+        ax.set_xlabel("time [s]")
+        ax.set_ylabel(ylabel)
+        ax.set_title(title)
+        ax.grid(alpha=0.3)
+        ax.legend()
+        fig.tight_layout()
+        out.append(run_dir / name)
+        fig.savefig(out[-1], dpi=110)
+        plt.close(fig)
+    return out
+
+
 def make_report(kind: str, run_dir: Path) -> list[Path]:
     if kind == "shape":
         return shape_report(run_dir)
-    raise ValueError(f"unknown report {kind!r}; known: {REPORTS}")
+    if kind == "target":
+        return target_report(run_dir)
+    raise ValueError(f"unknown report {kind!r}; known: {REPORT_KINDS}")

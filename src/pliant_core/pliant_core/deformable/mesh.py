@@ -102,14 +102,7 @@ class Mesh:
 
     def inward_normals(self) -> FloatArray:
         """Unit inward normal at each boundary point (mean of the adjacent edge normals)."""
-        b = self.boundary
-        prev_edge = b - np.roll(b, 1, axis=0)
-        next_edge = np.roll(b, -1, axis=0) - b
-        t = prev_edge / np.linalg.norm(prev_edge, axis=1, keepdims=True) + next_edge / np.linalg.norm(
-            next_edge, axis=1, keepdims=True
-        )
-        n = np.stack([-t[:, 1], t[:, 0]], axis=1)  # left of a CCW tangent = inward
-        return np.asarray(n / np.linalg.norm(n, axis=1, keepdims=True))
+        return inward_normals(self.boundary)
 
     def locate(self, point: tuple[float, float]) -> tuple[int, FloatArray]:
         """(triangle index, barycentric weights) of a point inside the rest mesh."""
@@ -294,3 +287,16 @@ def _finish(points: FloatArray, n_boundary: int, tris: IntArray, diagonals: bool
         c_scale[inside] = region.damping_scale
     return Mesh(points=points, n_boundary=n_boundary, triangles=tris.astype(np.int64),
                 springs=springs.astype(np.int64), spring_k_scale=k_scale, spring_c_scale=c_scale)
+
+
+def inward_normals(boundary: FloatArray) -> FloatArray:
+    """Unit inward normals of a counter-clockwise closed polygon's vertices (mean of the
+    adjacent edge normals); also for a measured (deformed) boundary."""
+    b = np.asarray(boundary, dtype=float)
+    prev_edge = b - np.roll(b, 1, axis=0)
+    next_edge = np.roll(b, -1, axis=0) - b
+    t = prev_edge / np.linalg.norm(prev_edge, axis=1, keepdims=True) + next_edge / np.linalg.norm(
+        next_edge, axis=1, keepdims=True
+    )
+    n = np.stack([-t[:, 1], t[:, 0]], axis=1)  # left of a CCW tangent = inward
+    return np.asarray(n / np.linalg.norm(n, axis=1, keepdims=True))

@@ -20,7 +20,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from pliant_core.deformable.config import Param, resolve_table
-from pliant_core.errors import ConfigError, InputError
+from pliant_core.deformable.mesh import points_in_polygon
+from pliant_core.errors import ConfigError, InputError, PlanningError
 from pliant_core.target.contacts import ContactPlan, optimal_contacts
 from pliant_core.target.control import PassivityPort, TargetGains, TargetPI
 
@@ -62,7 +63,12 @@ def plan_contacts(boundary: FloatArray, normals: FloatArray, start: FloatArray, 
     s, g = np.asarray(start, dtype=float).reshape(-1), np.asarray(goal, dtype=float).reshape(-1)
     if g.size != 2 or not np.all(np.isfinite(g)):
         raise ConfigError(f"goal must be [x, y] with finite numbers (m), got {goal!r}")
+    if not points_in_polygon(g[None, :], np.asarray(boundary, dtype=float))[0]:
+        raise PlanningError(f"goal ({g[0]:.4g}, {g[1]:.4g}) m is outside the object: the target cannot go there")
+    if float(np.linalg.norm(g - s)) < 1e-9:
+        raise PlanningError(f"goal ({g[0]:.4g}, {g[1]:.4g}) m is where the target already is: nothing to move")
     return optimal_contacts(boundary, normals, g - s, min_separation=min_separation)
+
 
 
 class TargetFinger:

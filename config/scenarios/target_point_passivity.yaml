@@ -1,0 +1,42 @@
+description: The target_point task with the passivity-based controller (observer + passivity controller per finger)
+nodes:
+  - name: deformable_sim
+    package: pliant_nodes
+    executable: deformable_sim
+    params_files: [params/deformable_sim.yaml, params/target_object.yaml]
+    # Five Python processes share this machine's cores; below real time the per-finger
+    # loops see their measurements on time (see README, "Real time").
+    parameters: {publish_rate_hz: 100.0, real_time_factor: 0.5}
+  - name: target_planner
+    package: pliant_nodes
+    executable: target_planner
+    params_files: [params/target_control.yaml]
+  - name: finger_controller
+    namespace: finger_0
+    package: pliant_nodes
+    executable: finger_controller
+    params_files: [params/target_control.yaml]
+    parameters: {finger: 0, target_control: passivity}
+    remappings: {fingers/command: /fingers/command, object/target: /object/target, target/desired: /target/desired, target/contacts: /target/contacts}
+  - name: finger_controller
+    namespace: finger_1
+    package: pliant_nodes
+    executable: finger_controller
+    params_files: [params/target_control.yaml]
+    parameters: {finger: 1, target_control: passivity}
+    remappings: {fingers/command: /fingers/command, object/target: /object/target, target/desired: /target/desired, target/contacts: /target/contacts}
+  - name: finger_controller
+    namespace: finger_2
+    package: pliant_nodes
+    executable: finger_controller
+    params_files: [params/target_control.yaml]
+    parameters: {finger: 2, target_control: passivity}
+    remappings: {fingers/command: /fingers/command, object/target: /object/target, target/desired: /target/desired, target/contacts: /target/contacts}
+ready:
+  timeout_s: 60
+  topics: [object_boundary, object_target, clock]
+end:
+  on_complete: [target_planner]
+  timeout_s: 180
+progress_metric: target_error_m
+report: target

@@ -1,0 +1,195 @@
+"""``target_planner``: the target-point task (SPEC §3) — contacts, placement, reference, metrics.
+
+1. Waits for the object (``object/boundary``, ``object/target``), plans the three optimal
+   contacts for moving the target from where it is to ``goal`` (push directions = inward
+   normals of the measured boundary) and publishes them, latched: ``fingers/placement``
+   (where the finger driver — or the simulator — puts its fingers) and ``target/contacts``
+   (points and push directions, for the finger controllers).
+2. When ``fingers/state`` shows three fingers at the planned points it waits ``settle_s``,
+   then publishes the reference ``target/desired`` at ``reference_rate_hz``: a straight line
+   from the start to the goal at ``speed`` (before that: the start point).
+3. It follows the target, the contact forces (a pull is counted) and every finger's
+   ``target/port`` (in ``finger_namespace``); ``task_duration_s`` after the motion began it
+   writes ``target_trace.npz`` into the run directory, publishes the run metrics
+   (target_error_final_m, time_to_1mm_s, min_observer_energy_j, peak_finger_force_n,
+   max_pull_force_n) and reports the task complete.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+from geometry_msgs.msg import PointStamped, PolygonStamped, Vector3Stamped
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Int32MultiArray
+
+from pliant_core.deformable.mesh import inward_normals
+from pliant_core.errors import ConfigError, InputError, PlanningError
+from pliant_core.target.contacts import ContactPlan
+from pliant_core.target.control import LineTrajectory
+from pliant_core.target.task import PLANNER_PARAMS, TargetMetrics, TargetTrace, plan_contacts
+from pliant_nodes import conversions as cv
+from pliant_nodes.interfaces import publisher, subscription
+from pliant_nodes.params import declare_table
+from pliant_nodes.runtime import PliantNode, run
+
+PLACED_TOLERANCE_M = 1e-3
+
+
+class TargetPlanner(PliantNode):
+    def __init__(self) -> None:
+        super().__init__("target_planner")
+        self.p = declare_table(self, PLANNER_PARAMS)
+        pattern = str(self.p["finger_namespace"])
+        if "{k}" not in pattern:
+            raise ConfigError(f"finger_namespace must contain {{k}} (finger 0, 1, 2), got {pattern!r}")
+        self.goal = np.asarray(self.p["goal"], dtype=float)
+        if self.goal.shape != (2,):
+            raise ConfigError(f"goal must be [x, y] m, got {self.p['goal']!r}")
+        self.boundary: np.ndarray | None = None
+        self.target: np.ndarray | None = None
+        self.plan: ContactPlan | None = None
+        self.traj: LineTrajectory | None = None
+        self.metrics: TargetMetrics | None = None
+        self.trace: TargetTrace | None = None
+        self.done = False
+        self.ticks = 0
+        self.pub_place = publisher(self, "finger_placement")
+        self.pub_contacts = publisher(self, "target_contacts")
+        self.pub_desired = publisher(self, "target_desired")
+        self.sub_b = subscription(self, "object_boundary", self.on_boundary)
+        self.sub_t = subscription(self, "object_target", self.on_target)
+        self.sub_f = subscription(self, "finger_state", self.on_fingers)
+        self.sub_ports = [subscription(self, "target_port", self.port_callback(k), namespace=pattern.format(k=k))
+                          for k in range(3)]
+        self.timer = self.create_timer(1.0 / float(self.p["reference_rate_hz"]), self.tick)
+        self.get_logger().info(f"target task: to ({self.goal[0]:.4f}, {self.goal[1]:.4f}) m at "
+                               f"{self.p['speed']:g} m/s; waiting for the object")
+
+    def now_s(self) -> float:
+        return float(self.get_clock().now().nanoseconds) * 1e-9
+
+    # ------------------------------------------------------------------ inputs
+    def on_boundary(self, msg: PolygonStamped) -> None:
+        self.boundary = cv.points_from_polygon(msg)
+
+    def on_target(self, msg: PointStamped) -> None:
+        try:
+            x = cv.point_from_msg(msg)
+        except InputError as exc:
+            self.get_logger().warning(f"ignored target: {exc}", throttle_duration_sec=2.0)
+            return
+        self.target = x
+        if self.metrics is not None and self.trace is not None and not self.done:
+            t = cv.seconds_from_stamp(msg.header.stamp)
+            self.metrics.observe_target(t, x)
+            assert self.traj is not None
+            self.trace.t.append(t)
+            self.trace.target.append(x)
+            self.trace.desired.append(self.traj.at(t)[0])
+
+    def on_fingers(self, msg: JointState) -> None:
+        if self.plan is None or self.done:
+            return
+        try:
+            pos, _, force = cv.parse_finger_state(msg)
+        except InputError as exc:
+            self.get_logger().warning(f"ignored finger state: {exc}", throttle_duration_sec=2.0)
+            return
+        if self.traj is None:
+            if len(pos) == 3 and np.max(np.linalg.norm(pos - self.plan.points, axis=1)) < PLACED_TOLERANCE_M:
+                self.start_motion()
+            return
+        if self.metrics is not None and len(force) == 3:
+            self.metrics.observe_contacts(np.einsum("ij,ij->i", force, self.plan.directions))
+
+    def port_callback(self, k: int) -> Callable[[Vector3Stamped], None]:
+        return lambda msg: self.on_port(k, msg)
+
+    def on_port(self, k: int, msg: Vector3Stamped) -> None:
+        if self.metrics is None or self.trace is None or self.done:
+            return
+        e, alpha, f = float(msg.vector.x), float(msg.vector.y), float(msg.vector.z)
+        if not np.all(np.isfinite([e, alpha, f])):
+            self.get_logger().warning(f"ignored port of finger {k}: non-finite values", throttle_duration_sec=2.0)
+            return
+        self.metrics.observe_port(e, f)
+        self.trace.add_port(k, cv.seconds_from_stamp(msg.header.stamp), e, alpha, f)
+
+    # ------------------------------------------------------------------ task
+    def make_plan(self) -> None:
+        assert self.boundary is not None and self.target is not None
+        try:
+            self.plan = plan_contacts(self.boundary, inward_normals(self.boundary), self.target, self.goal,
+                                      min_separation=int(self.p["min_separation"]))
+        except (PlanningError, ConfigError) as exc:
+            self.fail(f"no contact plan: {exc}")
+            return
+        h = cv.header(self.get_clock().now().to_msg(), "world")
+        self.pub_place.publish(Int32MultiArray(data=list(self.plan.indices)))
+        self.pub_contacts.publish(cv.contacts_pose_array(self.plan.points, self.plan.directions, h))
+        self.get_logger().info(f"contacts at boundary points {list(self.plan.indices)}, force shares "
+                               f"{np.round(self.plan.shares, 3).tolist()} per N; placing the fingers")
+
+    def start_motion(self) -> None:
+        assert self.plan is not None and self.target is not None and self.boundary is not None
+        t0 = self.now_s() + float(self.p["settle_s"])
+        start = self.target.copy()
+        self.traj = LineTrajectory(start=(float(start[0]), float(start[1])),
+                                   goal=(float(self.goal[0]), float(self.goal[1])), speed=float(self.p["speed"]),
+                                   t0=t0)
+        self.metrics = TargetMetrics(goal=self.goal, t0=t0)
+        self.trace = TargetTrace(label="target", boundary_initial=self.boundary, contacts=self.plan.points,
+                                 directions=self.plan.directions, start=start, goal=self.goal)
+        self.get_logger().info(f"fingers placed; motion starts at t = {t0:.3f} s "
+                               f"({self.traj.duration:.2f} s along the line)")
+
+    def tick(self) -> None:
+        if self.done:
+            return
+        if self.plan is None:
+            if self.boundary is not None and self.target is not None:
+                self.make_plan()
+            return
+        if self.traj is None:
+            return
+        t = self.now_s()
+        x_d, _ = self.traj.at(t)
+        self.pub_desired.publish(cv.point_stamped(x_d, cv.header(self.get_clock().now().to_msg(), "world")))
+        self.ticks += 1
+        if self.metrics is not None and self.ticks % max(1, round(float(self.p["reference_rate_hz"]))) == 0:
+            self.publish_metrics({"target_error_m": self.metrics.error})  # about once a second
+        if t - self.traj.t0 >= float(self.p["task_duration_s"]):
+            self.finish()
+
+    def finish(self) -> None:
+        assert self.metrics is not None and self.trace is not None
+        self.done = True
+        summary = self.metrics.summary()
+        self.publish_metrics({k: v for k, v in summary.items() if np.isfinite(v)})
+        run_dir = os.environ.get("PLIANT_RUN_DIR")
+        if run_dir:
+            self.trace.save(Path(run_dir) / "target_trace.npz")
+        self.get_logger().info(
+            f"task complete: target error {summary['target_error_final_m'] * 1e3:.3f} mm, within 1 mm after "
+            f"{summary['time_to_1mm_s']:.2f} s, least observer energy {summary['min_observer_energy_j']:.3g} J, "
+            f"peak push {summary['peak_finger_force_n']:.2f} N, largest pull {summary['max_pull_force_n']:.3g} N")
+        self.report_status(True, f"target_error_final_m={summary['target_error_final_m']:.3e}")
+
+    def fail(self, why: str) -> None:
+        self.done = True
+        self.get_logger().error(why)
+        self.report_status(False, why)
+
+
+def main(args: list[str] | None = None) -> int:
+    return run(TargetPlanner, args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
+

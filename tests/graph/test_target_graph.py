@@ -1,0 +1,58 @@
+"""The target-point task through real DDS: five processes (simulator, planner, one controller
+per finger) reach the goal, never pull, keep every observer passive under the passivity
+controller, and agree with experiment mode."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from pliant_core.target.task import TargetTrace
+
+pytestmark = [pytest.mark.graph, pytest.mark.slow]
+ROOT = Path(__file__).resolve().parents[2]
+KEYS = ("target_error_final_m", "time_to_1mm_s", "min_observer_energy_j", "peak_finger_force_n", "max_pull_force_n")
+
+
+def pliant(*args: str, timeout: float = 150) -> tuple[int, dict[str, Any], str]:
+    run_dir = Path(args[args.index("--run-dir") + 1])
+    res = subprocess.run([sys.executable, "-m", "pliant_orchestrator.cli", *args], cwd=ROOT, capture_output=True,
+                         text=True, timeout=timeout, check=False)
+    summary = json.loads((run_dir / "summary.json").read_text()) if (run_dir / "summary.json").exists() else {}
+    return res.returncode, summary, res.stdout + res.stderr
+
+
+@pytest.mark.parametrize("scenario", ["target_point", "target_point_passivity"])
+def test_target_task_graph_agrees_with_experiment_mode(scenario: str, tmp_path: Path, ros_domain: int) -> None:
+    code, graph, out = pliant("run", scenario, "--domain-id", str(ros_domain), "--run-dir", str(tmp_path / "graph"),
+                              "--quiet")
+    assert code == 0, out[-3000:]
+    code, exp, out = pliant("experiment", scenario, "--run-dir", str(tmp_path / "exp"))
+    assert code == 0, out[-3000:]
+    assert len(graph["nodes"]) == 5
+    for run in (graph, exp):
+        m = run["metrics"]
+        assert set(KEYS) <= set(m), f"missing metrics: {set(KEYS) - set(m)}"
+        assert m["target_error_final_m"] < 0.5e-3
+        assert m["max_pull_force_n"] == 0.0
+        assert 0.0 < m["peak_finger_force_n"] <= 10.0
+        if scenario == "target_point_passivity":
+            assert m["min_observer_energy_j"] >= -1e-9
+        else:
+            assert m["min_observer_energy_j"] < -1e-4, "under PI the observers go negative"
+        assert {"target_path.png", "finger_forces.png", "observer_energies.png", "target_trace.npz"} <= set(
+            run["artefacts"])
+    # Stated tolerances between the asynchronous DDS graph and the lockstep run.
+    g, e = graph["metrics"], exp["metrics"]
+    assert abs(g["time_to_1mm_s"] - e["time_to_1mm_s"]) < 1.5
+    assert abs(g["peak_finger_force_n"] - e["peak_finger_force_n"]) < 1.0
+    trace = TargetTrace.load(tmp_path / "graph" / "target_trace.npz")
+    assert sorted(trace.ports) == [0, 1, 2], "every finger's port reached the planner"
+    forces = np.concatenate([np.asarray(v)[:, 3] for v in trace.ports.values()])
+    assert forces.min() >= 0.0, "every published command is a push"
