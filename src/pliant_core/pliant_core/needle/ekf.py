@@ -1,0 +1,154 @@
+"""Continuous-discrete EKF of the needle tip (SPEC §4).
+
+State q = (x, y, z, α, β, γ) (m, rad); model q̇ = f(q, u) + w, w ~ N(0, Q_c) with known
+inputs u = (u₁ insertion m/s, u₂ rotation rad/s). Between measurements the state and the
+covariance (Ṗ = F P + P Fᵀ + Q_c) are integrated with RK4 (sub-steps of at most
+``max_substep`` s); a tracker position z = H q + v, v ~ N(0, σ² I) updates them in Joseph
+form (filterpy's ExtendedKalmanFilter). A measurement whose squared Mahalanobis distance
+(NIS) exceeds the χ²(3) quantile ``gate_probability`` is rejected; during drop-outs the
+filter only predicts. After every step the covariance is guarded: symmetrised, eigenvalues
+clipped to [``p_min``, ``p_max``].
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from filterpy.kalman import ExtendedKalmanFilter
+from numpy.typing import NDArray
+from scipy.stats import chi2
+
+from pliant_core.errors import ConfigError, InputError
+from pliant_core.needle.kinematics import jacobian, qdot
+
+FloatArray = NDArray[np.float64]
+H = np.hstack([np.eye(3), np.zeros((3, 3))])
+
+
+@dataclass(frozen=True)
+class EkfConfig:
+    kappa: float = 1.0 / 0.15            # 1/m, the model's curvature
+    sigma: float = 0.5e-3                # m, tracker position noise (per axis)
+    q_position: float = 3e-5             # m/√s, process noise of x, y, z
+    q_angle: float = 0.003               # rad/√s, process noise of α, β, γ
+    gate_probability: float = 0.9999     # χ²(3) gate on the NIS
+    max_substep: float = 0.025           # s, RK4 step of the prediction
+    p_min: float = 1e-14                 # covariance eigenvalue floor
+    p_max: float = 10.0                  # covariance eigenvalue cap (m², rad²)
+
+    def __post_init__(self) -> None:
+        for name in ("sigma", "q_position", "q_angle", "max_substep", "p_min", "p_max"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise ConfigError(f"EKF {name} must be > 0, got {v!r}")
+        if not (math.isfinite(self.kappa) and self.kappa >= 0):
+            raise ConfigError(f"EKF kappa must be >= 0 1/m, got {self.kappa!r}")
+        if not 0.5 < self.gate_probability < 1.0:
+            raise ConfigError(f"EKF gate_probability must be in (0.5, 1), got {self.gate_probability!r}")
+        if self.p_min >= self.p_max:
+            raise ConfigError("EKF p_min must be < p_max")
+
+
+@dataclass(frozen=True)
+class Update:
+    accepted: bool
+    nis: float
+
+
+class NeedleEKF:
+    def __init__(self, q0: FloatArray, P0: FloatArray, config: EkfConfig | None = None) -> None:
+        self.cfg = config or EkfConfig()
+        q0 = np.asarray(q0, dtype=float)
+        P0 = np.asarray(P0, dtype=float)
+        if q0.shape != (6,) or not np.all(np.isfinite(q0)):
+            raise ConfigError(f"EKF initial state must be 6 finite numbers, got shape {q0.shape}")
+        if P0.shape != (6, 6) or not np.all(np.isfinite(P0)):
+            raise ConfigError(f"EKF initial covariance must be 6 × 6 and finite, got shape {P0.shape}")
+        self.kf = ExtendedKalmanFilter(dim_x=6, dim_z=3)
+        self.kf.x = q0.reshape(6, 1).copy()
+        self.kf.P = self._guard(P0)
+        self.kf.R = np.eye(3) * self.cfg.sigma**2
+        self.Qc = np.diag([self.cfg.q_position**2] * 3 + [self.cfg.q_angle**2] * 3)
+        self.gate = float(chi2.ppf(self.cfg.gate_probability, 3))
+        self.rejected = 0
+        self.accepted = 0
+        self.last_nis = math.nan
+
+    @property
+    def q(self) -> FloatArray:
+        return np.asarray(self.kf.x[:, 0])
+
+    @property
+    def P(self) -> FloatArray:
+        return np.asarray(self.kf.P)
+
+    def _guard(self, P: FloatArray) -> FloatArray:
+        P = 0.5 * (P + P.T)
+        w, V = np.linalg.eigh(P)
+        if w.min() >= self.cfg.p_min and w.max() <= self.cfg.p_max:
+            return P
+        w = np.clip(w, self.cfg.p_min, self.cfg.p_max)
+        return np.asarray((V * w) @ V.T)
+
+    def predict(self, dt: float, u1: float, u2: float) -> None:
+        """Integrate state and covariance over ``dt`` s with constant inputs (RK4)."""
+        if not (math.isfinite(dt) and dt >= 0 and math.isfinite(u1) and math.isfinite(u2)):
+            raise InputError(f"EKF predict: dt {dt!r} must be >= 0 and inputs finite ({u1!r}, {u2!r})")
+        if dt == 0:
+            return
+        k = self.cfg.kappa
+        n = max(1, math.ceil(dt / self.cfg.max_substep))
+        h = dt / n
+        q, P = self.q.copy(), self.P.copy()
+        Qc = self.Qc
+
+        def deriv(qq: FloatArray, PP: FloatArray) -> tuple[FloatArray, FloatArray]:
+            F = jacobian(qq, u1, u2, k)
+            FP = F @ PP
+            return qdot(qq, u1, u2, k), FP + FP.T + Qc
+
+        for _ in range(n):
+            k1q, k1P = deriv(q, P)
+            k2q, k2P = deriv(q + 0.5 * h * k1q, P + 0.5 * h * k1P)
+            k3q, k3P = deriv(q + 0.5 * h * k2q, P + 0.5 * h * k2P)
+            k4q, k4P = deriv(q + h * k3q, P + h * k3P)
+            q = q + h / 6.0 * (k1q + 2 * k2q + 2 * k3q + k4q)
+            P = P + h / 6.0 * (k1P + 2 * k2P + 2 * k3P + k4P)
+        if abs(math.cos(q[4])) < 1e-6:
+            raise InputError("EKF state reached the β = ±π/2 singularity of the angle coordinates")
+        self.kf.x = q.reshape(6, 1)
+        self.kf.P = self._guard(P)
+
+    def innovation(self, z: FloatArray) -> tuple[FloatArray, FloatArray, float]:
+        """(innovation y, its covariance S, NIS) of a position measurement."""
+        y = np.asarray(z, dtype=float) - H @ self.q
+        S = H @ self.P @ H.T + self.kf.R
+        return y, S, float(y @ np.linalg.solve(S, y))
+
+    def update(self, z: FloatArray) -> Update:
+        z = np.asarray(z, dtype=float).reshape(-1)
+        if z.shape != (3,) or not np.all(np.isfinite(z)):
+            raise InputError(f"EKF update: a measurement is 3 finite positions (m), got {z!r}")
+        _, _, nis = self.innovation(z)
+        self.last_nis = nis
+        if nis > self.gate:
+            self.rejected += 1
+            return Update(False, nis)
+        self.kf.update(z.reshape(3, 1), lambda _x: H, lambda x: H @ x)
+        self.kf.P = self._guard(np.asarray(self.kf.P))
+        self.accepted += 1
+        return Update(True, nis)
+
+
+def state_error(q_true: FloatArray, q_est: FloatArray) -> FloatArray:
+    """q_true − q_est with the angles wrapped to (−π, π]."""
+    e = np.asarray(q_true, dtype=float) - np.asarray(q_est, dtype=float)
+    e[3:] = (e[3:] + np.pi) % (2 * np.pi) - np.pi
+    return np.asarray(e, dtype=float)
+
+
+def nees(q_true: FloatArray, q_est: FloatArray, P: FloatArray) -> float:
+    e = state_error(q_true, q_est)
+    return float(e @ np.linalg.solve(P, e))

@@ -1,0 +1,280 @@
+"""The needle-insertion task's flat parameters (one table per node; the nodes declare them and
+the experiment mode reads the same files), builders, and the experiment loop: actuator and
+true needle, tracker, EKF and controller stepped in one process, deterministic per seed."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from pliant_core.deformable.config import Param, resolve_table
+from pliant_core.errors import ConfigError
+from pliant_core.needle.control import NeedleSteering, SteeringConfig, required_curvature
+from pliant_core.needle.devices import Actuator, ActuatorLimits, TrackerConfig, TrackerSim
+from pliant_core.needle.ekf import EkfConfig, NeedleEKF, nees
+from pliant_core.needle.kinematics import pose_from_q, q_from_pose, step_pose
+
+FloatArray = NDArray[np.float64]
+
+ENTRY_PARAMS: dict[str, Param] = {
+    "entry_position": Param([0.0, 0.0, 0.0], "needle tip at the start [x, y, z], m (world)"),
+    "entry_orientation": Param([0.0, 0.0, 0.0], "tip orientation at the start [α, β, γ] rad, R = Rx(α) Ry(β) Rz(γ)"),
+}
+ACTUATOR_PARAMS: dict[str, Param] = {
+    **ENTRY_PARAMS,
+    "backend": Param("sim", "sim (integrates the needle in tissue)", choices=("sim",)),
+    "true_curvature": Param(10.0, "sim: the needle's real curvature in this tissue, 1/m", 0.0, 1000.0),
+    "travel": Param(0.2, "insertion stage travel, m", 1e-3, 10.0),
+    "max_speed": Param(0.01, "insertion speed limit, m/s", 1e-6, 1.0),
+    "max_accel": Param(0.05, "insertion acceleration limit, m/s²", 1e-6, 100.0),
+    "max_rotation_speed": Param(2 * math.pi, "rotation speed limit, rad/s", 1e-3, 1000.0),
+    "max_rotation_accel": Param(60.0, "rotation acceleration limit, rad/s²", 1e-3, 1e5),
+    "command_timeout_s": Param(0.3, "no command for this long → decelerate to rest, s", 1e-3, 100.0),
+    "rate_hz": Param(200.0, "integration and joint-state rate, Hz", 1.0, 10000.0),
+    "real_time_factor": Param(1.0, "sim seconds per wall second", 0.01, 100.0),
+    "publish_clock": Param(True, "publish /clock (sim time) and stamp with it"),
+}
+TRACKER_PARAMS: dict[str, Param] = {
+    "backend": Param("sim", "sim (noisy samples of the ground truth) | ndi (NDI Aurora/Polaris/Vega)",
+                     choices=("sim", "ndi")),
+    "rate_hz": Param(40.0, "sampling rate, Hz", 0.1, 1000.0),
+    "sigma": Param(0.5e-3, "sim: position noise per axis, m", 0.0, 0.1),
+    "angle_sigma": Param(0.005, "sim: orientation noise, rad", 0.0, 1.0),
+    "dropout_probability": Param(0.02, "sim: chance that a drop-out starts at a sample", 0.0, 0.99),
+    "dropout_mean_samples": Param(4.0, "sim: mean drop-out length, samples", 1.0, 1e4),
+    "latency_s": Param(0.01, "sim: delay between capture and publication, s", 0.0, 1.0),
+    "volume_min": Param([-0.25, -0.25, -0.1], "sim: measurement volume, lower corner [x, y, z] m"),
+    "volume_max": Param([0.25, 0.25, 0.4], "sim: measurement volume, upper corner [x, y, z] m"),
+    "seed": Param(1, "sim: seed of the noise", 0, 2**31 - 1),
+    "tracker_type": Param("aurora", "ndi: aurora | polaris | vega | dummy",
+                          choices=("aurora", "polaris", "vega", "dummy")),
+    "serial_port": Param("", "ndi: serial port (empty = probe)"),
+    "ip_address": Param("", "ndi: Vega IP address"),
+    "romfiles": Param("", "ndi: comma-separated tool ROM files (Polaris/Vega; and dummy tools)"),
+    "tool_index": Param(0, "ndi: which tool is the needle tip", 0, 64),
+}
+EKF_PARAMS: dict[str, Param] = {
+    **ENTRY_PARAMS,
+    "curvature": Param(10.0, "the model's (nominal) needle curvature, 1/m", 0.0, 1000.0),
+    "measurement_sigma": Param(0.5e-3, "tracker position noise assumed, m", 1e-7, 0.1),
+    "q_position": Param(3e-5, "process noise of x, y, z, m/√s", 1e-9, 1.0),
+    "q_angle": Param(0.003, "process noise of α, β, γ, rad/√s", 1e-9, 10.0),
+    "gate_probability": Param(0.9999, "χ²(3) gate of the NIS (outliers beyond are rejected)", 0.51, 0.9999999),
+    "initial_position_std": Param(0.5e-3, "initial position uncertainty, m", 1e-7, 1.0),
+    "initial_angle_std": Param(0.02, "initial orientation uncertainty, rad", 1e-7, 3.0),
+    "max_substep": Param(0.025, "RK4 step of the prediction, s", 1e-5, 1.0),
+}
+CONTROLLER_PARAMS: dict[str, Param] = {
+    "curvature": EKF_PARAMS["curvature"],
+    "insertion_speed": Param(0.005, "insertion speed, m/s", 1e-6, 1.0),
+    "max_rotation_speed": Param(2 * math.pi, "largest rotation speed commanded, rad/s", 1e-3, 1000.0),
+    "pole": Param(150.0, "triple pole of the plane-holding law (per m of insertion), 1/m", 1e-3, 1e5),
+    "rho": Param(30.0, "robust term against curvature error, 1/m²", 0.0, 1e7),
+    "epsilon": Param(0.05, "boundary layer of the robust term", 1e-9, 1e6),
+    "flip_band": Param(0.03, "hysteresis of the in-plane bending side, rad", 1e-6, 1.0),
+    "reachable_margin": Param(0.7, "targets needing more than this × the curvature are unreachable", 0.01, 1.0),
+    "max_insertion": Param(0.15, "maximum insertion length, m", 1e-3, 10.0),
+    "retarget_distance": Param(0.5e-3, "re-plan the plane when the target leaves it by this, m", 1e-7, 1.0),
+    "control_rate_hz": Param(50.0, "control rate, Hz", 1.0, 10000.0),
+    "stale_timeout_s": Param(0.5, "no fresh estimate for this long → stop the needle, s", 1e-3, 100.0),
+}
+TARGET_PARAMS: dict[str, Param] = {
+    "target": Param([0.006, -0.008, 0.08], "target position [x, y, z], m (world)"),
+    "drift": Param([0.0, 0.0, 0.0], "target velocity from tissue deformation [vx, vy, vz], m/s"),
+    "publish_rate_hz": Param(10.0, "target publishing rate, Hz", 0.1, 1000.0),
+}
+
+
+def entry_pose(p: Mapping[str, Any]) -> FloatArray:
+    pos, ori = [float(v) for v in p["entry_position"]], [float(v) for v in p["entry_orientation"]]
+    if len(pos) != 3 or len(ori) != 3:
+        raise ConfigError("entry_position and entry_orientation must have 3 numbers each")
+    return pose_from_q(np.array(pos + ori))
+
+
+def make_actuator(p: Mapping[str, Any]) -> Actuator:
+    return Actuator(ActuatorLimits(travel=p["travel"], max_speed=p["max_speed"], max_accel=p["max_accel"],
+                                   max_rotation_speed=p["max_rotation_speed"],
+                                   max_rotation_accel=p["max_rotation_accel"],
+                                   command_timeout_s=p["command_timeout_s"]))
+
+
+def make_tracker(p: Mapping[str, Any]) -> TrackerSim:
+    lo, hi = [float(v) for v in p["volume_min"]], [float(v) for v in p["volume_max"]]
+    if len(lo) != 3 or len(hi) != 3 or any(a >= b for a, b in zip(lo, hi, strict=True)):
+        raise ConfigError(f"volume_min {lo} must be below volume_max {hi} on every axis (3 numbers each)")
+    cfg = TrackerConfig(sigma=p["sigma"], angle_sigma=p["angle_sigma"], dropout_probability=p["dropout_probability"],
+                        dropout_mean_samples=p["dropout_mean_samples"], volume_min=(lo[0], lo[1], lo[2]),
+                        volume_max=(hi[0], hi[1], hi[2]))
+    return TrackerSim(cfg, np.random.default_rng(p["seed"]))
+
+
+def make_ekf(p: Mapping[str, Any]) -> NeedleEKF:
+    cfg = EkfConfig(kappa=p["curvature"], sigma=p["measurement_sigma"], q_position=p["q_position"],
+                    q_angle=p["q_angle"], gate_probability=p["gate_probability"], max_substep=p["max_substep"])
+    P0 = np.diag([p["initial_position_std"] ** 2] * 3 + [p["initial_angle_std"] ** 2] * 3)
+    return NeedleEKF(q_from_pose(entry_pose(p)), P0, cfg)
+
+
+def make_steering(p: Mapping[str, Any]) -> NeedleSteering:
+    return NeedleSteering(SteeringConfig(
+        kappa=p["curvature"], insertion_speed=p["insertion_speed"], max_rotation_speed=p["max_rotation_speed"],
+        pole=p["pole"], rho=p["rho"], epsilon=p["epsilon"], flip_band=p["flip_band"],
+        reachable_margin=p["reachable_margin"], max_insertion=p["max_insertion"],
+        retarget_distance=p["retarget_distance"]))
+
+
+def orientation_error(R_true: FloatArray, R_est: FloatArray) -> float:
+    """Angle of R_trueᵀ R_est, rad."""
+    c = (float(np.trace(R_true.T @ R_est)) - 1.0) / 2.0
+    return math.acos(max(-1.0, min(1.0, c)))
+
+
+@dataclass
+class NeedleTrace:
+    label: str
+    target: FloatArray
+    t: list[float] = field(default_factory=list)
+    true: list[FloatArray] = field(default_factory=list)
+    estimate: list[FloatArray] = field(default_factory=list)
+    measured: list[FloatArray] = field(default_factory=list)      # NaN rows during drop-outs
+    depth: list[float] = field(default_factory=list)
+    open_loop: FloatArray | None = None                           # true path without feedback
+
+    def save(self, path: Path) -> Path:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        np.savez(path, label=np.array(self.label), target=self.target, t=np.asarray(self.t),
+                 true=np.asarray(self.true).reshape(-1, 3), estimate=np.asarray(self.estimate).reshape(-1, 3),
+                 measured=np.asarray(self.measured).reshape(-1, 3), depth=np.asarray(self.depth),
+                 open_loop=self.open_loop if self.open_loop is not None else np.zeros((0, 3)))
+        return path
+
+    @classmethod
+    def load(cls, path: Path) -> NeedleTrace:
+        with np.load(path) as d:
+            return cls(label=str(d["label"]), target=d["target"], t=d["t"].tolist(), true=list(d["true"]),
+                       estimate=list(d["estimate"]), measured=list(d["measured"]), depth=d["depth"].tolist(),
+                       open_loop=d["open_loop"])
+
+
+@dataclass
+class NeedleResult:
+    metrics: dict[str, float]
+    trace: NeedleTrace
+    stop: str
+    message: str
+    inputs: list[tuple[float, float, float]]    # (t, u1, u2) commanded
+
+
+def run_needle_experiment(actuator: Mapping[str, Any], tracker: Mapping[str, Any], ekf: Mapping[str, Any],
+                          controller: Mapping[str, Any], target: Mapping[str, Any], *, feedback: bool = True,
+                          replay: list[tuple[float, float, float]] | None = None, label: str = "needle",
+                          progress: Callable[[float, float], None] | None = None) -> NeedleResult:
+    """One insertion. ``feedback`` False with ``replay``: the commanded inputs of another run
+    are played open loop (insertion without feedback)."""
+    ap = resolve_table(ACTUATOR_PARAMS, actuator, "needle_actuator")
+    tp = resolve_table(TRACKER_PARAMS, tracker, "magnetic_tracker")
+    ep = resolve_table(EKF_PARAMS, ekf, "needle_ekf")
+    cp = resolve_table(CONTROLLER_PARAMS, controller, "needle_controller")
+    gp = resolve_table(TARGET_PARAMS, target, "needle_target")
+    act, trk, filt, steer = make_actuator(ap), make_tracker(tp), make_ekf(ep), make_steering(cp)
+    g = entry_pose(ap)
+    kappa = ap["true_curvature"]
+    t0_target = np.asarray(gp["target"], float)
+    drift = np.asarray(gp["drift"], float)
+    if t0_target.shape != (3,) or drift.shape != (3,):
+        raise ConfigError("target and drift must have 3 numbers each")
+    dt = 1.0 / ap["rate_hz"]
+    n_track = max(1, round(1.0 / (tp["rate_hz"] * dt)))
+    n_ctrl = max(1, round(1.0 / (cp["control_rate_hz"] * dt)))
+    trace = NeedleTrace(label=label, target=t0_target.copy())
+    errs_pos: list[float] = []
+    errs_ang: list[float] = []
+    nees_v: list[float] = []
+    nis_v: list[float] = []
+    inputs: list[tuple[float, float, float]] = []
+    stop, message = "max_depth", ""
+    u_hist: list[tuple[float, float]] = []    # applied speeds since the last tracker sample
+    last_s = act.position
+    replay_i = 0
+    t = 0.0
+    k = 0
+    limit_t = 3.0 * cp["max_insertion"] / cp["insertion_speed"] + 10.0
+    while t < limit_t:
+        target_now = t0_target + drift * t
+        if k % n_ctrl == 0:
+            if feedback:
+                cmd = steer.update(pose_from_q(filt.q), target_now, act.position - last_s)
+                last_s = act.position
+                if cmd.stop:
+                    stop, message = cmd.stop, cmd.message
+                    break
+                u1, u2 = cmd.u1, cmd.u2
+            else:
+                assert replay is not None
+                if replay_i >= len(replay):
+                    stop, message = "reached", "open-loop inputs played"
+                    break
+                _, u1, u2 = replay[replay_i]
+                replay_i += 1
+            inputs.append((t, u1, u2))
+            act.set_command(u1, u2, t)
+        v, w = act.step(dt, t)
+        g = step_pose(g, v, w, kappa, dt)
+        u_hist.append((v, w))
+        t += dt
+        k += 1
+        if k % n_track == 0:
+            # EKF: predict over the sample interval with the applied speeds, then update.
+            for v_i, w_i in u_hist:
+                filt.predict(dt, v_i, w_i)
+            u_hist.clear()
+            s = trk.sample(g)
+            if s.visible:
+                upd = filt.update(s.position)
+                nis_v.append(upd.nis)
+                trace.measured.append(s.position)
+            else:
+                trace.measured.append(np.full(3, np.nan))
+            q_true = q_from_pose(g)
+            est = pose_from_q(filt.q)
+            errs_pos.append(float(np.linalg.norm(est[:3, 3] - g[:3, 3])))
+            errs_ang.append(orientation_error(g[:3, :3], est[:3, :3]))
+            nees_v.append(nees(q_true, filt.q, filt.P))
+            trace.t.append(t)
+            trace.true.append(g[:3, 3].copy())
+            trace.estimate.append(est[:3, 3].copy())
+            trace.depth.append(act.position)
+            if progress is not None and len(trace.t) % round(tp["rate_hz"]) == 0:
+                progress(t, float(np.linalg.norm(g[:3, 3] - target_now)))
+    target_end = t0_target + drift * t
+    trace.target = target_end
+    tip_err = float(np.linalg.norm(g[:3, 3] - target_end))
+    metrics = {
+        "tip_error_m": tip_err,
+        "ekf_position_rmse_m": float(np.sqrt(np.mean(np.square(errs_pos)))) if errs_pos else math.nan,
+        "ekf_orientation_rmse_rad": float(np.sqrt(np.mean(np.square(errs_ang)))) if errs_ang else math.nan,
+        "insertion_length_m": act.position,
+        "nees_mean": float(np.mean(nees_v)) if nees_v else math.nan,
+        "nis_mean": float(np.mean(nis_v)) if nis_v else math.nan,
+        "ekf_rejected": float(filt.rejected),
+        "rotation_saturations": float(steer.saturations),
+        "reached": 1.0 if stop == "reached" else 0.0,
+    }
+    return NeedleResult(metrics=metrics, trace=trace, stop=stop, message=message, inputs=inputs)
+
+
+def feasible_target(rng: np.random.Generator, kappa_min: float, *, margin: float = 0.5,
+                    depth: tuple[float, float] = (0.06, 0.1), lateral: float = 0.02) -> FloatArray:
+    """A seeded target ahead of the default entry that needs at most ``margin`` × ``kappa_min``."""
+    for _ in range(10000):
+        t = np.array([rng.uniform(-lateral, lateral), rng.uniform(-lateral, lateral), rng.uniform(*depth)])
+        if required_curvature(np.eye(4), t) <= margin * kappa_min:
+            return t
+    raise ConfigError("no feasible target found for these bounds")
