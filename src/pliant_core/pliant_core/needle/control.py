@@ -124,6 +124,8 @@ class NeedleSteering:
         if self.insertion >= c.max_insertion:
             return self._stop("max_depth", f"maximum insertion {c.max_insertion * 1e3:.1f} mm reached")
         d = target - g[:3, 3]
+        if self.frame is None and float(d @ g[:3, 2]) <= 0.0:
+            return self._stop("unreachable", "the target is behind the needle tip")
         if float(d @ g[:3, 2]) <= 0.0:
             return self._stop("reached", f"target plane reached at {np.linalg.norm(d) * 1e3:.2f} mm from the target")
         if self.frame is None:

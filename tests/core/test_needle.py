@@ -1,0 +1,177 @@
+"""Needle core (SPEC §4): kinematics against the SE(3) exponential, controllability, the EKF's
+Jacobian, gating, drop-outs and consistency, the steering law's stop criteria, the curvature
+fit, the actuator's limits and the tracker model."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from pliant_core.errors import ConfigError, InputError
+from pliant_core.needle.control import NeedleSteering, SteeringConfig, fit_curvature
+from pliant_core.needle.devices import Actuator, ActuatorLimits, TrackerConfig, TrackerSim
+from pliant_core.needle.ekf import EkfConfig, NeedleEKF
+from pliant_core.needle.kinematics import jacobian, lie_algebra_rank, pose_from_q, q_from_pose, qdot, step_pose
+from pliant_core.needle.task import feasible_target, run_needle_experiment
+
+RNG = np.random.default_rng(21)
+
+
+def test_coordinate_ode_agrees_with_the_se3_exponential() -> None:
+    for _ in range(3):
+        q0 = np.concatenate([RNG.normal(scale=0.01, size=3), RNG.uniform(-0.6, 0.6, 3)])
+        u1, u2, k = 0.005, float(RNG.uniform(-2, 2)), float(RNG.uniform(2, 20))
+        g = pose_from_q(q0)
+        for _ in range(50):
+            g = step_pose(g, u1, u2, k, 0.05)
+        sol = solve_ivp(lambda _t, q: qdot(q, u1, u2, k), (0.0, 2.5), q0, method="DOP853", rtol=1e-13, atol=1e-15)
+        assert np.abs(pose_from_q(sol.y[:, -1]) - g).max() < 1e-9
+        assert np.abs(pose_from_q(q_from_pose(g)) - g).max() < 1e-12
+
+
+def test_lie_algebra_rank_condition() -> None:
+    assert lie_algebra_rank(10.0) == 6
+    assert lie_algebra_rank(0.0) == 2
+
+
+def test_jacobian_matches_finite_differences() -> None:
+    for _ in range(5):
+        q = np.concatenate([RNG.normal(size=3), RNG.uniform(-1.2, 1.2, 3)])
+        u1, u2, k = float(RNG.uniform(0, 0.01)), float(RNG.normal()), float(RNG.uniform(1, 20))
+        e = 1e-7
+        fd = np.array([(qdot(q + e * d, u1, u2, k) - qdot(q - e * d, u1, u2, k)) / (2 * e) for d in np.eye(6)]).T
+        assert np.abs(jacobian(q, u1, u2, k) - fd).max() < 1e-8
+
+
+def test_ekf_checks_shapes_gates_outliers_and_predicts_through_dropouts() -> None:
+    with pytest.raises(ConfigError, match="6 × 6"):
+        NeedleEKF(np.zeros(6), np.eye(5))
+    with pytest.raises(ConfigError, match="6 finite"):
+        NeedleEKF(np.full(6, np.nan), np.eye(6))
+    with pytest.raises(ConfigError, match="sigma"):
+        EkfConfig(sigma=0.0)
+    f = NeedleEKF(np.zeros(6), np.eye(6) * 1e-6, EkfConfig(kappa=10.0))
+    f.predict(0.025, 0.005, 0.0)
+    assert f.update(f.q[:3] + 1e-4).accepted
+    assert not f.update(f.q[:3] + np.array([0.01, 0.0, 0.0])).accepted, "a 20σ outlier is gated"
+    assert f.rejected == 1
+    before = np.trace(f.P[:3, :3])
+    for _ in range(40):  # one second of drop-out: prediction only
+        f.predict(0.025, 0.005, 0.0)
+    assert np.trace(f.P[:3, :3]) > before
+    assert np.allclose(f.P, f.P.T) and np.linalg.eigvalsh(f.P).min() > 0
+    with pytest.raises(InputError, match="3 finite"):
+        f.update(np.array([np.nan, 0.0, 0.0]))
+    with pytest.raises(InputError, match="dt"):
+        f.predict(-1.0, 0.0, 0.0)
+
+
+def test_curvature_fit_in_a_tilted_plane() -> None:
+    s = np.linspace(0.0, 0.08, 60)
+    r = 0.1
+    local = np.stack([r * np.sin(s / r), r * (1 - np.cos(s / r)), np.zeros_like(s)], axis=1)
+    R = pose_from_q(np.array([0, 0, 0, 0.4, -0.3, 1.1]))[:3, :3]
+    pts = local @ R.T + np.array([0.01, 0.02, 0.03])
+    k, normal = fit_curvature(pts)
+    assert k == pytest.approx(10.0, rel=1e-9)
+    assert abs(abs(normal @ R[:, 2]) - 1.0) < 1e-9
+    noisy = pts + np.random.default_rng(3).normal(scale=1e-4, size=pts.shape)
+    assert fit_curvature(noisy)[0] == pytest.approx(10.0, rel=0.05)
+    with pytest.raises(InputError):
+        fit_curvature(pts[:2])
+
+
+def steer_to(target: np.ndarray, kappa_true: float, kappa_hat: float) -> tuple[str, float, NeedleSteering]:
+    g = np.eye(4)
+    ctrl = NeedleSteering(SteeringConfig(kappa=kappa_hat))
+    ds = 0.0
+    for _ in range(100000):
+        cmd = ctrl.update(g, target, ds)
+        if cmd.stop:
+            return cmd.stop, float(np.linalg.norm(g[:3, 3] - target)), ctrl
+        g2 = step_pose(g, cmd.u1, cmd.u2, kappa_true, 0.01)
+        ds, g = float(np.linalg.norm(g2[:3, 3] - g[:3, 3])), g2
+    raise AssertionError("no stop")
+
+
+def test_steering_reaches_targets_despite_curvature_error_and_stops_otherwise() -> None:
+    rng = np.random.default_rng(5)
+    for sign in (-1, 1):
+        t = feasible_target(rng, 8.0)
+        stop, err, ctrl = steer_to(t, 10.0, 10.0 * (1 + 0.2 * sign))
+        assert stop == "reached" and err < 0.3e-3
+        assert ctrl.saturations > 0, "bevel flips pass the singularity: saturated and counted"
+    assert steer_to(np.array([0.04, 0.0, 0.02]), 10.0, 10.0)[0] == "unreachable", "too far to the side"
+    assert steer_to(np.array([0.0, 0.0, -0.02]), 10.0, 10.0)[0] == "unreachable", "behind the tip"
+    assert steer_to(np.array([0.0, 0.001, 0.3]), 10.0, 10.0)[0] == "max_depth"
+    with pytest.raises(InputError, match="target"):
+        NeedleSteering().update(np.eye(4), np.array([np.nan, 0.0, 0.05]))
+
+
+def test_actuator_enforces_limits_timeout_and_estop() -> None:
+    lim = ActuatorLimits(travel=0.01, max_speed=0.01, max_accel=0.05, command_timeout_s=0.2)
+    a = Actuator(lim)
+    a.set_command(0.5, 100.0, 0.0)
+    assert a.command == (0.01, lim.max_rotation_speed) and a.clamped == 1
+    v, _ = a.step(0.01, 0.0)
+    assert v <= 0.05 * 0.01, "acceleration limited"
+    t = 0.0
+    for _ in range(300):  # drive into the travel limit
+        a.set_command(0.01, 0.0, t)
+        a.step(0.01, t)
+        t += 0.01
+    assert a.position == pytest.approx(0.01) and a.status == "travel limit"
+    b = Actuator(lim)
+    b.set_command(0.01, 1.0, 0.0)
+    for k in range(100):
+        b.step(0.01, k * 0.01)
+    assert b.speed == 0.0 and b.rotation_speed == 0.0 and b.status == "timeout"
+    with pytest.raises(InputError, match="finite"):
+        b.set_command(math.nan, 0.0, 1.0)
+    b.estop()
+    with pytest.raises(InputError, match="e-stopped"):
+        b.set_command(0.001, 0.0, 1.0)
+    assert b.step(0.01, 1.0) == (0.0, 0.0)
+    b.reset_estop()
+    b.set_command(0.001, 0.0, 1.0)
+
+
+def test_tracker_noise_dropouts_and_volume() -> None:
+    trk = TrackerSim(TrackerConfig(sigma=1e-3, dropout_probability=0.05, dropout_mean_samples=3.0),
+                     np.random.default_rng(8))
+    g = np.eye(4)
+    samples = [trk.sample(g) for _ in range(4000)]
+    seen = np.array([s.position for s in samples if s.visible])
+    lost = sum(not s.visible for s in samples)
+    assert 0.05 < lost / len(samples) < 0.3
+    assert np.std(seen, axis=0) == pytest.approx([1e-3] * 3, rel=0.1)
+    assert [s.frame for s in samples[:3]] == [1, 2, 3]
+    far = np.eye(4)
+    far[:3, 3] = [1.0, 0.0, 0.0]
+    out = trk.sample(far)
+    assert not out.visible and out.reason == "out_of_volume" and np.all(np.isnan(out.position))
+
+
+def test_closed_loop_insertion_beats_open_loop_and_the_ekf_is_consistent() -> None:
+    rng = np.random.default_rng(2)
+    errors, open_loop, nees = [], [], []
+    for seed in range(4):
+        kh = 10.0 * (1 + rng.choice([-0.2, 0.2]))
+        target = feasible_target(rng, min(10.0, kh)).tolist()
+        args = ({"true_curvature": 10.0}, {"seed": seed}, {"curvature": kh}, {"curvature": kh}, {"target": target})
+        res = run_needle_experiment(*args)
+        assert res.stop == "reached"
+        errors.append(res.metrics["tip_error_m"])
+        nees.append(res.metrics["nees_mean"])
+        assert res.metrics["ekf_position_rmse_m"] < 0.3e-3
+        # Without feedback: the nominal plan (the same controller on the nominal model) played open loop.
+        plan = run_needle_experiment({"true_curvature": kh}, {"seed": seed, "sigma": 0.0, "dropout_probability": 0.0},
+                                     {"curvature": kh}, {"curvature": kh}, {"target": target})
+        blind = run_needle_experiment(*args, feedback=False, replay=plan.inputs)
+        open_loop.append(blind.metrics["tip_error_m"])
+    assert np.median(errors) < 1e-3 and max(errors) < 2e-3
+    assert np.median(open_loop) > 3 * np.median(errors), "feedback matters"
+    assert 2.0 < np.mean(nees) < 12.0
