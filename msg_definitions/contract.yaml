@@ -12,6 +12,12 @@ nodes:
   finger_controller: "finger control (shape control or target manipulation): commands the fingers"
   shape_planner: "desired contact points and shape error from the object state"
   target_planner: "target task: optimal contacts, finger placement, the target reference, task metrics"
+  needle_actuator: "needle insertion stage and rotation motor (backend sim: the needle in tissue)"
+  magnetic_tracker: "magnetic tracker driver (backend sim: noisy ground truth; ndi: NDI Aurora/Polaris/Vega)"
+  needle_ekf: "continuous-discrete EKF of the needle tip"
+  needle_controller: "needle steering to the target: insertion and rotation speeds"
+  needle_target: "publishes the target (fixed or drifting with the tissue)"
+  needle_monitor: "sim only: compares the truth with the estimate and the target; run metrics and trace"
   recorder: "bag recorder: subscribes to every topic"
 
 topics:
@@ -213,6 +219,116 @@ topics:
     subscribers: [target_planner, recorder]
     description: "One finger's passivity port, in its controller's namespace (e.g. /finger_0/target/port)."
 
+  - id: needle_command
+    name: needle/command
+    type: sensor_msgs/msg/JointState
+    qos: {reliability: reliable, durability: volatile, depth: 10}
+    units: "joints insertion (velocity m/s), rotation (velocity rad/s)"
+    frame: ""
+    rate_hz: 50
+    publishers: [needle_controller]
+    subscribers: [needle_actuator, recorder]
+    description: "Velocity commands. NaN is refused and stops the axes; speeds beyond the limits are clamped (counted); no command for command_timeout_s brings the axes to rest."
+
+  - id: needle_joint_states
+    name: needle/joint_states
+    type: sensor_msgs/msg/JointState
+    qos: {reliability: reliable, durability: volatile, depth: 100}
+    units: "joints insertion (position m, velocity m/s), rotation (position rad, velocity rad/s)"
+    frame: ""
+    rate_hz: 100
+    publishers: [needle_actuator]
+    subscribers: [needle_ekf, needle_monitor, recorder]
+    description: "Measured axis positions and speeds (the EKF's inputs)."
+
+  - id: needle_actuator_status
+    name: needle/actuator_status
+    type: diagnostic_msgs/msg/DiagnosticStatus
+    qos: {reliability: reliable, durability: volatile, depth: 10}
+    units: "message = idle / moving / holding / timeout / travel limit / e-stopped; values clamped, rejected"
+    frame: ""
+    rate_hz: 2
+    publishers: [needle_actuator]
+    subscribers: [recorder]
+    description: "Why the actuator is (not) moving."
+
+  - id: needle_tip_truth
+    name: needle/tip_truth
+    type: geometry_msgs/msg/PoseStamped
+    qos: {reliability: best_effort, durability: volatile, depth: 5}
+    units: "m; orientation = tip frame (z = needle axis)"
+    frame: "world"
+    rate_hz: 100
+    publishers: [needle_actuator]
+    subscribers: [magnetic_tracker, needle_monitor, recorder]
+    description: "Simulation only: the true tip pose."
+
+  - id: tracker_pose
+    name: tracker/pose
+    type: geometry_msgs/msg/PoseStamped
+    qos: {reliability: reliable, durability: volatile, depth: 100}
+    units: "m; stamp = capture time"
+    frame: "world"
+    rate_hz: 40
+    publishers: [magnetic_tracker]
+    subscribers: [needle_ekf, needle_monitor, recorder]
+    description: "Measured tip pose, only when the tool is visible."
+
+  - id: tracker_status
+    name: tracker/status
+    type: diagnostic_msgs/msg/DiagnosticStatus
+    qos: {reliability: reliable, durability: volatile, depth: 100}
+    units: "values visible (0/1), quality_m, frame_number, reason (dropout / out_of_volume); stamp via name"
+    frame: ""
+    rate_hz: 40
+    publishers: [magnetic_tracker]
+    subscribers: [needle_ekf, recorder]
+    description: "One per sample, visible or not: visibility, quality and frame number."
+
+  - id: needle_estimate
+    name: needle/estimate
+    type: geometry_msgs/msg/PoseWithCovarianceStamped
+    qos: {reliability: reliable, durability: volatile, depth: 100}
+    units: "m, covariance m² / rad² (rotation about world x, y, z)"
+    frame: "world"
+    rate_hz: 40
+    publishers: [needle_ekf]
+    subscribers: [needle_controller, needle_monitor, recorder]
+    description: "EKF estimate of the tip pose (stamp = time of the estimate)."
+
+  - id: needle_ekf_state
+    name: needle/ekf_state
+    type: std_msgs/msg/Float64MultiArray
+    qos: {reliability: reliable, durability: volatile, depth: 100}
+    units: "data = q (x, y, z m; α, β, γ rad) then the 6 × 6 covariance row by row"
+    frame: ""
+    rate_hz: 40
+    publishers: [needle_ekf]
+    subscribers: [needle_monitor, recorder]
+    description: "The full EKF state for diagnostics (NEES)."
+
+  - id: needle_ekf_diagnostics
+    name: needle/ekf_diagnostics
+    type: diagnostic_msgs/msg/DiagnosticStatus
+    qos: {reliability: reliable, durability: volatile, depth: 10}
+    units: "values nis, accepted, rejected; message tracking / predicting / stale"
+    frame: ""
+    rate_hz: 2
+    publishers: [needle_ekf]
+    subscribers: [recorder]
+    description: "EKF health: NIS and rejected-measurement counts; WARN when the tracker data is stale."
+
+  - id: needle_target
+    name: needle/target
+    type: geometry_msgs/msg/PointStamped
+    qos: {reliability: reliable, durability: transient_local, depth: 1}
+    units: "m"
+    frame: "world"
+    rate_hz: 10
+    publishers: [needle_target]
+    subscribers: [needle_controller, needle_monitor, recorder]
+    description: "Where the needle tip is to go; it may move during insertion (tissue deformation)."
+
 services:
   - id: sim_reset
     name: sim/reset
@@ -234,3 +350,17 @@ services:
     servers: [deformable_sim]
     clients: []
     description: "Integrate again from the paused state."
+
+  - id: needle_estop
+    name: needle/estop
+    type: std_srvs/srv/Trigger
+    servers: [needle_actuator]
+    clients: []
+    description: "Stop both axes now and refuse commands until needle/reset_estop (latched)."
+
+  - id: needle_reset_estop
+    name: needle/reset_estop
+    type: std_srvs/srv/Trigger
+    servers: [needle_actuator]
+    clients: []
+    description: "Clear the e-stop; the axes stay at rest until the next command."

@@ -12,6 +12,12 @@ NODES = {
     "shape_planner": "pliant_nodes.shape_planner:main",
     "finger_controller": "pliant_nodes.finger_controller:main",
     "target_planner": "pliant_nodes.target_planner:main",
+    "needle_actuator": "pliant_nodes.needle_actuator:main",
+    "magnetic_tracker": "pliant_nodes.magnetic_tracker:main",
+    "needle_ekf": "pliant_nodes.needle_ekf:main",
+    "needle_controller": "pliant_nodes.needle_controller:main",
+    "needle_target": "pliant_nodes.needle_target:main",
+    "needle_monitor": "pliant_nodes.needle_monitor:main",
 }
 
 setup(

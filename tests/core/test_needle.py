@@ -27,7 +27,8 @@ def test_coordinate_ode_agrees_with_the_se3_exponential() -> None:
         g = pose_from_q(q0)
         for _ in range(50):
             g = step_pose(g, u1, u2, k, 0.05)
-        sol = solve_ivp(lambda _t, q: qdot(q, u1, u2, k), (0.0, 2.5), q0, method="DOP853", rtol=1e-13, atol=1e-15)
+        sol = solve_ivp(lambda _t, q, u1=u1, u2=u2, k=k: qdot(q, u1, u2, k), (0.0, 2.5), q0, method="DOP853",
+                        rtol=1e-13, atol=1e-15)
         assert np.abs(pose_from_q(sol.y[:, -1]) - g).max() < 1e-9
         assert np.abs(pose_from_q(q_from_pose(g)) - g).max() < 1e-12
 

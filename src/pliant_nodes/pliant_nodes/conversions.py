@@ -14,12 +14,24 @@ from collections.abc import Sequence
 
 import numpy as np
 from builtin_interfaces.msg import Time
-from geometry_msgs.msg import Point, Point32, PointStamped, Polygon, PolygonStamped, Pose, PoseArray, Quaternion
+from geometry_msgs.msg import (
+    Point,
+    Point32,
+    PointStamped,
+    Polygon,
+    PolygonStamped,
+    Pose,
+    PoseArray,
+    PoseStamped,
+    PoseWithCovarianceStamped,
+    Quaternion,
+)
 from numpy.typing import NDArray
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
 
 from pliant_core.errors import InputError
+from pliant_core.needle.kinematics import pose_from_q, rotation
 
 FloatArray = NDArray[np.float64]
 
@@ -168,3 +180,95 @@ def parse_finger_state(msg: JointState, wanted: Sequence[int] | None = None
     rows = [index[k] for k in wanted]
     return pos[rows], vel[rows], eff[rows]
 
+
+
+# ---------------------------------------------------------------------------- needle
+NEEDLE_JOINTS = ("insertion", "rotation")
+
+
+def needle_joints(h: Header, velocities: Sequence[float], positions: Sequence[float] | None = None) -> JointState:
+    """Joints ``insertion`` (m, m/s) and ``rotation`` (rad, rad/s); commands carry velocity only."""
+    msg = JointState(header=h, name=list(NEEDLE_JOINTS), velocity=[float(v) for v in velocities])
+    if positions is not None:
+        msg.position = [float(p) for p in positions]
+    return msg
+
+
+def parse_needle_velocity(msg: JointState) -> tuple[float, float]:
+    """(insertion m/s, rotation rad/s); InputError naming what is wrong."""
+    names = list(msg.name)
+    if sorted(names) != sorted(NEEDLE_JOINTS) or len(msg.velocity) != len(names):
+        raise InputError(f"needle joints must be {list(NEEDLE_JOINTS)} with one velocity each, got names {names} "
+                         f"and {len(msg.velocity)} velocities")
+    v = dict(zip(names, (float(x) for x in msg.velocity), strict=True))
+    return v["insertion"], v["rotation"]
+
+
+def quaternion_from_matrix(R: FloatArray) -> tuple[float, float, float, float]:
+    """(x, y, z, w) of a rotation matrix (Shepperd's method, w ≥ 0)."""
+    m = np.asarray(R, dtype=float)
+    tr = float(np.trace(m))
+    if tr > 0:
+        s = 2.0 * math.sqrt(tr + 1.0)
+        w, x, y, z = 0.25 * s, (m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s
+    else:
+        i = int(np.argmax(np.diag(m)))
+        j, k = (i + 1) % 3, (i + 2) % 3
+        s = 2.0 * math.sqrt(max(1.0 + m[i, i] - m[j, j] - m[k, k], 1e-300))
+        q = [0.0, 0.0, 0.0]
+        q[i] = 0.25 * s
+        q[j] = (m[j, i] + m[i, j]) / s
+        q[k] = (m[k, i] + m[i, k]) / s
+        w = (m[k, j] - m[j, k]) / s
+        x, y, z = q
+    if w < 0:
+        x, y, z, w = -x, -y, -z, -w
+    return float(x), float(y), float(z), float(w)
+
+
+def matrix_from_quaternion(x: float, y: float, z: float, w: float) -> FloatArray:
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+
+
+def pose_msg(g: FloatArray) -> Pose:
+    x, y, z, w = quaternion_from_matrix(g[:3, :3])
+    return Pose(position=Point(x=float(g[0, 3]), y=float(g[1, 3]), z=float(g[2, 3])),
+                orientation=Quaternion(x=x, y=y, z=z, w=w))
+
+
+def pose_stamped(g: FloatArray, h: Header) -> PoseStamped:
+    return PoseStamped(header=h, pose=pose_msg(g))
+
+
+def matrix_from_pose(pose: Pose) -> FloatArray:
+    """4 × 4 pose; InputError for NaN or a quaternion that is not unit length."""
+    p, o = pose.position, pose.orientation
+    vals = np.array([p.x, p.y, p.z, o.x, o.y, o.z, o.w], dtype=float)
+    if not np.all(np.isfinite(vals)):
+        raise InputError("pose: NaN or infinite values")
+    qn = float(np.linalg.norm(vals[3:]))
+    if abs(qn - 1.0) > 1e-3:
+        raise InputError(f"pose: orientation quaternion has norm {qn:.4g}, must be 1")
+    g = np.eye(4)
+    g[:3, :3] = matrix_from_quaternion(*(vals[3:] / qn))
+    g[:3, 3] = vals[:3]
+    return g
+
+
+def estimate_msg(q: FloatArray, P: FloatArray, h: Header) -> PoseWithCovarianceStamped:
+    """The EKF estimate: pose from q, covariance with the angle block mapped to rotations
+    about the world axes (ω = e_x α̇ + Rx(α) e_y β̇ + Rx(α) Ry(β) e_z γ̇)."""
+    g = pose_from_q(q)
+    a, b = float(q[3]), float(q[4])
+    J = np.column_stack([[1.0, 0.0, 0.0], rotation(a, 0.0, 0.0)[:, 1], rotation(a, b, 0.0)[:, 2]])
+    cov = np.zeros((6, 6))
+    cov[:3, :3] = P[:3, :3]
+    cov[3:, 3:] = J @ P[3:, 3:] @ J.T
+    cov[:3, 3:] = P[:3, 3:] @ J.T
+    cov[3:, :3] = cov[:3, 3:].T
+    msg = PoseWithCovarianceStamped(header=h)
+    msg.pose.pose = pose_msg(g)
+    msg.pose.covariance = [float(v) for v in cov.reshape(-1)]
+    return msg

@@ -11,6 +11,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
+from pliant_core.needle.task import NeedleTrace
 from pliant_core.shape.trace import ShapeTrace
 from pliant_core.target.task import TargetTrace
 from pliant_orchestrator.scenario import REPORT_KINDS
@@ -124,7 +125,62 @@ def target_report(run_dir: Path) -> list[Path]:
     return out
 
 
+def needle_report(run_dir: Path) -> list[Path]:
+    """needle_path.png (3-D: true, measured, estimated path, target; without feedback when
+    the experiment computed it) and needle_error.png (tip-to-target distance and EKF error vs
+    insertion depth)."""
+    path = run_dir / "needle_trace.npz"
+    if not path.exists():
+        return []
+    tr = NeedleTrace.load(path)
+    mm = 1e3
+    true = np.asarray(tr.true).reshape(-1, 3) * mm
+    est = np.asarray(tr.estimate).reshape(-1, 3) * mm
+    meas = np.asarray(tr.measured).reshape(-1, 3) * mm
+    target = np.asarray(tr.target) * mm
+    out: list[Path] = []
+    fig = plt.figure(figsize=(7, 6))
+    ax = fig.add_subplot(projection="3d")
+    if len(meas):
+        ax.scatter(*meas.T, s=2, color="0.6", label="measured (tracker)")
+    if len(true):
+        ax.plot(*true.T, color="tab:blue", lw=2, label="true tip (with feedback)")
+    if len(est):
+        ax.plot(*est.T, "--", color="tab:orange", label="EKF estimate")
+    if tr.open_loop is not None and len(tr.open_loop):
+        ax.plot(*(np.asarray(tr.open_loop) * mm).T, color="tab:red", lw=1.5, label="without feedback")
+    ax.scatter(*target, marker="*", s=150, color="tab:green", label="target")
+    err = float(np.linalg.norm(true[-1] - target)) if len(true) else float("nan")
+    ax.set_title(f"{tr.label}: tip error {err:.2f} mm")
+    ax.set_xlabel("x [mm]")
+    ax.set_ylabel("y [mm]")
+    ax.set_zlabel("z (depth) [mm]")
+    ax.legend(fontsize=8, loc="upper left")
+    fig.tight_layout()
+    out.append(run_dir / "needle_path.png")
+    fig.savefig(out[-1], dpi=110)
+    plt.close(fig)
+    fig, ax = plt.subplots(figsize=(6.5, 4))
+    depth = np.asarray(tr.depth) * mm
+    if len(true) and len(depth) == len(true):
+        ax.plot(depth, np.linalg.norm(true - target, axis=1), label="tip to target")
+        ax.plot(depth, np.linalg.norm(est - true, axis=1), label="EKF position error")
+    ax.set_xlabel("insertion depth [mm]")
+    ax.set_ylabel("distance [mm]")
+    ax.set_yscale("log")
+    ax.set_title("Error vs insertion depth")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend()
+    fig.tight_layout()
+    out.append(run_dir / "needle_error.png")
+    fig.savefig(out[-1], dpi=110)
+    plt.close(fig)
+    return out
+
+
 def make_report(kind: str, run_dir: Path) -> list[Path]:
+    if kind == "needle":
+        return needle_report(run_dir)
     if kind == "shape":
         return shape_report(run_dir)
     if kind == "target":

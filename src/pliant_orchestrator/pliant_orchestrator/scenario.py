@@ -28,7 +28,7 @@ _NODE_KEYS = {
     "required", "respawn", "respawn_max", "respawn_delay_s", "description",
 }
 _TOP_KEYS = {"name", "description", "nodes", "ready", "end", "record", "progress_metric", "report"}
-REPORT_KINDS = ("shape", "target")
+REPORT_KINDS = ("shape", "target", "needle")
 _READY_KEYS = {"timeout_s", "topics"}
 _END_KEYS = {"duration_s", "clock", "on_complete", "timeout_s"}
 

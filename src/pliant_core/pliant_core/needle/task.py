@@ -36,7 +36,8 @@ ACTUATOR_PARAMS: dict[str, Param] = {
     "max_rotation_speed": Param(2 * math.pi, "rotation speed limit, rad/s", 1e-3, 1000.0),
     "max_rotation_accel": Param(60.0, "rotation acceleration limit, rad/s²", 1e-3, 1e5),
     "command_timeout_s": Param(0.3, "no command for this long → decelerate to rest, s", 1e-3, 100.0),
-    "rate_hz": Param(200.0, "integration and joint-state rate, Hz", 1.0, 10000.0),
+    "rate_hz": Param(200.0, "integration rate, Hz", 1.0, 10000.0),
+    "publish_rate_hz": Param(100.0, "joint states, ground truth and /clock rate, Hz", 1.0, 10000.0),
     "real_time_factor": Param(1.0, "sim seconds per wall second", 0.01, 100.0),
     "publish_clock": Param(True, "publish /clock (sim time) and stamp with it"),
 }

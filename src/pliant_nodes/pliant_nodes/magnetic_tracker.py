@@ -1,0 +1,148 @@
+"""``magnetic_tracker``: tracker driver node with backends ``sim`` and ``ndi``.
+
+Samples at ``rate_hz`` and publishes, per sample, ``tracker/status`` (visible, quality,
+frame number, why not visible) and, when the tool is visible, ``tracker/pose`` stamped with
+the capture time.
+
+- ``sim``: samples ``needle/tip_truth`` with Gaussian noise (``sigma``), bursts of drop-outs
+  and a measurement volume (:class:`pliant_core.needle.devices.TrackerSim`, seeded), and
+  publishes each sample ``latency_s`` after its capture (a queue drained by the timer).
+- ``ndi``: an NDI Aurora / Polaris / Vega through scikit-surgerynditracker (``tracker_type``,
+  ``serial_port`` or ``ip_address``, ``romfiles``, ``tool_index``); ``tracker_type: dummy``
+  runs without hardware (every tool reported not visible).
+"""
+
+from __future__ import annotations
+
+import sys
+from collections import deque
+from typing import Any
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+from geometry_msgs.msg import PoseStamped
+
+from pliant_core.errors import ConfigError, InputError
+from pliant_core.needle.devices import TrackerSample
+from pliant_core.needle.task import TRACKER_PARAMS, make_tracker
+from pliant_nodes import conversions as cv
+from pliant_nodes.interfaces import publisher, subscription
+from pliant_nodes.params import declare_table
+from pliant_nodes.runtime import PliantNode, run
+
+
+class NdiBackend:
+    """scikit-surgerynditracker behind the same sample() as the sim."""
+
+    def __init__(self, p: dict[str, Any]) -> None:
+        try:
+            from sksurgerynditracker.nditracker import NDITracker
+        except ImportError as exc:
+            raise ConfigError(f"backend ndi needs scikit-surgerynditracker: {exc}") from None
+        settings: dict[str, Any] = {"tracker type": p["tracker_type"]}
+        roms = [r.strip() for r in str(p["romfiles"]).split(",") if r.strip()]
+        if roms:
+            settings["romfiles"] = roms
+        if p["serial_port"]:
+            settings["serial port"] = p["serial_port"]
+        if p["ip_address"]:
+            settings["ip address"] = p["ip_address"]
+        try:
+            self.tracker = NDITracker(settings)
+            if p["tracker_type"] != "dummy":
+                self.tracker.start_tracking()
+        except Exception as exc:  # the library raises plain IOError/ValueError/FileNotFoundError
+            raise ConfigError(f"cannot open the NDI tracker ({settings}): {exc}") from None
+        self.tool = int(p["tool_index"])
+        self.dummy = p["tracker_type"] == "dummy"
+        self.frame = 0
+
+    def sample(self) -> TrackerSample:
+        _, _, frames, tracking, quality = self.tracker.get_frame()
+        self.frame += 1
+        if self.tool >= len(tracking):
+            return TrackerSample(np.full(3, np.nan), np.full((3, 3), np.nan), False, float("nan"), self.frame,
+                                 "no such tool")
+        m = np.asarray(tracking[self.tool], dtype=float)
+        frame = int(frames[self.tool]) if np.isfinite(frames[self.tool]) and frames[self.tool] else self.frame
+        if m.shape != (4, 4) or not np.all(np.isfinite(m)):
+            return TrackerSample(np.full(3, np.nan), np.full((3, 3), np.nan), False, float("nan"), frame, "missing")
+        # NDI reports millimetres.
+        return TrackerSample(m[:3, 3] * 1e-3, m[:3, :3], True, float(quality[self.tool]) * 1e-3, frame)
+
+    def close(self) -> None:
+        try:
+            if not self.dummy:
+                self.tracker.stop_tracking()
+            self.tracker.close()
+        except Exception:  # closing a tracker that failed is not worth a traceback
+            pass
+
+
+class MagneticTracker(PliantNode):
+    def __init__(self) -> None:
+        super().__init__("magnetic_tracker")
+        self.p = declare_table(self, TRACKER_PARAMS)
+        self.backend = str(self.p["backend"])
+        self.sim = make_tracker(self.p) if self.backend == "sim" else None
+        self.ndi = NdiBackend(self.p) if self.backend == "ndi" else None
+        self.truth: Any = None
+        self.queue: deque[tuple[float, Any, TrackerSample]] = deque()
+        self.latency = float(self.p["latency_s"]) if self.sim is not None else 0.0
+        self.pub_pose = publisher(self, "tracker_pose")
+        self.pub_status = publisher(self, "tracker_status")
+        if self.sim is not None:
+            self.sub = subscription(self, "needle_tip_truth", self.on_truth)
+        self.timer = self.create_timer(1.0 / float(self.p["rate_hz"]), self.tick)
+        self.release = self.create_timer(0.002, self.publish_due) if self.latency > 0 else None
+        self.get_logger().info(f"magnetic tracker ({self.backend}) at {self.p['rate_hz']:g} Hz")
+
+    def on_truth(self, msg: PoseStamped) -> None:
+        try:
+            self.truth = (msg.header.stamp, cv.matrix_from_pose(msg.pose))
+        except InputError as exc:
+            self.get_logger().warning(f"ignored ground truth: {exc}", throttle_duration_sec=2.0)
+
+    def tick(self) -> None:
+        now = self.get_clock().now()
+        if self.sim is not None:
+            if self.truth is None:
+                return
+            stamp, g = self.truth
+            sample = self.sim.sample(g)
+        else:
+            assert self.ndi is not None
+            stamp = now.to_msg()
+            sample = self.ndi.sample()
+        self.queue.append((now.nanoseconds * 1e-9 + self.latency, stamp, sample))
+        if self.release is None:
+            self.publish_due()
+
+    def publish_due(self) -> None:
+        t = self.get_clock().now().nanoseconds * 1e-9
+        while self.queue and self.queue[0][0] <= t:
+            _, stamp, s = self.queue.popleft()
+            values = {"visible": "1" if s.visible else "0", "quality_m": repr(s.quality),
+                      "frame_number": str(s.frame), "reason": s.reason,
+                      "stamp": repr(cv.seconds_from_stamp(stamp))}
+            self.pub_status.publish(DiagnosticStatus(
+                level=DiagnosticStatus.OK if s.visible else DiagnosticStatus.WARN, name=self.get_fully_qualified_name(),
+                message="visible" if s.visible else f"not visible: {s.reason}",
+                values=[KeyValue(key=k, value=v) for k, v in values.items()]))
+            if s.visible:
+                g = np.eye(4)
+                g[:3, :3], g[:3, 3] = s.rotation, s.position
+                self.pub_pose.publish(cv.pose_stamped(g, cv.header(stamp, "world")))
+
+    def destroy_node(self) -> None:
+        if self.ndi is not None:
+            self.ndi.close()
+        super().destroy_node()
+
+
+def main(args: list[str] | None = None) -> int:
+    return run(MagneticTracker, args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

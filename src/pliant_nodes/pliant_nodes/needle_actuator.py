@@ -1,0 +1,127 @@
+"""``needle_actuator``: the 2-axis needle actuation unit (insertion stage, rotation motor).
+
+Velocity commands on ``needle/command`` (joints insertion m/s, rotation rad/s); every limit is
+enforced here by :class:`pliant_core.needle.devices.Actuator` whatever the backend: speed
+(clamped, counted), acceleration, travel (stops there), command timeout (decelerates to
+rest), NaN (refused, stops). Services ``needle/estop`` (latches) and ``needle/reset_estop``.
+Publishes ``needle/joint_states`` at ``rate_hz`` and ``needle/actuator_status``.
+
+Backend ``sim``: integrates the needle in tissue (bevel-tip kinematics with
+``true_curvature``, which the controller does not know), publishes the true tip pose on
+``needle/tip_truth`` (sim only) and, with ``publish_clock``, ``/clock``.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from typing import Any
+
+from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
+
+from pliant_core.errors import InputError
+from pliant_core.needle.kinematics import step_pose
+from pliant_core.needle.task import ACTUATOR_PARAMS, entry_pose, make_actuator
+from pliant_nodes import conversions as cv
+from pliant_nodes.interfaces import publisher, service, subscription
+from pliant_nodes.params import declare_table
+from pliant_nodes.runtime import PliantNode, run
+
+
+class NeedleActuator(PliantNode):
+    def __init__(self) -> None:
+        super().__init__("needle_actuator")
+        self.p = declare_table(self, ACTUATOR_PARAMS)
+        self.act = make_actuator(self.p)  # ConfigError → exit 2 with the reason
+        self.g = entry_pose(self.p)
+        self.kappa = float(self.p["true_curvature"])
+        self.dt = 1.0 / float(self.p["rate_hz"])
+        self.rtf = float(self.p["real_time_factor"])
+        self.sim_t = 0.0
+        self.steps = 0
+        self.wall_origin = self.get_clock().now()
+        self.pub_joints = publisher(self, "needle_joint_states")
+        self.pub_status = publisher(self, "needle_actuator_status")
+        self.pub_truth = publisher(self, "needle_tip_truth")
+        self.pub_clock = publisher(self, "clock") if self.p["publish_clock"] else None
+        self.sub = subscription(self, "needle_command", self.on_command)
+        self.srv = [service(self, "needle_estop", self.on_estop), service(self, "needle_reset_estop", self.on_reset)]
+        self.publish_every = max(1, round(float(self.p["rate_hz"]) / float(self.p["publish_rate_hz"])))
+        self.timer = self.create_timer(self.publish_every * self.dt / self.rtf, self.tick)
+        self.status_timer = self.create_timer(0.5, self.publish_status)
+        self.get_logger().info(f"needle actuator ({self.p['backend']}): travel {self.act.lim.travel * 1e3:.0f} mm, "
+                               f"≤ {self.act.lim.max_speed * 1e3:.1f} mm/s, ≤ {self.act.lim.max_rotation_speed:.2f} "
+                               f"rad/s; true curvature {self.kappa:g} 1/m; at rest until commanded")
+
+    def now_s(self) -> float:
+        if self.pub_clock is not None:
+            return self.sim_t
+        return float(self.get_clock().now().nanoseconds) * 1e-9
+
+    def on_command(self, msg: JointState) -> None:
+        try:
+            u1, u2 = cv.parse_needle_velocity(msg)
+            self.act.set_command(u1, u2, self.now_s())
+        except InputError as exc:
+            self.get_logger().warning(f"refused needle command: {exc}", throttle_duration_sec=1.0)
+
+    def on_estop(self, _req: Trigger.Request, res: Trigger.Response) -> Trigger.Response:
+        self.act.estop()
+        self.get_logger().warning("E-STOP: both axes stopped; commands refused until needle/reset_estop")
+        res.success, res.message = True, "e-stopped (latched)"
+        return res
+
+    def on_reset(self, _req: Trigger.Request, res: Trigger.Response) -> Trigger.Response:
+        self.act.reset_estop()
+        res.success, res.message = True, "e-stop cleared; at rest until the next command"
+        return res
+
+    def tick(self) -> None:
+        wall = (self.get_clock().now() - self.wall_origin).nanoseconds * 1e-9
+        wanted = int(wall * self.rtf / self.dt)
+        due = wanted - self.steps
+        if due <= 0:
+            return
+        cap = 2 * self.publish_every  # a stalled process slows sim time rather than jumping on a stale command
+        if due > cap:
+            self.steps, due = wanted - cap, cap
+        for _ in range(due):
+            t = self.now_s()
+            v, w = self.act.step(self.dt, t)
+            self.g = step_pose(self.g, v, w, self.kappa, self.dt)
+            self.sim_t += self.dt
+            self.steps += 1
+        stamp = cv.stamp_from_seconds(self.sim_t) if self.pub_clock is not None else self.get_clock().now().to_msg()
+        if self.pub_clock is not None:
+            self.pub_clock.publish(Clock(clock=stamp))
+        h = cv.header(stamp, "world")
+        self.pub_joints.publish(cv.needle_joints(h, [self.act.speed, self.act.rotation_speed],
+                                                 [self.act.position, self.act.angle]))
+        self.pub_truth.publish(cv.pose_stamped(self.g, h))
+
+    def publish_status(self) -> None:
+        a = self.act
+        level = DiagnosticStatus.ERROR if a.estopped else DiagnosticStatus.OK
+        values: dict[str, Any] = {"insertion_m": a.position, "rotation_rad": a.angle, "clamped": a.clamped,
+                                  "rejected": a.rejected, "estopped": int(a.estopped)}
+        self.pub_status.publish(DiagnosticStatus(level=level, name=self.get_fully_qualified_name(), message=a.status,
+                                                 values=[KeyValue(key=k, value=repr(float(v)))
+                                                         for k, v in values.items()]))
+        if math.isfinite(a.position):
+            self.publish_metrics({"insertion_length_m": a.position, "actuator_commands_clamped": a.clamped})
+
+    def destroy_node(self) -> None:
+        # Safe by default: zero speed on shutdown (the sim simply stops integrating).
+        self.act.estop()
+        super().destroy_node()
+
+
+def main(args: list[str] | None = None) -> int:
+    return run(NeedleActuator, args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

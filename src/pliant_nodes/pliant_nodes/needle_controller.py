@@ -1,0 +1,128 @@
+"""``needle_controller``: steers the needle tip to the target (SPEC §4).
+
+From ``needle/estimate`` (the EKF) and ``needle/target`` (it may move during insertion) it
+runs :class:`pliant_core.needle.control.NeedleSteering` at ``control_rate_hz`` and publishes
+``needle/command`` (insertion and rotation speeds). No target, a NaN target or an estimate
+older than ``stale_timeout_s`` → zero speeds and a clear message. It stops when the target
+is reached (the tip passes the target's plane), unreachable (it would need more curvature
+than the needle has, or lies behind) or the maximum insertion is reached; once the stage is
+at rest it reports completion (run_status: OK when reached) with its estimated final error.
+"""
+
+from __future__ import annotations
+
+import sys
+
+import numpy as np
+from geometry_msgs.msg import PointStamped, PoseWithCovarianceStamped
+from sensor_msgs.msg import JointState
+
+from pliant_core.errors import InputError
+from pliant_core.needle.task import CONTROLLER_PARAMS, make_steering
+from pliant_nodes import conversions as cv
+from pliant_nodes.interfaces import publisher, subscription
+from pliant_nodes.params import declare_table
+from pliant_nodes.runtime import PliantNode, run
+
+
+class NeedleController(PliantNode):
+    def __init__(self) -> None:
+        super().__init__("needle_controller")
+        self.p = declare_table(self, CONTROLLER_PARAMS)
+        self.steer = make_steering(self.p)
+        self.g: np.ndarray | None = None
+        self.t_est = 0.0
+        self.target: np.ndarray | None = None
+        self.insertion: float | None = None
+        self.last_insertion: float | None = None
+        self.speed = 0.0
+        self.stopped: tuple[str, str] | None = None
+        self.reported = False
+        self.pub = publisher(self, "needle_command")
+        self.sub_e = subscription(self, "needle_estimate", self.on_estimate)
+        self.sub_t = subscription(self, "needle_target", self.on_target)
+        self.sub_j = subscription(self, "needle_joint_states", self.on_joints)
+        self.timer = self.create_timer(1.0 / float(self.p["control_rate_hz"]), self.tick)
+        self.get_logger().info(f"needle controller: curvature {self.p['curvature']:g} 1/m (nominal), insertion "
+                               f"{self.p['insertion_speed'] * 1e3:g} mm/s; waiting for a target and an estimate")
+
+    def now_s(self) -> float:
+        return float(self.get_clock().now().nanoseconds) * 1e-9
+
+    def on_estimate(self, msg: PoseWithCovarianceStamped) -> None:
+        try:
+            self.g = cv.matrix_from_pose(msg.pose.pose)
+            self.t_est = cv.seconds_from_stamp(msg.header.stamp)
+        except InputError as exc:
+            self.get_logger().warning(f"ignored estimate: {exc}", throttle_duration_sec=2.0)
+
+    def on_target(self, msg: PointStamped) -> None:
+        p = np.array([msg.point.x, msg.point.y, msg.point.z], dtype=float)
+        if not np.all(np.isfinite(p)):
+            self.get_logger().error(f"target {p.tolist()} is not finite: ignored, the needle does not move",
+                                    throttle_duration_sec=2.0)
+            return
+        self.target = p
+
+    def on_joints(self, msg: JointState) -> None:
+        try:
+            self.speed, _ = cv.parse_needle_velocity(msg)
+        except InputError:
+            return
+        names = list(msg.name)
+        if len(msg.position) == len(names):
+            self.insertion = float(msg.position[names.index("insertion")])
+
+    def command(self, u1: float, u2: float) -> None:
+        self.pub.publish(cv.needle_joints(cv.header(self.get_clock().now().to_msg(), ""), [u1, u2]))
+
+    def tick(self) -> None:
+        if self.stopped is not None:
+            self.command(0.0, 0.0)
+            if not self.reported and abs(self.speed) < 1e-9:
+                self.finish()
+            return
+        if self.target is None or self.g is None:
+            self.command(0.0, 0.0)
+            return
+        age = self.now_s() - self.t_est
+        if age > float(self.p["stale_timeout_s"]):
+            self.command(0.0, 0.0)
+            self.get_logger().warning(f"tip estimate is {age:.2f} s old: needle stopped", throttle_duration_sec=2.0)
+            return
+        ds = 0.0
+        if self.insertion is not None:
+            ds = self.insertion - self.last_insertion if self.last_insertion is not None else 0.0
+            self.last_insertion = self.insertion
+        try:
+            cmd = self.steer.update(self.g, self.target, ds)
+        except InputError as exc:
+            self.command(0.0, 0.0)
+            self.get_logger().error(f"no motion: {exc}", throttle_duration_sec=2.0)
+            return
+        if cmd.stop:
+            self.stopped = (cmd.stop, cmd.message)
+            self.command(0.0, 0.0)
+            log = self.get_logger().info if cmd.stop == "reached" else self.get_logger().error
+            log(f"insertion stopped ({cmd.stop}): {cmd.message}")
+            return
+        self.command(cmd.u1, cmd.u2)
+
+    def finish(self) -> None:
+        assert self.stopped is not None
+        self.reported = True
+        reason, message = self.stopped
+        est = float(np.linalg.norm(self.g[:3, 3] - self.target)) if self.g is not None and self.target is not None \
+            else float("nan")
+        metrics = {"controller_estimated_error_m": est, "rotation_saturations": self.steer.saturations,
+                   "reached": 1.0 if reason == "reached" else 0.0}
+        self.publish_metrics({k: v for k, v in metrics.items() if np.isfinite(v)})
+        self.report_status(reason == "reached", f"{reason}: {message}")
+
+
+def main(args: list[str] | None = None) -> int:
+    return run(NeedleController, args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,165 @@
+"""``needle_ekf``: continuous-discrete EKF of the needle tip (SPEC §4).
+
+Inputs: ``needle/joint_states`` (insertion and rotation speeds, kept as a short history) and
+``tracker/pose`` (stamped with the capture time). On each measurement the filter predicts
+from its last time to the capture time with the speeds that were applied in between, gates
+and updates (:class:`pliant_core.needle.ekf.NeedleEKF`), and publishes ``needle/estimate``
+(PoseWithCovarianceStamped) and ``needle/ekf_state`` (q and the full covariance). When no
+measurement came for 1.5 sample periods (a drop-out) it publishes predictions instead (the
+filter itself is not moved past data that may still arrive); after ``stale_timeout_s``
+``needle/ekf_diagnostics`` turns WARN with "tracker data stale". Diagnostics carry the NIS
+and the accepted / rejected counts.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import sys
+from bisect import bisect_right
+
+from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+from geometry_msgs.msg import PoseStamped
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+
+from pliant_core.deformable.config import Param
+from pliant_core.errors import InputError
+from pliant_core.needle.ekf import NeedleEKF
+from pliant_core.needle.task import EKF_PARAMS, make_ekf
+from pliant_nodes import conversions as cv
+from pliant_nodes.interfaces import publisher, subscription
+from pliant_nodes.params import declare_table
+from pliant_nodes.runtime import PliantNode, run
+
+NODE_PARAMS: dict[str, Param] = {
+    "tracker_rate_hz": Param(40.0, "expected tracker rate (predictions are published when it falls silent), Hz",
+                             0.1, 1000.0),
+    "stale_timeout_s": Param(0.25, "no measurement for this long → diagnostics WARN (tracker data stale), s",
+                             1e-3, 100.0),
+}
+
+
+class NeedleEkfNode(PliantNode):
+    def __init__(self) -> None:
+        super().__init__("needle_ekf")
+        self.p = declare_table(self, EKF_PARAMS)
+        self.np = declare_table(self, NODE_PARAMS)
+        self.ekf: NeedleEKF = make_ekf(self.p)
+        self.t_filter: float | None = None
+        self.t_meas: float | None = None
+        self.inputs_t: list[float] = []
+        self.inputs_u: list[tuple[float, float]] = []
+        self.mode = "waiting"
+        self.pub_est = publisher(self, "needle_estimate")
+        self.pub_state = publisher(self, "needle_ekf_state")
+        self.pub_diag = publisher(self, "needle_ekf_diagnostics")
+        self.sub_j = subscription(self, "needle_joint_states", self.on_joints)
+        self.sub_m = subscription(self, "tracker_pose", self.on_measurement)
+        self.timer = self.create_timer(1.0 / float(self.np["tracker_rate_hz"]), self.tick)
+        self.diag_timer = self.create_timer(0.5, self.publish_diagnostics)
+        self.get_logger().info(f"needle EKF: curvature {self.p['curvature']:g} 1/m, σ "
+                               f"{self.p['measurement_sigma'] * 1e3:g} mm, gate χ²(3) p={self.p['gate_probability']}")
+
+    def now_s(self) -> float:
+        return float(self.get_clock().now().nanoseconds) * 1e-9
+
+    def on_joints(self, msg: JointState) -> None:
+        try:
+            u = cv.parse_needle_velocity(msg)
+        except InputError as exc:
+            self.get_logger().warning(f"ignored joint state: {exc}", throttle_duration_sec=2.0)
+            return
+        t = cv.seconds_from_stamp(msg.header.stamp)
+        if not (math.isfinite(u[0]) and math.isfinite(u[1])):
+            return
+        if self.inputs_t and t <= self.inputs_t[-1]:
+            return
+        self.inputs_t.append(t)
+        self.inputs_u.append(u)
+        if self.t_filter is None:
+            self.t_filter = t
+        if len(self.inputs_t) > 4000:  # keep ~20 s at 200 Hz
+            del self.inputs_t[:1000], self.inputs_u[:1000]
+
+    def _speeds_at(self, t: float) -> tuple[float, float]:
+        i = bisect_right(self.inputs_t, t) - 1
+        return self.inputs_u[i] if i >= 0 else (0.0, 0.0)
+
+    def _advance(self, ekf: NeedleEKF, t0: float, t1: float) -> None:
+        """Predict ``ekf`` from t0 to t1 with the speeds applied in between (piecewise constant)."""
+        i = bisect_right(self.inputs_t, t0)
+        t = t0
+        for tk in self.inputs_t[i:]:
+            if tk >= t1:
+                break
+            ekf.predict(tk - t, *self._speeds_at(t))
+            t = tk
+        ekf.predict(t1 - t, *self._speeds_at(t))
+
+    def on_measurement(self, msg: PoseStamped) -> None:
+        try:
+            g = cv.matrix_from_pose(msg.pose)
+        except InputError as exc:
+            self.get_logger().warning(f"ignored tracker pose: {exc}", throttle_duration_sec=2.0)
+            return
+        t = cv.seconds_from_stamp(msg.header.stamp)
+        if self.t_filter is None:
+            self.t_filter = t
+        if t < self.t_filter:
+            self.get_logger().warning("tracker pose older than the filter: ignored", throttle_duration_sec=2.0)
+            return
+        try:
+            self._advance(self.ekf, self.t_filter, t)
+            upd = self.ekf.update(g[:3, 3])
+        except InputError as exc:
+            self.get_logger().error(f"EKF step failed: {exc}", throttle_duration_sec=2.0)
+            return
+        if not upd.accepted:
+            self.get_logger().warning(f"measurement gated out (NIS {upd.nis:.1f} > {self.ekf.gate:.1f})",
+                                      throttle_duration_sec=2.0)
+        self.t_filter = self.t_meas = t
+        self.mode = "tracking"
+        self.publish(self.ekf, t)
+
+    def tick(self) -> None:
+        if self.t_filter is None:
+            return
+        now = self.now_s()
+        since = now - (self.t_meas if self.t_meas is not None else self.t_filter)
+        if since < 1.5 / float(self.np["tracker_rate_hz"]):
+            return
+        # Drop-out: publish a prediction; the filter waits for data that may still arrive.
+        self.mode = "stale" if since > float(self.np["stale_timeout_s"]) else "predicting"
+        ahead = copy.deepcopy(self.ekf)
+        try:
+            self._advance(ahead, self.t_filter, now)
+        except InputError as exc:
+            self.get_logger().error(f"EKF prediction failed: {exc}", throttle_duration_sec=2.0)
+            return
+        self.publish(ahead, now)
+
+    def publish(self, ekf: NeedleEKF, t: float) -> None:
+        h = cv.header(cv.stamp_from_seconds(t), "world")
+        self.pub_est.publish(cv.estimate_msg(ekf.q, ekf.P, h))
+        self.pub_state.publish(Float64MultiArray(data=[float(v) for v in ekf.q] +
+                                                 [float(v) for v in ekf.P.reshape(-1)]))
+
+    def publish_diagnostics(self) -> None:
+        e = self.ekf
+        level = DiagnosticStatus.WARN if self.mode == "stale" else DiagnosticStatus.OK
+        message = {"stale": "tracker data stale: predicting only", "predicting": "drop-out: predicting",
+                   "tracking": "tracking", "waiting": "waiting for data"}[self.mode]
+        values = {"nis": e.last_nis, "accepted": e.accepted, "rejected": e.rejected}
+        self.pub_diag.publish(DiagnosticStatus(level=level, name=self.get_fully_qualified_name(), message=message,
+                                               values=[KeyValue(key=k, value=repr(float(v)))
+                                                       for k, v in values.items()]))
+        self.publish_metrics({"ekf_rejected": e.rejected, "ekf_accepted": e.accepted})
+
+
+def main(args: list[str] | None = None) -> int:
+    return run(NeedleEkfNode, args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

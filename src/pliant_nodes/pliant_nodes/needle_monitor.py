@@ -1,0 +1,151 @@
+"""``needle_monitor`` (simulation only): the ground-truth judge of a needle run.
+
+Compares ``needle/tip_truth`` with ``needle/estimate`` / ``needle/ekf_state`` (position and
+orientation errors, NEES) and with ``needle/target``; keeps the tracker's measurements for
+the figures. When ``needle_controller`` reports completion it publishes the run metrics
+(tip_error_m, ekf_position_rmse_m, ekf_orientation_rmse_rad, insertion_length_m, nees_mean),
+writes ``needle_trace.npz`` into the run directory and reports completion itself.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import sys
+from collections import deque
+from pathlib import Path
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticStatus
+from geometry_msgs.msg import PointStamped, PoseStamped, PoseWithCovarianceStamped
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+
+from pliant_core.deformable.config import Param
+from pliant_core.errors import InputError
+from pliant_core.needle.ekf import nees
+from pliant_core.needle.kinematics import q_from_pose
+from pliant_core.needle.task import NeedleTrace, orientation_error
+from pliant_nodes import conversions as cv
+from pliant_nodes.interfaces import subscription
+from pliant_nodes.params import declare_table
+from pliant_nodes.runtime import PliantNode, run
+
+NODE_PARAMS: dict[str, Param] = {
+    "controller": Param("needle_controller", "name of the controller whose completion ends the run"),
+}
+
+
+class NeedleMonitor(PliantNode):
+    def __init__(self) -> None:
+        super().__init__("needle_monitor")
+        self.p = declare_table(self, NODE_PARAMS)
+        self.truth: deque[tuple[float, np.ndarray]] = deque(maxlen=2000)
+        self.target: np.ndarray | None = None
+        self.insertion = 0.0
+        self.trace: NeedleTrace | None = None
+        self.pos_err: list[float] = []
+        self.ang_err: list[float] = []
+        self.nees: list[float] = []
+        self.last_est_t: float | None = None
+        self.done = False
+        self.subs = [subscription(self, "needle_tip_truth", self.on_truth),
+                     subscription(self, "needle_estimate", self.on_estimate),
+                     subscription(self, "needle_ekf_state", self.on_state),
+                     subscription(self, "tracker_pose", self.on_measurement),
+                     subscription(self, "needle_target", self.on_target),
+                     subscription(self, "needle_joint_states", self.on_joints),
+                     subscription(self, "run_status", self.on_status)]
+
+    def truth_at(self, t: float) -> np.ndarray | None:
+        best = None
+        for tk, g in reversed(self.truth):
+            if tk <= t + 1e-9:
+                return g
+            best = g
+        return best
+
+    def on_truth(self, msg: PoseStamped) -> None:
+        try:
+            self.truth.append((cv.seconds_from_stamp(msg.header.stamp), cv.matrix_from_pose(msg.pose)))
+        except InputError:
+            return
+
+    def on_target(self, msg: PointStamped) -> None:
+        p = np.array([msg.point.x, msg.point.y, msg.point.z])
+        if np.all(np.isfinite(p)):
+            self.target = p
+            if self.trace is None:
+                self.trace = NeedleTrace(label="needle", target=p)
+
+    def on_joints(self, msg: JointState) -> None:
+        names = list(msg.name)
+        if "insertion" in names and len(msg.position) == len(names):
+            self.insertion = float(msg.position[names.index("insertion")])
+
+    def on_measurement(self, msg: PoseStamped) -> None:
+        if self.trace is None or self.done:
+            return
+        p = msg.pose.position
+        self.trace.measured.append(np.array([p.x, p.y, p.z]))
+
+    def on_estimate(self, msg: PoseWithCovarianceStamped) -> None:
+        if self.trace is None or self.done:
+            return
+        t = cv.seconds_from_stamp(msg.header.stamp)
+        g_true = self.truth_at(t)
+        try:
+            g = cv.matrix_from_pose(msg.pose.pose)
+        except InputError:
+            return
+        if g_true is None:
+            return
+        self.last_est_t = t
+        self.pos_err.append(float(np.linalg.norm(g[:3, 3] - g_true[:3, 3])))
+        self.ang_err.append(orientation_error(g_true[:3, :3], g[:3, :3]))
+        self.trace.t.append(t)
+        self.trace.true.append(g_true[:3, 3].copy())
+        self.trace.estimate.append(g[:3, 3].copy())
+        self.trace.depth.append(self.insertion)
+
+    def on_state(self, msg: Float64MultiArray) -> None:
+        if self.done or self.last_est_t is None or len(msg.data) != 42:
+            return
+        g_true = self.truth_at(self.last_est_t)
+        if g_true is None:
+            return
+        q = np.asarray(msg.data[:6])
+        P = np.asarray(msg.data[6:]).reshape(6, 6)
+        try:
+            self.nees.append(nees(q_from_pose(g_true), q, P))
+        except np.linalg.LinAlgError:
+            return
+
+    def on_status(self, msg: DiagnosticStatus) -> None:
+        if self.done or not msg.name.endswith(f"/{self.p['controller']}"):
+            return
+        self.done = True
+        g = self.truth[-1][1] if self.truth else None
+        tip = float(np.linalg.norm(g[:3, 3] - self.target)) if g is not None and self.target is not None else math.nan
+        rms = lambda v: float(np.sqrt(np.mean(np.square(v)))) if v else math.nan
+        metrics = {"tip_error_m": tip, "ekf_position_rmse_m": rms(self.pos_err),
+                   "ekf_orientation_rmse_rad": rms(self.ang_err), "insertion_length_m": self.insertion,
+                   "nees_mean": float(np.mean(self.nees)) if self.nees else math.nan}
+        self.publish_metrics({k: v for k, v in metrics.items() if math.isfinite(v)})
+        run_dir = os.environ.get("PLIANT_RUN_DIR")
+        if run_dir and self.trace is not None:
+            if self.target is not None:
+                self.trace.target = self.target
+            self.trace.save(Path(run_dir) / "needle_trace.npz")
+        ok = msg.level == DiagnosticStatus.OK
+        self.get_logger().info(f"run over ({msg.message}): tip error {tip * 1e3:.3f} mm, EKF position RMSE "
+                               f"{metrics['ekf_position_rmse_m'] * 1e3:.3f} mm, NEES {metrics['nees_mean']:.2f}")
+        self.report_status(ok, f"tip_error_m={tip:.3e} ({msg.message})")
+
+
+def main(args: list[str] | None = None) -> int:
+    return run(NeedleMonitor, args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
