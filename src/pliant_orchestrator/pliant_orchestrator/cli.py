@@ -62,7 +62,8 @@ def cmd_experiment(args: argparse.Namespace) -> int:
 
     scenario = _scenario(args)
     run_dir = Path(args.run_dir) if args.run_dir else default_run_dir(scenario)
-    code, _ = run_experiment(scenario, run_dir, say=lambda line: print(f"[pliant] {line}", flush=True))
+    code, _ = run_experiment(scenario, run_dir, say=lambda line: print(f"[pliant] {line}", flush=True),
+                             seeds=args.seeds)
     return code
 
 
@@ -156,6 +157,8 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--set", action="append", metavar="NODE.PARAM=VALUE")
     e.add_argument("--run-dir")
     e.add_argument("--shape", help="desired shape (JSON) for every shape_planner")
+    e.add_argument("--seeds", type=int, default=0, metavar="N",
+                   help="needle scenarios: N seeded feasible targets (curvature error alternating +/-20 %%)")
     e.set_defaults(func=cmd_experiment)
 
     s = sub.add_parser("scenarios", help="list the scenarios, one line each")

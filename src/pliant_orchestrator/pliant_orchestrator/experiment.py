@@ -16,9 +16,11 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import yaml
+from scipy.stats import chi2
 
-from pliant_core.deformable.config import SIM_PARAMS
+from pliant_core.deformable.config import SIM_PARAMS, resolve_table
 from pliant_core.shape.experiment import run_shape_experiment
 from pliant_core.shape.task import CONTROLLER_PARAMS, PLANNER_PARAMS
 from pliant_core.target.experiment import run_target_experiment
@@ -55,13 +57,21 @@ def shape_groups(scenario: Scenario) -> list[tuple[NodeSpec, NodeSpec, list[Node
     return groups
 
 
-def run_experiment(scenario: Scenario, run_dir: Path, say: Callable[[str], None] = print) -> tuple[int, dict[str, Any]]:
+def run_experiment(scenario: Scenario, run_dir: Path, say: Callable[[str], None] = print, *,
+                   seeds: int = 0) -> tuple[int, dict[str, Any]]:
     run_dir.mkdir(parents=True, exist_ok=True)
     (run_dir / "scenario.yaml").write_text(yaml.safe_dump(scenario.to_dict(), sort_keys=False), encoding="utf-8")
     started_at = datetime.now(UTC).astimezone()
     started = time.monotonic()
     ok, reason = True, "complete"
-    if any(n.executable == "target_planner" for n in scenario.nodes):
+    if seeds < 0:
+        raise ScenarioError(f"--seeds must be >= 0, got {seeds}")
+    if seeds and not any(n.executable == "needle_controller" for n in scenario.nodes):
+        raise ScenarioError("--seeds is for needle scenarios (a needle_controller)")
+    if any(n.executable == "needle_controller" for n in scenario.nodes):
+        metrics = _run_needle(scenario, run_dir, say, seeds)
+        kind, traces = "needle", ["needle_trace.npz"]
+    elif any(n.executable == "target_planner" for n in scenario.nodes):
         metrics = _run_target(scenario, run_dir, say)
         kind, traces = "target", ["target_trace.npz"]
     else:
@@ -80,6 +90,71 @@ def run_experiment(scenario: Scenario, run_dir: Path, say: Callable[[str], None]
     for line in format_summary(summary, run_dir).splitlines():
         say(line)
     return (0 if ok else 1), summary
+
+
+def _needle_node(scenario: Scenario, executable: str) -> dict[str, Any]:
+    nodes = [n for n in scenario.nodes if n.executable == executable]
+    if len(nodes) != 1:
+        raise ScenarioError(f"scenario {scenario.name!r}: a needle task has one {executable} (got {len(nodes)})")
+    return resolved_parameters(nodes[0])
+
+
+def _run_needle(scenario: Scenario, run_dir: Path, say: Callable[[str], None], seeds: int) -> dict[str, float]:
+    """One insertion (the scenario's target), or ``seeds`` seeded feasible targets; each with
+    the same inputs replayed open loop (the nominal plan without feedback) for comparison."""
+    from pliant_core.needle import task as nt
+
+    tables = {"needle_actuator": nt.ACTUATOR_PARAMS, "magnetic_tracker": nt.TRACKER_PARAMS,
+              "needle_ekf": nt.EKF_PARAMS, "needle_controller": nt.CONTROLLER_PARAMS, "needle_target": nt.TARGET_PARAMS}
+    p = {exe: _pick(_needle_node(scenario, exe), table) for exe, table in tables.items()}
+
+    def one(act: dict[str, Any], trk: dict[str, Any], ekf: dict[str, Any], ctl: dict[str, Any],
+            tgt: dict[str, Any]) -> tuple[Any, Any]:
+        res = nt.run_needle_experiment(act, trk, ekf, ctl, tgt)
+        kappa_hat = resolve_table(nt.CONTROLLER_PARAMS, ctl, "needle_controller")["curvature"]
+        plan = nt.run_needle_experiment({**act, "true_curvature": kappa_hat}, {**trk, "sigma": 0.0,
+                                        "dropout_probability": 0.0}, ekf, ctl, tgt)
+        blind = nt.run_needle_experiment(act, trk, ekf, ctl, tgt, feedback=False, replay=plan.inputs)
+        return res, blind
+
+    if not seeds:
+        say(f"experiment {scenario.name}: target {p['needle_target'].get('target')} m")
+        res, blind = one(p["needle_actuator"], p["magnetic_tracker"], p["needle_ekf"], p["needle_controller"],
+                         p["needle_target"])
+        res.trace.open_loop = np.asarray(blind.trace.true).reshape(-1, 3)
+        res.trace.save(run_dir / "needle_trace.npz")
+        say(f"  {res.stop}: {res.message}")
+        return {**res.metrics, "tip_error_open_loop_m": blind.metrics["tip_error_m"]}
+    kappa = resolve_table(nt.ACTUATOR_PARAMS, p["needle_actuator"], "needle_actuator")["true_curvature"]
+    errors, blind_errors, nees_runs, rmse = [], [], [], []
+    first = None
+    for k in range(seeds):
+        rng = np.random.default_rng(1000 + k)
+        kappa_hat = kappa * (0.8 if k % 2 == 0 else 1.2)
+        target = nt.feasible_target(rng, min(kappa, kappa_hat))
+        ctl = {**p["needle_controller"], "curvature": kappa_hat}
+        ekf = {**p["needle_ekf"], "curvature": kappa_hat}
+        res, blind = one(p["needle_actuator"], {**p["magnetic_tracker"], "seed": 1000 + k}, ekf, ctl,
+                         {**p["needle_target"], "target": target.tolist()})
+        errors.append(res.metrics["tip_error_m"])
+        blind_errors.append(blind.metrics["tip_error_m"])
+        nees_runs.append(res.metrics["nees_mean"])
+        rmse.append(res.metrics["ekf_position_rmse_m"])
+        say(f"  seed {k:3d}: target {np.round(target * 1e3, 1).tolist()} mm, curvature believed {kappa_hat:g} 1/m: "
+            f"{res.stop}, tip error {res.metrics['tip_error_m'] * 1e3:.3f} mm (open loop "
+            f"{blind.metrics['tip_error_m'] * 1e3:.2f} mm), NEES {res.metrics['nees_mean']:.2f}")
+        if first is None:
+            first = res
+            res.trace.open_loop = np.asarray(blind.trace.true).reshape(-1, 3)
+            res.trace.save(run_dir / "needle_trace.npz")
+    m = len(nees_runs)
+    return {
+        "tip_error_median_m": float(np.median(errors)), "tip_error_p95_m": float(np.percentile(errors, 95)),
+        "tip_error_max_m": float(np.max(errors)), "tip_error_open_loop_median_m": float(np.median(blind_errors)),
+        "nees_mean": float(np.mean(nees_runs)),
+        "nees_band_low": float(chi2.ppf(0.025, 6 * m) / m), "nees_band_high": float(chi2.ppf(0.975, 6 * m) / m),
+        "ekf_position_rmse_mean_m": float(np.mean(rmse)), "runs": float(m),
+    }
 
 
 def _run_target(scenario: Scenario, run_dir: Path, say: Callable[[str], None]) -> dict[str, float]:

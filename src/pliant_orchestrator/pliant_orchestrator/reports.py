@@ -4,6 +4,7 @@ its run directory: the same figures for an orchestrated run and for an experimen
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import matplotlib
 
@@ -125,6 +126,15 @@ def target_report(run_dir: Path) -> list[Path]:
     return out
 
 
+def _draw(ax: Any, axes: tuple[int, int] | None, p: np.ndarray, *args: Any, **kw: Any) -> None:
+    """Plot points p (n, 3) in 3-D (axes None) or their projection on two axes."""
+    if len(p):
+        if axes is None:
+            ax.plot(p[:, 0], p[:, 1], p[:, 2], *args, **kw)
+        else:
+            ax.plot(p[:, axes[0]], p[:, axes[1]], *args, **kw)
+
+
 def needle_report(run_dir: Path) -> list[Path]:
     """needle_path.png (3-D: true, measured, estimated path, target; without feedback when
     the experiment computed it) and needle_error.png (tip-to-target distance and EKF error vs
@@ -139,23 +149,32 @@ def needle_report(run_dir: Path) -> list[Path]:
     meas = np.asarray(tr.measured).reshape(-1, 3) * mm
     target = np.asarray(tr.target) * mm
     out: list[Path] = []
-    fig = plt.figure(figsize=(7, 6))
-    ax = fig.add_subplot(projection="3d")
-    if len(meas):
-        ax.scatter(*meas.T, s=2, color="0.6", label="measured (tracker)")
-    if len(true):
-        ax.plot(*true.T, color="tab:blue", lw=2, label="true tip (with feedback)")
-    if len(est):
-        ax.plot(*est.T, "--", color="tab:orange", label="EKF estimate")
-    if tr.open_loop is not None and len(tr.open_loop):
-        ax.plot(*(np.asarray(tr.open_loop) * mm).T, color="tab:red", lw=1.5, label="without feedback")
-    ax.scatter(*target, marker="*", s=150, color="tab:green", label="target")
+    meas = meas[np.all(np.isfinite(meas), axis=1)]
+    open_loop = np.asarray(tr.open_loop).reshape(-1, 3) * mm if tr.open_loop is not None else np.zeros((0, 3))
     err = float(np.linalg.norm(true[-1] - target)) if len(true) else float("nan")
-    ax.set_title(f"{tr.label}: tip error {err:.2f} mm")
-    ax.set_xlabel("x [mm]")
-    ax.set_ylabel("y [mm]")
-    ax.set_zlabel("z (depth) [mm]")
-    ax.legend(fontsize=8, loc="upper left")
+    fig = plt.figure(figsize=(14, 4.8))
+    ax3 = fig.add_subplot(1, 3, 1, projection="3d")
+    views = [(ax3, None), (fig.add_subplot(1, 3, 2), (0, 2)), (fig.add_subplot(1, 3, 3), (1, 2))]
+    for ax, axes in views:
+        _draw(ax, axes, meas, ".", ms=1.5, color="0.65", label="measured (tracker)")
+        _draw(ax, axes, open_loop, "-", color="tab:red", lw=1.5, label="without feedback")
+        _draw(ax, axes, true, "-", color="tab:blue", lw=2, label="true tip (with feedback)")
+        _draw(ax, axes, est, "--", color="tab:orange", lw=1.2, label="EKF estimate")
+        _draw(ax, axes, target[None, :], "*", color="tab:green", ms=14, label="target")
+        names = ("x [mm]", "y [mm]", "depth z [mm]")
+        if axes is None:
+            ax.set_xlabel(names[0])
+            ax.set_ylabel(names[1])
+            ax.set_zlabel(names[2])
+            ax.set_box_aspect((1.0, 1.0, 2.0))
+        else:
+            ax.set_xlabel(names[axes[0]])
+            ax.set_ylabel(names[axes[1]])
+            ax.grid(alpha=0.3)
+    views[0][0].set_title(f"{tr.label}: tip error {err:.2f} mm")
+    views[1][0].set_title("side view (x–z)")
+    views[2][0].set_title("side view (y–z)")
+    views[2][0].legend(fontsize=8, loc="lower right")
     fig.tight_layout()
     out.append(run_dir / "needle_path.png")
     fig.savefig(out[-1], dpi=110)
