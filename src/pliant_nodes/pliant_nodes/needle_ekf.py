@@ -6,8 +6,9 @@ from its last time to the capture time with the speeds that were applied in betw
 and updates (:class:`pliant_core.needle.ekf.NeedleEKF`), and publishes ``needle/estimate``
 (PoseWithCovarianceStamped) and ``needle/ekf_state`` (q and the full covariance). When no
 measurement came for 1.5 sample periods (a drop-out) it publishes predictions instead (the
-filter itself is not moved past data that may still arrive); after ``stale_timeout_s``
-``needle/ekf_diagnostics`` turns WARN with "tracker data stale". Diagnostics carry the NIS
+filter itself is not moved past data that may still arrive); after ``stale_timeout_s`` it
+withholds estimates (so the controller stops the needle) and ``needle/ekf_diagnostics``
+turns WARN with "tracker data stale". Diagnostics carry the NIS
 and the accepted / rejected counts.
 """
 
@@ -35,7 +36,7 @@ from pliant_nodes.runtime import PliantNode, run
 NODE_PARAMS: dict[str, Param] = {
     "tracker_rate_hz": Param(40.0, "expected tracker rate (predictions are published when it falls silent), Hz",
                              0.1, 1000.0),
-    "stale_timeout_s": Param(0.25, "no measurement for this long → diagnostics WARN (tracker data stale), s",
+    "stale_timeout_s": Param(0.25, "no measurement for this long → no estimate published, diagnostics WARN, s",
                              1e-3, 100.0),
 }
 
@@ -130,7 +131,13 @@ class NeedleEkfNode(PliantNode):
         if since < 1.5 / float(self.np["tracker_rate_hz"]):
             return
         # Drop-out: publish a prediction; the filter waits for data that may still arrive.
-        self.mode = "stale" if since > float(self.np["stale_timeout_s"]) else "predicting"
+        # Past stale_timeout_s nothing is published: the controller then stops the needle.
+        if since > float(self.np["stale_timeout_s"]):
+            if self.mode != "stale":
+                self.get_logger().warning(f"no tracker data for {since:.2f} s: estimates withheld until it returns")
+            self.mode = "stale"
+            return
+        self.mode = "predicting"
         ahead = copy.deepcopy(self.ekf)
         try:
             self._advance(ahead, self.t_filter, now)
@@ -148,7 +155,7 @@ class NeedleEkfNode(PliantNode):
     def publish_diagnostics(self) -> None:
         e = self.ekf
         level = DiagnosticStatus.WARN if self.mode == "stale" else DiagnosticStatus.OK
-        message = {"stale": "tracker data stale: predicting only", "predicting": "drop-out: predicting",
+        message = {"stale": "tracker data stale: no estimate published", "predicting": "drop-out: predicting",
                    "tracking": "tracking", "waiting": "waiting for data"}[self.mode]
         values = {"nis": e.last_nis, "accepted": e.accepted, "rejected": e.rejected}
         self.pub_diag.publish(DiagnosticStatus(level=level, name=self.get_fully_qualified_name(), message=message,

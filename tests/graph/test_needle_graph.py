@@ -1,0 +1,44 @@
+"""The needle graph through real DDS (six processes) reaches the target as the experiment mode
+does, with a consistent EKF."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+pytestmark = [pytest.mark.graph, pytest.mark.slow]
+ROOT = Path(__file__).resolve().parents[2]
+KEYS = ("tip_error_m", "ekf_position_rmse_m", "ekf_orientation_rmse_rad", "insertion_length_m")
+
+
+def pliant(*args: str, timeout: float = 150) -> tuple[int, dict[str, Any], str]:
+    run_dir = Path(args[args.index("--run-dir") + 1])
+    res = subprocess.run([sys.executable, "-m", "pliant_orchestrator.cli", *args], cwd=ROOT, capture_output=True,
+                         text=True, timeout=timeout, check=False)
+    summary = json.loads((run_dir / "summary.json").read_text()) if (run_dir / "summary.json").exists() else {}
+    return res.returncode, summary, res.stdout + res.stderr
+
+
+def test_needle_insertion_graph_agrees_with_experiment_mode(tmp_path: Path, ros_domain: int) -> None:
+    code, graph, out = pliant("run", "needle_insertion", "--domain-id", str(ros_domain), "--run-dir",
+                              str(tmp_path / "graph"), "--quiet")
+    assert code == 0, out[-3000:]
+    code, exp, out = pliant("experiment", "needle_insertion", "--run-dir", str(tmp_path / "exp"))
+    assert code == 0, out[-3000:]
+    assert len(graph["nodes"]) == 6
+    for run in (graph, exp):
+        m = run["metrics"]
+        assert set(KEYS) <= set(m), f"missing {set(KEYS) - set(m)}"
+        assert m["tip_error_m"] < 1.5e-3
+        assert m["ekf_position_rmse_m"] < 0.4e-3
+        assert m["ekf_orientation_rmse_rad"] < 0.1
+        assert 0.07 < m["insertion_length_m"] < 0.09, "the target is 80 mm deep"
+        assert 2.0 < m["nees_mean"] < 15.0
+        assert {"needle_path.png", "needle_error.png", "needle_trace.npz"} <= set(run["artefacts"])
+    assert exp["metrics"]["tip_error_open_loop_m"] > 2 * exp["metrics"]["tip_error_m"]
+    assert abs(graph["metrics"]["insertion_length_m"] - exp["metrics"]["insertion_length_m"]) < 3e-3
