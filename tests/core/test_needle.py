@@ -70,6 +70,16 @@ def test_ekf_checks_shapes_gates_outliers_and_predicts_through_dropouts() -> Non
         f.predict(-1.0, 0.0, 0.0)
 
 
+def test_covariance_guard_restores_a_symmetric_positive_definite_bounded_matrix() -> None:
+    f = NeedleEKF(np.zeros(6), np.eye(6) * 1e-6)
+    bad = np.eye(6) * 1e-6
+    bad[0, 1] = 5e-6  # not symmetric, not positive definite
+    bad[5, 5] = 1e3   # beyond p_max
+    P = f._guard(bad)
+    w = np.linalg.eigvalsh(P)
+    assert np.allclose(P, P.T) and w.min() >= f.cfg.p_min * 0.999 and w.max() <= f.cfg.p_max * 1.001
+
+
 def test_curvature_fit_in_a_tilted_plane() -> None:
     s = np.linspace(0.0, 0.08, 60)
     r = 0.1

@@ -84,3 +84,29 @@ def test_contacts_round_trip_with_push_directions_as_yaw() -> None:
     with pytest.raises(InputError, match="non-finite"):
         cv.point_from_msg(cv.point_stamped(np.array([np.inf, 0.0]), cv.header(cv.stamp_from_seconds(0.0), "w")))
     assert np.array_equal(cv.point_from_msg(PointStamped()), np.zeros(2))
+
+
+def test_needle_pose_and_estimate_round_trips() -> None:
+    from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped
+
+    from pliant_core.needle.kinematics import pose_from_q
+
+    for _ in range(20):
+        q = np.concatenate([RNG.normal(scale=0.05, size=3), RNG.uniform(-3.0, 3.0, 3)])
+        g = pose_from_q(q)
+        h = cv.header(cv.stamp_from_seconds(1.0), "world")
+        back = deserialize_message(serialize_message(cv.pose_stamped(g, h)), PoseStamped)
+        assert np.abs(cv.matrix_from_pose(back.pose) - g).max() < 1e-12
+    P = np.diag([1e-6, 2e-6, 3e-6, 1e-4, 2e-4, 3e-4])
+    est = deserialize_message(serialize_message(cv.estimate_msg(np.zeros(6), P, h)), PoseWithCovarianceStamped)
+    cov = np.asarray(est.pose.covariance).reshape(6, 6)
+    assert np.allclose(cov, P), "at zero angles the rotation covariance is the angle covariance"
+    bad = cv.pose_stamped(np.eye(4), h)
+    bad.pose.orientation.w = 2.0
+    with pytest.raises(InputError, match="norm"):
+        cv.matrix_from_pose(bad.pose)
+    cmd = cv.needle_joints(h, [0.005, -1.0])
+    assert cv.parse_needle_velocity(cmd) == (0.005, -1.0)
+    cmd.name = ["insertion"]
+    with pytest.raises(InputError, match="needle joints"):
+        cv.parse_needle_velocity(cmd)

@@ -21,11 +21,14 @@ def _fmt(value: object) -> str:
 def parameters_markdown() -> str:
     """One table per node, from the same ``Param`` tables the nodes declare."""
     from pliant_core.deformable.config import SIM_PARAMS
+    from pliant_core.needle import task as needle
     from pliant_core.shape.task import CONTROLLER_PARAMS, PLANNER_PARAMS
     from pliant_core.target.task import CONTROL_PARAMS as TARGET_CONTROL
     from pliant_core.target.task import PLANNER_PARAMS as TARGET_PLANNER
     from pliant_nodes.deformable_sim import NODE_PARAMS as SIM_NODE
     from pliant_nodes.finger_controller import TASK_PARAMS
+    from pliant_nodes.needle_ekf import NODE_PARAMS as EKF_NODE
+    from pliant_nodes.needle_monitor import NODE_PARAMS as MONITOR_NODE
     from pliant_nodes.shape_planner import NODE_PARAMS as PLANNER_NODE
 
     sections = [
@@ -37,6 +40,12 @@ def parameters_markdown() -> str:
         ("finger_controller (task: target)", "pliant_nodes/finger_controller.py with `task: target`",
          TARGET_CONTROL),
         ("target_planner", "pliant_nodes/target_planner.py", TARGET_PLANNER),
+        ("needle_actuator", "pliant_nodes/needle_actuator.py", needle.ACTUATOR_PARAMS),
+        ("magnetic_tracker", "pliant_nodes/magnetic_tracker.py", needle.TRACKER_PARAMS),
+        ("needle_ekf", "pliant_nodes/needle_ekf.py", {**needle.EKF_PARAMS, **EKF_NODE}),
+        ("needle_controller", "pliant_nodes/needle_controller.py", needle.CONTROLLER_PARAMS),
+        ("needle_target", "pliant_nodes/needle_target.py", needle.TARGET_PARAMS),
+        ("needle_monitor", "pliant_nodes/needle_monitor.py (simulation only)", MONITOR_NODE),
     ]
     out = []
     for node, where, table in sections:

@@ -6,8 +6,9 @@ covariance (Ṗ = F P + P Fᵀ + Q_c) are integrated with RK4 (sub-steps of at m
 ``max_substep`` s); a tracker position z = H q + v, v ~ N(0, σ² I) updates them in Joseph
 form (filterpy's ExtendedKalmanFilter). A measurement whose squared Mahalanobis distance
 (NIS) exceeds the χ²(3) quantile ``gate_probability`` is rejected; during drop-outs the
-filter only predicts. After every step the covariance is guarded: symmetrised, eigenvalues
-clipped to [``p_min``, ``p_max``].
+filter only predicts. After every step the covariance is guarded: symmetrised, and when it is
+not positive definite or its diagonal leaves [``p_min``, ``p_max``] its eigenvalues are
+clipped to that range.
 """
 
 from __future__ import annotations
@@ -86,6 +87,14 @@ class NeedleEKF:
 
     def _guard(self, P: FloatArray) -> FloatArray:
         P = 0.5 * (P + P.T)
+        d = np.diag(P)
+        if d.min() > self.cfg.p_min and d.max() < self.cfg.p_max:
+            try:  # the usual case, cheaply: positive definite and within bounds on the diagonal
+                L = np.linalg.cholesky(P)
+                if np.diag(L).min() ** 2 >= self.cfg.p_min:
+                    return P
+            except np.linalg.LinAlgError:
+                pass
         w, V = np.linalg.eigh(P)
         if w.min() >= self.cfg.p_min and w.max() <= self.cfg.p_max:
             return P
