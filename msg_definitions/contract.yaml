@@ -18,6 +18,7 @@ nodes:
   needle_controller: "needle steering to the target: insertion and rotation speeds"
   needle_target: "publishes the target (fixed or drifting with the tissue)"
   needle_monitor: "sim only: compares the truth with the estimate and the target; run metrics and trace"
+  player: "bag player: publishes recorded bytes with the recorded timing and QoS"
   recorder: "bag recorder: subscribes to every topic"
 
 topics:
@@ -61,9 +62,9 @@ topics:
     units: "s (simulation time)"
     frame: ""
     rate_hz: 50
-    publishers: [deformable_sim]
+    publishers: [deformable_sim, needle_actuator, player]
     subscribers: ["*"]
-    description: "Simulation time; nodes with use_sim_time follow it. Published when publish_clock is true."
+    description: "Simulation time; nodes with use_sim_time follow it. Published by the simulators (publish_clock) or by the player (clock: true)."
 
   - id: object_boundary
     name: object/boundary
@@ -364,3 +365,24 @@ services:
     servers: [needle_actuator]
     clients: []
     description: "Clear the e-stop; the axes stay at rest until the next command."
+
+  - id: player_pause
+    name: player/pause
+    type: std_srvs/srv/Trigger
+    servers: [player]
+    clients: []
+    description: "Pause playback (the clock stops too)."
+
+  - id: player_resume
+    name: player/resume
+    type: std_srvs/srv/Trigger
+    servers: [player]
+    clients: []
+    description: "Resume playback with the recorded timing from where it paused."
+
+  - id: player_step
+    name: player/step
+    type: std_srvs/srv/Trigger
+    servers: [player]
+    clients: []
+    description: "While paused: publish the next message only."

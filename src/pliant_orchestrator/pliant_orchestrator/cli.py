@@ -36,11 +36,13 @@ def _scenario(args: argparse.Namespace) -> Any:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from pliant_orchestrator.run import RunOptions, default_run_dir, run_scenario
+    from pliant_orchestrator.run import RunOptions, default_run_dir, run_scenario, with_recorder
     from pliant_orchestrator.scenario import describe
 
     scenario = _scenario(args)
     run_dir = Path(args.run_dir) if args.run_dir else default_run_dir(scenario)
+    if args.record:
+        scenario = with_recorder(scenario, run_dir, storage=args.record_storage)
     print(f"[pliant] scenario {scenario.name}: {describe(scenario)}", flush=True)
     result = run_scenario(
         scenario,
@@ -148,6 +150,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--stop-timeout", type=float, default=5.0, help="s to wait after SIGINT and after SIGTERM")
     r.add_argument("--network-discovery", action="store_true", help="discover beyond localhost")
     r.add_argument("--quiet", action="store_true", help="do not echo node output (it is still logged)")
+    r.add_argument("--record", action="store_true", help="record every contract topic into <run dir>/bag")
+    r.add_argument("--record-storage", choices=("mcap", "sqlite3"), default="mcap")
     r.add_argument("--shape", help="desired shape (JSON) for every shape_planner, e.g. '{\"kind\": \"square\", "
                    "\"side\": 0.09}'")
     r.set_defaults(func=cmd_run)
@@ -177,6 +181,10 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("name")
     b.add_argument("bench_args", nargs=argparse.REMAINDER)
     b.set_defaults(func=cmd_bench)
+
+    from pliant_orchestrator.bagcli import add_parser as add_bag_parser
+
+    add_bag_parser(sub)
 
     t = sub.add_parser("test", help="ruff, mypy and the whole pytest suite")
     t.add_argument("--fast", action="store_true", help="pytest only")

@@ -19,7 +19,7 @@ from typing import Any
 import yaml
 
 from pliant_core.contract import load_contract
-from pliant_orchestrator.errors import LaunchError
+from pliant_orchestrator.errors import LaunchError, ScenarioError
 from pliant_orchestrator.launcher import ManagedProcess, child_env, stop_all
 from pliant_orchestrator.scenario import NodeSpec, Scenario
 
@@ -82,6 +82,27 @@ class _Console:
             else:
                 sys.stdout.write(line + "\n")
                 sys.stdout.flush()
+
+
+def with_recorder(scenario: Scenario, run_dir: Path, *, storage: str = "mcap") -> Scenario:
+    """The scenario plus a recorder (started first) writing every contract topic — or the
+    scenario's ``record: {topics: [...], storage: ...}`` — into ``<run dir>/bag``, with the
+    scenario, git revision and every node's resolved parameters as custom metadata."""
+    import dataclasses
+
+    from pliant_orchestrator.bagcli import git_revision
+
+    rec = dict(scenario.record)
+    params = {spec.label: resolved_parameters(spec) for spec in scenario.nodes}
+    custom = {"pliant.scenario": scenario.name, "pliant.git_revision": git_revision(),
+              "pliant.parameters": json.dumps(params, default=str)}
+    topics = rec.get("topics", [])
+    if not isinstance(topics, list) or not all(isinstance(t, str) for t in topics):
+        raise ScenarioError(f"scenario {scenario.name!r}: record.topics must be a list of topic names")
+    spec = NodeSpec(name="recorder", package="pliant_bag", executable="recorder", required=False,
+                    parameters={"output": str((run_dir / "bag").resolve()), "storage": str(rec.get("storage", storage)),
+                                "topics": ",".join(topics), "custom_data": json.dumps(custom)})
+    return dataclasses.replace(scenario, nodes=(spec, *scenario.nodes))
 
 
 def run_scenario(scenario: Scenario, opts: RunOptions) -> RunResult:

@@ -1,0 +1,226 @@
+"""``player`` (package pliant_bag): publishes a bag's recorded bytes unchanged, with the
+recorded inter-message timing (× ``rate``), on the recorded topics (``remap`` renames) with
+the recorded QoS (transient_local topics reach late joiners).
+
+Options: ``loop``, ``start_offset_s``, ``duration_s``, ``topics`` / ``include`` /
+``exclude``, ``clock`` (publish /clock with bag time so that ``use_sim_time`` nodes follow
+the bag), ``start_paused``; services ``player/pause``, ``player/resume``, ``player/step``;
+progress logged every ``progress_period_s``. Plays bags written by the real ``ros2 bag``
+(sqlite3 and MCAP, split bags, older metadata versions); topics whose type is not
+installed are skipped with a warning naming them. Reports completion (run_status) and ends
+when the bag is played (unless ``loop``).
+"""
+
+from __future__ import annotations
+
+import re
+import sys
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+from rosbags.interfaces import Connection
+from rosgraph_msgs.msg import Clock
+from std_srvs.srv import Trigger
+
+from pliant_bag.bagfile import BagError, open_reader
+from pliant_bag.qos import for_playback
+from pliant_core.deformable.config import Param
+from pliant_core.errors import ConfigError
+from pliant_nodes import conversions as cv
+from pliant_nodes.interfaces import message_class, publisher, service
+from pliant_nodes.params import declare_table
+from pliant_nodes.runtime import PliantNode, run
+
+PLAYER_PARAMS: dict[str, Param] = {
+    "bag": Param("", "bag directory to play (required)"),
+    "rate": Param(1.0, "playback speed factor", 0.01, 1000.0),
+    "loop": Param(False, "start again at the end"),
+    "start_offset_s": Param(0.0, "skip this much of the bag's beginning, s", 0.0, 1e9),
+    "duration_s": Param(0.0, "play only this much bag time, s (0 = to the end)", 0.0, 1e9),
+    "topics": Param("", "comma-separated topics to play (\"\" = all)"),
+    "include": Param("", "regular expression a topic must match (\"\" = any)"),
+    "exclude": Param("", "regular expression of topics not to play"),
+    "remap": Param("", "comma-separated renames, e.g. /a:=/b,/c:=/d"),
+    "clock": Param(False, "publish /clock with the bag's time"),
+    "clock_rate_hz": Param(100.0, "/clock rate, Hz", 1.0, 10000.0),
+    "start_paused": Param(False, "wait for player/resume (or player/step) before publishing"),
+    "delay_s": Param(0.5, "wait this long after start-up (subscribers match) before playing, s", 0.0, 60.0),
+    "progress_period_s": Param(1.0, "progress log period, s (0 = none)", 0.0, 3600.0),
+}
+
+
+class Player(PliantNode):
+    def __init__(self) -> None:
+        super().__init__("player")
+        p = declare_table(self, PLAYER_PARAMS)
+        if not p["bag"]:
+            raise ConfigError("player: the bag parameter is required (-p bag:=PATH)")
+        try:
+            self.include = re.compile(p["include"]) if p["include"] else None
+            self.exclude = re.compile(p["exclude"]) if p["exclude"] else None
+        except re.error as exc:
+            raise ConfigError(f"player: include/exclude is not a valid regular expression: {exc}") from None
+        self.remap: dict[str, str] = {}
+        for item in filter(None, (r.strip() for r in str(p["remap"]).split(","))):
+            src, sep, dst = item.partition(":=")
+            if not sep or not src or not dst:
+                raise ConfigError(f"player: remap entries are FROM:=TO, got {item!r}")
+            self.remap[src] = dst
+        self.only = {t.strip() for t in str(p["topics"]).split(",") if t.strip()}
+        self.p = p
+        self.path = Path(p["bag"])
+        self.reader = open_reader(self.path)  # BagError (a ConfigError-like ValueError) → exit 2
+        self.pubs: dict[int, Any] = {}
+        skipped: list[str] = []
+        for c in self.reader.connections:
+            if not self.selected(c.topic):
+                continue
+            try:
+                cls = message_class(c.msgtype)
+            except (ImportError, AttributeError, ValueError):
+                skipped.append(f"{c.topic} [{c.msgtype}]")
+                continue
+            qos = for_playback(c.ext.offered_qos_profiles)  # type: ignore[union-attr]
+            self.pubs[c.id] = self.create_publisher(cls, self.remap.get(c.topic, c.topic), qos)
+        if skipped:
+            self.get_logger().warning(f"skipping topics whose type is not installed here: {', '.join(skipped)}")
+        if not self.pubs:
+            raise BagError(f"{self.path}: no topic to play (selection or types)")
+        self.conns = [c for c in self.reader.connections if c.id in self.pubs]
+        self.t0 = self.reader.start_time + int(float(p["start_offset_s"]) * 1e9)
+        end = self.reader.end_time
+        if float(p["duration_s"]) > 0:
+            end = min(end, self.t0 + int(float(p["duration_s"]) * 1e9))
+        self.t_end = end
+        self.rate = float(p["rate"])
+        self.stream: Iterator[tuple[Connection, int, bytes]] = self.open_stream()
+        self.pending: tuple[Connection, int, bytes] | None = None
+        self.paused = bool(p["start_paused"])
+        self.wall0: int | None = None   # node time (ns) at which bag time t0 plays
+        self.pause_at: int | None = None
+        self.start_after = self.now_ns() + int(float(p["delay_s"]) * 1e9)
+        self.played = 0
+        self.loops = 0
+        self.bag_now = self.t0
+        self.done = False
+        self.pub_clock = publisher(self, "clock") if p["clock"] else None
+        self.srv = [service(self, "player_pause", self.on_pause), service(self, "player_resume", self.on_resume),
+                    service(self, "player_step", self.on_step)]
+        self.timer = self.create_timer(0.001, self.tick)
+        self.clock_timer = self.create_timer(1.0 / float(p["clock_rate_hz"]), self.tick_clock) \
+            if self.pub_clock is not None else None
+        period = float(p["progress_period_s"])
+        self.progress_timer = self.create_timer(period, self.progress) if period > 0 else None
+        self.get_logger().info(f"playing {self.path}: {len(self.pubs)} topics, {(end - self.t0) * 1e-9:.3f} s "
+                               f"at {self.rate:g}x{' (loop)' if p['loop'] else ''}{' (paused)' if self.paused else ''}")
+
+    def selected(self, topic: str) -> bool:
+        if self.only and topic not in self.only:
+            return False
+        if self.include is not None and not self.include.search(topic):
+            return False
+        return not (self.exclude is not None and self.exclude.search(topic))
+
+    def open_stream(self) -> Iterator[tuple[Connection, int, bytes]]:
+        return iter(self.reader.messages(connections=self.conns, start=self.t0, stop=self.t_end + 1))
+
+    def now_ns(self) -> int:
+        return int(self.get_clock().now().nanoseconds)
+
+    def next_message(self) -> tuple[Connection, int, bytes] | None:
+        if self.pending is None:
+            self.pending = next(self.stream, None)
+        return self.pending
+
+    def publish_one(self, m: tuple[Connection, int, bytes]) -> None:
+        conn, ts, data = m
+        self.pubs[conn.id].publish(data)
+        self.played += 1
+        self.bag_now = ts
+        self.pending = None
+
+    def tick(self) -> None:
+        if self.done or self.paused:
+            return
+        now = self.now_ns()
+        if now < self.start_after:
+            return
+        if self.wall0 is None:
+            self.wall0 = now
+        bag_due = self.t0 + int((now - self.wall0) * self.rate)
+        while (m := self.next_message()) is not None and m[1] <= bag_due:
+            self.publish_one(m)
+        if self.next_message() is None:
+            if self.p["loop"]:
+                self.loops += 1
+                self.stream = self.open_stream()
+                self.wall0 = now
+                return
+            self.finish()
+
+    def tick_clock(self) -> None:
+        if self.pub_clock is None or self.done:
+            return
+        if self.wall0 is None or self.paused:
+            t = self.bag_now
+        else:
+            t = min(self.t0 + int((self.now_ns() - self.wall0) * self.rate), self.t_end)
+        self.pub_clock.publish(Clock(clock=cv.stamp_from_seconds(t * 1e-9)))
+
+    def progress(self) -> None:
+        span = max(self.t_end - self.t0, 1)
+        frac = min(max((self.bag_now - self.t0) / span, 0.0), 1.0)
+        self.get_logger().info(f"{(self.bag_now - self.t0) * 1e-9:8.3f} / {span * 1e-9:.3f} s ({frac * 100:5.1f} %), "
+                               f"{self.played} messages{' [paused]' if self.paused else ''}")
+
+    def finish(self) -> None:
+        self.done = True
+        self.get_logger().info(f"played {self.played} messages from {self.path}")
+        self.publish_metrics({"player_messages": self.played})
+        self.report_status(True, f"played {self.played} messages")
+        self.request_exit(0)
+
+    # ---------------------------------------------------------------- services
+    def on_pause(self, _req: Trigger.Request, res: Trigger.Response) -> Trigger.Response:
+        if not self.paused:
+            self.paused = True
+            self.pause_at = self.now_ns()
+        res.success, res.message = True, f"paused at bag time {(self.bag_now - self.t0) * 1e-9:.3f} s"
+        return res
+
+    def on_resume(self, _req: Trigger.Request, res: Trigger.Response) -> Trigger.Response:
+        if self.paused:
+            self.paused = False
+            now = self.now_ns()
+            # Continue from the next message's bag time as if no time had passed.
+            m = self.next_message()
+            anchor = m[1] if m is not None else self.bag_now
+            self.wall0 = now - int((anchor - self.t0) / self.rate)
+            self.start_after = min(self.start_after, now)
+        res.success, res.message = True, "playing"
+        return res
+
+    def on_step(self, _req: Trigger.Request, res: Trigger.Response) -> Trigger.Response:
+        if not self.paused:
+            res.success, res.message = False, "step works while paused (call player/pause first)"
+            return res
+        m = self.next_message()
+        if m is None:
+            res.success, res.message = False, "end of the bag"
+            return res
+        self.publish_one(m)
+        res.success, res.message = True, f"published {m[0].topic} at bag time {(m[1] - self.t0) * 1e-9:.6f} s"
+        return res
+
+    def destroy_node(self) -> None:
+        self.reader.close()
+        super().destroy_node()
+
+
+def main(args: list[str] | None = None) -> int:
+    return run(Player, args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,172 @@
+"""``recorder`` (package pliant_bag): records topics into a rosbag2 bag, bytes unchanged.
+
+Subscribes with ``raw=True`` (no deserialisation) to every topic of the contract by default
+(also inside namespaces), or to ``topics``, or to every topic in the graph (``all_topics``),
+filtered by the ``include`` / ``exclude`` regular expressions; it scans the graph every
+``scan_period_s`` and picks up topics that appear later. Each topic is subscribed with the
+QoS its publishers offer (reliable / transient_local only if they all are) and its offered
+QoS profiles, type definition and serialization format go into the bag. MCAP by default
+(``storage: sqlite3`` too), optional zstd message compression; custom metadata
+(``custom_data`` JSON: scenario, git revision, parameters). On SIGINT / SIGTERM the bag is
+closed and valid; after SIGKILL ``scripts/pliant bag reindex`` recovers every complete chunk.
+Messages the middleware reports lost are counted per topic; final counts are logged, stored
+in the bag (custom data ``pliant.counts``) and published as run metrics.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import sys
+from collections.abc import Callable
+from datetime import datetime
+from pathlib import Path
+from typing import Any
+
+from rclpy.event_handler import SubscriptionEventCallbacks
+
+from pliant_bag.bagfile import BagWriter
+from pliant_bag.qos import for_subscription, to_bag
+from pliant_core.contract import load_contract
+from pliant_core.deformable.config import Param
+from pliant_core.errors import ConfigError
+from pliant_nodes.interfaces import message_class
+from pliant_nodes.params import declare_table
+from pliant_nodes.runtime import PliantNode, run
+
+RECORDER_PARAMS: dict[str, Param] = {
+    "output": Param("", "bag directory to create (\"\" = <run dir>/bag, or ./bag_<time> outside a run)"),
+    "storage": Param("mcap", "mcap | sqlite3", choices=("mcap", "sqlite3")),
+    "compression": Param("none", "none | zstd (per message)", choices=("none", "zstd")),
+    "topics": Param("", "comma-separated topic names to record (\"\" = every contract topic)"),
+    "all_topics": Param(False, "record every topic in the graph, not only the contract's"),
+    "include": Param("", "regular expression a topic name must match (\"\" = any)"),
+    "exclude": Param("", "regular expression of topic names not to record"),
+    "scan_period_s": Param(0.5, "how often the graph is scanned for new topics, s", 0.01, 60.0),
+    "custom_data": Param("{}", "JSON object of custom metadata stored in the bag (string values)"),
+    "depth": Param(1000, "subscription queue depth per topic", 1, 1000000),
+}
+
+
+def contract_matcher() -> re.Pattern[str]:
+    """Graph names of the contract's topics: absolute ones as they are, relative ones in any namespace."""
+    parts = []
+    for t in load_contract().topics.values():
+        parts.append(re.escape(t.name) if t.name.startswith("/") else f"(/[^/]+)*/{re.escape(t.name)}")
+    return re.compile("^(" + "|".join(parts) + ")$")
+
+
+class Recorder(PliantNode):
+    def __init__(self) -> None:
+        super().__init__("recorder")
+        p = declare_table(self, RECORDER_PARAMS)
+        try:
+            custom = json.loads(p["custom_data"])
+            if not isinstance(custom, dict):
+                raise ValueError("not an object")
+            self.include = re.compile(p["include"]) if p["include"] else None
+            self.exclude = re.compile(p["exclude"]) if p["exclude"] else None
+        except (ValueError, re.error) as exc:
+            raise ConfigError(f"recorder: custom_data must be a JSON object and include/exclude valid regular "
+                              f"expressions ({exc})") from None
+        self.explicit = {t.strip() for t in str(p["topics"]).split(",") if t.strip()}
+        self.all_topics = bool(p["all_topics"])
+        self.contract = contract_matcher()
+        self.depth = int(p["depth"])
+        out = str(p["output"])
+        if not out:
+            run_dir = os.environ.get("PLIANT_RUN_DIR")
+            out = str(Path(run_dir) / "bag") if run_dir else f"bag_{datetime.now():%Y%m%d-%H%M%S}"
+        self.path = Path(out)
+        self.writer = BagWriter(self.path, storage=p["storage"], compression=p["compression"],
+                                custom={str(k): str(v) for k, v in custom.items()})
+        self.subs: dict[str, Any] = {}
+        self.lost: dict[str, int] = {}
+        self.skipped: set[str] = set()
+        self.closed = False
+        self.scan_timer = self.create_timer(float(p["scan_period_s"]), self.scan)
+        self.report_timer = self.create_timer(5.0, self.report)
+        which = ", ".join(sorted(self.explicit)) if self.explicit else (
+            "every topic" if self.all_topics else "every contract topic")
+        self.get_logger().info(f"recording into {self.path} ({p['storage']}): {which}")
+        self.scan()
+
+    def wanted(self, name: str) -> bool:
+        if self.explicit:
+            ok = name in self.explicit
+        elif self.all_topics:
+            ok = not name.endswith(("/rosout", "/parameter_events"))
+        else:
+            ok = bool(self.contract.match(name))
+        if ok and self.include is not None and not self.include.search(name):
+            ok = False
+        return ok and not (self.exclude is not None and self.exclude.search(name))
+
+    def scan(self) -> None:
+        for name, types in self.get_topic_names_and_types():
+            if name in self.subs or name in self.skipped or not self.wanted(name):
+                continue
+            infos = self.get_publishers_info_by_topic(name)
+            if not infos:
+                continue  # no publisher yet: its QoS is unknown; try again on the next scan
+            msgtype = types[0]
+            try:
+                cls = message_class(msgtype)
+            except (ImportError, AttributeError, ValueError):
+                cls = None
+            offered = [i.qos_profile for i in infos]
+            if cls is None or not self.writer.add(name, msgtype, [to_bag(q) for q in offered]):
+                self.skipped.add(name)
+                self.get_logger().warning(f"not recording {name}: type {msgtype} is unknown here")
+                continue
+            self.lost[name] = 0
+            events = SubscriptionEventCallbacks(message_lost=self.lost_callback(name))
+            self.subs[name] = self.create_subscription(
+                cls, name, self.message_callback(name), for_subscription(offered, self.depth),
+                raw=True, event_callbacks=events)
+            self.get_logger().info(f"recording {name} [{msgtype}]")
+
+    def message_callback(self, topic: str) -> Callable[[bytes], None]:
+        return lambda data: self.on_message(topic, data)
+
+    def lost_callback(self, topic: str) -> Callable[[Any], None]:
+        return lambda info: self.on_lost(topic, info)
+
+    def on_message(self, topic: str, data: bytes) -> None:
+        if not self.closed:
+            self.writer.write(topic, self.get_clock().now().nanoseconds, data)
+
+    def on_lost(self, topic: str, info: Any) -> None:
+        self.lost[topic] += int(getattr(info, "total_count_change", 0))
+
+    def totals(self) -> tuple[int, int]:
+        return sum(self.writer.counts.values()), sum(self.lost.values())
+
+    def report(self) -> None:
+        n, lost = self.totals()
+        self.get_logger().info(f"{n} messages on {len(self.subs)} topics{f', {lost} LOST' if lost else ''}")
+        self.publish_metrics({"bag_messages": n, "bag_messages_lost": lost})
+
+    def close(self) -> None:
+        if self.closed:
+            return
+        self.closed = True
+        counts = {t: {"recorded": c, "lost": self.lost.get(t, 0)} for t, c in sorted(self.writer.counts.items())}
+        self.writer.set_custom("pliant.counts", json.dumps(counts))
+        self.writer.close()
+        n, lost = self.totals()
+        lines = [f"  {t}: {c['recorded']}" + (f" ({c['lost']} lost)" if c["lost"] else "") for t, c in counts.items()]
+        print(f"[recorder] bag {self.path} closed: {n} messages, {lost} lost\n" + "\n".join(lines), flush=True)
+
+    def destroy_node(self) -> None:
+        self.close()
+        super().destroy_node()
+
+
+def main(args: list[str] | None = None) -> int:
+    return run(Recorder, args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
