@@ -10,6 +10,7 @@ valid bag in place.
 from __future__ import annotations
 
 import csv
+import heapq
 import json
 import re
 import shutil
@@ -32,6 +33,7 @@ from rosbags.typesys.store import Typestore
 from pliant_core.errors import ConfigError, PliantError
 
 STORAGES = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}
+FLUSH_EVERY = 1000  # messages between sqlite3 commits (the recorder also flushes every second)
 
 
 class BagError(PliantError, ValueError):
@@ -68,6 +70,7 @@ class BagWriter:
         self.writer.open()
         self.connections: dict[str, Connection] = {}
         self.counts: dict[str, int] = {}
+        self.unflushed = 0
         self.store = typestore()
 
     def add(self, topic: str, msgtype: str, qos: Sequence[Qos] = ()) -> bool:
@@ -79,11 +82,23 @@ class BagWriter:
         self.connections[topic] = self.writer.add_connection(topic, msgtype, typestore=self.store,
                                                              offered_qos_profiles=list(qos))
         self.counts[topic] = 0
+        self.flush()  # the topic's row first, so recovered messages always have their topic
         return True
 
     def write(self, topic: str, timestamp_ns: int, data: bytes) -> None:
         self.writer.write(self.connections[topic], timestamp_ns, data)
         self.counts[topic] += 1
+        self.unflushed += 1
+        if self.unflushed >= FLUSH_EVERY:
+            self.flush()
+
+    def flush(self) -> None:
+        """Make what was written survive a crash of this process: sqlite3 commits (rosbags
+        keeps one transaction open until close); MCAP writes each chunk as it fills."""
+        conn = getattr(getattr(self.writer, "storage", None), "conn", None)
+        if conn is not None and hasattr(conn, "commit"):
+            conn.commit()
+        self.unflushed = 0
 
     def set_custom(self, key: str, value: str) -> None:
         self.writer.set_custom_data(key, value)
@@ -183,6 +198,36 @@ def info(path: Path) -> BagInfo:
         reader.close()
 
 
+def read_messages(reader: Reader, connections: Sequence[Connection], start: int | None = None,
+                  stop: int | None = None) -> Iterator[tuple[Connection, int, bytes]]:
+    """Like ``Reader.messages``, but a file's topics are matched to the metadata's by name and
+    type only: ``ros2 bag`` may store QoS in the db3 that differ from metadata.yaml, and rosbags
+    then matches nothing (the realbags' sqlite3 talker is such a bag)."""
+    directory = getattr(reader, "storage", None)
+    storages = getattr(directory, "storages", None)
+    if directory is None or storages is None:
+        yield from reader.messages(connections=connections, start=start, stop=stop)
+        return
+    want = {(c.topic, c.msgtype): c for c in connections}
+    compressed = getattr(directory.metadata, "compression_mode", "") == "message"
+
+    def stream(storage: Any) -> Iterator[tuple[Connection, int, bytes]]:
+        cmap = {x.id: want[(x.topic, x.msgtype)] for x in storage.connections if (x.topic, x.msgtype) in want}
+        conns = [x for x in storage.connections if x.id in cmap]
+        if not conns:
+            return
+        for conn, ts, data in storage.messages(conns, start, stop):
+            yield cmap[conn.id], ts, (zstd_decompress(data) if compressed else data)
+
+    yield from heapq.merge(*(stream(s) for s in storages), key=lambda m: m[1])
+
+
+def zstd_decompress(data: bytes) -> bytes:
+    import zstandard
+
+    return bytes(zstandard.ZstdDecompressor().decompress(data))
+
+
 def messages(path: Path, topics: Sequence[str] | None = None) -> Iterator[tuple[Connection, int, bytes]]:
     """(connection, timestamp ns, raw bytes) in time order, optionally only ``topics``."""
     reader = open_reader(path)
@@ -193,7 +238,7 @@ def messages(path: Path, topics: Sequence[str] | None = None) -> Iterator[tuple[
             if missing:
                 raise BagError(f"{path} has no topic(s) {sorted(missing)}; it has "
                                f"{sorted({c.topic for c in reader.connections})}")
-        yield from reader.messages(connections=conns)
+        yield from read_messages(reader, conns)
     finally:
         reader.close()
 
@@ -296,7 +341,7 @@ def _records_sqlite(files: list[Path]) -> tuple[dict[int, tuple[str, str, list[Q
     channels: dict[int, tuple[str, str, list[Qos]]] = {}
     out: list[tuple[int, int, bytes]] = []
     for f in files:
-        con = sqlite3.connect(f"file:{f}?mode=ro", uri=True)
+        con = sqlite3.connect(str(f))  # (a WAL journal needs write access even to read)
         try:
             cols = {r[1] for r in con.execute("PRAGMA table_info(topics)")}
             qcol = "offered_qos_profiles" if "offered_qos_profiles" in cols else "''"

@@ -23,7 +23,7 @@ from rosbags.interfaces import Connection
 from rosgraph_msgs.msg import Clock
 from std_srvs.srv import Trigger
 
-from pliant_bag.bagfile import BagError, open_reader
+from pliant_bag.bagfile import BagError, open_reader, read_messages
 from pliant_bag.qos import for_playback
 from pliant_core.deformable.config import Param
 from pliant_core.errors import ConfigError
@@ -123,7 +123,7 @@ class Player(PliantNode):
         return not (self.exclude is not None and self.exclude.search(topic))
 
     def open_stream(self) -> Iterator[tuple[Connection, int, bytes]]:
-        return iter(self.reader.messages(connections=self.conns, start=self.t0, stop=self.t_end + 1))
+        return read_messages(self.reader, self.conns, start=self.t0, stop=self.t_end + 1)
 
     def now_ns(self) -> int:
         return int(self.get_clock().now().nanoseconds)

@@ -8,7 +8,9 @@ QoS its publishers offer (reliable / transient_local only if they all are) and i
 QoS profiles, type definition and serialization format go into the bag. MCAP by default
 (``storage: sqlite3`` too), optional zstd message compression; custom metadata
 (``custom_data`` JSON: scenario, git revision, parameters). On SIGINT / SIGTERM the bag is
-closed and valid; after SIGKILL ``scripts/pliant bag reindex`` recovers every complete chunk.
+closed and valid; after SIGKILL ``scripts/pliant bag reindex`` recovers what reached the
+disk: every complete chunk (MCAP) or everything up to the last commit (sqlite3: every 1,000
+messages and every second).
 Messages the middleware reports lost are counted per topic; final counts are logged, stored
 in the bag (custom data ``pliant.counts``) and published as run metrics.
 """
@@ -87,6 +89,7 @@ class Recorder(PliantNode):
         self.closed = False
         self.scan_timer = self.create_timer(float(p["scan_period_s"]), self.scan)
         self.report_timer = self.create_timer(5.0, self.report)
+        self.flush_timer = self.create_timer(1.0, self.writer.flush)
         which = ", ".join(sorted(self.explicit)) if self.explicit else (
             "every topic" if self.all_topics else "every contract topic")
         self.get_logger().info(f"recording into {self.path} ({p['storage']}): {which}")
