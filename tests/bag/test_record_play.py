@@ -1,0 +1,158 @@
+"""Recorder and player in their own processes, through real DDS: a closed bag after SIGINT,
+a recoverable one after SIGKILL, topics that appear later, the real rosbag2 bags played byte
+for byte with their timing, recorded QoS (late joiners of transient_local topics), pause /
+step / resume and /clock."""
+
+from __future__ import annotations
+
+import itertools
+import json
+import signal
+from pathlib import Path
+
+import numpy as np
+import pytest
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
+from rosgraph_msgs.msg import Clock
+from std_msgs.msg import Header, String
+from std_srvs.srv import Trigger
+
+from pliant_bag.bagfile import BagWriter, decode, info, messages, recover, typestore
+from pliant_nodes import conversions as cv
+from pliant_orchestrator.launcher import ManagedProcess
+from pliant_orchestrator.scenario import NodeSpec
+from pliant_orchestrator.testing import Graph, wait_until
+
+pytestmark = pytest.mark.graph
+REAL = Path(__file__).resolve().parents[2].parent / "shared" / "realbags"
+
+
+def recorder(out: Path, **params: object) -> NodeSpec:
+    return NodeSpec(name="recorder", package="pliant_bag", executable="recorder",
+                    parameters={"output": str(out), "scan_period_s": 0.1, **params})
+
+
+def player(bag: Path, **params: object) -> NodeSpec:
+    return NodeSpec(name="player", package="pliant_bag", executable="player",
+                    parameters={"bag": str(bag), "delay_s": 0.5, **params})
+
+
+def probe(namespace: str = "") -> NodeSpec:
+    return NodeSpec(name="pliant_probe", package="pliant_nodes", executable="pliant_probe", namespace=namespace,
+                    parameters={"rate_hz": 50.0})
+
+
+def ended(proc: ManagedProcess, timeout_s: float) -> int | None:
+    """The exit code once the process ended within the timeout, else None."""
+    wait_until(lambda: proc.poll() is not None or proc.last_exit_code is not None, timeout_s)
+    return proc.last_exit_code
+
+
+def beats(path: Path, topic: str) -> list[int]:
+    return [int(decode(c, d).frame_id) for c, _, d in messages(path, [topic])]
+
+
+def test_recorder_closes_a_valid_bag_on_sigint_and_picks_up_late_topics(graph: Graph, tmp_path: Path) -> None:
+    seen = graph.collect(Header, "/probe/heartbeat", 100)
+    graph.start(probe())
+    rec = graph.start(recorder(tmp_path / "bag", custom_data=json.dumps({"pliant.scenario": "test"})))
+    assert wait_until(lambda: graph.node.count_subscribers("/probe/heartbeat") >= 2, 20), "recorder subscribed"
+    graph.start(probe("late"))
+    assert wait_until(lambda: graph.node.count_subscribers("/late/probe/heartbeat") >= 1, 20), "late topic picked up"
+    n = len(seen)
+    assert wait_until(lambda: len(seen) > n + 50, 10)
+    rec.send(signal.SIGINT)
+    assert ended(rec, 15) == 0
+    i = info(tmp_path / "bag")
+    assert i.storage == "mcap" and i.custom["pliant.scenario"] == "test"
+    got = beats(tmp_path / "bag", "/probe/heartbeat")
+    assert len(got) > 50 and got == list(range(got[0], got[0] + len(got))), "no message dropped"
+    assert len(beats(tmp_path / "bag", "/late/probe/heartbeat")) > 10
+    counts = json.loads(i.custom["pliant.counts"])
+    assert counts["/probe/heartbeat"]["recorded"] == len(got) and counts["/probe/heartbeat"]["lost"] == 0
+    qos = next(t.qos for t in i.topics if t.name == "/probe/heartbeat")
+    assert qos.startswith("reliable/volatile"), "the publisher's offered QoS is stored"
+
+
+def test_recorder_killed_leaves_a_bag_that_reindex_recovers(graph: Graph, tmp_path: Path) -> None:
+    seen = graph.collect(Header, "/probe/heartbeat", 100)
+    graph.start(probe())
+    rec = graph.start(recorder(tmp_path / "bag", storage="sqlite3"))
+    assert wait_until(lambda: graph.node.count_subscribers("/probe/heartbeat") >= 2, 20)
+    n = len(seen)
+    assert wait_until(lambda: len(seen) > n + 120, 10)  # > 2 s at 50 Hz: at least one commit
+    rec.send(signal.SIGKILL)
+    assert ended(rec, 10) == -signal.SIGKILL
+    r = recover(tmp_path / "bag")
+    got = beats(tmp_path / "bag", "/probe/heartbeat")
+    assert r.topics["/probe/heartbeat"][1] == len(got) >= 50
+    assert got == list(range(got[0], got[0] + len(got)))
+
+
+def test_player_plays_a_real_bag_byte_for_byte_with_its_timing(graph: Graph) -> None:
+    bag = REAL / "sqlite3_talker"
+    recorded = [(t, bytes(d)) for _, t, d in messages(bag, ["/topic"])]
+    got: list[tuple[int, bytes]] = []
+    graph.node.create_subscription(String, "/topic", lambda d: got.append(
+        (graph.node.get_clock().now().nanoseconds, bytes(d))), 100, raw=True)
+    proc = graph.start(player(bag, rate=4.0, topics="/topic"))
+    assert wait_until(lambda: len(got) == 10, 20), f"received {len(got)} of 10"
+    assert [d for _, d in got] == [d for _, d in recorded], "the recorded bytes, unchanged"
+    want = np.diff([t for t, _ in recorded]) / 4.0
+    have = np.diff([t for t, _ in got])
+    assert np.abs(have - want).max() < 0.1e9, "inter-message timing kept (÷ rate), within 100 ms"
+    assert ended(proc, 10) == 0, "ends when played"
+
+
+def test_player_refuses_a_bag_with_nothing_it_can_play(graph: Graph) -> None:
+    proc = graph.start(player(REAL / "mcap_cdr_test"))
+    assert ended(proc, 20) == 2
+    log = proc.log_path.read_text()
+    assert "test_msgs/msg/Arrays" in log and "no topic to play" in log
+
+
+def latched_bag(path: Path) -> Path:
+    latched = Qos(history=QosHistory.KEEP_LAST, depth=1, reliability=QosReliability.RELIABLE,
+                  durability=QosDurability.TRANSIENT_LOCAL, deadline=QosTime(0, 0), lifespan=QosTime(0, 0),
+                  liveliness=QosLiveliness.AUTOMATIC, liveliness_lease_duration=QosTime(0, 0),
+                  avoid_ros_namespace_conventions=False)
+    s = typestore()
+    w = BagWriter(path)
+    w.add("/plan", "std_msgs/msg/String", [latched])
+    w.add("/tick", "std_msgs/msg/String")
+    t0 = 5 * 10**9
+    w.write("/plan", t0, bytes(s.serialize_cdr(s.types["std_msgs/msg/String"](data="the plan"), "std_msgs/msg/String")))
+    for k in range(50):
+        w.write("/tick", t0 + (k + 1) * 20_000_000,
+                bytes(s.serialize_cdr(s.types["std_msgs/msg/String"](data=str(k)), "std_msgs/msg/String")))
+    w.close()
+    return path
+
+
+def call(graph: Graph, name: str) -> Trigger.Response:
+    client = graph.node.create_client(Trigger, name)
+    assert client.wait_for_service(timeout_sec=10), f"service {name} not available"
+    future = client.call_async(Trigger.Request())
+    assert wait_until(future.done, 10)
+    return future.result()
+
+
+def test_player_qos_services_and_clock(graph: Graph, tmp_path: Path) -> None:
+    bag = latched_bag(tmp_path / "bag")
+    ticks = graph.collect(String, "/tick", 100)
+    clock = graph.collect(Clock, "/clock", 100)
+    graph.start(player(bag, start_paused=True, clock=True))
+    assert call(graph, "/player/step").success, "one message while paused: the latched plan"
+    assert not ticks
+    late = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    plan = graph.collect(String, "/plan", late)  # joins after the plan was published
+    assert wait_until(lambda: bool(plan), 10) and plan[0].data == "the plan", "transient_local reaches late joiners"
+    assert call(graph, "/player/step").success
+    assert wait_until(lambda: len(ticks) == 1, 5) and ticks[0].data == "0"
+    assert call(graph, "/player/resume").success
+    assert wait_until(lambda: len(ticks) == 50, 10)
+    assert [t.data for t in ticks] == [str(k) for k in range(50)]
+    stamps = [cv.seconds_from_stamp(c.clock) for c in clock]
+    assert stamps and 5.0 <= min(stamps) and max(stamps) <= 6.01, "/clock carries the bag's time"
+    assert all(b >= a for a, b in itertools.pairwise(stamps))
