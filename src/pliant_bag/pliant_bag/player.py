@@ -46,6 +46,8 @@ PLAYER_PARAMS: dict[str, Param] = {
     "clock_rate_hz": Param(100.0, "/clock rate, Hz", 1.0, 10000.0),
     "start_paused": Param(False, "wait for player/resume (or player/step) before publishing"),
     "delay_s": Param(0.5, "wait this long after start-up (subscribers match) before playing, s", 0.0, 60.0),
+    "wait_for_subscribers": Param(0, "then also wait until every played topic has this many subscribers", 0, 1000),
+    "wait_timeout_s": Param(30.0, "give up waiting for subscribers after this long (and play), s", 0.0, 3600.0),
     "progress_period_s": Param(1.0, "progress log period, s (0 = none)", 0.0, 3600.0),
 }
 
@@ -147,6 +149,11 @@ class Player(PliantNode):
         if now < self.start_after:
             return
         if self.wall0 is None:
+            need = int(self.p["wait_for_subscribers"])
+            waited = (now - self.start_after) * 1e-9
+            if need and waited < float(self.p["wait_timeout_s"]) and any(
+                    pub.get_subscription_count() < need for pub in self.pubs.values()):
+                return
             self.wall0 = now
         bag_due = self.t0 + int((now - self.wall0) * self.rate)
         while (m := self.next_message()) is not None and m[1] <= bag_due:

@@ -4,8 +4,10 @@ Subscribes with ``raw=True`` (no deserialisation) to every topic of the contract
 (also inside namespaces), or to ``topics``, or to every topic in the graph (``all_topics``),
 filtered by the ``include`` / ``exclude`` regular expressions; it scans the graph every
 ``scan_period_s`` and picks up topics that appear later. Each topic is subscribed with the
-QoS its publishers offer (reliable / transient_local only if they all are) and its offered
-QoS profiles, type definition and serialization format go into the bag. MCAP by default
+QoS its publishers offer (reliable / transient_local only if they all are) — the contract's
+topics in the recorder's namespace are subscribed at start-up with the contract's QoS, so
+that a run is recorded from its first message — and its offered QoS profiles, type
+definition and serialization format go into the bag. MCAP by default
 (``storage: sqlite3`` too), optional zstd message compression; custom metadata
 (``custom_data`` JSON: scenario, git revision, parameters). On SIGINT / SIGTERM the bag is
 closed and valid; after SIGKILL ``scripts/pliant bag reindex`` recovers what reached the
@@ -27,13 +29,14 @@ from pathlib import Path
 from typing import Any
 
 from rclpy.event_handler import SubscriptionEventCallbacks
+from rclpy.qos import QoSProfile
 
 from pliant_bag.bagfile import BagWriter
 from pliant_bag.qos import for_subscription, to_bag
-from pliant_core.contract import load_contract
+from pliant_core.contract import QosSpec, load_contract
 from pliant_core.deformable.config import Param
 from pliant_core.errors import ConfigError
-from pliant_nodes.interfaces import message_class
+from pliant_nodes.interfaces import message_class, qos_profile
 from pliant_nodes.params import declare_table
 from pliant_nodes.runtime import PliantNode, run
 
@@ -49,6 +52,12 @@ RECORDER_PARAMS: dict[str, Param] = {
     "custom_data": Param("{}", "JSON object of custom metadata stored in the bag (string values)"),
     "depth": Param(1000, "subscription queue depth per topic", 1, 1000000),
 }
+
+
+def contract_qos(spec: QosSpec) -> QoSProfile:
+    q = qos_profile(spec)
+    q.depth = max(q.depth, 1000)
+    return q
 
 
 def contract_matcher() -> re.Pattern[str]:
@@ -87,6 +96,7 @@ class Recorder(PliantNode):
         self.lost: dict[str, int] = {}
         self.skipped: set[str] = set()
         self.closed = False
+        self.subscribe_contract()
         self.scan_timer = self.create_timer(float(p["scan_period_s"]), self.scan)
         self.report_timer = self.create_timer(5.0, self.report)
         self.flush_timer = self.create_timer(1.0, self.writer.flush)
@@ -106,6 +116,33 @@ class Recorder(PliantNode):
             ok = False
         return ok and not (self.exclude is not None and self.exclude.search(name))
 
+    def subscribe_contract(self) -> None:
+        """Subscribe at once to the wanted contract topics in this namespace, with the
+        contract's QoS (so nothing waits for discovery of publishers); namespaced copies and
+        other topics are found by :meth:`scan`."""
+        for spec in load_contract().topics.values():
+            name = self.resolve_topic_name(spec.name)
+            if name in self.subs or not self.wanted(name):
+                continue
+            qos = contract_qos(spec.qos)
+            self.start_recording(name, spec.type, [qos], qos)
+
+    def start_recording(self, name: str, msgtype: str, offered: list[QoSProfile], qos: QoSProfile) -> bool:
+        try:
+            cls = message_class(msgtype)
+        except (ImportError, AttributeError, ValueError):
+            cls = None
+        if cls is None or not self.writer.add(name, msgtype, [to_bag(q) for q in offered]):
+            self.skipped.add(name)
+            self.get_logger().warning(f"not recording {name}: type {msgtype} is unknown here")
+            return False
+        self.lost[name] = 0
+        events = SubscriptionEventCallbacks(message_lost=self.lost_callback(name))
+        self.subs[name] = self.create_subscription(cls, name, self.message_callback(name), qos, raw=True,
+                                                   event_callbacks=events)
+        self.get_logger().info(f"recording {name} [{msgtype}]")
+        return True
+
     def scan(self) -> None:
         for name, types in self.get_topic_names_and_types():
             if name in self.subs or name in self.skipped or not self.wanted(name):
@@ -113,22 +150,8 @@ class Recorder(PliantNode):
             infos = self.get_publishers_info_by_topic(name)
             if not infos:
                 continue  # no publisher yet: its QoS is unknown; try again on the next scan
-            msgtype = types[0]
-            try:
-                cls = message_class(msgtype)
-            except (ImportError, AttributeError, ValueError):
-                cls = None
             offered = [i.qos_profile for i in infos]
-            if cls is None or not self.writer.add(name, msgtype, [to_bag(q) for q in offered]):
-                self.skipped.add(name)
-                self.get_logger().warning(f"not recording {name}: type {msgtype} is unknown here")
-                continue
-            self.lost[name] = 0
-            events = SubscriptionEventCallbacks(message_lost=self.lost_callback(name))
-            self.subs[name] = self.create_subscription(
-                cls, name, self.message_callback(name), for_subscription(offered, self.depth),
-                raw=True, event_callbacks=events)
-            self.get_logger().info(f"recording {name} [{msgtype}]")
+            self.start_recording(name, types[0], offered, for_subscription(offered, self.depth))
 
     def message_callback(self, topic: str) -> Callable[[bytes], None]:
         return lambda data: self.on_message(topic, data)

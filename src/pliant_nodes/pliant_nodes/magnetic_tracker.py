@@ -87,6 +87,7 @@ class MagneticTracker(PliantNode):
         self.sim = make_tracker(self.p) if self.backend == "sim" else None
         self.ndi = NdiBackend(self.p) if self.backend == "ndi" else None
         self.truth: Any = None
+        self.last_sample_t: float | None = None
         self.queue: deque[tuple[float, Any, TrackerSample]] = deque()
         self.latency = float(self.p["latency_s"]) if self.sim is not None else 0.0
         self.pub_pose = publisher(self, "tracker_pose")
@@ -109,6 +110,12 @@ class MagneticTracker(PliantNode):
             if self.truth is None:
                 return
             stamp, g = self.truth
+            t = cv.seconds_from_stamp(stamp)
+            # One sample per period of the truth's own time: a sim-time timer can fire twice on
+            # one clock step, and two noisy samples of one instant would be double-counted.
+            if self.last_sample_t is not None and t - self.last_sample_t < 0.999 / float(self.p["rate_hz"]):
+                return
+            self.last_sample_t = t
             sample = self.sim.sample(g)
         else:
             assert self.ndi is not None

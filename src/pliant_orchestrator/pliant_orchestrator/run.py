@@ -105,6 +105,19 @@ def with_recorder(scenario: Scenario, run_dir: Path, *, storage: str = "mcap") -
     return dataclasses.replace(scenario, nodes=(spec, *scenario.nodes))
 
 
+def _node_up(monitor: Any, proc: ManagedProcess) -> Callable[[], bool]:
+    return lambda: proc.spec.fqn in monitor.node_names() or not proc.running
+
+
+def _wait(predicate: Callable[[], bool], timeout_s: float) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(0.05)
+    return False
+
+
 def run_scenario(scenario: Scenario, opts: RunOptions) -> RunResult:
     from pliant_orchestrator.monitor import GraphMonitor  # rclpy only when a run starts
 
@@ -150,6 +163,11 @@ def run_scenario(scenario: Scenario, opts: RunOptions) -> RunResult:
         say(f"run {scenario.name} on ROS_DOMAIN_ID={opts.domain_id} → {run_dir}")
         for p in procs:
             p.start()
+            if p.spec.package == "pliant_bag" and p.spec.executable == "recorder":
+                # The recorder subscribes to the contract's topics when it starts: wait for it,
+                # so that the bag holds the run from its first message.
+                if not _wait(_node_up(monitor, p), 30.0):
+                    raise LaunchError("the recorder did not come up within 30 s (see logs/recorder.log)")
         t_start = time.monotonic()
         ok, reason, ready_after, elapsed = _supervise(scenario, procs, monitor, opts, say, stop_signal, t_start)
     except LaunchError as exc:

@@ -1,0 +1,66 @@
+"""Replay regression: a recorded needle run, replayed (tracker and actuator topics and the
+recorded /clock only) into a fresh needle_ekf, reproduces the recorded estimates."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from geometry_msgs.msg import PoseWithCovarianceStamped
+
+from pliant_bag.bagfile import decode, messages
+from pliant_core.contract import load_contract
+from pliant_nodes import conversions as cv
+from pliant_nodes.interfaces import qos_profile
+from pliant_orchestrator.scenario import NodeSpec
+from pliant_orchestrator.testing import Graph, wait_until
+
+pytestmark = [pytest.mark.graph, pytest.mark.slow]
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def test_replayed_tracker_and_actuator_data_reproduce_the_ekf(graph: Graph, tmp_path: Path) -> None:
+    run_dir = tmp_path / "run"
+    res = subprocess.run([sys.executable, "-m", "pliant_orchestrator.cli", "run", "needle_insertion", "--record",
+                          "--quiet", "--domain-id", str(graph.domain_id),
+                          "--run-dir", str(run_dir)], cwd=ROOT, capture_output=True, text=True, timeout=150,
+                         check=False)
+    assert res.returncode == 0, (res.stdout + res.stderr)[-3000:]
+    bag = run_dir / "bag"
+    recorded = {}
+    for conn, _, data in messages(bag, ["/needle/estimate"]):
+        m = decode(conn, data)
+        t = m.header.stamp.sec + m.header.stamp.nanosec * 1e-9
+        recorded[round(t, 6)] = np.array([m.pose.pose.position.x, m.pose.pose.position.y, m.pose.pose.position.z])
+    assert len(recorded) > 300
+
+    got: dict[float, np.ndarray] = {}
+
+    def on_estimate(msg: PoseWithCovarianceStamped) -> None:
+        p = msg.pose.pose.position
+        got[round(cv.seconds_from_stamp(msg.header.stamp), 6)] = np.array([p.x, p.y, p.z])
+
+    graph.node.create_subscription(PoseWithCovarianceStamped, "/needle/estimate", on_estimate,
+                                   qos_profile(load_contract().topic("needle_estimate").qos))
+    params = json.loads(json.dumps({"use_sim_time": True, "curvature": 8.0}))
+    graph.start(NodeSpec(name="needle_ekf", package="pliant_nodes", executable="needle_ekf",
+                         params_files=(ROOT / "config" / "params" / "needle.yaml",), parameters=params))
+    graph.wait_for_nodes(["/needle_ekf"], timeout_s=20)
+    player = graph.start(NodeSpec(name="player", package="pliant_bag", executable="player", parameters={
+        "bag": str(bag), "topics": "/needle/joint_states,/tracker/pose,/clock", "delay_s": 0.2,
+        "wait_for_subscribers": 1}))
+    wait_until(lambda: player.poll() is not None or player.last_exit_code is not None, 90)
+    assert player.last_exit_code == 0
+    common = sorted(set(recorded) & set(got))
+    assert len(common) > 0.9 * len(recorded), f"{len(common)} of {len(recorded)} estimates reproduced"
+    diff = np.array([np.linalg.norm(recorded[t] - got[t]) for t in common])
+    # The recorder joins each stream after discovery, so the fresh filter starts a few samples
+    # after the original one; past the first second both filters have forgotten their start.
+    settled = diff[40:]
+    assert diff[:40].max() < 2e-3
+    assert np.median(settled) < 1e-5, f"median {np.median(settled):.2e} m"
+    assert np.percentile(settled, 99) < 5e-5, f"p99 {np.percentile(settled, 99):.2e} m"
