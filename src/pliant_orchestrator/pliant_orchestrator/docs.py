@@ -20,6 +20,8 @@ def _fmt(value: object) -> str:
 
 def parameters_markdown() -> str:
     """One table per node, from the same ``Param`` tables the nodes declare."""
+    from pliant_bag.player import PLAYER_PARAMS
+    from pliant_bag.recorder import RECORDER_PARAMS
     from pliant_core.deformable.config import SIM_PARAMS
     from pliant_core.needle import task as needle
     from pliant_core.shape.task import CONTROLLER_PARAMS, PLANNER_PARAMS
@@ -46,6 +48,8 @@ def parameters_markdown() -> str:
         ("needle_controller", "pliant_nodes/needle_controller.py", needle.CONTROLLER_PARAMS),
         ("needle_target", "pliant_nodes/needle_target.py", needle.TARGET_PARAMS),
         ("needle_monitor", "pliant_nodes/needle_monitor.py (simulation only)", MONITOR_NODE),
+        ("recorder", "pliant_bag/recorder.py", RECORDER_PARAMS),
+        ("player", "pliant_bag/player.py", PLAYER_PARAMS),
     ]
     out = []
     for node, where, table in sections:
