@@ -15,6 +15,8 @@ from __future__ import annotations
 
 import re
 import sys
+import threading
+import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -109,11 +111,15 @@ class Player(PliantNode):
         self.pub_clock = publisher(self, "clock") if p["clock"] else None
         self.srv = [service(self, "player_pause", self.on_pause), service(self, "player_resume", self.on_resume),
                     service(self, "player_step", self.on_step)]
-        self.timer = self.create_timer(0.001, self.tick)
+        self.lock = threading.RLock()
+        self.wake = threading.Event()
+        self.stopping = False
+        self.thread = threading.Thread(target=self.play_loop, name="player", daemon=True)
         self.clock_timer = self.create_timer(1.0 / float(p["clock_rate_hz"]), self.tick_clock) \
             if self.pub_clock is not None else None
         period = float(p["progress_period_s"])
         self.progress_timer = self.create_timer(period, self.progress) if period > 0 else None
+        self.thread.start()
         self.get_logger().info(f"playing {self.path}: {len(self.pubs)} topics, {(end - self.t0) * 1e-9:.3f} s "
                                f"at {self.rate:g}x{' (loop)' if p['loop'] else ''}{' (paused)' if self.paused else ''}")
 
@@ -128,7 +134,7 @@ class Player(PliantNode):
         return read_messages(self.reader, self.conns, start=self.t0, stop=self.t_end + 1)
 
     def now_ns(self) -> int:
-        return int(self.get_clock().now().nanoseconds)
+        return time.monotonic_ns()
 
     def next_message(self) -> tuple[Connection, int, bytes] | None:
         if self.pending is None:
@@ -142,31 +148,53 @@ class Player(PliantNode):
         self.bag_now = ts
         self.pending = None
 
-    def tick(self) -> None:
-        if self.done or self.paused:
-            return
+    def play_loop(self) -> None:
+        """The playback thread: sleeps until each message is due (a timer would publish in
+        bursts of its own period), publishes it, and waits on pause / before the start."""
+        while not self.stopping:
+            with self.lock:
+                delay = self.advance()
+            if delay is None:
+                return
+            if delay > 0:
+                self.wake.wait(min(delay, 0.05))
+                self.wake.clear()
+
+    def advance(self) -> float | None:
+        """Publish what is due; the seconds until the next message (None: playing is over)."""
+        if self.done:
+            return None
+        if self.paused:
+            return 0.05
         now = self.now_ns()
         if now < self.start_after:
-            return
+            return (self.start_after - now) * 1e-9
         if self.wall0 is None:
             need = int(self.p["wait_for_subscribers"])
             waited = (now - self.start_after) * 1e-9
             if need and waited < float(self.p["wait_timeout_s"]) and any(
                     pub.get_subscription_count() < need for pub in self.pubs.values()):
-                return
+                return 0.02
             self.wall0 = now
         bag_due = self.t0 + int((now - self.wall0) * self.rate)
         while (m := self.next_message()) is not None and m[1] <= bag_due:
             self.publish_one(m)
-        if self.next_message() is None:
+        m = self.next_message()
+        if m is None:
             if self.p["loop"]:
                 self.loops += 1
                 self.stream = self.open_stream()
                 self.wall0 = now
-                return
+                return 0.0
             self.finish()
+            return None
+        return (m[1] - bag_due) / self.rate * 1e-9
 
     def tick_clock(self) -> None:
+        with self.lock:
+            self._tick_clock()
+
+    def _tick_clock(self) -> None:
         if self.pub_clock is None or self.done:
             return
         if self.wall0 is None or self.paused:
@@ -189,14 +217,26 @@ class Player(PliantNode):
         self.request_exit(0)
 
     # ---------------------------------------------------------------- services
-    def on_pause(self, _req: Trigger.Request, res: Trigger.Response) -> Trigger.Response:
+    def on_pause(self, req: Trigger.Request, res: Trigger.Response) -> Trigger.Response:
+        with self.lock:
+            out = self._on_pause(res)
+        self.wake.set()
+        return out
+
+    def _on_pause(self, res: Trigger.Response) -> Trigger.Response:
         if not self.paused:
             self.paused = True
             self.pause_at = self.now_ns()
         res.success, res.message = True, f"paused at bag time {(self.bag_now - self.t0) * 1e-9:.3f} s"
         return res
 
-    def on_resume(self, _req: Trigger.Request, res: Trigger.Response) -> Trigger.Response:
+    def on_resume(self, req: Trigger.Request, res: Trigger.Response) -> Trigger.Response:
+        with self.lock:
+            out = self._on_resume(res)
+        self.wake.set()
+        return out
+
+    def _on_resume(self, res: Trigger.Response) -> Trigger.Response:
         if self.paused:
             self.paused = False
             now = self.now_ns()
@@ -208,7 +248,13 @@ class Player(PliantNode):
         res.success, res.message = True, "playing"
         return res
 
-    def on_step(self, _req: Trigger.Request, res: Trigger.Response) -> Trigger.Response:
+    def on_step(self, req: Trigger.Request, res: Trigger.Response) -> Trigger.Response:
+        with self.lock:
+            out = self._on_step(res)
+        self.wake.set()
+        return out
+
+    def _on_step(self, res: Trigger.Response) -> Trigger.Response:
         if not self.paused:
             res.success, res.message = False, "step works while paused (call player/pause first)"
             return res
@@ -221,6 +267,10 @@ class Player(PliantNode):
         return res
 
     def destroy_node(self) -> None:
+        self.stopping = True
+        self.wake.set()
+        if self.thread.is_alive():
+            self.thread.join(timeout=2.0)
         self.reader.close()
         super().destroy_node()
 

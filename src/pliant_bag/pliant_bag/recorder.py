@@ -191,7 +191,7 @@ class Recorder(PliantNode):
 
 
 def main(args: list[str] | None = None) -> int:
-    return run(Recorder, args)
+    return run(Recorder, args, events_executor=True)
 
 
 if __name__ == "__main__":
