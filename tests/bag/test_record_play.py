@@ -16,13 +16,12 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Header, String
-from std_srvs.srv import Trigger
 
 from pliant_bag.bagfile import BagWriter, decode, info, messages, recover, typestore
 from pliant_nodes import conversions as cv
 from pliant_orchestrator.launcher import ManagedProcess
 from pliant_orchestrator.scenario import NodeSpec
-from pliant_orchestrator.testing import Graph, wait_until
+from pliant_orchestrator.testing import Graph, call_trigger, wait_until
 
 pytestmark = pytest.mark.graph
 REAL = Path(__file__).resolve().parents[2].parent / "shared" / "realbags"
@@ -130,12 +129,6 @@ def latched_bag(path: Path) -> Path:
     return path
 
 
-def call(graph: Graph, name: str) -> Trigger.Response:
-    client = graph.node.create_client(Trigger, name)
-    assert client.wait_for_service(timeout_sec=10), f"service {name} not available"
-    future = client.call_async(Trigger.Request())
-    assert wait_until(future.done, 10)
-    return future.result()
 
 
 def test_player_qos_services_and_clock(graph: Graph, tmp_path: Path) -> None:
@@ -143,14 +136,14 @@ def test_player_qos_services_and_clock(graph: Graph, tmp_path: Path) -> None:
     ticks = graph.collect(String, "/tick", 100)
     clock = graph.collect(Clock, "/clock", 100)
     graph.start(player(bag, start_paused=True, clock=True))
-    assert call(graph, "/player/step").success, "one message while paused: the latched plan"
+    assert call_trigger(graph, "/player/step").success, "one message while paused: the latched plan"
     assert not ticks
     late = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
     plan = graph.collect(String, "/plan", late)  # joins after the plan was published
     assert wait_until(lambda: bool(plan), 10) and plan[0].data == "the plan", "transient_local reaches late joiners"
-    assert call(graph, "/player/step").success
+    assert call_trigger(graph, "/player/step").success
     assert wait_until(lambda: len(ticks) == 1, 5) and ticks[0].data == "0"
-    assert call(graph, "/player/resume").success
+    assert call_trigger(graph, "/player/resume").success
     assert wait_until(lambda: len(ticks) == 50, 10)
     assert [t.data for t in ticks] == [str(k) for k in range(50)]
     stamps = [cv.seconds_from_stamp(c.clock) for c in clock]

@@ -9,26 +9,20 @@ import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PolygonStamped
-from rclpy.qos import QoSProfile
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
-from std_srvs.srv import Trigger
 
-from pliant_core.contract import load_contract
 from pliant_core.deformable.config import build_simulator
 from pliant_nodes import conversions as cv
-from pliant_nodes.interfaces import qos_profile
 from pliant_orchestrator.scenario import NodeSpec
-from pliant_orchestrator.testing import Graph, wait_until
+from pliant_orchestrator.testing import Graph, call_trigger, contract_qos, wait_until
 
 pytestmark = pytest.mark.graph
 PARAMS = {"real_time_factor": 4.0, "n_fingers": 4, "command_timeout_s": 0.0, "marker_rate_hz": 0.0}
 TARGET = [[0.058, 0.0]]
 
 
-def qos(topic_id: str) -> QoSProfile:
-    return qos_profile(load_contract().topic(topic_id).qos)
 
 
 def start_sim(graph: Graph, **extra: object) -> None:
@@ -37,21 +31,15 @@ def start_sim(graph: Graph, **extra: object) -> None:
     graph.wait_for_nodes(["/deformable_sim"], timeout_s=20)
 
 
-def call(graph: Graph, name: str) -> Trigger.Response:
-    client = graph.node.create_client(Trigger, name)
-    assert client.wait_for_service(timeout_sec=10), f"service {name} not available"
-    future = client.call_async(Trigger.Request())
-    assert wait_until(future.done, 10), f"service {name} did not answer"
-    return future.result()
 
 
 def test_commands_move_the_boundary_as_the_core_predicts(graph: Graph) -> None:
-    boundary = graph.collect(PolygonStamped, "/object/boundary", qos("object_boundary"))
+    boundary = graph.collect(PolygonStamped, "/object/boundary", contract_qos("object_boundary"))
     clock = graph.collect(Clock, "/clock", 10)
-    status = graph.collect(DiagnosticStatus, "/sim/status", qos("sim_status"))
+    status = graph.collect(DiagnosticStatus, "/sim/status", contract_qos("sim_status"))
     start_sim(graph)
     graph.wait_for(boundary, 3)
-    cmd = graph.publisher(JointState, "/fingers/command", qos("finger_command"))
+    cmd = graph.publisher(JointState, "/fingers/command", contract_qos("finger_command"))
     graph.wait_for_subscribers(cmd)
     cmd.publish(cv.finger_command(Header(), [0], np.asarray(TARGET), mode="position"))
     t_cmd = cv.seconds_from_stamp(clock[-1].clock) if clock else 0.0
@@ -82,10 +70,10 @@ def test_commands_move_the_boundary_as_the_core_predicts(graph: Graph) -> None:
 
 
 def test_bad_commands_are_rejected_and_the_node_keeps_running(graph: Graph) -> None:
-    status = graph.collect(DiagnosticStatus, "/sim/status", qos("sim_status"))
-    fingers = graph.collect(JointState, "/fingers/state", qos("finger_state"))
+    status = graph.collect(DiagnosticStatus, "/sim/status", contract_qos("sim_status"))
+    fingers = graph.collect(JointState, "/fingers/state", contract_qos("finger_state"))
     start_sim(graph)
-    cmd = graph.publisher(JointState, "/fingers/command", qos("finger_command"))
+    cmd = graph.publisher(JointState, "/fingers/command", contract_qos("finger_command"))
     graph.wait_for_subscribers(cmd)
     cmd.publish(cv.finger_command(Header(), [1], np.asarray([[0.0, 0.056]]), mode="position"))
     bad = [
@@ -114,17 +102,17 @@ def test_bad_commands_are_rejected_and_the_node_keeps_running(graph: Graph) -> N
 
 
 def test_pause_resume_and_reset_services(graph: Graph) -> None:
-    boundary = graph.collect(PolygonStamped, "/object/boundary", qos("object_boundary"))
+    boundary = graph.collect(PolygonStamped, "/object/boundary", contract_qos("object_boundary"))
     start_sim(graph)
     graph.wait_for(boundary, 3)
-    assert call(graph, "/sim/pause").success
+    assert call_trigger(graph, "/sim/pause").success
     graph.wait_for(boundary, len(boundary) + 3)
     t0 = cv.seconds_from_stamp(boundary[-1].header.stamp)
     graph.wait_for(boundary, len(boundary) + 5)
     assert cv.seconds_from_stamp(boundary[-1].header.stamp) == t0, "paused: sim time frozen"
-    assert call(graph, "/sim/resume").success
+    assert call_trigger(graph, "/sim/resume").success
     assert wait_until(lambda: cv.seconds_from_stamp(boundary[-1].header.stamp) > t0 + 0.2, 10.0)
-    res = call(graph, "/sim/reset")
+    res = call_trigger(graph, "/sim/reset")
     assert res.success and "sim time 0" in res.message
     assert wait_until(lambda: cv.seconds_from_stamp(boundary[-1].header.stamp) < t0, 10.0)
 

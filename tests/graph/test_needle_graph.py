@@ -3,32 +3,24 @@ does, with a consistent EKF."""
 
 from __future__ import annotations
 
-import json
-import subprocess
-import sys
 from pathlib import Path
-from typing import Any
 
 import pytest
+
+from pliant_orchestrator.testing import run_cli
 
 pytestmark = [pytest.mark.graph, pytest.mark.slow]
 ROOT = Path(__file__).resolve().parents[2]
 KEYS = ("tip_error_m", "ekf_position_rmse_m", "ekf_orientation_rmse_rad", "insertion_length_m")
 
 
-def pliant(*args: str, timeout: float = 150) -> tuple[int, dict[str, Any], str]:
-    run_dir = Path(args[args.index("--run-dir") + 1])
-    res = subprocess.run([sys.executable, "-m", "pliant_orchestrator.cli", *args], cwd=ROOT, capture_output=True,
-                         text=True, timeout=timeout, check=False)
-    summary = json.loads((run_dir / "summary.json").read_text()) if (run_dir / "summary.json").exists() else {}
-    return res.returncode, summary, res.stdout + res.stderr
 
 
 def test_needle_insertion_graph_agrees_with_experiment_mode(tmp_path: Path, ros_domain: int) -> None:
-    code, graph, out = pliant("run", "needle_insertion", "--domain-id", str(ros_domain), "--run-dir",
+    code, graph, out = run_cli("run", "needle_insertion", "--domain-id", str(ros_domain), "--run-dir",
                               str(tmp_path / "graph"), "--quiet")
     assert code == 0, out[-3000:]
-    code, exp, out = pliant("experiment", "needle_insertion", "--run-dir", str(tmp_path / "exp"))
+    code, exp, out = run_cli("experiment", "needle_insertion", "--run-dir", str(tmp_path / "exp"))
     assert code == 0, out[-3000:]
     assert len(graph["nodes"]) == 6
     for run in (graph, exp):

@@ -10,41 +10,29 @@ import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PointStamped, PoseWithCovarianceStamped
-from rclpy.qos import QoSProfile
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
-from std_srvs.srv import Trigger
 
-from pliant_core.contract import load_contract
 from pliant_nodes import conversions as cv
-from pliant_nodes.interfaces import qos_profile
 from pliant_orchestrator.scenario import NodeSpec
-from pliant_orchestrator.testing import Graph, wait_until
+from pliant_orchestrator.testing import Graph, call_trigger, contract_qos, wait_until
 
 pytestmark = pytest.mark.graph
 
 
-def qos(topic_id: str) -> QoSProfile:
-    return qos_profile(load_contract().topic(topic_id).qos)
 
 
 def node(name: str, **parameters: object) -> NodeSpec:
     return NodeSpec(name=name, package="pliant_nodes", executable=name, parameters=dict(parameters))
 
 
-def call(graph: Graph, name: str) -> Trigger.Response:
-    client = graph.node.create_client(Trigger, name)
-    assert client.wait_for_service(timeout_sec=10), f"service {name} not available"
-    future = client.call_async(Trigger.Request())
-    assert wait_until(future.done, 10), f"service {name} did not answer"
-    return future.result()
 
 
 def test_actuator_refuses_nan_latches_estop_and_rests_on_timeout(graph: Graph) -> None:
-    joints = graph.collect(JointState, "/needle/joint_states", qos("needle_joint_states"))
+    joints = graph.collect(JointState, "/needle/joint_states", contract_qos("needle_joint_states"))
     proc = graph.start(node("needle_actuator", publish_clock=False, command_timeout_s=0.3))
     graph.wait_for(joints, 1, timeout_s=20)
-    cmd = graph.publisher(JointState, "/needle/command", qos("needle_command"))
+    cmd = graph.publisher(JointState, "/needle/command", contract_qos("needle_command"))
     graph.wait_for_subscribers(cmd)
 
     def speed() -> float:
@@ -58,20 +46,20 @@ def test_actuator_refuses_nan_latches_estop_and_rests_on_timeout(graph: Graph) -
     assert wait_until(lambda: speed() == 0.0, 5), "no command for 0.3 s: at rest"
     send(float("nan"))
     assert not wait_until(lambda: speed() != 0.0, 0.5), "NaN never moves it"
-    assert call(graph, "/needle/estop").success
+    assert call_trigger(graph, "/needle/estop").success
     assert not wait_until(lambda: (send(0.005), speed() != 0.0)[1], 1.0), "e-stop latches"
-    assert call(graph, "/needle/reset_estop").success
+    assert call_trigger(graph, "/needle/reset_estop").success
     assert wait_until(lambda: (send(0.005), speed() > 0.0)[1], 5), "after reset it moves again"
     assert proc.poll() is None
 
 
 def test_controller_does_not_move_on_nan_or_unreachable_targets(graph: Graph) -> None:
-    commands = graph.collect(JointState, "/needle/command", qos("needle_command"))
-    status = graph.collect(DiagnosticStatus, "/pliant/run_status", qos("run_status"))
+    commands = graph.collect(JointState, "/needle/command", contract_qos("needle_command"))
+    status = graph.collect(DiagnosticStatus, "/pliant/run_status", contract_qos("run_status"))
     proc = graph.start(node("needle_controller"))
     graph.wait_for_nodes(["/needle_controller"], timeout_s=20)
-    est = graph.publisher(PoseWithCovarianceStamped, "/needle/estimate", qos("needle_estimate"))
-    target = graph.publisher(PointStamped, "/needle/target", qos("needle_target"))
+    est = graph.publisher(PoseWithCovarianceStamped, "/needle/estimate", contract_qos("needle_estimate"))
+    target = graph.publisher(PointStamped, "/needle/target", contract_qos("needle_target"))
     graph.wait_for_subscribers(est)
     graph.wait_for_subscribers(target)
 
@@ -95,15 +83,15 @@ def test_controller_does_not_move_on_nan_or_unreachable_targets(graph: Graph) ->
 def test_ndi_dummy_backend_and_stale_tracker_data(graph: Graph, tmp_path: Path) -> None:
     rom = tmp_path / "needle_tool.rom"
     rom.write_bytes(b"")
-    status = graph.collect(DiagnosticStatus, "/tracker/status", qos("tracker_status"))
-    diag = graph.collect(DiagnosticStatus, "/needle/ekf_diagnostics", qos("needle_ekf_diagnostics"))
+    status = graph.collect(DiagnosticStatus, "/tracker/status", contract_qos("tracker_status"))
+    diag = graph.collect(DiagnosticStatus, "/needle/ekf_diagnostics", contract_qos("needle_ekf_diagnostics"))
     graph.start(node("magnetic_tracker", backend="ndi", tracker_type="dummy", romfiles=str(rom)))
     graph.start(node("needle_ekf"))
     graph.wait_for(status, 5, timeout_s=20)
     assert all(s.level == DiagnosticStatus.WARN for s in status), "dummy tools are never visible"
     frames = [int({kv.key: kv.value for kv in s.values}["frame_number"]) for s in status[:5]]
     assert frames == sorted(frames)
-    joints = graph.publisher(JointState, "/needle/joint_states", qos("needle_joint_states"))
+    joints = graph.publisher(JointState, "/needle/joint_states", contract_qos("needle_joint_states"))
     graph.wait_for_subscribers(joints)
 
     def stale() -> bool:
@@ -111,7 +99,7 @@ def test_ndi_dummy_backend_and_stale_tracker_data(graph: Graph, tmp_path: Path) 
         joints.publish(cv.needle_joints(h, [0.0, 0.0], [0.0, 0.0]))
         return bool(diag) and diag[-1].level == DiagnosticStatus.WARN and "stale" in diag[-1].message
 
-    estimates = graph.collect(PoseWithCovarianceStamped, "/needle/estimate", qos("needle_estimate"))
+    estimates = graph.collect(PoseWithCovarianceStamped, "/needle/estimate", contract_qos("needle_estimate"))
     assert wait_until(stale, 10.0), "no tracker pose: the EKF says the data is stale"
     n = len(estimates)
     for _ in range(10):

@@ -3,13 +3,11 @@ controller process per finger works as well as one for all."""
 
 from __future__ import annotations
 
-import json
-import subprocess
-import sys
 from pathlib import Path
-from typing import Any
 
 import pytest
+
+from pliant_orchestrator.testing import run_cli
 
 pytestmark = [pytest.mark.graph, pytest.mark.slow]
 ROOT = Path(__file__).resolve().parents[2]
@@ -18,19 +16,13 @@ SHORT = ["--set", "shape_planner.task_duration_s=6.0"]
 SLOW = ["--set", "deformable_sim.real_time_factor=0.5"]
 
 
-def pliant(*args: str, timeout: float = 150) -> tuple[int, dict[str, Any], str]:
-    run_dir = Path(args[args.index("--run-dir") + 1])
-    res = subprocess.run([sys.executable, "-m", "pliant_orchestrator.cli", *args], cwd=ROOT, capture_output=True,
-                         text=True, timeout=timeout, check=False)
-    summary = json.loads((run_dir / "summary.json").read_text()) if (run_dir / "summary.json").exists() else {}
-    return res.returncode, summary, res.stdout + res.stderr
 
 
 def test_orchestrated_shape_run_agrees_with_experiment_mode(tmp_path: Path, ros_domain: int) -> None:
-    code, graph, out = pliant("run", "shape_ellipse", "--domain-id", str(ros_domain), "--run-dir",
+    code, graph, out = run_cli("run", "shape_ellipse", "--domain-id", str(ros_domain), "--run-dir",
                               str(tmp_path / "graph"), "--quiet", *SHORT, *SLOW)
     assert code == 0, out[-3000:]
-    code, exp, out = pliant("experiment", "shape_ellipse", "--run-dir", str(tmp_path / "exp"), *SHORT)
+    code, exp, out = run_cli("experiment", "shape_ellipse", "--run-dir", str(tmp_path / "exp"), *SHORT)
     assert code == 0, out[-3000:]
     g, e = graph["metrics"], exp["metrics"]
     for m in (g, e):
@@ -51,7 +43,7 @@ def test_orchestrated_shape_run_agrees_with_experiment_mode(tmp_path: Path, ros_
 def test_one_controller_process_per_finger(tmp_path: Path, ros_domain: int) -> None:
     # Eight Python processes share two cores here: at half real time their scheduling delays
     # (tens of ms) still make the loop oscillate, so this runs at a fifth of real time.
-    code, summary, out = pliant("run", "shape_ellipse_per_finger", "--domain-id", str(ros_domain), "--run-dir",
+    code, summary, out = run_cli("run", "shape_ellipse_per_finger", "--domain-id", str(ros_domain), "--run-dir",
                                 str(tmp_path / "run"), "--quiet", "--set", "shape_planner.task_duration_s=4.0",
                                 "--set", "deformable_sim.real_time_factor=0.2")
     assert code == 0, out[-3000:]

@@ -4,36 +4,27 @@ controller, and agree with experiment mode."""
 
 from __future__ import annotations
 
-import json
-import subprocess
-import sys
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import pytest
 
 from pliant_core.target.task import TargetTrace
+from pliant_orchestrator.testing import run_cli
 
 pytestmark = [pytest.mark.graph, pytest.mark.slow]
 ROOT = Path(__file__).resolve().parents[2]
 KEYS = ("target_error_final_m", "time_to_1mm_s", "min_observer_energy_j", "peak_finger_force_n", "max_pull_force_n")
 
 
-def pliant(*args: str, timeout: float = 150) -> tuple[int, dict[str, Any], str]:
-    run_dir = Path(args[args.index("--run-dir") + 1])
-    res = subprocess.run([sys.executable, "-m", "pliant_orchestrator.cli", *args], cwd=ROOT, capture_output=True,
-                         text=True, timeout=timeout, check=False)
-    summary = json.loads((run_dir / "summary.json").read_text()) if (run_dir / "summary.json").exists() else {}
-    return res.returncode, summary, res.stdout + res.stderr
 
 
 @pytest.mark.parametrize("scenario", ["target_point", "target_point_passivity"])
 def test_target_task_graph_agrees_with_experiment_mode(scenario: str, tmp_path: Path, ros_domain: int) -> None:
-    code, graph, out = pliant("run", scenario, "--domain-id", str(ros_domain), "--run-dir", str(tmp_path / "graph"),
+    code, graph, out = run_cli("run", scenario, "--domain-id", str(ros_domain), "--run-dir", str(tmp_path / "graph"),
                               "--quiet")
     assert code == 0, out[-3000:]
-    code, exp, out = pliant("experiment", scenario, "--run-dir", str(tmp_path / "exp"))
+    code, exp, out = run_cli("experiment", scenario, "--run-dir", str(tmp_path / "exp"))
     assert code == 0, out[-3000:]
     assert len(graph["nodes"]) == 5
     for run in (graph, exp):

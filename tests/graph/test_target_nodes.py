@@ -7,31 +7,26 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from geometry_msgs.msg import PointStamped, PoseArray, Vector3Stamped
-from rclpy.qos import QoSProfile
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Header, Int32MultiArray
 
-from pliant_core.contract import load_contract
 from pliant_core.deformable import disc_mesh
 from pliant_core.target.task import plan_contacts
 from pliant_nodes import conversions as cv
-from pliant_nodes.interfaces import qos_profile
 from pliant_orchestrator.scenario import NodeSpec
-from pliant_orchestrator.testing import Graph, wait_until
+from pliant_orchestrator.testing import Graph, contract_qos, wait_until
 
 pytestmark = pytest.mark.graph
 
 
-def qos(topic_id: str) -> QoSProfile:
-    return qos_profile(load_contract().topic(topic_id).qos)
 
 
 def test_sim_places_fingers_and_refuses_a_bad_placement(graph: Graph) -> None:
-    state = graph.collect(JointState, "/fingers/state", qos("finger_state"))
+    state = graph.collect(JointState, "/fingers/state", contract_qos("finger_state"))
     proc = graph.start(NodeSpec(name="deformable_sim", package="pliant_nodes", executable="deformable_sim",
                          parameters={"n_fingers": 0, "finger_mode": "pushing", "dt": 0.002, "marker_rate_hz": 0.0}))
     graph.wait_for_nodes(["/deformable_sim"], timeout_s=20)
-    place = graph.publisher(Int32MultiArray, "/fingers/placement", qos("finger_placement"))
+    place = graph.publisher(Int32MultiArray, "/fingers/placement", contract_qos("finger_placement"))
     graph.wait_for_subscribers(place)
     place.publish(Int32MultiArray(data=[3, 3, 40]))  # a duplicate and an index off the boundary
     place.publish(Int32MultiArray(data=[3, 20, 23]))
@@ -44,8 +39,8 @@ def test_sim_places_fingers_and_refuses_a_bad_placement(graph: Graph) -> None:
 
 
 def test_target_controller_commands_its_finger_pushes_only_and_stops_on_bad_input(graph: Graph) -> None:
-    commands = graph.collect(JointState, "/fingers/command", qos("finger_command"))
-    ports = graph.collect(Vector3Stamped, "/finger_1/target/port", qos("target_port"))
+    commands = graph.collect(JointState, "/fingers/command", contract_qos("finger_command"))
+    ports = graph.collect(Vector3Stamped, "/finger_1/target/port", contract_qos("target_port"))
     proc = graph.start(NodeSpec(name="finger_controller", namespace="finger_1", package="pliant_nodes",
                          executable="finger_controller",
                          parameters={"task": "target", "finger": 1, "target_control": "passivity"},
@@ -54,9 +49,9 @@ def test_target_controller_commands_its_finger_pushes_only_and_stops_on_bad_inpu
     graph.wait_for_nodes(["/finger_1/finger_controller"], timeout_s=20)
     mesh = disc_mesh(0.05, 36)
     plan = plan_contacts(mesh.boundary, mesh.inward_normals(), np.zeros(2), np.array([0.012, 0.009]))
-    contacts = graph.publisher(PoseArray, "/target/contacts", qos("target_contacts"))
-    target = graph.publisher(PointStamped, "/object/target", qos("object_target"))
-    desired = graph.publisher(PointStamped, "/target/desired", qos("target_desired"))
+    contacts = graph.publisher(PoseArray, "/target/contacts", contract_qos("target_contacts"))
+    target = graph.publisher(PointStamped, "/object/target", contract_qos("object_target"))
+    desired = graph.publisher(PointStamped, "/target/desired", contract_qos("target_desired"))
     for pub in (contacts, target, desired):
         graph.wait_for_subscribers(pub)
     contacts.publish(cv.contacts_pose_array(plan.points, plan.directions, Header(frame_id="world")))

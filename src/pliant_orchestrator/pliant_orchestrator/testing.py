@@ -191,3 +191,37 @@ def graph(ros_domain: int, tmp_path: Path) -> Iterator[Graph]:
     finally:
         leftover = g.close()
         assert not leftover, f"processes left behind: {leftover}"
+
+
+def contract_qos(topic_id: str) -> Any:
+    """The rclpy QoS profile of a contract topic."""
+    from pliant_core.contract import load_contract
+    from pliant_nodes.interfaces import qos_profile
+
+    return qos_profile(load_contract().topic(topic_id).qos)
+
+
+def call_trigger(graph: Graph, name: str, timeout_s: float = 10.0) -> Any:
+    """Call a std_srvs/Trigger service and return its response (the test fails on a timeout)."""
+    from std_srvs.srv import Trigger
+
+    client = graph.node.create_client(Trigger, name)
+    assert client.wait_for_service(timeout_sec=timeout_s), f"service {name} not available"
+    future = client.call_async(Trigger.Request())
+    assert wait_until(future.done, timeout_s), f"service {name} did not answer"
+    return future.result()
+
+
+def run_cli(*args: str, timeout: float = 150) -> tuple[int, dict[str, Any], str]:
+    """``pliant`` with ``args`` (which name ``--run-dir``): exit code, summary.json, output."""
+    import json
+    import subprocess
+    import sys
+
+    from pliant_orchestrator.scenario import project_root
+
+    run_dir = Path(args[args.index("--run-dir") + 1])
+    res = subprocess.run([sys.executable, "-m", "pliant_orchestrator.cli", *args], cwd=project_root(),
+                         capture_output=True, text=True, timeout=timeout, check=False)
+    summary = json.loads((run_dir / "summary.json").read_text()) if (run_dir / "summary.json").exists() else {}
+    return res.returncode, summary, res.stdout + res.stderr
