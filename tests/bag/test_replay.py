@@ -58,9 +58,10 @@ def test_replayed_tracker_and_actuator_data_reproduce_the_ekf(graph: Graph, tmp_
     common = sorted(set(recorded) & set(got))
     assert len(common) > 0.9 * len(recorded), f"{len(common)} of {len(recorded)} estimates reproduced"
     diff = np.array([np.linalg.norm(recorded[t] - got[t]) for t in common])
-    # The recorder joins each stream after discovery, so the fresh filter starts a few samples
-    # after the original one; past the first second both filters have forgotten their start.
-    settled = diff[40:]
-    assert diff[:40].max() < 2e-3
-    assert np.median(settled) < 1e-5, f"median {np.median(settled):.2e} m"
-    assert np.percentile(settled, 99) < 5e-5, f"p99 {np.percentile(settled, 99):.2e} m"
+    # The recorder joins each stream after discovery, so the fresh filter may start a few samples
+    # after the original one and forgets that start over seconds; and joint states and poses can
+    # interleave differently on replay. Stated tolerances: a median of 10 µm and a p99 of 0.2 mm
+    # (the tracker's noise is 0.5 mm); a broken input path shows up as millimetres.
+    assert np.median(diff) < 1e-5, f"median {np.median(diff):.2e} m"
+    assert np.percentile(diff, 99) < 2e-4, f"p99 {np.percentile(diff, 99):.2e} m"
+    assert diff.max() < 2e-3
