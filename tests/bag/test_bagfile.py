@@ -85,6 +85,24 @@ def test_written_bags_round_trip_byte_for_byte(tmp_path: Path, storage: str) -> 
         assert np.allclose(xs, 0.1 * np.arange(50))
 
 
+@pytest.mark.parametrize("split", [{"split_size_bytes": 5_000}, {"split_duration_s": 0.01}])
+def test_split_bags_hold_every_message_in_order(tmp_path: Path, split: dict[str, float]) -> None:
+    path = tmp_path / "bag"
+    w = BagWriter(path, **split)  # type: ignore[arg-type]
+    w.add("/n", "std_msgs/msg/UInt32")
+    sent = []
+    for k in range(3000):
+        data = cdr("std_msgs/msg/UInt32", data=k)
+        w.write("/n", 10**9 + k * 20_000, data)
+        sent.append(data)
+    w.close()
+    i = info(path)
+    assert len(i.files) >= 3 and i.files[0] == "bag_0.mcap" and i.messages == 3000
+    assert not (path / ".staging").exists()
+    assert [bytes(d) for _, _, d in messages(path)] == sent
+    assert i.duration_s == pytest.approx(2999 * 20e-6)
+
+
 WRITER = textwrap.dedent("""
     import sys
     from pathlib import Path

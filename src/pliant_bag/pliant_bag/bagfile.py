@@ -51,27 +51,67 @@ def typestore() -> Typestore:
 
 
 class BagWriter:
-    """A rosbag2 bag being written: one connection per topic, raw CDR bytes in."""
+    """A rosbag2 bag being written: one connection per topic, raw CDR bytes in.
+
+    With ``split_size_bytes`` or ``split_duration_s`` the bag is split as ``ros2 bag`` splits
+    it: files ``<name>_0.mcap``, ``<name>_1.mcap``, … (each a complete rosbags bag while it
+    is written, under ``.staging/``) and one ``metadata.yaml`` listing them all at close.
+    """
 
     def __init__(self, path: Path, *, storage: str = "mcap", compression: str = "none",
-                 custom: dict[str, str] | None = None) -> None:
+                 custom: dict[str, str] | None = None, split_size_bytes: int = 0,
+                 split_duration_s: float = 0.0) -> None:
         if storage not in STORAGES:
             raise ConfigError(f"storage must be one of {sorted(STORAGES)}, got {storage!r}")
         if compression not in ("none", "zstd"):
             raise ConfigError(f"compression must be none or zstd, got {compression!r}")
+        if split_size_bytes < 0 or not split_duration_s >= 0:
+            raise ConfigError("split size and split duration must be >= 0 (0 = no splitting)")
         if path.exists():
             raise BagError(f"{path} exists already: choose another output (a bag is never overwritten)")
-        self.path = path
-        self.writer = Writer(path, version=9, storage_plugin=STORAGES[storage])
-        if compression == "zstd":
-            self.writer.set_compression(CompressionMode.MESSAGE, CompressionFormat.ZSTD)
-        for k, v in (custom or {}).items():
-            self.writer.set_custom_data(k, v)
-        self.writer.open()
-        self.connections: dict[str, Connection] = {}
+        self.path, self.storage, self.compression = path, storage, compression
+        self.custom = dict(custom or {})
+        self.split_size = int(split_size_bytes)
+        self.split_ns = int(split_duration_s * 1e9)
+        self.split = bool(self.split_size or self.split_ns)
+        self.topics: dict[str, tuple[str, list[Qos]]] = {}
+        self.files: list[str] = []
+        self.part_meta: list[dict[str, Any]] = []
         self.counts: dict[str, int] = {}
         self.unflushed = 0
         self.store = typestore()
+        if self.split:
+            (path / ".staging").mkdir(parents=True)
+        self._open_part()
+
+    def _part_dir(self) -> Path:
+        return self.path / ".staging" / f"{self.path.name}_{len(self.files)}" if self.split else self.path
+
+    def _open_part(self) -> None:
+        self.writer = Writer(self._part_dir(), version=9, storage_plugin=STORAGES[self.storage])
+        if self.compression == "zstd":
+            self.writer.set_compression(CompressionMode.MESSAGE, CompressionFormat.ZSTD)
+        self.writer.open()
+        self.connections: dict[str, Connection] = {}
+        for topic, (msgtype, qos) in self.topics.items():
+            self.connections[topic] = self.writer.add_connection(topic, msgtype, typestore=self.store,
+                                                                 offered_qos_profiles=qos)
+        self.part_bytes = 0
+        self.part_start: int | None = None
+
+    def _close_part(self) -> None:
+        for k, v in self.custom.items():
+            self.writer.set_custom_data(k, v)
+        self.writer.close()
+        if not self.split:
+            return
+        part = self._part_dir()
+        meta = yaml.safe_load((part / "metadata.yaml").read_text(encoding="utf-8"))["rosbag2_bagfile_information"]
+        for name in meta["relative_file_paths"]:
+            (part / name).rename(self.path / name)
+            self.files.append(name)
+        self.part_meta.append(meta)
+        shutil.rmtree(part)
 
     def add(self, topic: str, msgtype: str, qos: Sequence[Qos] = ()) -> bool:
         """Register a topic; False (nothing written) when its type is unknown to the typestore."""
@@ -79,6 +119,7 @@ class BagWriter:
             return True
         if msgtype not in self.store.fielddefs:
             return False
+        self.topics[topic] = (msgtype, list(qos))
         self.connections[topic] = self.writer.add_connection(topic, msgtype, typestore=self.store,
                                                              offered_qos_profiles=list(qos))
         self.counts[topic] = 0
@@ -86,8 +127,16 @@ class BagWriter:
         return True
 
     def write(self, topic: str, timestamp_ns: int, data: bytes) -> None:
+        if self.split and self.part_start is not None and (
+                (self.split_size and self.part_bytes >= self.split_size)
+                or (self.split_ns and timestamp_ns - self.part_start >= self.split_ns)):
+            self._close_part()
+            self._open_part()
+        if self.part_start is None:
+            self.part_start = timestamp_ns
         self.writer.write(self.connections[topic], timestamp_ns, data)
         self.counts[topic] += 1
+        self.part_bytes += len(data)
         self.unflushed += 1
         if self.unflushed >= FLUSH_EVERY:
             self.flush()
@@ -101,10 +150,37 @@ class BagWriter:
         self.unflushed = 0
 
     def set_custom(self, key: str, value: str) -> None:
-        self.writer.set_custom_data(key, value)
+        self.custom[key] = value
 
     def close(self) -> None:
-        self.writer.close()
+        self._close_part()
+        if self.split:
+            (self.path / ".staging").rmdir()
+            self._write_split_metadata()
+
+    def _write_split_metadata(self) -> None:
+        parts = self.part_meta
+        meta = dict(parts[0])
+        starts = [int(m["starting_time"]["nanoseconds_since_epoch"]) for m in parts if m["message_count"]]
+        ends = [int(m["starting_time"]["nanoseconds_since_epoch"]) + int(m["duration"]["nanoseconds"])
+                for m in parts if m["message_count"]]
+        topics: dict[str, dict[str, Any]] = {}
+        for m in parts:
+            for t in m["topics_with_message_count"]:
+                name = t["topic_metadata"]["name"]
+                entry = topics.setdefault(name, {"message_count": 0, "topic_metadata": t["topic_metadata"]})
+                entry["message_count"] += int(t["message_count"])
+        meta.update(
+            relative_file_paths=list(self.files),
+            files=[f for m in parts for f in m.get("files", [])],
+            message_count=sum(int(m["message_count"]) for m in parts),
+            starting_time={"nanoseconds_since_epoch": min(starts) if starts else 0},
+            duration={"nanoseconds": (max(ends) - min(starts)) if starts else 0},
+            topics_with_message_count=list(topics.values()),
+            custom_data=dict(self.custom),
+        )
+        (self.path / "metadata.yaml").write_text(yaml.safe_dump({"rosbag2_bagfile_information": meta}),
+                                                  encoding="utf-8")
 
 
 # ------------------------------------------------------------------------------------ reading
@@ -356,10 +432,10 @@ def _records_sqlite(files: list[Path]) -> tuple[dict[int, tuple[str, str, list[Q
 
 def recover(path: Path) -> Recovered:
     """Rebuild ``path`` as a valid bag from what its files hold (the writer died)."""
-    files = sorted(path.glob("*.mcap"))
+    files = sorted(path.glob("*.mcap")) + sorted(path.glob(".staging/*/*.mcap"))  # split parts too
     storage = "mcap"
     if not files:
-        files, storage = sorted(path.glob("*.db3")), "sqlite3"
+        files, storage = sorted(path.glob("*.db3")) + sorted(path.glob(".staging/*/*.db3")), "sqlite3"
     if not files:
         raise BagError(f"{path} holds no .mcap or .db3 file to recover")
     reader = _records_mcap if storage == "mcap" else _records_sqlite

@@ -8,7 +8,8 @@ QoS its publishers offer (reliable / transient_local only if they all are) — t
 topics in the recorder's namespace are subscribed at start-up with the contract's QoS, so
 that a run is recorded from its first message — and its offered QoS profiles, type
 definition and serialization format go into the bag. MCAP by default
-(``storage: sqlite3`` too), optional zstd message compression; custom metadata
+(``storage: sqlite3`` too), optional zstd message compression, optional splitting by size or
+duration (``split_size_mb``, ``split_duration_s``: one file each, one metadata.yaml); custom metadata
 (``custom_data`` JSON: scenario, git revision, parameters). On SIGINT / SIGTERM the bag is
 closed and valid; after SIGKILL ``scripts/pliant bag reindex`` recovers what reached the
 disk: every complete chunk (MCAP) or everything up to the last commit (sqlite3: every 1,000
@@ -51,6 +52,8 @@ RECORDER_PARAMS: dict[str, Param] = {
     "scan_period_s": Param(0.5, "how often the graph is scanned for new topics, s", 0.01, 60.0),
     "custom_data": Param("{}", "JSON object of custom metadata stored in the bag (string values)"),
     "depth": Param(1000, "subscription queue depth per topic", 1, 1000000),
+    "split_size_mb": Param(0.0, "start a new file after this many MB (0 = one file)", 0.0, 1e6),
+    "split_duration_s": Param(0.0, "start a new file after this much time, s (0 = one file)", 0.0, 1e7),
 }
 
 
@@ -91,7 +94,8 @@ class Recorder(PliantNode):
             out = str(Path(run_dir) / "bag") if run_dir else f"bag_{datetime.now():%Y%m%d-%H%M%S}"
         self.path = Path(out)
         self.writer = BagWriter(self.path, storage=p["storage"], compression=p["compression"],
-                                custom={str(k): str(v) for k, v in custom.items()})
+                                custom={str(k): str(v) for k, v in custom.items()},
+                                split_size_bytes=int(p["split_size_mb"] * 1e6), split_duration_s=p["split_duration_s"])
         self.subs: dict[str, Any] = {}
         self.lost: dict[str, int] = {}
         self.skipped: set[str] = set()

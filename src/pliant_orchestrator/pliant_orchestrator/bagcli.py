@@ -30,6 +30,7 @@ def cmd_record(a: argparse.Namespace) -> int:
 
     custom = {"pliant.git_revision": git_revision(), **dict(kv.split("=", 1) for kv in a.meta)}
     params: dict[str, Any] = {"storage": a.storage, "compression": a.compression, "all_topics": a.all,
+                              "split_size_mb": a.split_size, "split_duration_s": a.split_duration,
                               "include": a.include, "exclude": a.exclude, "custom_data": json.dumps(custom),
                               "topics": ",".join(a.topics)}
     if a.output:
@@ -95,6 +96,8 @@ def add_parser(sub: Any) -> None:
     r.add_argument("--include", default="", help="regular expression topics must match")
     r.add_argument("--exclude", default="", help="regular expression of topics to leave out")
     r.add_argument("--meta", action="append", default=[], metavar="KEY=VALUE", help="custom metadata")
+    r.add_argument("--split-size", type=float, default=0.0, metavar="MB", help="new file after this many MB")
+    r.add_argument("--split-duration", type=float, default=0.0, metavar="S", help="new file after S seconds")
     r.set_defaults(func=cmd_record)
     p = bs.add_parser("play", help="publish a bag's messages with their recorded timing")
     p.add_argument("bag")
