@@ -149,3 +149,16 @@ def test_player_qos_services_and_clock(graph: Graph, tmp_path: Path) -> None:
     stamps = [cv.seconds_from_stamp(c.clock) for c in clock]
     assert stamps and 5.0 <= min(stamps) and max(stamps) <= 6.01, "/clock carries the bag's time"
     assert all(b >= a for a, b in itertools.pairwise(stamps))
+
+
+def test_player_plays_real_mcap_bags_including_a_split_one(graph: Graph) -> None:
+    got: list[bytes] = []
+    graph.node.create_subscription(String, "/topic", lambda d: got.append(bytes(d)), 100, raw=True)
+    proc = graph.start(player(REAL / "mcap_talker", rate=10.0, topics="/topic", wait_for_subscribers=1))
+    assert ended(proc, 30) == 0
+    assert got == [bytes(d) for _, _, d in messages(REAL / "mcap_talker", ["/topic"])]
+    aaa: list[bytes] = []
+    graph.node.create_subscription(String, "AAA", lambda d: aaa.append(bytes(d)), 1000, raw=True)
+    proc = graph.start(player(REAL / "mcap_wbag", topics="AAA", wait_for_subscribers=1))
+    assert ended(proc, 30) == 0, "five files, one metadata.yaml"
+    assert wait_until(lambda: len(aaa) >= 700, 10), f"{len(aaa)} of 804 (all recorded at one instant)"

@@ -1,5 +1,6 @@
-"""Replay regression: a recorded needle run, replayed (tracker and actuator topics and the
-recorded /clock only) into a fresh needle_ekf, reproduces the recorded estimates."""
+"""Replay regression: recorded runs replayed into fresh nodes reproduce what those nodes did —
+the needle's tracker and actuator topics (and the recorded /clock) into a needle_ekf, the
+object state into a shape_planner."""
 
 from __future__ import annotations
 
@@ -10,14 +11,15 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from geometry_msgs.msg import PoseWithCovarianceStamped
+from geometry_msgs.msg import PoseArray, PoseWithCovarianceStamped
+from std_msgs.msg import Float64
 
 from pliant_bag.bagfile import decode, messages
 from pliant_core.contract import load_contract
 from pliant_nodes import conversions as cv
 from pliant_nodes.interfaces import qos_profile
 from pliant_orchestrator.scenario import NodeSpec
-from pliant_orchestrator.testing import Graph, wait_until
+from pliant_orchestrator.testing import Graph, contract_qos, run_cli, wait_until
 
 pytestmark = [pytest.mark.graph, pytest.mark.slow]
 ROOT = Path(__file__).resolve().parents[2]
@@ -65,3 +67,36 @@ def test_replayed_tracker_and_actuator_data_reproduce_the_ekf(graph: Graph, tmp_
     assert np.median(diff) < 1e-5, f"median {np.median(diff):.2e} m"
     assert np.percentile(diff, 99) < 2e-4, f"p99 {np.percentile(diff, 99):.2e} m"
     assert diff.max() < 2e-3
+
+
+def test_replayed_object_state_reproduces_the_shape_planner(graph: Graph, tmp_path: Path) -> None:
+    run_dir = tmp_path / "run"
+    code, _, out = run_cli("run", "shape_ellipse", "--record", "--quiet", "--domain-id", str(graph.domain_id),
+                           "--run-dir", str(run_dir), "--set", "shape_planner.task_duration_s=4.0",
+                           "--set", "deformable_sim.real_time_factor=0.5")
+    assert code == 0, out[-3000:]
+    bag = run_dir / "bag"
+    recorded = [decode(c, d) for c, _, d in messages(bag, ["/shape/desired_contacts"])]
+    recorded_rms = [decode(c, d).data for c, _, d in messages(bag, ["/shape/rms_error"])]
+    got: list[PoseArray] = []
+    rms: list[float] = []
+    graph.node.create_subscription(PoseArray, "/shape/desired_contacts", got.append,
+                                   contract_qos("shape_desired_contacts"))
+    graph.node.create_subscription(Float64, "/shape/rms_error", lambda m: rms.append(m.data), 100)
+    params = ROOT / "config" / "params"
+    graph.start(NodeSpec(name="shape_planner", package="pliant_nodes", executable="shape_planner",
+                         params_files=(params / "shape_object.yaml", params / "shape_control.yaml"),
+                         parameters={"metric_prefix": "", "task_duration_s": 100.0}))
+    graph.wait_for_nodes(["/shape_planner"], timeout_s=20)
+    player = graph.start(NodeSpec(name="player", package="pliant_bag", executable="player", parameters={
+        "bag": str(bag), "topics": "/object/boundary,/fingers/state,/clock", "delay_s": 0.2,
+        "wait_for_subscribers": 1}))
+    wait_until(lambda: player.poll() is not None or player.last_exit_code is not None, 90)
+    assert player.last_exit_code == 0
+    assert len(got) > 0.6 * len(recorded), "the planner re-planned through the replay"
+    final_rec = np.array([[p.position.x, p.position.y] for p in recorded[-1].poses])
+    final_got = np.array([[p.position.x, p.position.y] for p in got[-1].poses])
+    # The planner ticks on its own sim-time timer, so the replayed ticks fall at other instants
+    # than the recorded ones; once the shape has converged both plan the same contacts.
+    assert np.abs(final_got - final_rec).max() < 1e-4
+    assert abs(rms[-1] - recorded_rms[-1]) < 1e-4 and recorded_rms[-1] < 1e-4, "converged: 0.1 mm"

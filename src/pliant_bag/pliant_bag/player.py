@@ -21,6 +21,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+from rclpy.duration import Duration
 from rosbags.interfaces import Connection
 from rosgraph_msgs.msg import Clock
 from std_srvs.srv import Trigger
@@ -92,8 +93,13 @@ class Player(PliantNode):
         if not self.pubs:
             raise BagError(f"{self.path}: no topic to play (selection or types)")
         self.conns = [c for c in self.reader.connections if c.id in self.pubs]
-        self.t0 = self.reader.start_time + int(float(p["start_offset_s"]) * 1e9)
-        end = self.reader.end_time
+        # The messages' own times, not metadata.yaml's (some real bags disagree with their files).
+        first = next(read_messages(self.reader, self.conns), None)
+        last_ts = max((ts for _, ts, _ in read_messages(self.reader, self.conns)), default=0) if first else 0
+        if first is None:
+            raise BagError(f"{self.path}: the selected topics hold no message")
+        self.t0 = first[1] + int(float(p["start_offset_s"]) * 1e9)
+        end = last_ts
         if float(p["duration_s"]) > 0:
             end = min(end, self.t0 + int(float(p["duration_s"]) * 1e9))
         self.t_end = end
@@ -211,6 +217,13 @@ class Player(PliantNode):
 
     def finish(self) -> None:
         self.done = True
+        # Delivery is asynchronous: let reliable subscribers acknowledge everything before the
+        # publishers go away with the node.
+        for pub in self.pubs.values():
+            try:
+                pub.wait_for_all_acked(Duration(seconds=5))
+            except Exception:  # best-effort publishers or an rmw without the call
+                pass
         self.get_logger().info(f"played {self.played} messages from {self.path}")
         self.publish_metrics({"player_messages": self.played})
         self.report_status(True, f"played {self.played} messages")

@@ -37,15 +37,18 @@ def for_subscription(offered: Sequence[QoSProfile], depth: int = 1000) -> QoSPro
                       durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
 
 
-def for_playback(recorded: Sequence[Qos], default_depth: int = 10) -> QoSProfile:
-    """The recorded publisher QoS (reliability, durability, depth) for the player's publisher."""
+def for_playback(recorded: Sequence[Qos], default_depth: int = 1000) -> QoSProfile:
+    """The recorded publisher QoS (reliability, durability) for the player's publisher. The
+    depth is the recorded one when known; rmw reports 0 for other processes' publishers, and
+    then a volatile topic gets ``default_depth`` (bursts are played without loss) and a
+    transient_local one 1 (late joiners get the last message, as from a latched publisher)."""
     if not recorded:
         return QoSProfile(depth=default_depth)
     q = recorded[0]
     rel = ReliabilityPolicy.BEST_EFFORT if q.reliability == QosReliability.BEST_EFFORT else ReliabilityPolicy.RELIABLE
     dur = DurabilityPolicy.TRANSIENT_LOCAL if q.durability == QosDurability.TRANSIENT_LOCAL else \
         DurabilityPolicy.VOLATILE
-    depth = int(q.depth) if q.depth > 0 else default_depth
+    depth = int(q.depth) if q.depth > 0 else (1 if dur == DurabilityPolicy.TRANSIENT_LOCAL else default_depth)
     lifespan = Duration(seconds=q.lifespan.sec, nanoseconds=q.lifespan.nsec) \
         if 0 < q.lifespan.sec < 2147483647 else None
     profile = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth, reliability=rel, durability=dur,
