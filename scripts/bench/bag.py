@@ -28,7 +28,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.serialization import serialize_message
 from std_msgs.msg import String
 
-from pliant_bag.bagfile import BagWriter, info, typestore
+from pliant_bag.bagfile import BagWriter, info, recover, typestore
 
 ROOT = Path(__file__).resolve().parents[2]
 DOMAIN = "77"
@@ -68,6 +68,8 @@ def recorder_rate(node: rclpy.node.Node, rate: int, out: Path) -> tuple[int, int
         rec.kill()
         print(f"  (the recorder did not stop within 90 s of SIGINT at {rate} Hz)")
     node.destroy_publisher(pub)
+    if not (out / "metadata.yaml").exists():
+        recover(out)
     got = sum(t.count for t in info(out).topics)
     return sent, got
 

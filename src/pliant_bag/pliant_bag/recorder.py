@@ -195,7 +195,9 @@ class Recorder(PliantNode):
 
 
 def main(args: list[str] | None = None) -> int:
-    return run(Recorder, args, events_executor=True)
+    # SingleThreadedExecutor: the EventsExecutor took 2x more messages per second, but under an
+    # 8 kHz backlog it did not return to the loop after SIGINT, and the bag stayed unclosed.
+    return run(Recorder, args)
 
 
 if __name__ == "__main__":

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import sys
 from collections.abc import Callable
-from typing import Any, TypeVar
+from typing import TypeVar
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
@@ -50,12 +50,8 @@ class PliantNode(Node):
         )
 
 
-def run(factory: Callable[[], N], args: list[str] | None = None, *, events_executor: bool = False) -> int:
-    """Create the node with ``factory`` and spin it; returns the process exit code.
-
-    ``events_executor``: spin with rclpy's EventsExecutor (always ``spin_once`` with a timeout:
-    its ``spin()`` ignores signals in Jazzy), which takes 4–5× more small messages per second —
-    for nodes whose work is mostly callbacks, like the recorder."""
+def run(factory: Callable[[], N], args: list[str] | None = None) -> int:
+    """Create the node with ``factory`` and spin it; returns the process exit code."""
     try:
         rclpy.init(args=args if args is not None else sys.argv)
     except Exception as exc:  # malformed --ros-args: rcl's own message, no traceback
@@ -71,11 +67,7 @@ def run(factory: Callable[[], N], args: list[str] | None = None, *, events_execu
             # Bad configuration (ConfigError, out-of-range parameter): a clear message, no traceback.
             print(f"[FATAL] cannot start: {exc}", file=sys.stderr, flush=True)
             return 2
-        executor: Any = SingleThreadedExecutor()
-        if events_executor:
-            from rclpy.experimental import EventsExecutor
-
-            executor = EventsExecutor()
+        executor = SingleThreadedExecutor()
         executor.add_node(node)
         failures = 0
         while rclpy.ok() and node.exit_code is None:
