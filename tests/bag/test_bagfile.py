@@ -9,6 +9,7 @@ import signal
 import subprocess
 import sys
 import textwrap
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -16,7 +17,6 @@ import pytest
 
 from pliant_bag.bagfile import BagError, BagWriter, decode, export, info, messages, recover, typestore
 
-REAL = Path(__file__).resolve().parents[2].parent / "shared" / "realbags"
 STORE = typestore()
 
 
@@ -26,26 +26,26 @@ def cdr(msgtype: str, **fields: object) -> bytes:
 
 @pytest.mark.parametrize(("name", "storage", "count"), [("sqlite3_talker", "sqlite3", 20), ("mcap_talker", "mcap", 20),
                                                         ("mcap_cdr_test", "mcap", 7), ("mcap_wbag", "mcap", 6074)])
-def test_real_rosbag2_bags_are_read(name: str, storage: str, count: int) -> None:
-    i = info(REAL / name)
+def test_real_rosbag2_bags_are_read(name: str, storage: str, count: int, realbag: Callable[[str], Path]) -> None:
+    i = info(realbag(name))
     assert i.storage == storage and i.messages == count
     assert sum(t.count for t in i.topics) == count
     if name.endswith("talker"):
-        talk = [decode(c, d).data for c, _, d in messages(REAL / name, ["/topic"])]
+        talk = [decode(c, d).data for c, _, d in messages(realbag(name), ["/topic"])]
         assert talk[0].startswith("Hello, world!") and len(talk) == 10
     if name == "mcap_wbag":
         assert len(i.files) == 5, "a split bag: five files"
     assert "Hz" in i.render()
 
 
-def test_missing_metadata_and_topics_have_clear_errors(tmp_path: Path) -> None:
+def test_missing_metadata_and_topics_have_clear_errors(tmp_path: Path, realbag: Callable[[str], Path]) -> None:
     with pytest.raises(BagError, match="no bag"):
         info(tmp_path / "nothing")
     (tmp_path / "half").mkdir()
     with pytest.raises(BagError, match="reindex"):
         info(tmp_path / "half")
     with pytest.raises(BagError, match="no topic"):
-        list(messages(REAL / "sqlite3_talker", ["/ghost"]))
+        list(messages(realbag("sqlite3_talker"), ["/ghost"]))
 
 
 @pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
@@ -103,6 +103,23 @@ def test_split_bags_hold_every_message_in_order(tmp_path: Path, split: dict[str,
     assert i.duration_s == pytest.approx(2999 * 20e-6)
 
 
+def test_zstd_message_compression_round_trips(tmp_path: Path) -> None:
+    path = tmp_path / "bag"
+    w = BagWriter(path, compression="zstd", storage="sqlite3")
+    w.add("/text", "std_msgs/msg/String")
+    sent = [cdr("std_msgs/msg/String", data="x" * 1000 + str(k)) for k in range(20)]
+    for k, d in enumerate(sent):
+        w.write("/text", k, d)
+    w.close()
+    assert [bytes(d) for _, _, d in messages(path)] == sent
+    import sqlite3
+
+    con = sqlite3.connect(path / "bag.db3")
+    stored = con.execute("SELECT sum(length(data)) FROM messages").fetchone()[0]
+    con.close()
+    assert stored < 0.2 * sum(len(d) for d in sent), "stored compressed"
+
+
 WRITER = textwrap.dedent("""
     import sys
     from pathlib import Path
@@ -137,8 +154,8 @@ def test_a_killed_writer_leaves_a_bag_that_reindex_recovers(tmp_path: Path, stor
         assert r.truncated and n < 60000, "the chunk being written is lost, the ones before are not"
 
 
-def test_export_csv_and_npz(tmp_path: Path) -> None:
-    n = export(REAL / "sqlite3_talker", "/rosout", ["level", "stamp.sec"], tmp_path / "log.csv")
+def test_export_csv_and_npz(tmp_path: Path, realbag: Callable[[str], Path]) -> None:
+    n = export(realbag("sqlite3_talker"), "/rosout", ["level", "stamp.sec"], tmp_path / "log.csv")
     assert n == 10
     rows = list(csv.reader((tmp_path / "log.csv").open()))
     assert rows[0] == ["t_s", "level", "stamp.sec"] and len(rows) == 11

@@ -8,6 +8,7 @@ from __future__ import annotations
 import itertools
 import json
 import signal
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -24,7 +25,6 @@ from pliant_orchestrator.scenario import NodeSpec
 from pliant_orchestrator.testing import Graph, call_trigger, wait_until
 
 pytestmark = pytest.mark.graph
-REAL = Path(__file__).resolve().parents[2].parent / "shared" / "realbags"
 
 
 def recorder(out: Path, **params: object) -> NodeSpec:
@@ -72,6 +72,13 @@ def test_recorder_closes_a_valid_bag_on_sigint_and_picks_up_late_topics(graph: G
     assert counts["/probe/heartbeat"]["recorded"] == len(got) and counts["/probe/heartbeat"]["lost"] == 0
     qos = next(t.qos for t in i.topics if t.name == "/probe/heartbeat")
     assert qos.startswith("reliable/volatile"), "the publisher's offered QoS is stored"
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    with (tmp_path / "bag" / "bag.mcap").open("rb") as fh:  # an independent reader: same values
+        independent = [int(dec.frame_id) for _, ch, _, dec in make_reader(
+            fh, decoder_factories=[DecoderFactory()]).iter_decoded_messages() if ch.topic == "/probe/heartbeat"]
+    assert independent == got
 
 
 def test_recorder_killed_leaves_a_bag_that_reindex_recovers(graph: Graph, tmp_path: Path) -> None:
@@ -89,8 +96,8 @@ def test_recorder_killed_leaves_a_bag_that_reindex_recovers(graph: Graph, tmp_pa
     assert got == list(range(got[0], got[0] + len(got)))
 
 
-def test_player_plays_a_real_bag_byte_for_byte_with_its_timing(graph: Graph) -> None:
-    bag = REAL / "sqlite3_talker"
+def test_player_plays_a_real_bag_byte_for_byte_with_its_timing(graph: Graph, realbag: Callable[[str], Path]) -> None:
+    bag = realbag("sqlite3_talker")
     recorded = [(t, bytes(d)) for _, t, d in messages(bag, ["/topic"])]
     got: list[tuple[int, bytes]] = []
     graph.node.create_subscription(String, "/topic", lambda d: got.append(
@@ -104,8 +111,8 @@ def test_player_plays_a_real_bag_byte_for_byte_with_its_timing(graph: Graph) -> 
     assert ended(proc, 10) == 0, "ends when played"
 
 
-def test_player_refuses_a_bag_with_nothing_it_can_play(graph: Graph) -> None:
-    proc = graph.start(player(REAL / "mcap_cdr_test"))
+def test_player_refuses_a_bag_with_nothing_it_can_play(graph: Graph, realbag: Callable[[str], Path]) -> None:
+    proc = graph.start(player(realbag("mcap_cdr_test")))
     assert ended(proc, 20) == 2
     log = proc.log_path.read_text()
     assert "test_msgs/msg/Arrays" in log and "no topic to play" in log
@@ -151,14 +158,28 @@ def test_player_qos_services_and_clock(graph: Graph, tmp_path: Path) -> None:
     assert all(b >= a for a, b in itertools.pairwise(stamps))
 
 
-def test_player_plays_real_mcap_bags_including_a_split_one(graph: Graph) -> None:
+def test_player_plays_real_mcap_bags_including_a_split_one(graph: Graph, realbag: Callable[[str], Path]) -> None:
     got: list[bytes] = []
     graph.node.create_subscription(String, "/topic", lambda d: got.append(bytes(d)), 100, raw=True)
-    proc = graph.start(player(REAL / "mcap_talker", rate=10.0, topics="/topic", wait_for_subscribers=1))
+    proc = graph.start(player(realbag("mcap_talker"), rate=10.0, topics="/topic", wait_for_subscribers=1))
     assert ended(proc, 30) == 0
-    assert got == [bytes(d) for _, _, d in messages(REAL / "mcap_talker", ["/topic"])]
+    assert got == [bytes(d) for _, _, d in messages(realbag("mcap_talker"), ["/topic"])]
     aaa: list[bytes] = []
     graph.node.create_subscription(String, "AAA", lambda d: aaa.append(bytes(d)), 1000, raw=True)
-    proc = graph.start(player(REAL / "mcap_wbag", topics="AAA", wait_for_subscribers=1))
+    proc = graph.start(player(realbag("mcap_wbag"), topics="AAA", wait_for_subscribers=1))
     assert ended(proc, 30) == 0, "five files, one metadata.yaml"
     assert wait_until(lambda: len(aaa) >= 700, 10), f"{len(aaa)} of 804 (all recorded at one instant)"
+
+
+def test_player_remaps_offsets_and_loops(graph: Graph, realbag: Callable[[str], Path]) -> None:
+    got: list[str] = []
+    graph.node.create_subscription(String, "/chatter", lambda m: got.append(m.data), 100)
+    bag = realbag("sqlite3_talker")
+    words = [decode(c, d).data for c, _, d in messages(bag, ["/topic"])]
+    proc = graph.start(player(bag, topics="/topic", remap="/topic:=/chatter", rate=10.0, start_offset_s=2.0,
+                              loop=True, wait_for_subscribers=1))
+    assert wait_until(lambda: len(got) >= 12, 20), f"{got}"
+    proc.send(signal.SIGINT)
+    first = got[:len(got)]
+    assert first[0] == words[4], "2 s into a 2 Hz bag: the fifth message first"
+    assert words[-1] in first and first[first.index(words[-1]) + 1] == words[4], "then again from the offset"

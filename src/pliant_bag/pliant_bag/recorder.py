@@ -97,6 +97,7 @@ class Recorder(PliantNode):
                                 custom={str(k): str(v) for k, v in custom.items()},
                                 split_size_bytes=int(p["split_size_mb"] * 1e6), split_duration_s=p["split_duration_s"])
         self.subs: dict[str, Any] = {}
+        self.pending: dict[str, tuple[str, list[Any]]] = {}  # subscribed, no message yet
         self.lost: dict[str, int] = {}
         self.skipped: set[str] = set()
         self.closed = False
@@ -132,14 +133,16 @@ class Recorder(PliantNode):
             self.start_recording(name, spec.type, [qos], qos)
 
     def start_recording(self, name: str, msgtype: str, offered: list[QoSProfile], qos: QoSProfile) -> bool:
+        """Subscribe; the topic enters the bag with its first message (no empty topics)."""
         try:
             cls = message_class(msgtype)
         except (ImportError, AttributeError, ValueError):
             cls = None
-        if cls is None or not self.writer.add(name, msgtype, [to_bag(q) for q in offered]):
+        if cls is None or msgtype not in self.writer.store.fielddefs:
             self.skipped.add(name)
             self.get_logger().warning(f"not recording {name}: type {msgtype} is unknown here")
             return False
+        self.pending[name] = (msgtype, [to_bag(q) for q in offered])
         self.lost[name] = 0
         events = SubscriptionEventCallbacks(message_lost=self.lost_callback(name))
         self.subs[name] = self.create_subscription(cls, name, self.message_callback(name), qos, raw=True,
@@ -164,8 +167,11 @@ class Recorder(PliantNode):
         return lambda info: self.on_lost(topic, info)
 
     def on_message(self, topic: str, data: bytes) -> None:
-        if not self.closed:
-            self.writer.write(topic, self.get_clock().now().nanoseconds, data)
+        if self.closed:
+            return
+        if topic in self.pending:
+            self.writer.add(topic, *self.pending.pop(topic))
+        self.writer.write(topic, self.get_clock().now().nanoseconds, data)
 
     def on_lost(self, topic: str, info: Any) -> None:
         self.lost[topic] += int(getattr(info, "total_count_change", 0))

@@ -44,7 +44,7 @@ def _xy(points: Any) -> np.ndarray:
 
 
 def plot_bag(path: Path, out: Path) -> list[Path]:
-    topics = {t.name for t in info(path).topics}
+    topics = {t.name for t in info(path).topics if t.count}
     out.mkdir(parents=True, exist_ok=True)
     figures: list[Path] = []
     if "/shape/rms_error" in topics:
