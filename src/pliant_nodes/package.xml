@@ -7,6 +7,7 @@
   <maintainer email="dev@pliant.invalid">Pliant developers</maintainer>
   <license>Apache-2.0</license>
   <exec_depend>pliant_core</exec_depend>
+  <exec_depend>pliant_drivers</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>std_srvs</exec_depend>

@@ -29,7 +29,7 @@ setup(
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
     ],
-    install_requires=["pliant_core"],
+    install_requires=["pliant_core", "pliant_drivers"],
     zip_safe=True,
     maintainer="Pliant developers",
     maintainer_email="dev@pliant.invalid",

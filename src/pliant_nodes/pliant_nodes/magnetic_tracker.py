@@ -1,12 +1,15 @@
-"""``magnetic_tracker``: tracker driver node with backends ``sim`` and ``ndi``.
+"""``magnetic_tracker``: tracker driver node; the device is a backend found by name
+(``backend``) among the entry points of group ``pliant.drivers.tracker`` (see
+:mod:`pliant_drivers`) — ``sim`` and ``ndi`` ship with Pliant, a lab's own driver installs
+beside them.
 
 Samples at ``rate_hz`` and publishes, per sample, ``tracker/status`` (visible, quality,
 frame number, why not visible) and, when the tool is visible, ``tracker/pose`` stamped with
-the capture time.
+the capture time. A backend that raises is logged and the node keeps sampling.
 
 - ``sim``: samples ``needle/tip_truth`` with Gaussian noise (``sigma``), bursts of drop-outs
-  and a measurement volume (:class:`pliant_core.needle.devices.TrackerSim`, seeded), and
-  publishes each sample ``latency_s`` after its capture (a queue drained by the timer).
+  and a measurement volume (seeded), and publishes each sample ``latency_s`` after its
+  capture (a queue drained by a timer).
 - ``ndi``: an NDI Aurora / Polaris / Vega through scikit-surgerynditracker (``tracker_type``,
   ``serial_port`` or ``ip_address``, ``romfiles``, ``tool_index``); ``tracker_type: dummy``
   runs without hardware (every tool reported not visible).
@@ -22,61 +25,15 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped
 
-from pliant_core.errors import ConfigError, InputError
+from pliant_core.errors import InputError
 from pliant_core.needle.devices import TrackerSample
-from pliant_core.needle.task import TRACKER_PARAMS, make_tracker
+from pliant_core.needle.task import TRACKER_PARAMS
+from pliant_drivers.interfaces import TrackerBackend
+from pliant_drivers.registry import load
 from pliant_nodes import conversions as cv
 from pliant_nodes.interfaces import publisher, subscription
 from pliant_nodes.params import declare_table
 from pliant_nodes.runtime import PliantNode, run
-
-
-class NdiBackend:
-    """scikit-surgerynditracker behind the same sample() as the sim."""
-
-    def __init__(self, p: dict[str, Any]) -> None:
-        try:
-            from sksurgerynditracker.nditracker import NDITracker
-        except ImportError as exc:
-            raise ConfigError(f"backend ndi needs scikit-surgerynditracker: {exc}") from None
-        settings: dict[str, Any] = {"tracker type": p["tracker_type"]}
-        roms = [r.strip() for r in str(p["romfiles"]).split(",") if r.strip()]
-        if roms:
-            settings["romfiles"] = roms
-        if p["serial_port"]:
-            settings["serial port"] = p["serial_port"]
-        if p["ip_address"]:
-            settings["ip address"] = p["ip_address"]
-        try:
-            self.tracker = NDITracker(settings)
-            if p["tracker_type"] != "dummy":
-                self.tracker.start_tracking()
-        except Exception as exc:  # the library raises plain IOError/ValueError/FileNotFoundError
-            raise ConfigError(f"cannot open the NDI tracker ({settings}): {exc}") from None
-        self.tool = int(p["tool_index"])
-        self.dummy = p["tracker_type"] == "dummy"
-        self.frame = 0
-
-    def sample(self) -> TrackerSample:
-        _, _, frames, tracking, quality = self.tracker.get_frame()
-        self.frame += 1
-        if self.tool >= len(tracking):
-            return TrackerSample(np.full(3, np.nan), np.full((3, 3), np.nan), False, float("nan"), self.frame,
-                                 "no such tool")
-        m = np.asarray(tracking[self.tool], dtype=float)
-        frame = int(frames[self.tool]) if np.isfinite(frames[self.tool]) and frames[self.tool] else self.frame
-        if m.shape != (4, 4) or not np.all(np.isfinite(m)):
-            return TrackerSample(np.full(3, np.nan), np.full((3, 3), np.nan), False, float("nan"), frame, "missing")
-        # NDI reports millimetres.
-        return TrackerSample(m[:3, 3] * 1e-3, m[:3, :3], True, float(quality[self.tool]) * 1e-3, frame)
-
-    def close(self) -> None:
-        try:
-            if not self.dummy:
-                self.tracker.stop_tracking()
-            self.tracker.close()
-        except Exception:  # closing a tracker that failed is not worth a traceback
-            pass
 
 
 class MagneticTracker(PliantNode):
@@ -84,15 +41,14 @@ class MagneticTracker(PliantNode):
         super().__init__("magnetic_tracker")
         self.p = declare_table(self, TRACKER_PARAMS)
         self.backend = str(self.p["backend"])
-        self.sim = make_tracker(self.p) if self.backend == "sim" else None
-        self.ndi = NdiBackend(self.p) if self.backend == "ndi" else None
+        self.device: TrackerBackend = load("tracker", self.backend, self.p)  # ConfigError lists the installed
         self.truth: Any = None
         self.last_sample_t: float | None = None
         self.queue: deque[tuple[float, Any, TrackerSample]] = deque()
-        self.latency = float(self.p["latency_s"]) if self.sim is not None else 0.0
+        self.latency = float(self.p["latency_s"]) if self.device.needs_truth else 0.0
         self.pub_pose = publisher(self, "tracker_pose")
         self.pub_status = publisher(self, "tracker_status")
-        if self.sim is not None:
+        if self.device.needs_truth:
             self.sub = subscription(self, "needle_tip_truth", self.on_truth)
         self.timer = self.create_timer(1.0 / float(self.p["rate_hz"]), self.tick)
         self.release = self.create_timer(0.002, self.publish_due) if self.latency > 0 else None
@@ -106,7 +62,7 @@ class MagneticTracker(PliantNode):
 
     def tick(self) -> None:
         now = self.get_clock().now()
-        if self.sim is not None:
+        if self.device.needs_truth:
             if self.truth is None:
                 return
             stamp, g = self.truth
@@ -116,11 +72,13 @@ class MagneticTracker(PliantNode):
             if self.last_sample_t is not None and t - self.last_sample_t < 0.999 / float(self.p["rate_hz"]):
                 return
             self.last_sample_t = t
-            sample = self.sim.sample(g)
         else:
-            assert self.ndi is not None
-            stamp = now.to_msg()
-            sample = self.ndi.sample()
+            stamp, g = now.to_msg(), None
+        try:
+            sample = self.device.sample(g)
+        except Exception as exc:  # a driver error must not end the node: report it, try again
+            self.get_logger().error(f"tracker backend {self.backend!r} failed: {exc}", throttle_duration_sec=2.0)
+            return
         self.queue.append((now.nanoseconds * 1e-9 + self.latency, stamp, sample))
         if self.release is None:
             self.publish_due()
@@ -142,8 +100,7 @@ class MagneticTracker(PliantNode):
                 self.pub_pose.publish(cv.pose_stamped(g, cv.header(stamp, "world")))
 
     def destroy_node(self) -> None:
-        if self.ndi is not None:
-            self.ndi.close()
+        self.device.close()
         super().destroy_node()
 
 

@@ -6,6 +6,8 @@ enforced here by :class:`pliant_core.needle.devices.Actuator` whatever the backe
 rest), NaN (refused, stops). Services ``needle/estop`` (latches) and ``needle/reset_estop``.
 Publishes ``needle/joint_states`` at ``rate_hz`` and ``needle/actuator_status``.
 
+The device is a backend found by name (``backend``) among the entry points of group
+``pliant.drivers.needle_actuator``; a backend that raises stops the axes (e-stop latched).
 Backend ``sim``: integrates the needle in tissue (bevel-tip kinematics with
 ``true_curvature``, which the controller does not know), publishes the true tip pose on
 ``needle/tip_truth`` (sim only) and, with ``publish_clock``, ``/clock``.
@@ -23,8 +25,9 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
 from pliant_core.errors import InputError
-from pliant_core.needle.kinematics import step_pose
-from pliant_core.needle.task import ACTUATOR_PARAMS, entry_pose, make_actuator
+from pliant_core.needle.task import ACTUATOR_PARAMS, make_actuator
+from pliant_drivers.interfaces import ActuatorReading, NeedleActuatorBackend
+from pliant_drivers.registry import load
 from pliant_nodes import conversions as cv
 from pliant_nodes.interfaces import publisher, service, subscription
 from pliant_nodes.params import declare_table
@@ -36,8 +39,9 @@ class NeedleActuator(PliantNode):
         super().__init__("needle_actuator")
         self.p = declare_table(self, ACTUATOR_PARAMS)
         self.act = make_actuator(self.p)  # ConfigError → exit 2 with the reason
-        self.g = entry_pose(self.p)
+        self.device: NeedleActuatorBackend = load("needle_actuator", str(self.p["backend"]), self.p)
         self.kappa = float(self.p["true_curvature"])
+        self.reading = ActuatorReading(0.0, 0.0, 0.0, 0.0)
         self.dt = 1.0 / float(self.p["rate_hz"])
         self.rtf = float(self.p["real_time_factor"])
         self.sim_t = 0.0
@@ -52,6 +56,7 @@ class NeedleActuator(PliantNode):
         self.publish_every = max(1, round(float(self.p["rate_hz"]) / float(self.p["publish_rate_hz"])))
         self.timer = self.create_timer(self.publish_every * self.dt / self.rtf, self.tick)
         self.status_timer = self.create_timer(0.5, self.publish_status)
+        self.device.enable()  # only now, after configuration; at rest until commanded
         self.get_logger().info(f"needle actuator ({self.p['backend']}): travel {self.act.lim.travel * 1e3:.0f} mm, "
                                f"≤ {self.act.lim.max_speed * 1e3:.1f} mm/s, ≤ {self.act.lim.max_rotation_speed:.2f} "
                                f"rad/s; true curvature {self.kappa:g} 1/m; at rest until commanded")
@@ -70,6 +75,7 @@ class NeedleActuator(PliantNode):
 
     def on_estop(self, _req: Trigger.Request, res: Trigger.Response) -> Trigger.Response:
         self.act.estop()
+        self.device.stop()
         self.get_logger().warning("E-STOP: both axes stopped; commands refused until needle/reset_estop")
         res.success, res.message = True, "e-stopped (latched)"
         return res
@@ -90,17 +96,24 @@ class NeedleActuator(PliantNode):
             self.steps, due = wanted - cap, cap
         for _ in range(due):
             t = self.now_s()
-            v, w = self.act.step(self.dt, t)
-            self.g = step_pose(self.g, v, w, self.kappa, self.dt)
+            v, w = self.act.step(self.dt, t)  # every limit enforced here, whatever the backend
+            try:
+                self.reading = self.device.drive(v, w, self.dt)
+            except Exception as exc:  # a driver error stops the axes and is reported
+                self.act.estop()
+                self.device.stop()
+                self.get_logger().error(f"actuator backend failed, axes stopped (e-stop latched): {exc}")
             self.sim_t += self.dt
             self.steps += 1
         stamp = cv.stamp_from_seconds(self.sim_t) if self.pub_clock is not None else self.get_clock().now().to_msg()
         if self.pub_clock is not None:
             self.pub_clock.publish(Clock(clock=stamp))
         h = cv.header(stamp, "world")
-        self.pub_joints.publish(cv.needle_joints(h, [self.act.speed, self.act.rotation_speed],
-                                                 [self.act.position, self.act.angle]))
-        self.pub_truth.publish(cv.pose_stamped(self.g, h))
+        r = self.reading
+        self.pub_joints.publish(cv.needle_joints(h, [r.insertion_speed, r.rotation_speed], [r.insertion, r.rotation]))
+        g = self.device.tip_pose()
+        if g is not None:  # simulation only: the ground truth
+            self.pub_truth.publish(cv.pose_stamped(g, h))
 
     def publish_status(self) -> None:
         a = self.act
@@ -114,8 +127,10 @@ class NeedleActuator(PliantNode):
             self.publish_metrics({"insertion_length_m": a.position, "actuator_commands_clamped": a.clamped})
 
     def destroy_node(self) -> None:
-        # Safe by default: zero speed on shutdown (the sim simply stops integrating).
+        # Safe by default: zero speed on shutdown.
         self.act.estop()
+        self.device.stop()
+        self.device.close()
         super().destroy_node()
 
 

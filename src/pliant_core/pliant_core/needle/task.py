@@ -28,7 +28,8 @@ ENTRY_PARAMS: dict[str, Param] = {
 }
 ACTUATOR_PARAMS: dict[str, Param] = {
     **ENTRY_PARAMS,
-    "backend": Param("sim", "sim (integrates the needle in tissue)", choices=("sim",)),
+    "backend": Param("sim", "device backend by entry-point name (group pliant.drivers.needle_actuator): sim = the "
+                     "needle in tissue, or an installed driver"),
     "true_curvature": Param(10.0, "sim: the needle's real curvature in this tissue, 1/m", 0.0, 1000.0),
     "travel": Param(0.2, "insertion stage travel, m", 1e-3, 10.0),
     "max_speed": Param(0.01, "insertion speed limit, m/s", 1e-6, 1.0),
@@ -42,8 +43,8 @@ ACTUATOR_PARAMS: dict[str, Param] = {
     "publish_clock": Param(True, "publish /clock (sim time) and stamp with it"),
 }
 TRACKER_PARAMS: dict[str, Param] = {
-    "backend": Param("sim", "sim (noisy samples of the ground truth) | ndi (NDI Aurora/Polaris/Vega)",
-                     choices=("sim", "ndi")),
+    "backend": Param("sim", "device backend by entry-point name (group pliant.drivers.tracker): sim (noisy "
+                     "samples of the ground truth), ndi (NDI Aurora/Polaris/Vega), or an installed driver"),
     "rate_hz": Param(40.0, "sampling rate, Hz", 0.1, 1000.0),
     "sigma": Param(0.5e-3, "sim: position noise per axis, m", 0.0, 0.1),
     "angle_sigma": Param(0.005, "sim: orientation noise, rad", 0.0, 1.0),

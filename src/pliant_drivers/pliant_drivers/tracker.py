@@ -1,0 +1,90 @@
+"""Tracker backends: ``sim`` (noisy samples of the ground truth) and ``ndi`` (NDI Aurora /
+Polaris / Vega through scikit-surgerynditracker; ``tracker_type: dummy`` needs no hardware).
+
+Parameters read (see the magnetic_tracker table): sim — sigma, angle_sigma,
+dropout_probability, dropout_mean_samples, volume_min, volume_max, seed; ndi — tracker_type,
+serial_port, ip_address, romfiles (comma-separated), tool_index.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from pliant_core.deformable.config import resolve_table
+from pliant_core.errors import ConfigError
+from pliant_core.needle.devices import TrackerSample
+from pliant_core.needle.task import TRACKER_PARAMS, make_tracker
+
+FloatArray = NDArray[np.float64]
+
+
+def _missing(frame: int, reason: str) -> TrackerSample:
+    return TrackerSample(np.full(3, np.nan), np.full((3, 3), np.nan), False, float("nan"), frame, reason)
+
+
+class SimTracker:
+    needs_truth = True
+
+    def __init__(self, params: Mapping[str, Any]) -> None:
+        known = {k: v for k, v in params.items() if k in TRACKER_PARAMS}
+        self.sim = make_tracker(resolve_table(TRACKER_PARAMS, known, "tracker backend sim"))
+
+    def sample(self, truth: FloatArray | None) -> TrackerSample:
+        if truth is None:
+            return _missing(self.sim.frame, "no ground truth")
+        return self.sim.sample(truth)
+
+    def close(self) -> None:
+        pass
+
+
+class NdiTracker:
+    needs_truth = False
+
+    def __init__(self, params: Mapping[str, Any]) -> None:
+        try:
+            from sksurgerynditracker.nditracker import NDITracker
+        except ImportError as exc:
+            raise ConfigError(f"backend ndi needs scikit-surgerynditracker: {exc}") from None
+        kind = str(params.get("tracker_type", "aurora"))
+        settings: dict[str, Any] = {"tracker type": kind}
+        roms = [r.strip() for r in str(params.get("romfiles", "")).split(",") if r.strip()]
+        if roms:
+            settings["romfiles"] = roms
+        if params.get("serial_port"):
+            settings["serial port"] = params["serial_port"]
+        if params.get("ip_address"):
+            settings["ip address"] = params["ip_address"]
+        try:
+            self.tracker = NDITracker(settings)
+            if kind != "dummy":
+                self.tracker.start_tracking()
+        except Exception as exc:  # the library raises plain IOError / ValueError / FileNotFoundError
+            raise ConfigError(f"cannot open the NDI tracker ({settings}): {exc}") from None
+        self.tool = int(params.get("tool_index", 0))
+        self.dummy = kind == "dummy"
+        self.frame = 0
+
+    def sample(self, truth: FloatArray | None) -> TrackerSample:
+        _, _, frames, tracking, quality = self.tracker.get_frame()
+        self.frame += 1
+        if self.tool >= len(tracking):
+            return _missing(self.frame, "no such tool")
+        m = np.asarray(tracking[self.tool], dtype=float)
+        frame = int(frames[self.tool]) if np.isfinite(frames[self.tool]) and frames[self.tool] else self.frame
+        if m.shape != (4, 4) or not np.all(np.isfinite(m)):
+            return _missing(frame, "missing")
+        # NDI reports millimetres.
+        return TrackerSample(m[:3, 3] * 1e-3, m[:3, :3], True, float(quality[self.tool]) * 1e-3, frame)
+
+    def close(self) -> None:
+        try:
+            if not self.dummy:
+                self.tracker.stop_tracking()
+            self.tracker.close()
+        except Exception:  # closing a tracker that failed is not worth a traceback
+            pass
