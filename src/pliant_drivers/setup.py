@@ -23,6 +23,7 @@ setup(
     entry_points={
         "pliant.drivers.tracker": ["sim = pliant_drivers.tracker:SimTracker",
                                    "ndi = pliant_drivers.tracker:NdiTracker"],
-        "pliant.drivers.needle_actuator": ["sim = pliant_drivers.actuator:SimNeedleActuator"],
+        "pliant.drivers.needle_actuator": ["sim = pliant_drivers.actuator:SimNeedleActuator",
+                                           "serial = pliant_drivers.serial_actuator:SerialNeedleActuator"],
     },
 )

@@ -24,7 +24,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
-from pliant_core.errors import InputError
+from pliant_core.errors import ConfigError, InputError
 from pliant_core.needle.task import ACTUATOR_PARAMS, make_actuator
 from pliant_drivers.interfaces import ActuatorReading, NeedleActuatorBackend
 from pliant_drivers.registry import load
@@ -42,6 +42,7 @@ class NeedleActuator(PliantNode):
         self.device: NeedleActuatorBackend = load("needle_actuator", str(self.p["backend"]), self.p)
         self.kappa = float(self.p["true_curvature"])
         self.reading = ActuatorReading(0.0, 0.0, 0.0, 0.0)
+        self.fault: str | None = None
         self.dt = 1.0 / float(self.p["rate_hz"])
         self.rtf = float(self.p["real_time_factor"])
         self.sim_t = 0.0
@@ -56,7 +57,10 @@ class NeedleActuator(PliantNode):
         self.publish_every = max(1, round(float(self.p["rate_hz"]) / float(self.p["publish_rate_hz"])))
         self.timer = self.create_timer(self.publish_every * self.dt / self.rtf, self.tick)
         self.status_timer = self.create_timer(0.5, self.publish_status)
-        self.device.enable()  # only now, after configuration; at rest until commanded
+        try:
+            self.device.enable()  # only now, after configuration; at rest until commanded
+        except Exception as exc:
+            raise ConfigError(f"the {self.p['backend']} actuator cannot be enabled: {exc}") from None
         self.get_logger().info(f"needle actuator ({self.p['backend']}): travel {self.act.lim.travel * 1e3:.0f} mm, "
                                f"≤ {self.act.lim.max_speed * 1e3:.1f} mm/s, ≤ {self.act.lim.max_rotation_speed:.2f} "
                                f"rad/s; true curvature {self.kappa:g} 1/m; at rest until commanded")
@@ -81,9 +85,23 @@ class NeedleActuator(PliantNode):
         return res
 
     def on_reset(self, _req: Trigger.Request, res: Trigger.Response) -> Trigger.Response:
+        if self.fault is not None:
+            try:
+                self.device.enable()
+            except Exception as exc:
+                res.success, res.message = False, f"device still failing: {exc}"
+                return res
+            self.fault = None
         self.act.reset_estop()
         res.success, res.message = True, "e-stop cleared; at rest until the next command"
         return res
+
+    def fail(self, why: str) -> None:
+        """A device error: stop, latch the e-stop, stop talking to the device until reset."""
+        self.fault = why
+        self.act.estop()
+        self.device.stop()
+        self.get_logger().error(f"actuator device failed, axes stopped, e-stop latched: {why}")
 
     def tick(self) -> None:
         wall = (self.get_clock().now() - self.wall_origin).nanoseconds * 1e-9
@@ -97,12 +115,11 @@ class NeedleActuator(PliantNode):
         for _ in range(due):
             t = self.now_s()
             v, w = self.act.step(self.dt, t)  # every limit enforced here, whatever the backend
-            try:
-                self.reading = self.device.drive(v, w, self.dt)
-            except Exception as exc:  # a driver error stops the axes and is reported
-                self.act.estop()
-                self.device.stop()
-                self.get_logger().error(f"actuator backend failed, axes stopped (e-stop latched): {exc}")
+            if self.fault is None:
+                try:
+                    self.reading = self.device.drive(v, w, self.dt)
+                except Exception as exc:  # a driver error stops the axes and is reported
+                    self.fail(str(exc))
             self.sim_t += self.dt
             self.steps += 1
         stamp = cv.stamp_from_seconds(self.sim_t) if self.pub_clock is not None else self.get_clock().now().to_msg()
@@ -118,9 +135,10 @@ class NeedleActuator(PliantNode):
     def publish_status(self) -> None:
         a = self.act
         level = DiagnosticStatus.ERROR if a.estopped else DiagnosticStatus.OK
+        message = f"device fault: {self.fault}" if self.fault is not None else a.status
         values: dict[str, Any] = {"insertion_m": a.position, "rotation_rad": a.angle, "clamped": a.clamped,
                                   "rejected": a.rejected, "estopped": int(a.estopped)}
-        self.pub_status.publish(DiagnosticStatus(level=level, name=self.get_fully_qualified_name(), message=a.status,
+        self.pub_status.publish(DiagnosticStatus(level=level, name=self.get_fully_qualified_name(), message=message,
                                                  values=[KeyValue(key=k, value=repr(float(v)))
                                                          for k, v in values.items()]))
         if math.isfinite(a.position):

@@ -1,0 +1,54 @@
+"""needle_actuator with backend serial, end to end against the emulated device on a
+pseudo-terminal: commands move it; a fault stops the axes, latches the e-stop, is reported on
+the status topic, and the node keeps running; after the fault clears, reset restores it."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+
+import pytest
+from diagnostic_msgs.msg import DiagnosticStatus
+from emulator import ActuatorEmulator
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Header
+
+from pliant_nodes import conversions as cv
+from pliant_orchestrator.scenario import NodeSpec
+from pliant_orchestrator.testing import Graph, call_trigger, contract_qos, wait_until
+
+pytestmark = pytest.mark.graph
+
+
+@pytest.fixture
+def device() -> Iterator[ActuatorEmulator]:
+    emu = ActuatorEmulator()
+    yield emu
+    emu.close()
+
+
+def test_serial_backend_moves_and_a_fault_stops_it_without_a_crash(graph: Graph, device: ActuatorEmulator) -> None:
+    joints = graph.collect(JointState, "/needle/joint_states", contract_qos("needle_joint_states"))
+    status = graph.collect(DiagnosticStatus, "/needle/actuator_status", contract_qos("needle_actuator_status"))
+    proc = graph.start(NodeSpec(name="needle_actuator", package="pliant_nodes", executable="needle_actuator",
+                                parameters={"backend": "serial", "serial_port": device.path, "publish_clock": False,
+                                            "rate_hz": 50.0, "publish_rate_hz": 25.0, "reply_timeout_s": 0.2}))
+    graph.wait_for(joints, 1, timeout_s=20)
+    assert device.commands[:2] == ["DIS", "EN"], "enabled after configuration, from rest"
+    cmd = graph.publisher(JointState, "/needle/command", contract_qos("needle_command"))
+    graph.wait_for_subscribers(cmd)
+
+    def moving() -> bool:
+        cmd.publish(cv.needle_joints(Header(), [0.005, 0.0]))
+        return bool(joints) and joints[-1].position[0] > 0.0005
+
+    assert wait_until(moving, 15), "the device's position comes back as joint states"
+    device.mode = "fault"
+    assert wait_until(lambda: bool(status) and "device fault" in status[-1].message, 10)
+    assert status[-1].level == DiagnosticStatus.ERROR and "FAULT:E42" in status[-1].message
+    assert device.v == 0.0 and not device.enabled, "stopped and disabled on the fault"
+    assert proc.poll() is None, "the node keeps running"
+    device.mode = "normal"
+    assert call_trigger(graph, "/needle/reset_estop").success
+    n = len(device.commands)
+    assert wait_until(lambda: (cmd.publish(cv.needle_joints(Header(), [0.002, 0.0])), device.v > 0)[1], 10)
+    assert len(device.commands) > n
