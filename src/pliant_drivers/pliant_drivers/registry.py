@@ -19,9 +19,10 @@ def installed(kind: str) -> list[str]:
     return sorted({ep.name for ep in entry_points(group=group(kind))})
 
 
-def load(kind: str, name: str, params: Mapping[str, Any]) -> Any:
-    """An instance of backend ``name`` of device ``kind`` built with ``params``; an unknown
-    name is a ConfigError that lists the installed ones."""
+def backend_class(kind: str, name: str) -> Any:
+    """The class of backend ``name`` of device ``kind``; an unknown name is a ConfigError that
+    lists the installed ones. A class may declare ``PARAMS`` (name → Param), which the driver
+    node declares as ROS parameters before building it."""
     if kind not in KINDS:
         raise ConfigError(f"unknown device kind {kind!r}; kinds: {', '.join(KINDS)}")
     found = [ep for ep in entry_points(group=group(kind)) if ep.name == name]
@@ -30,7 +31,11 @@ def load(kind: str, name: str, params: Mapping[str, Any]) -> Any:
         raise ConfigError(f"unknown {kind} backend {name!r}; installed: {', '.join(names) or 'none'} "
                           f"(entry-point group {group(kind)})")
     try:
-        cls = found[0].load()
+        return found[0].load()
     except Exception as exc:  # a third-party package that fails to import: say which
         raise ConfigError(f"{kind} backend {name!r} ({found[0].value}) cannot be loaded: {exc}") from None
-    return cls(params)
+
+
+def load(kind: str, name: str, params: Mapping[str, Any]) -> Any:
+    """An instance of backend ``name`` of device ``kind`` built with ``params``."""
+    return backend_class(kind, name)(params)

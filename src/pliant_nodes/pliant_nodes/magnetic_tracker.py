@@ -29,10 +29,9 @@ from pliant_core.errors import InputError
 from pliant_core.needle.devices import TrackerSample
 from pliant_core.needle.task import TRACKER_PARAMS
 from pliant_drivers.interfaces import TrackerBackend
-from pliant_drivers.registry import load
 from pliant_nodes import conversions as cv
 from pliant_nodes.interfaces import publisher, subscription
-from pliant_nodes.params import declare_table
+from pliant_nodes.params import declare_table, load_device
 from pliant_nodes.runtime import PliantNode, run
 
 
@@ -41,7 +40,7 @@ class MagneticTracker(PliantNode):
         super().__init__("magnetic_tracker")
         self.p = declare_table(self, TRACKER_PARAMS)
         self.backend = str(self.p["backend"])
-        self.device: TrackerBackend = load("tracker", self.backend, self.p)  # ConfigError lists the installed
+        self.device: TrackerBackend = load_device(self, "tracker", self.backend, self.p)
         self.truth: Any = None
         self.last_sample_t: float | None = None
         self.queue: deque[tuple[float, Any, TrackerSample]] = deque()

@@ -27,10 +27,9 @@ from std_srvs.srv import Trigger
 from pliant_core.errors import ConfigError, InputError
 from pliant_core.needle.task import ACTUATOR_PARAMS, make_actuator
 from pliant_drivers.interfaces import ActuatorReading, NeedleActuatorBackend
-from pliant_drivers.registry import load
 from pliant_nodes import conversions as cv
 from pliant_nodes.interfaces import publisher, service, subscription
-from pliant_nodes.params import declare_table
+from pliant_nodes.params import declare_table, load_device
 from pliant_nodes.runtime import PliantNode, run
 
 
@@ -39,7 +38,7 @@ class NeedleActuator(PliantNode):
         super().__init__("needle_actuator")
         self.p = declare_table(self, ACTUATOR_PARAMS)
         self.act = make_actuator(self.p)  # ConfigError → exit 2 with the reason
-        self.device: NeedleActuatorBackend = load("needle_actuator", str(self.p["backend"]), self.p)
+        self.device: NeedleActuatorBackend = load_device(self, "needle_actuator", str(self.p["backend"]), self.p)
         self.kappa = float(self.p["true_curvature"])
         self.reading = ActuatorReading(0.0, 0.0, 0.0, 0.0)
         self.fault: str | None = None

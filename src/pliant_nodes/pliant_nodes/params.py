@@ -32,3 +32,13 @@ def declare_table(node: Node, table: Mapping[str, Param]) -> dict[str, Any]:
                                                                 step=0.0)]
         values[name] = check_value(name, p, node.declare_parameter(name, p.default, desc).value)
     return values
+
+
+def load_device(node: Node, kind: str, name: str, params: Mapping[str, Any]) -> Any:
+    """Backend ``name`` of device ``kind`` (entry points, see :mod:`pliant_drivers.registry`),
+    with its own ``PARAMS`` declared on ``node`` first; ConfigError lists the installed ones."""
+    from pliant_drivers.registry import backend_class
+
+    cls = backend_class(kind, name)
+    own = {k: v for k, v in (getattr(cls, "PARAMS", None) or {}).items() if not node.has_parameter(k)}
+    return cls({**params, **declare_table(node, own)})

@@ -1,0 +1,3 @@
+"""Example Pliant tracker backend (see csv_tracker)."""
+
+from __future__ import annotations
