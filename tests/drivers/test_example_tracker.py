@@ -13,7 +13,7 @@ from geometry_msgs.msg import PoseStamped
 from pliant_core.errors import ConfigError
 from pliant_drivers.registry import installed, load
 from pliant_orchestrator.scenario import NodeSpec
-from pliant_orchestrator.testing import Graph, contract_qos
+from pliant_orchestrator.testing import Graph, contract_qos, run_cli
 
 
 def csv_file(tmp_path: Path) -> Path:
@@ -42,3 +42,17 @@ def test_magnetic_tracker_runs_the_example_backend_unchanged(graph: Graph, tmp_p
     got = {(round(p.pose.position.x, 6), round(p.pose.position.z, 6)) for p in poses}
     assert got == {(0.001, 0.003), (0.004, 0.006)}
     assert any(s.level == DiagnosticStatus.WARN for s in status), "the empty row is 'not visible'"
+
+
+@pytest.mark.graph
+@pytest.mark.slow
+def test_needle_scenario_runs_unchanged_with_the_ndi_dummy_tracker_and_never_moves(tmp_path: Path,
+                                                                                   ros_domain: int) -> None:
+    code, summary, out = run_cli("run", "needle_insertion", "--quiet", "--domain-id", str(ros_domain), "--run-dir",
+                                 str(tmp_path / "run"), "--set", "magnetic_tracker.backend=ndi", "--set",
+                                 "magnetic_tracker.tracker_type=dummy", "--duration", "6")
+    assert code == 0, out[-3000:]
+    assert all(n["exit_code"] == 0 for n in summary["nodes"].values()), summary["nodes"]
+    assert summary["metrics"]["insertion_length_m"] == 0.0, "no tracker data: the needle never moves"
+    log = (tmp_path / "run" / "logs" / "needle_controller.log").read_text()
+    assert "Traceback" not in log

@@ -4,8 +4,9 @@ Inputs: ``needle/joint_states`` (insertion and rotation speeds, kept as a short 
 ``tracker/pose`` (stamped with the capture time). On each measurement the filter predicts
 from its last time to the capture time with the speeds that were applied in between, gates
 and updates (:class:`pliant_core.needle.ekf.NeedleEKF`), and publishes ``needle/estimate``
-(PoseWithCovarianceStamped) and ``needle/ekf_state`` (q and the full covariance). When no
-measurement came for 1.5 sample periods (a drop-out) it publishes predictions instead (the
+(PoseWithCovarianceStamped) and ``needle/ekf_state`` (q and the full covariance). Nothing is
+published before the first measurement. When no measurement came for 1.5 sample periods (a
+drop-out) it publishes predictions instead (the
 filter itself is not moved past data that may still arrive); after ``stale_timeout_s`` it
 withholds estimates (so the controller stops the needle) and ``needle/ekf_diagnostics``
 turns WARN with "tracker data stale". Diagnostics carry the NIS
@@ -127,6 +128,11 @@ class NeedleEkfNode(PliantNode):
         if self.t_filter is None:
             return
         now = self.now_s()
+        if self.t_meas is None:
+            # No estimate before the first measurement: nothing may move on the prior alone.
+            if now - self.t_filter > float(self.np["stale_timeout_s"]):
+                self.mode = "stale"
+            return
         since = now - (self.t_meas if self.t_meas is not None else self.t_filter)
         if since < 1.5 / float(self.np["tracker_rate_hz"]):
             return
