@@ -25,5 +25,6 @@ setup(
                                    "ndi = pliant_drivers.tracker:NdiTracker"],
         "pliant.drivers.needle_actuator": ["sim = pliant_drivers.actuator:SimNeedleActuator",
                                            "serial = pliant_drivers.serial_actuator:SerialNeedleActuator"],
+        "pliant.drivers.finger": ["sim = pliant_drivers.fingers:SimFingers"],
     },
 )

@@ -18,6 +18,7 @@ NODES = {
     "needle_controller": "pliant_nodes.needle_controller:main",
     "needle_target": "pliant_nodes.needle_target:main",
     "needle_monitor": "pliant_nodes.needle_monitor:main",
+    "finger_driver": "pliant_nodes.finger_driver:main",
 }
 
 setup(

@@ -19,7 +19,8 @@ from pliant_core.needle.devices import TrackerSample
 
 FloatArray = NDArray[np.float64]
 
-__all__ = ["ActuatorReading", "NeedleActuatorBackend", "TrackerBackend", "TrackerSample"]
+__all__ = ["ActuatorReading", "FingerBackend", "FingerReading", "NeedleActuatorBackend", "TrackerBackend",
+           "TrackerSample"]
 
 
 @runtime_checkable
@@ -67,4 +68,37 @@ class NeedleActuatorBackend(Protocol):
 
     def tip_pose(self) -> FloatArray | None:
         """The true tip pose (4 × 4) where the backend knows it (simulation), else None."""
+        ...
+
+
+@dataclass(frozen=True)
+class FingerReading:
+    positions: FloatArray    # (n, 2) m
+    velocities: FloatArray   # (n, 2) m/s
+    forces: FloatArray       # (n, 2) N, applied on the object
+
+
+@runtime_checkable
+class FingerBackend(Protocol):
+    """A set of planar fingers. The node validates every command (finite, known fingers,
+    within force limit and reach) and holds the fingers on a command timeout."""
+
+    n_fingers: int
+
+    def enable(self) -> None:
+        ...
+
+    def command(self, fingers: list[int], values: FloatArray, mode: str) -> None:
+        """Position targets (m, ``mode`` "position") or forces (N, "force") for ``fingers``."""
+        ...
+
+    def step(self, dt: float) -> FingerReading:
+        """Advance / read the device over the next ``dt`` s."""
+        ...
+
+    def hold(self) -> None:
+        """Hold every finger where it is (timeout, error, shutdown)."""
+        ...
+
+    def close(self) -> None:
         ...

@@ -8,7 +8,7 @@ from typing import Any
 
 from pliant_core.errors import ConfigError
 
-KINDS = ("tracker", "needle_actuator")
+KINDS = ("tracker", "needle_actuator", "finger")
 
 
 def group(kind: str) -> str:

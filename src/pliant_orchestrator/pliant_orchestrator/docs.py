@@ -27,8 +27,10 @@ def parameters_markdown() -> str:
     from pliant_core.shape.task import CONTROLLER_PARAMS, PLANNER_PARAMS
     from pliant_core.target.task import CONTROL_PARAMS as TARGET_CONTROL
     from pliant_core.target.task import PLANNER_PARAMS as TARGET_PLANNER
+    from pliant_drivers.fingers import SimFingers
     from pliant_nodes.deformable_sim import NODE_PARAMS as SIM_NODE
     from pliant_nodes.finger_controller import TASK_PARAMS
+    from pliant_nodes.finger_driver import DRIVER_PARAMS as FINGER_DRIVER
     from pliant_nodes.needle_ekf import NODE_PARAMS as EKF_NODE
     from pliant_nodes.needle_monitor import NODE_PARAMS as MONITOR_NODE
     from pliant_nodes.shape_planner import NODE_PARAMS as PLANNER_NODE
@@ -48,6 +50,8 @@ def parameters_markdown() -> str:
         ("needle_controller", "pliant_nodes/needle_controller.py", needle.CONTROLLER_PARAMS),
         ("needle_target", "pliant_nodes/needle_target.py", needle.TARGET_PARAMS),
         ("needle_monitor", "pliant_nodes/needle_monitor.py (simulation only)", MONITOR_NODE),
+        ("finger_driver", "pliant_nodes/finger_driver.py (+ backend sim: pliant_drivers/fingers.py)",
+         {**FINGER_DRIVER, **SimFingers.PARAMS}),
         ("recorder", "pliant_bag/recorder.py", RECORDER_PARAMS),
         ("player", "pliant_bag/player.py", PLAYER_PARAMS),
     ]
