@@ -5,6 +5,7 @@ the status topic, and the node keeps running; after the fault clears, reset rest
 from __future__ import annotations
 
 from collections.abc import Iterator
+from pathlib import Path
 
 import pytest
 from diagnostic_msgs.msg import DiagnosticStatus
@@ -14,7 +15,7 @@ from std_msgs.msg import Header
 
 from pliant_nodes import conversions as cv
 from pliant_orchestrator.scenario import NodeSpec
-from pliant_orchestrator.testing import Graph, call_trigger, contract_qos, wait_until
+from pliant_orchestrator.testing import Graph, call_trigger, contract_qos, run_cli, wait_until
 
 pytestmark = pytest.mark.graph
 
@@ -52,3 +53,19 @@ def test_serial_backend_moves_and_a_fault_stops_it_without_a_crash(graph: Graph,
     n = len(device.commands)
     assert wait_until(lambda: (cmd.publish(cv.needle_joints(Header(), [0.002, 0.0])), device.v > 0)[1], 10)
     assert len(device.commands) > n
+
+
+@pytest.mark.slow
+def test_needle_scenario_runs_unchanged_on_the_emulated_serial_actuator(device: ActuatorEmulator, tmp_path: Path,
+                                                                        ros_domain: int) -> None:
+    code, summary, out = run_cli(
+        "run", "needle_insertion", "--quiet", "--domain-id", str(ros_domain), "--run-dir", str(tmp_path / "run"),
+        "--duration", "6", "--set", "needle_actuator.backend=serial",
+        "--set", f"needle_actuator.serial_port={device.path}", "--set", "needle_actuator.rate_hz=50.0",
+        "--set", "needle_actuator.publish_rate_hz=25.0", "--set", "magnetic_tracker.backend=ndi",
+        "--set", "magnetic_tracker.tracker_type=dummy")
+    assert code == 0, out[-3000:]
+    assert all(n["exit_code"] == 0 for n in summary["nodes"].values()), summary["nodes"]
+    assert device.commands[:2] == ["DIS", "EN"] and "Q" in device.commands, "the graph drove the device"
+    assert device.commands[-2:] == ["V 0 0", "DIS"], "stopped and disabled at shutdown"
+    assert summary["metrics"]["insertion_length_m"] == 0.0, "no tracker data: no motion"
