@@ -68,13 +68,13 @@ def test_replayed_tracker_and_actuator_data_reproduce_the_ekf(graph: Graph, tmp_
     common = sorted(replayable & set(got))
     assert len(common) > 0.9 * len(replayable), f"{len(common)} of {len(replayable)} estimates reproduced"
     diff = np.array([np.linalg.norm(recorded[t] - got[t]) for t in common])
-    # The recorder joins each stream after discovery, so the fresh filter may start a few samples
-    # after the original one and forgets that start over seconds; and joint states and poses can
-    # interleave differently on replay. Stated tolerances: a median of 50 µm and a p99 of 0.3 mm
-    # (the tracker's noise is 0.5 mm); a broken input path shows up as millimetres.
-    assert np.median(diff) < 5e-5, f"median {np.median(diff):.2e} m"
-    assert np.percentile(diff, 99) < 3e-4, f"p99 {np.percentile(diff, 99):.2e} m"
-    assert diff.max() < 2e-3
+    # The recorder joins each stream once DDS discovery matched it, so the original filter may
+    # have used a few tracker poses the bag lacks; with little process noise that start is
+    # forgotten over the whole insertion. Stated tolerances: median 0.3 mm, p99 1 mm (the
+    # tracker's noise is 0.5 mm); a broken input path (e.g. no joint states) is 5–12 mm off.
+    assert np.median(diff) < 3e-4, f"median {np.median(diff):.2e} m"
+    assert np.percentile(diff, 99) < 1e-3, f"p99 {np.percentile(diff, 99):.2e} m"
+    assert diff.max() < 3e-3
 
 
 def test_replayed_object_state_reproduces_the_shape_planner(graph: Graph, tmp_path: Path) -> None:
