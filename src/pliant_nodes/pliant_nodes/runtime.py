@@ -74,13 +74,16 @@ def run(factory: Callable[[], N], args: list[str] | None = None) -> int:
             try:
                 executor.spin_once(timeout_sec=0.1)
                 failures = 0
-            except (RCLError, RuntimeError) as exc:
+            except Exception as exc:
                 # rclpy (Jazzy) can fail inside a take or a timer creation while the signal
-                # handler is shutting the context down; the loop condition then ends it
-                # cleanly. A failed take that is not shutdown is logged and spinning goes on,
-                # unless it repeats without end.
+                # handler is shutting the context down (RCLError, RuntimeError, an invalid
+                # handle): once the context is down any such error just ends the loop. A failed
+                # take that is not shutdown is logged and spinning goes on, unless it repeats
+                # without end.
                 if not rclpy.ok():
                     break
+                if not isinstance(exc, (RCLError, RuntimeError)):
+                    raise
                 failures += 1
                 if failures > 100:
                     raise
@@ -91,6 +94,9 @@ def run(factory: Callable[[], N], args: list[str] | None = None) -> int:
         pass
     finally:
         if node is not None:
-            node.destroy_node()
+            try:
+                node.destroy_node()
+            except Exception as exc:  # a race with the signal handler's shutdown: not worth a traceback
+                print(f"[WARN] {node.get_name()}: teardown after shutdown: {exc}", file=sys.stderr, flush=True)
         rclpy.try_shutdown()
     return code
