@@ -6,7 +6,7 @@
     goal: [0.012, 0.009]      # m: 15 mm from the centre, 30 % of the radius
     speed: 0.01               # m/s along the line
     settle_s: 0.3             # s between placement and the start of the motion
-    task_duration_s: 6.0      # s of sim time after the motion starts
+    task_duration_s: 8.0      # s of sim time after the motion starts (the DDS loop converges more slowly than lockstep)
     reference_rate_hz: 100.0  # Hz
     # finger_controller (task: target)
     task: target

@@ -18,6 +18,22 @@ from pliant_core.target.task import TargetTrace
 from pliant_orchestrator.scenario import REPORT_KINDS
 
 
+def _plan_view(ax: Any) -> None:
+    """Equal-aspect x–y axes in mm with grid and legend (the shape and target figures)."""
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [mm]")
+    ax.set_ylabel("y [mm]")
+    ax.grid(alpha=0.3)
+    ax.legend(loc="upper right", fontsize=8)
+
+
+def _save(fig: Any, path: Path, out: list[Path]) -> None:
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    out.append(path)
+
+
 def _closed(p: np.ndarray) -> np.ndarray:
     return np.vstack([p, p[:1]]) if len(p) else p
 
@@ -39,15 +55,8 @@ def shape_report(run_dir: Path) -> list[Path]:
             ax.plot(*(tr.contacts_final * mm).T, "o", ms=3, color="tab:red", label="contacts (final)")
         final = tr.rms[-1] * 1e3 if tr.rms else float("nan")
         ax.set_title(f"{tr.label}: final RMS error {final:.3f} mm")
-        ax.set_aspect("equal")
-        ax.set_xlabel("x [mm]")
-        ax.set_ylabel("y [mm]")
-        ax.grid(alpha=0.3)
-        ax.legend(loc="upper right", fontsize=8)
-    fig.tight_layout()
-    out.append(run_dir / "shapes.png")
-    fig.savefig(out[-1], dpi=110)
-    plt.close(fig)
+        _plan_view(ax)
+    _save(fig, run_dir / "shapes.png", out)
 
     fig, ax = plt.subplots(figsize=(6.5, 4))
     for tr in loaded:
@@ -59,10 +68,7 @@ def shape_report(run_dir: Path) -> list[Path]:
     ax.set_title("RMS shape error vs time")
     ax.grid(alpha=0.3, which="both")
     ax.legend()
-    fig.tight_layout()
-    out.append(run_dir / "rms_error.png")
-    fig.savefig(out[-1], dpi=110)
-    plt.close(fig)
+    _save(fig, run_dir / "rms_error.png", out)
     return out
 
 
@@ -94,15 +100,8 @@ def target_report(run_dir: Path) -> list[Path]:
     ax.plot(*(tr.start * mm), "ko", ms=4, label="start")
     ax.plot(*(tr.goal * mm), "*", color="tab:green", ms=12, label="goal")
     ax.set_title(f"{tr.label}: final target error {err:.3f} mm")
-    ax.set_aspect("equal")
-    ax.set_xlabel("x [mm]")
-    ax.set_ylabel("y [mm]")
-    ax.grid(alpha=0.3)
-    ax.legend(loc="upper right", fontsize=8)
-    fig.tight_layout()
-    out.append(run_dir / "target_path.png")
-    fig.savefig(out[-1], dpi=110)
-    plt.close(fig)
+    _plan_view(ax)
+    _save(fig, run_dir / "target_path.png", out)
     t0 = float(tr.t[0]) if tr.t else 0.0
     for column, name, ylabel, title in ((3, "finger_forces.png", "push force [N]", "Finger forces (push only)"),
                                         (1, "observer_energies.png", "observer energy [mJ]",
@@ -119,10 +118,7 @@ def target_report(run_dir: Path) -> list[Path]:
         ax.set_title(title)
         ax.grid(alpha=0.3)
         ax.legend()
-        fig.tight_layout()
-        out.append(run_dir / name)
-        fig.savefig(out[-1], dpi=110)
-        plt.close(fig)
+        _save(fig, run_dir / name, out)
     return out
 
 
@@ -175,10 +171,7 @@ def needle_report(run_dir: Path) -> list[Path]:
     views[1][0].set_title("side view (x–z)")
     views[2][0].set_title("side view (y–z)")
     views[2][0].legend(fontsize=8, loc="lower right")
-    fig.tight_layout()
-    out.append(run_dir / "needle_path.png")
-    fig.savefig(out[-1], dpi=110)
-    plt.close(fig)
+    _save(fig, run_dir / "needle_path.png", out)
     fig, ax = plt.subplots(figsize=(6.5, 4))
     depth = np.asarray(tr.depth) * mm
     if len(true) and len(depth) == len(true):
@@ -190,10 +183,7 @@ def needle_report(run_dir: Path) -> list[Path]:
     ax.set_title("Error vs insertion depth")
     ax.grid(alpha=0.3, which="both")
     ax.legend()
-    fig.tight_layout()
-    out.append(run_dir / "needle_error.png")
-    fig.savefig(out[-1], dpi=110)
-    plt.close(fig)
+    _save(fig, run_dir / "needle_error.png", out)
     return out
 
 
