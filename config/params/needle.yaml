@@ -25,6 +25,7 @@
     # needle_controller
     insertion_speed: 0.005        # m/s
     max_insertion: 0.15           # m
+    start_delay_s: 2.0            # s at rest with a live estimate before inserting (a recorder gets every stream)
     # needle_target
     target: [0.006, -0.008, 0.08] # m
     drift: [0.0, 0.0, 0.0]        # m/s

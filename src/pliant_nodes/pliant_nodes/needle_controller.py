@@ -38,6 +38,7 @@ class NeedleController(PliantNode):
         self.speed = 0.0
         self.stopped: tuple[str, str] | None = None
         self.reported = False
+        self.armed_at: float | None = None
         self.pub = publisher(self, "needle_command")
         self.sub_e = subscription(self, "needle_estimate", self.on_estimate)
         self.sub_t = subscription(self, "needle_target", self.on_target)
@@ -83,6 +84,11 @@ class NeedleController(PliantNode):
                 self.finish()
             return
         if self.target is None or self.g is None:
+            self.command(0.0, 0.0)
+            return
+        if self.armed_at is None:
+            self.armed_at = self.now_s()
+        if self.now_s() - self.armed_at < float(self.p["start_delay_s"]):
             self.command(0.0, 0.0)
             return
         age = self.now_s() - self.t_est
