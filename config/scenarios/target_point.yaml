@@ -6,7 +6,7 @@ nodes:
     params_files: [params/deformable_sim.yaml, params/target_object.yaml]
     # Five Python processes share this machine's cores; below real time the per-finger
     # loops see their measurements on time (see README, "Real time").
-    parameters: {publish_rate_hz: 100.0, real_time_factor: 0.5}
+    parameters: {publish_rate_hz: 100.0, real_time_factor: 0.3}
   - name: target_planner
     package: pliant_nodes
     executable: target_planner

@@ -102,7 +102,7 @@ def test_player_plays_a_real_bag_byte_for_byte_with_its_timing(graph: Graph, rea
     got: list[tuple[int, bytes]] = []
     graph.node.create_subscription(String, "/topic", lambda d: got.append(
         (graph.node.get_clock().now().nanoseconds, bytes(d))), 100, raw=True)
-    proc = graph.start(player(bag, rate=4.0, topics="/topic"))
+    proc = graph.start(player(bag, rate=4.0, topics="/topic", wait_for_subscribers=1))
     assert wait_until(lambda: len(got) == 10, 20), f"received {len(got)} of 10"
     assert [d for _, d in got] == [d for _, d in recorded], "the recorded bytes, unchanged"
     want = np.diff([t for t, _ in recorded]) / 4.0

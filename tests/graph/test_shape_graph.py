@@ -44,7 +44,7 @@ def test_one_controller_process_per_finger(tmp_path: Path, ros_domain: int) -> N
     # Eight Python processes share two cores here: at half real time their scheduling delays
     # (tens of ms) still make the loop oscillate, so this runs at a fifth of real time.
     code, summary, out = run_cli("run", "shape_ellipse_per_finger", "--domain-id", str(ros_domain), "--run-dir",
-                                str(tmp_path / "run"), "--quiet", "--set", "shape_planner.task_duration_s=4.0",
+                                str(tmp_path / "run"), "--quiet", "--set", "shape_planner.task_duration_s=6.0",
                                 "--set", "deformable_sim.real_time_factor=0.2")
     assert code == 0, out[-3000:]
     assert len(summary["nodes"]) == 8
