@@ -267,6 +267,9 @@ def _supervise(scenario: Scenario, procs: list[ManagedProcess], monitor: Any, op
                 return done(False, f"required node {p.name} exited with code {code}{extra}")
             else:
                 say(f"node {p.name} exited with code {code} (not required; run goes on)")
+                # Gone for good: readiness must not wait to discover it (it may exit before
+                # discovery ever saw it on a loaded machine).
+                expected.discard(p.spec.fqn)
 
         if ready_at is None:
             missing = sorted(expected - monitor.node_names())
