@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticStatus
-from geometry_msgs.msg import PointStamped, PoseWithCovarianceStamped
+from geometry_msgs.msg import PointStamped, PoseStamped, PoseWithCovarianceStamped
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
 
@@ -106,3 +106,37 @@ def test_ndi_dummy_backend_and_stale_tracker_data(graph: Graph, tmp_path: Path) 
         stale()
         wait_until(lambda: False, 0.05)
     assert len(estimates) == n, "stale: no estimate, so no controller moves the needle on it"
+
+
+def test_ekf_waits_for_the_joint_states_up_to_a_measurement(graph: Graph) -> None:
+    """A tracker pose that overtakes the joint states covering its capture time waits for them
+    (the encoders' increments, not the reported speed, give the motion in between); one whose
+    joint states never come is filtered after input_wait_s with the last known speeds."""
+    estimates = graph.collect(PoseWithCovarianceStamped, "/needle/estimate", contract_qos("needle_estimate"))
+    graph.start(node("needle_ekf", input_wait_s=0.5, q_position=1e-6, q_angle=1e-4, initial_position_std=1e-4))
+    joints = graph.publisher(JointState, "/needle/joint_states", contract_qos("needle_joint_states"))
+    poses = graph.publisher(PoseStamped, "/tracker/pose", contract_qos("tracker_pose"))
+    graph.wait_for_subscribers(joints)
+    graph.wait_for_subscribers(poses)
+    t0 = graph.node.get_clock().now().nanoseconds * 1e-9
+
+    def joint(t: float, depth: float) -> None:  # the reported speed is 0: only the encoder moved
+        joints.publish(cv.needle_joints(cv.header(cv.stamp_from_seconds(t), ""), [0.0, 0.0], [depth, 0.0]))
+
+    def pose(t: float, z: float) -> None:
+        g = np.eye(4)
+        g[2, 3] = z
+        poses.publish(cv.pose_stamped(g, cv.header(cv.stamp_from_seconds(t), "world")))
+
+    joint(t0, 0.0)
+    pose(t0 + 0.1, 0.001)  # 1 mm deep at t0 + 0.1 s: 10 mm/s by the encoder, below
+    assert not wait_until(lambda: bool(estimates), 0.3), "waits for the joint states up to t0 + 0.1 s"
+    joint(t0 + 0.2, 0.002)
+    graph.wait_for(estimates, 1, timeout_s=5)
+    first = estimates[0]
+    assert abs(cv.seconds_from_stamp(first.header.stamp) - (t0 + 0.1)) < 1e-6
+    assert first.pose.pose.position.z == pytest.approx(0.001, abs=5e-5), "predicted 1 mm, measured 1 mm"
+    n = len(estimates)
+    pose(t0 + 0.3, 0.003)  # no joint state covers it, ever
+    assert wait_until(lambda: any(abs(cv.seconds_from_stamp(e.header.stamp) - (t0 + 0.3)) < 1e-6
+                                  for e in estimates[n:]), 5), "filtered after input_wait_s anyway"

@@ -204,6 +204,17 @@ def parse_needle_velocity(msg: JointState) -> tuple[float, float]:
     return v["insertion"], v["rotation"]
 
 
+def parse_needle_positions(msg: JointState) -> tuple[float, float] | None:
+    """(insertion m, rotation rad) when the message carries finite positions, else None."""
+    names = list(msg.name)
+    if sorted(names) != sorted(NEEDLE_JOINTS) or len(msg.position) != len(names):
+        return None
+    v = dict(zip(names, (float(x) for x in msg.position), strict=True))
+    if not (math.isfinite(v["insertion"]) and math.isfinite(v["rotation"])):
+        return None
+    return v["insertion"], v["rotation"]
+
+
 def quaternion_from_matrix(R: FloatArray) -> tuple[float, float, float, float]:
     """(x, y, z, w) of a rotation matrix (Shepperd's method, w ≥ 0)."""
     m = np.asarray(R, dtype=float)

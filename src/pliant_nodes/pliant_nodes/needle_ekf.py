@@ -1,9 +1,13 @@
 """``needle_ekf``: continuous-discrete EKF of the needle tip (SPEC §4).
 
-Inputs: ``needle/joint_states`` (insertion and rotation speeds, kept as a short history) and
-``tracker/pose`` (stamped with the capture time). On each measurement the filter predicts
-from its last time to the capture time with the speeds that were applied in between, gates
-and updates (:class:`pliant_core.needle.ekf.NeedleEKF`), and publishes ``needle/estimate``
+Inputs: ``needle/joint_states`` (kept as a short history of speeds: with joint positions,
+the mean speed over each interval between two joint states — the encoders' exact increments —
+else the reported speeds from each stamp on) and ``tracker/pose`` (stamped with the capture
+time). A measurement waits until joint states
+up to its capture time have arrived (at most ``input_wait_s`` of sim time; then the last
+known speeds are used), so the result does not depend on which topic DDS delivered first.
+Then the filter predicts from its last time to the capture time with the speeds that were
+applied in between, gates and updates (:class:`pliant_core.needle.ekf.NeedleEKF`), and publishes ``needle/estimate``
 (PoseWithCovarianceStamped) and ``needle/ekf_state`` (q and the full covariance). Nothing is
 published before the first measurement. When no measurement came for 1.5 sample periods (a
 drop-out) it publishes predictions instead (the
@@ -18,8 +22,9 @@ from __future__ import annotations
 import copy
 import math
 import sys
-from bisect import bisect_right
+from bisect import bisect_right, insort
 
+import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped
 from sensor_msgs.msg import JointState
@@ -37,6 +42,8 @@ from pliant_nodes.runtime import PliantNode, run
 NODE_PARAMS: dict[str, Param] = {
     "tracker_rate_hz": Param(40.0, "expected tracker rate (predictions are published when it falls silent), Hz",
                              0.1, 1000.0),
+    "input_wait_s": Param(0.5, "a measurement waits this long for the joint states up to its capture time, "
+                          "then uses the last known speeds, s", 0.0, 10.0),
     "stale_timeout_s": Param(0.25, "no measurement for this long → no estimate published, diagnostics WARN, s",
                              1e-3, 100.0),
 }
@@ -52,6 +59,9 @@ class NeedleEkfNode(PliantNode):
         self.t_meas: float | None = None
         self.inputs_t: list[float] = []
         self.inputs_u: list[tuple[float, float]] = []
+        self.last_joint: tuple[float, tuple[float, float] | None] | None = None  # (stamp, positions)
+        self.pending: list[tuple[float, np.ndarray]] = []  # measurements waiting for their inputs, by stamp
+        self.late = 0  # measurements filtered without the joint states up to their capture time
         self.mode = "waiting"
         self.pub_est = publisher(self, "needle_estimate")
         self.pub_state = publisher(self, "needle_ekf_state")
@@ -75,14 +85,26 @@ class NeedleEkfNode(PliantNode):
         t = cv.seconds_from_stamp(msg.header.stamp)
         if not (math.isfinite(u[0]) and math.isfinite(u[1])):
             return
-        if self.inputs_t and t <= self.inputs_t[-1]:
+        if self.last_joint is not None and t <= self.last_joint[0]:
             return
-        self.inputs_t.append(t)
+        pos = cv.parse_needle_positions(msg)
+        prev, self.last_joint = self.last_joint, (t, pos)
+        if prev is not None and prev[1] is not None and pos is not None:
+            # The motion between the two joint states, exactly as the encoders counted it.
+            t0, p0 = prev[0], prev[1]
+            mean = ((pos[0] - p0[0]) / (t - t0), (pos[1] - p0[1]) / (t - t0))
+            if self.inputs_t and self.inputs_t[-1] >= t0:
+                self.inputs_u[-1] = mean  # replaces the reported speed that started there
+            else:
+                self.inputs_t.append(t0)
+                self.inputs_u.append(mean)
+        self.inputs_t.append(t)  # from t on: the reported speed until the next joint state
         self.inputs_u.append(u)
         if self.t_filter is None:
             self.t_filter = t
         if len(self.inputs_t) > 4000:  # keep ~20 s at 200 Hz
             del self.inputs_t[:1000], self.inputs_u[:1000]
+        self.drain()
 
     def _speeds_at(self, t: float) -> tuple[float, float]:
         i = bisect_right(self.inputs_t, t) - 1
@@ -106,14 +128,34 @@ class NeedleEkfNode(PliantNode):
             self.get_logger().warning(f"ignored tracker pose: {exc}", throttle_duration_sec=2.0)
             return
         t = cv.seconds_from_stamp(msg.header.stamp)
+        if self.t_filter is not None and t < self.t_filter:
+            self.get_logger().warning("tracker pose older than the filter: ignored", throttle_duration_sec=2.0)
+            return
+        insort(self.pending, (t, g[:3, 3]), key=lambda m: m[0])
+        self.drain()
+
+    def drain(self, now: float | None = None) -> None:
+        """Filter the waiting measurements whose inputs have arrived (or waited long enough)."""
+        while self.pending:
+            t = self.pending[0][0]
+            covered = bool(self.inputs_t) and self.inputs_t[-1] >= t
+            newest = max(self.pending[-1][0], now if now is not None else -math.inf)
+            if not covered and newest - t <= float(self.np["input_wait_s"]):
+                return
+            if not covered:
+                self.late += 1
+                self.get_logger().warning(f"joint states up to {t:.3f} s did not come within input_wait_s: the "
+                                          f"last known speeds are used ({self.late} so far)", throttle_duration_sec=2.0)
+            self.filter(*self.pending.pop(0))
+
+    def filter(self, t: float, z: np.ndarray) -> None:
         if self.t_filter is None:
             self.t_filter = t
         if t < self.t_filter:
-            self.get_logger().warning("tracker pose older than the filter: ignored", throttle_duration_sec=2.0)
             return
         try:
             self._advance(self.ekf, self.t_filter, t)
-            upd = self.ekf.update(g[:3, 3])
+            upd = self.ekf.update(z)
         except InputError as exc:
             self.get_logger().error(f"EKF step failed: {exc}", throttle_duration_sec=2.0)
             return
@@ -128,6 +170,7 @@ class NeedleEkfNode(PliantNode):
         if self.t_filter is None:
             return
         now = self.now_s()
+        self.drain(now)
         if self.t_meas is None:
             # No estimate before the first measurement: nothing may move on the prior alone.
             if now - self.t_filter > float(self.np["stale_timeout_s"]):
@@ -163,7 +206,7 @@ class NeedleEkfNode(PliantNode):
         level = DiagnosticStatus.WARN if self.mode == "stale" else DiagnosticStatus.OK
         message = {"stale": "tracker data stale: no estimate published", "predicting": "drop-out: predicting",
                    "tracking": "tracking", "waiting": "waiting for data"}[self.mode]
-        values = {"nis": e.last_nis, "accepted": e.accepted, "rejected": e.rejected}
+        values = {"nis": e.last_nis, "accepted": e.accepted, "rejected": e.rejected, "inputs_late": self.late}
         self.pub_diag.publish(DiagnosticStatus(level=level, name=self.get_fully_qualified_name(), message=message,
                                                values=[KeyValue(key=k, value=repr(float(v)))
                                                        for k, v in values.items()]))
