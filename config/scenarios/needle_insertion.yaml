@@ -30,6 +30,6 @@ ready:
   topics: [needle_joint_states, clock, needle_target]
 end:
   on_complete: [needle_monitor]
-  timeout_s: 120
+  timeout_s: 600   # wall; lockstep makes a loaded machine slower, not wrong
 progress_metric: insertion_length_m
 report: needle

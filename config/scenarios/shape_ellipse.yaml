@@ -21,6 +21,6 @@ ready:
   topics: [object_boundary, finger_state, clock]
 end:
   on_complete: [shape_planner]
-  timeout_s: 120
+  timeout_s: 600   # wall; lockstep makes a loaded machine slower, not wrong
 progress_metric: rms_error_m
 report: shape

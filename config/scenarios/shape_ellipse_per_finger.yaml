@@ -4,9 +4,10 @@ nodes:
     package: pliant_nodes
     executable: deformable_sim
     params_files: [params/deformable_sim.yaml, params/shape_object.yaml]
-    # A fifth of real time: eight Python processes on a 2-core machine delay each other by
-    # tens of ms, which at real time makes the per-finger loops oscillate.
-    parameters: {publish_rate_hz: 100.0, n_fingers: 6, real_time_factor: 0.2}
+    # Eight Python processes share the machine. Lockstep within 0.02 s of every finger's
+    # command (a delay of 0.03 s already makes these loops ring) at 0.3x real time: states
+    # every 0.003 s of sim time. On 2 cores this runs at about 0.1x real time.
+    parameters: {publish_rate_hz: 100.0, n_fingers: 6, real_time_factor: 0.3, lockstep_max_lag_s: 0.02}
   - name: shape_planner
     package: pliant_nodes
     executable: shape_planner
@@ -59,6 +60,6 @@ ready:
   topics: [object_boundary, finger_state, clock]
 end:
   on_complete: [shape_planner]
-  timeout_s: 120
+  timeout_s: 600   # wall; lockstep makes a loaded machine slower, not wrong
 progress_metric: rms_error_m
 report: shape

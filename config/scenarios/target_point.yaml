@@ -37,6 +37,6 @@ ready:
   topics: [object_boundary, object_target, clock]
 end:
   on_complete: [target_planner]
-  timeout_s: 180
+  timeout_s: 600   # wall; lockstep makes a loaded machine slower, not wrong
 progress_metric: target_error_m
 report: target

@@ -30,7 +30,7 @@ def test_replayed_tracker_and_actuator_data_reproduce_the_ekf(graph: Graph, tmp_
     run_dir = tmp_path / "run"
     res = subprocess.run([sys.executable, "-m", "pliant_orchestrator.cli", "run", "needle_insertion", "--record",
                           "--quiet", "--domain-id", str(graph.domain_id),
-                          "--run-dir", str(run_dir)], cwd=ROOT, capture_output=True, text=True, timeout=150,
+                          "--run-dir", str(run_dir)], cwd=ROOT, capture_output=True, text=True, timeout=600,
                          check=False)
     assert res.returncode == 0, (res.stdout + res.stderr)[-3000:]
     bag = run_dir / "bag"
@@ -58,7 +58,7 @@ def test_replayed_tracker_and_actuator_data_reproduce_the_ekf(graph: Graph, tmp_
     player = graph.start(NodeSpec(name="player", package="pliant_bag", executable="player", parameters={
         "bag": str(bag), "topics": "/needle/joint_states,/tracker/pose,/clock", "delay_s": 0.2,
         "wait_for_subscribers": 1}))
-    wait_until(lambda: player.poll() is not None or player.last_exit_code is not None, 90)
+    assert wait_until(lambda: player.poll() is not None or player.last_exit_code is not None, 300), "player ended"
     assert player.last_exit_code == 0
     # Estimates before the bag's first tracker pose cannot be reproduced: the recorder joins each
     # publisher's stream once DDS discovery has matched them (up to seconds on a loaded machine).
@@ -100,12 +100,17 @@ def test_replayed_object_state_reproduces_the_shape_planner(graph: Graph, tmp_pa
     player = graph.start(NodeSpec(name="player", package="pliant_bag", executable="player", parameters={
         "bag": str(bag), "topics": "/object/boundary,/fingers/state,/clock", "delay_s": 0.2,
         "wait_for_subscribers": 1}))
-    wait_until(lambda: player.poll() is not None or player.last_exit_code is not None, 90)
+    assert wait_until(lambda: player.poll() is not None or player.last_exit_code is not None, 300), "player ended"
     assert player.last_exit_code == 0
     assert len(got) > 0.6 * len(recorded), "the planner re-planned through the replay"
-    final_rec = np.array([[p.position.x, p.position.y] for p in recorded[-1].poses])
-    final_got = np.array([[p.position.x, p.position.y] for p in got[-1].poses])
     # The planner ticks on its own sim-time timer, so the replayed ticks fall at other instants
-    # than the recorded ones; once the shape has converged both plan the same contacts.
+    # than the recorded ones, and the bag goes on after the recorded planner finished (the shape
+    # still settles): compare the replayed plan nearest in sim time to the recorded last one.
+    t_rec = cv.seconds_from_stamp(recorded[-1].header.stamp)
+    nearest = min(got, key=lambda m: abs(cv.seconds_from_stamp(m.header.stamp) - t_rec))
+    assert abs(cv.seconds_from_stamp(nearest.header.stamp) - t_rec) < 0.05, "the replay covered that instant"
+    final_rec = np.array([[p.position.x, p.position.y] for p in recorded[-1].poses])
+    final_got = np.array([[p.position.x, p.position.y] for p in nearest.poses])
     assert np.abs(final_got - final_rec).max() < 1e-4
-    assert abs(rms[-1] - recorded_rms[-1]) < 1e-4, "the same shape error at the end"
+    assert len(rms) == len(got), "one shape error per plan"
+    assert abs(rms[got.index(nearest)] - recorded_rms[-1]) < 1e-4, "the same shape error at that instant"

@@ -41,11 +41,11 @@ def test_orchestrated_shape_run_agrees_with_experiment_mode(tmp_path: Path, ros_
 
 
 def test_one_controller_process_per_finger(tmp_path: Path, ros_domain: int) -> None:
-    # Eight Python processes share two cores here: at half real time their scheduling delays
-    # (tens of ms) still make the loop oscillate, so this runs at a fifth of real time.
+    # Eight Python processes on two cores: the sim waits for every finger's command (lockstep,
+    # scenario file), so a loaded machine makes the run slower, not the loop worse.
     code, summary, out = run_cli("run", "shape_ellipse_per_finger", "--domain-id", str(ros_domain), "--run-dir",
                                 str(tmp_path / "run"), "--quiet", "--set", "shape_planner.task_duration_s=6.0",
-                                "--set", "deformable_sim.real_time_factor=0.2")
+                                timeout=600)
     assert code == 0, out[-3000:]
     assert len(summary["nodes"]) == 8
     assert summary["metrics"]["rms_error_final_rel"] < 0.01

@@ -6,6 +6,8 @@ It is also the finger hardware in simulation: it takes ``fingers/command`` and p
 (:mod:`pliant_core.deformable`) integrates at its fixed ``dt``; this node advances it by
 wall time × ``real_time_factor`` on a timer, publishes the object at ``publish_rate_hz``,
 and (``publish_clock``) drives ``/clock`` so that nodes with ``use_sim_time`` follow it.
+With ``lockstep_max_lag_s`` it also waits for the finger controllers (each finger is a
+command source; see :mod:`pliant_core.pacing`).
 
 Simulator parameters: see :data:`pliant_core.deformable.config.SIM_PARAMS` (README lists
 them); node parameters below.
@@ -28,6 +30,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from pliant_core.deformable.config import SIM_PARAMS, Param, build_simulator, replace_fingers
 from pliant_core.errors import ConfigError, InputError
+from pliant_core.pacing import PACING_PARAMS, Pacer
 from pliant_nodes import conversions as cv
 from pliant_nodes.interfaces import publisher, service, subscription
 from pliant_nodes.params import declare_table
@@ -41,6 +44,7 @@ NODE_PARAMS: dict[str, Param] = {
     "frame_id": Param("world", "frame of every published position"),
     "max_steps_per_tick": Param(0, "cap on integration steps per timer tick; beyond it sim time slows down "
                                 "rather than racing to catch up (0 = two nominal ticks)", 0, 10**7),
+    **PACING_PARAMS,
 }
 
 
@@ -55,13 +59,24 @@ class DeformableSim(PliantNode):
         nominal = self.rtf / float(self.p["publish_rate_hz"]) / self.sim.cfg.dt
         # A stalled process must not integrate a long stretch on one stale command (it would
         # open a closed loop): past two nominal ticks, sim time slows down instead.
-        self.max_steps = int(self.p["max_steps_per_tick"]) or max(1, math.ceil(2 * nominal))
+        max_steps = int(self.p["max_steps_per_tick"]) or max(1, math.ceil(2 * nominal))
+        if float(self.p["lockstep_max_lag_s"]) > 0 and not self.p["publish_clock"]:
+            raise ConfigError("lockstep_max_lag_s > 0 needs publish_clock: true (lockstep holds sim time, "
+                              "and without /clock there is none)")
+        self.pacer = Pacer(self.sim.cfg.dt, self.rtf, max_steps, float(self.p["lockstep_max_lag_s"]),
+                           float(self.p["lockstep_release_s"]), wall_origin=self.wall_s())
+        tick = self.rtf / float(self.p["publish_rate_hz"])
+        if self.pacer.lockstep and self.pacer.max_lag_s < tick + 2 * self.sim.cfg.dt:
+            self.get_logger().warning(
+                f"lockstep_max_lag_s {self.pacer.max_lag_s:g} s is below one publish interval of sim time "
+                f"({tick:g} s) + 2 dt: a controller answering each state one tick late will stall the sim "
+                f"(lower real_time_factor or raise publish_rate_hz)")
+        self.released = 0
+        self.lag_max = 0.0  # the oldest command (sim time behind its stamp) since the last status
+        self.status_t = (self.wall_s(), self.sim.t)  # achieved real-time factor since the last status
         self.paused = False
         self.rejected = 0
         self.accepted = 0
-        self.steps = 0
-        self.sim_origin = 0.0
-        self.wall_origin = self.get_clock().now()
         self.pub_boundary = publisher(self, "object_boundary")
         self.pub_nodes = publisher(self, "object_nodes")
         self.pub_target = publisher(self, "object_target")
@@ -84,6 +99,7 @@ class DeformableSim(PliantNode):
             f"object: {m.n_points} points ({m.n_boundary} on the boundary), {m.n_springs} springs, "
             f"{self.sim.nf} fingers; dt {self.sim.cfg.dt:g} s (stable below {self.sim.dt_limit:.3g} s), "
             f"real-time factor {self.rtf:g}"
+            + (f", lockstep within {self.pacer.max_lag_s:g} s of the commands" if self.pacer.lockstep else "")
         )
         self.publish_state()
 
@@ -93,23 +109,28 @@ class DeformableSim(PliantNode):
             return cv.stamp_from_seconds(self.sim.t)
         return self.get_clock().now().to_msg()
 
+    def wall_s(self) -> float:
+        return float(self.get_clock().now().nanoseconds) * 1e-9  # this node is the clock: never sim time
+
     def tick(self) -> None:
-        now = self.get_clock().now()
         if not self.paused:
-            wall = (now - self.wall_origin).nanoseconds * 1e-9
-            due = round((self.sim_origin + wall * self.rtf) / self.sim.cfg.dt) - self.steps
-            n = int(min(max(due, 0), self.max_steps))
+            wall = self.wall_s()
+            n = self.pacer.steps(wall, self.sim.t)
             if n:
                 self.sim.step(n)
-                self.steps += n
-            if due > n:  # cannot keep up: re-anchor rather than racing to catch up
-                self.wall_origin = now
-                self.sim_origin = self.sim.t
-                self.steps = round(self.sim.t / self.sim.cfg.dt)
+            elif self.pacer.held and wall - self.last_publish < 0.5:
+                # Waiting for the controllers: the same state again would only wake every
+                # subscriber (and take the CPU they need); a heartbeat twice a second.
+                return
+            if self.pacer.released > self.released:
+                self.released = self.pacer.released
+                self.get_logger().warning(f"lockstep: a finger's commands stopped for "
+                                          f"{self.pacer.release_s:g} s; no longer waiting for it")
         self.publish_state()
 
     # --------------------------------------------------------------- publishing
     def publish_state(self) -> None:
+        self.last_publish = self.wall_s()
         stamp = self._stamp()
         h = cv.header(stamp, self.frame)
         if self.pub_clock is not None:
@@ -152,11 +173,14 @@ class DeformableSim(PliantNode):
 
     def publish_status(self) -> None:
         e = self.sim.energies()
-        wall = max((self.get_clock().now() - self.wall_origin).nanoseconds * 1e-9, 1e-9)
-        achieved = (self.sim.t - self.sim_origin) / wall
+        wall = self.wall_s()
+        achieved = (self.sim.t - self.status_t[1]) / max(wall - self.status_t[0], 1e-9)
+        self.status_t = (wall, self.sim.t)
         values = {"sim_time_s": self.sim.t, "real_time_factor": achieved, "elastic_energy_j": e["elastic_j"],
                   "kinetic_energy_j": e["kinetic_j"], "commands_accepted": self.accepted,
-                  "commands_rejected": self.rejected}
+                  "commands_rejected": self.rejected, "lockstep_waited_s": self.pacer.waited_s,
+                  "command_lag_max_s": self.lag_max}
+        self.lag_max = 0.0
         self.pub_status.publish(DiagnosticStatus(
             level=DiagnosticStatus.OK, name=self.get_fully_qualified_name(),
             message="paused" if self.paused else "running",
@@ -173,6 +197,10 @@ class DeformableSim(PliantNode):
             else:
                 self.sim.set_forces(ids, values)
             self.accepted += 1
+            stamp, wall = cv.seconds_from_stamp(msg.header.stamp), self.wall_s()
+            self.lag_max = max(self.lag_max, self.sim.t - stamp)
+            for i in ids:
+                self.pacer.heard(int(i), stamp, wall)
         except InputError as exc:
             # Rejected whole: the fingers keep their last safe command.
             self.rejected += 1
@@ -186,15 +214,15 @@ class DeformableSim(PliantNode):
             self.rejected += 1
             self.get_logger().warning(f"rejected finger placement {nodes}: {exc}")
             return
+        self.pacer.forget()
         self.get_logger().info(f"fingers placed at boundary points {nodes} ({self.sim_params['finger_mode']}), "
                                f"holding, at sim time {self.sim.t:.3f} s")
         self.publish_state()
 
     def on_reset(self, _req: Trigger.Request, res: Trigger.Response) -> Trigger.Response:
         self.sim.reset()
-        self.steps = 0
-        self.sim_origin = 0.0
-        self.wall_origin = self.get_clock().now()
+        self.pacer.forget()
+        self.pacer.anchor(self.wall_s(), self.sim.t)
         self.publish_state()
         res.success, res.message = True, "object and fingers reset to rest, sim time 0"
         return res
@@ -207,9 +235,7 @@ class DeformableSim(PliantNode):
     def on_resume(self, _req: Trigger.Request, res: Trigger.Response) -> Trigger.Response:
         if self.paused:
             self.paused = False
-            self.wall_origin = self.get_clock().now()
-            self.sim_origin = self.sim.t
-            self.steps = round(self.sim.t / self.sim.cfg.dt)
+            self.pacer.anchor(self.wall_s(), self.sim.t)
         res.success, res.message = True, f"running from sim time {self.sim.t:.3f} s"
         return res
 

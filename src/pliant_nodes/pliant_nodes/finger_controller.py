@@ -6,7 +6,9 @@ their own ``fingers/state``: one process for all fingers, or one process per fin
 its own namespace, topics remapped to the shared ones) — the law is per finger and no finger
 uses another's data. Publishes ``fingers/command`` (forces, or position targets in
 ``position`` mode) on a timer at ``control_rate_hz`` of node-clock time, with the measured
-dt. Stale or missing inputs → no command (the finger driver then holds).
+dt. Stale or missing inputs → no command (the finger driver then holds). Every command is
+stamped with the capture time of the measurement it was computed from (the simulator's
+lockstep measures the loop's latency by it).
 
 ``task: target`` — one pushing finger of the target task (SPEC §3): finger ``finger`` of the
 plan on ``target/contacts``. From ``object/target`` (its stamp gives the measured dt) and
@@ -19,6 +21,7 @@ force command for its finger on ``fingers/command`` and ``target/port`` (observe
 from __future__ import annotations
 
 import sys
+from typing import Any
 
 import numpy as np
 from geometry_msgs.msg import PointStamped, PoseArray, Vector3, Vector3Stamped
@@ -59,6 +62,7 @@ class FingerControllerNode(PliantNode):
         self.ids_arr = np.asarray(self.ids)
         self.model = object_model(sim_params, self.p["model_stiffness_scale"]) if self.p["feedforward"] else None
         self.state: tuple[np.ndarray, np.ndarray] | None = None
+        self.state_stamp: Any = None  # builtin_interfaces Time of the state in self.state
         self.desired: np.ndarray | None = None
         self.last_t: float | None = None
         self.sub_s = subscription(self, "finger_state", self.on_state)
@@ -74,6 +78,7 @@ class FingerControllerNode(PliantNode):
             self.get_logger().warning(f"ignored finger state: {exc}", throttle_duration_sec=2.0)
             return
         self.state = (pos, vel)
+        self.state_stamp = msg.header.stamp
 
     def on_desired(self, msg: PoseArray) -> None:
         pts = cv.points_from_pose_array(msg)
@@ -100,8 +105,7 @@ class FingerControllerNode(PliantNode):
             self.get_logger().warning(f"no command: {exc}", throttle_duration_sec=2.0)
             return
         mode = "position" if self.ctrl.mode == "position" else "force"
-        self.pub.publish(cv.finger_command(cv.header(self.get_clock().now().to_msg(), "world"), self.ids, u,
-                                           mode=mode))
+        self.pub.publish(cv.finger_command(cv.header(self.state_stamp, "world"), self.ids, u, mode=mode))
 
 
     # ------------------------------------------------------------------ target task
@@ -164,7 +168,7 @@ class FingerControllerNode(PliantNode):
         except InputError as exc:
             self.get_logger().warning(f"no command: {exc}", throttle_duration_sec=2.0)
             return
-        h = cv.header(now.to_msg(), "world")
+        h = cv.header(cv.stamp_from_seconds(t_x), "world")  # the measurement it answers
         self.pub.publish(cv.finger_command(h, [self.k], (f * self.u)[None, :], mode="force"))
         if fresh:  # the port stepped on a new measurement
             port = self.finger.port

@@ -10,7 +10,8 @@ The device is a backend found by name (``backend``) among the entry points of gr
 ``pliant.drivers.needle_actuator``; a backend that raises stops the axes (e-stop latched).
 Backend ``sim``: integrates the needle in tissue (bevel-tip kinematics with
 ``true_curvature``, which the controller does not know), publishes the true tip pose on
-``needle/tip_truth`` (sim only) and, with ``publish_clock``, ``/clock``.
+``needle/tip_truth`` (sim only) and, with ``publish_clock``, ``/clock``; with
+``lockstep_max_lag_s`` it waits for the controller's commands (:mod:`pliant_core.pacing`).
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ from std_srvs.srv import Trigger
 
 from pliant_core.errors import ConfigError, InputError
 from pliant_core.needle.task import ACTUATOR_PARAMS, make_actuator
+from pliant_core.pacing import PACING_PARAMS, Pacer
 from pliant_drivers.interfaces import ActuatorReading, NeedleActuatorBackend
 from pliant_nodes import conversions as cv
 from pliant_nodes.interfaces import publisher, service, subscription
@@ -36,7 +38,7 @@ from pliant_nodes.runtime import PliantNode, run
 class NeedleActuator(PliantNode):
     def __init__(self) -> None:
         super().__init__("needle_actuator")
-        self.p = declare_table(self, ACTUATOR_PARAMS)
+        self.p = declare_table(self, {**ACTUATOR_PARAMS, **PACING_PARAMS})
         self.act = make_actuator(self.p)  # ConfigError → exit 2 with the reason
         self.device: NeedleActuatorBackend = load_device(self, "needle_actuator", str(self.p["backend"]), self.p)
         self.kappa = float(self.p["true_curvature"])
@@ -45,15 +47,21 @@ class NeedleActuator(PliantNode):
         self.dt = 1.0 / float(self.p["rate_hz"])
         self.rtf = float(self.p["real_time_factor"])
         self.sim_t = 0.0
-        self.steps = 0
-        self.wall_origin = self.get_clock().now()
+        self.publish_every = max(1, round(float(self.p["rate_hz"]) / float(self.p["publish_rate_hz"])))
+        lag = float(self.p["lockstep_max_lag_s"])
+        if lag > 0 and (self.p["backend"] != "sim" or not self.p["publish_clock"]):
+            raise ConfigError("lockstep_max_lag_s > 0 needs backend: sim and publish_clock: true (real "
+                              "hardware cannot wait for its controller)")
+        # A stalled process slows sim time rather than jumping on a stale command.
+        self.pacer = Pacer(self.dt, self.rtf, 2 * self.publish_every, lag, float(self.p["lockstep_release_s"]),
+                           wall_origin=self.wall_s())
+        self.released = 0
         self.pub_joints = publisher(self, "needle_joint_states")
         self.pub_status = publisher(self, "needle_actuator_status")
         self.pub_truth = publisher(self, "needle_tip_truth")
         self.pub_clock = publisher(self, "clock") if self.p["publish_clock"] else None
         self.sub = subscription(self, "needle_command", self.on_command)
         self.srv = [service(self, "needle_estop", self.on_estop), service(self, "needle_reset_estop", self.on_reset)]
-        self.publish_every = max(1, round(float(self.p["rate_hz"]) / float(self.p["publish_rate_hz"])))
         self.timer = self.create_timer(self.publish_every * self.dt / self.rtf, self.tick)
         self.status_timer = self.create_timer(0.5, self.publish_status)
         try:
@@ -73,6 +81,7 @@ class NeedleActuator(PliantNode):
         try:
             u1, u2 = cv.parse_needle_velocity(msg)
             self.act.set_command(u1, u2, self.now_s())
+            self.pacer.heard("controller", cv.seconds_from_stamp(msg.header.stamp), self.wall_s())
         except InputError as exc:
             self.get_logger().warning(f"refused needle command: {exc}", throttle_duration_sec=1.0)
 
@@ -102,15 +111,17 @@ class NeedleActuator(PliantNode):
         self.device.stop()
         self.get_logger().error(f"actuator device failed, axes stopped, e-stop latched: {why}")
 
+    def wall_s(self) -> float:
+        return float(self.get_clock().now().nanoseconds) * 1e-9  # this node is the clock: never sim time
+
     def tick(self) -> None:
-        wall = (self.get_clock().now() - self.wall_origin).nanoseconds * 1e-9
-        wanted = int(wall * self.rtf / self.dt)
-        due = wanted - self.steps
+        due = self.pacer.steps(self.wall_s(), self.sim_t)
+        if self.pacer.released > self.released:
+            self.released = self.pacer.released
+            self.get_logger().warning(f"lockstep: no command for {self.pacer.release_s:g} s; no longer waiting "
+                                      f"for the controller")
         if due <= 0:
             return
-        cap = 2 * self.publish_every  # a stalled process slows sim time rather than jumping on a stale command
-        if due > cap:
-            self.steps, due = wanted - cap, cap
         for _ in range(due):
             t = self.now_s()
             v, w = self.act.step(self.dt, t)  # every limit enforced here, whatever the backend
@@ -120,7 +131,6 @@ class NeedleActuator(PliantNode):
                 except Exception as exc:  # a driver error stops the axes and is reported
                     self.fail(str(exc))
             self.sim_t += self.dt
-            self.steps += 1
         stamp = cv.stamp_from_seconds(self.sim_t) if self.pub_clock is not None else self.get_clock().now().to_msg()
         if self.pub_clock is not None:
             self.pub_clock.publish(Clock(clock=stamp))

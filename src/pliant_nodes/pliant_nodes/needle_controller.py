@@ -7,6 +7,9 @@ older than ``stale_timeout_s`` → zero speeds and a clear message. It stops whe
 is reached (the tip passes the target's plane), unreachable (it would need more curvature
 than the needle has, or lies behind) or the maximum insertion is reached; once the stage is
 at rest it reports completion (run_status: OK when reached) with its estimated final error.
+Commands carry the node clock's time when they were computed (not the estimate's capture
+time: the estimate may rightly stop during a tracker drop-out while this loop, and its
+stale-estimate stop, must go on; a simulator in lockstep waits for this clock).
 """
 
 from __future__ import annotations

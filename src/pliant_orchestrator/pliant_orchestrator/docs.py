@@ -24,6 +24,7 @@ def parameters_markdown() -> str:
     from pliant_bag.recorder import RECORDER_PARAMS
     from pliant_core.deformable.config import SIM_PARAMS
     from pliant_core.needle import task as needle
+    from pliant_core.pacing import PACING_PARAMS
     from pliant_core.shape.task import CONTROLLER_PARAMS, PLANNER_PARAMS
     from pliant_core.target.task import CONTROL_PARAMS as TARGET_CONTROL
     from pliant_core.target.task import PLANNER_PARAMS as TARGET_PLANNER
@@ -44,7 +45,7 @@ def parameters_markdown() -> str:
         ("finger_controller (task: target)", "pliant_nodes/finger_controller.py with `task: target`",
          TARGET_CONTROL),
         ("target_planner", "pliant_nodes/target_planner.py", TARGET_PLANNER),
-        ("needle_actuator", "pliant_nodes/needle_actuator.py", needle.ACTUATOR_PARAMS),
+        ("needle_actuator", "pliant_nodes/needle_actuator.py", {**needle.ACTUATOR_PARAMS, **PACING_PARAMS}),
         ("magnetic_tracker", "pliant_nodes/magnetic_tracker.py", needle.TRACKER_PARAMS),
         ("needle_ekf", "pliant_nodes/needle_ekf.py", {**needle.EKF_PARAMS, **EKF_NODE}),
         ("needle_controller", "pliant_nodes/needle_controller.py", needle.CONTROLLER_PARAMS),

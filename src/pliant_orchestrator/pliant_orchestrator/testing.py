@@ -212,7 +212,7 @@ def call_trigger(graph: Graph, name: str, timeout_s: float = 10.0) -> Any:
     return future.result()
 
 
-def run_cli(*args: str, timeout: float = 150) -> tuple[int, dict[str, Any], str]:
+def run_cli(*args: str, timeout: float = 600) -> tuple[int, dict[str, Any], str]:
     """``pliant`` with ``args`` (which name ``--run-dir``): exit code, summary.json, output."""
     import json
     import subprocess

@@ -1,0 +1,112 @@
+"""How far a simulator may advance on each of its timer ticks (shared by both simulators).
+
+Free running, sim time follows wall time × ``real_time_factor``; a stalled process does not
+integrate a long stretch on one stale command (it would open a closed loop): past
+``max_steps`` per tick sim time slows down instead of racing to catch up.
+
+In lockstep (``lockstep_max_lag_s`` > 0) sim time also never runs more than that far ahead of
+the newest command of any command source it has heard from. A command's stamp is the sim time
+it answers (a finger command: the capture time of the finger state it was computed from; a
+needle command: the controller's clock), so the lag is that loop's latency in sim time. On a
+loaded machine the run then slows down instead of the loop seeing seconds of delay; on an
+idle one nothing changes. A source silent for
+``lockstep_release_s`` of wall time is no longer waited for (a controller that stopped on
+purpose must not freeze the simulation) until it sends again. Real hardware cannot wait:
+lockstep is a simulator feature only.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Hashable
+from dataclasses import dataclass, field
+
+from pliant_core.deformable.config import Param
+from pliant_core.errors import ConfigError
+
+PACING_PARAMS: dict[str, Param] = {
+    "lockstep_max_lag_s": Param(0.0, "sim only: sim time waits while it is more than this ahead of the newest "
+                                "command's stamp (the loop's latency); 0 = free running, s", 0.0, 10.0),
+    "lockstep_release_s": Param(3.0, "sim only: a command source silent for this long (wall time) is no longer "
+                                "waited for, s", 0.01, 600.0),
+}
+
+
+@dataclass
+class Pacer:
+    """Steps of ``dt`` a simulator may take now. Wall and sim times in seconds."""
+
+    dt: float
+    real_time_factor: float
+    max_steps: int
+    max_lag_s: float = 0.0
+    release_s: float = 3.0
+    wall_origin: float = 0.0
+    sim_origin: float = 0.0
+    waited_s: float = 0.0  # wall time spent held back by lockstep
+    released: int = 0  # sources dropped after a silence
+    _heard: dict[Hashable, tuple[float, float]] = field(default_factory=dict)  # source → (stamp, wall)
+    _held_since: float | None = None
+
+    def __post_init__(self) -> None:
+        for name in ("dt", "real_time_factor", "release_s"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise ConfigError(f"{name} must be a positive finite number, got {v!r}")
+        if not (math.isfinite(self.max_lag_s) and self.max_lag_s >= 0):
+            raise ConfigError(f"lockstep_max_lag_s must be ≥ 0, got {self.max_lag_s!r}")
+        if self.max_steps < 1:
+            raise ConfigError(f"max_steps must be ≥ 1, got {self.max_steps}")
+
+    @property
+    def lockstep(self) -> bool:
+        return self.max_lag_s > 0
+
+    @property
+    def held(self) -> bool:
+        """The last :meth:`steps` was held back by lockstep."""
+        return self._held_since is not None
+
+    def anchor(self, wall: float, sim_t: float) -> None:
+        """Sim time ``sim_t`` is now at wall time ``wall`` (start, resume, reset, a shortfall)."""
+        self.wall_origin, self.sim_origin = wall, sim_t
+
+    def heard(self, source: Hashable, stamp: float, wall: float) -> None:
+        """A command from ``source`` computed from the measurement stamped ``stamp`` arrived."""
+        if not math.isfinite(stamp):
+            return
+        old = self._heard.get(source)
+        self._heard[source] = (max(stamp, old[0]) if old else stamp, wall)
+
+    def forget(self) -> None:
+        """Drop every source (after a reset or when the fingers are re-placed)."""
+        self._heard.clear()
+
+    def oldest_command(self, wall: float) -> float | None:
+        """The oldest newest-stamp among live sources, or None when none is live."""
+        live = [s for s, w in self._heard.values() if wall - w <= self.release_s]
+        dropped = len(self._heard) - len(live)
+        if dropped:
+            self.released += dropped
+            self._heard = {k: v for k, v in self._heard.items() if wall - v[1] <= self.release_s}
+        return min(live) if live else None
+
+    def steps(self, wall: float, sim_t: float) -> int:
+        """How many steps to take now from sim time ``sim_t``; re-anchors when held back."""
+        due = max(0, round((self.sim_origin + (wall - self.wall_origin) * self.real_time_factor - sim_t) / self.dt))
+        n = min(due, self.max_steps)
+        held = False
+        if self.lockstep:
+            oldest = self.oldest_command(wall)
+            if oldest is not None:
+                allowed = max(0, math.floor((oldest + self.max_lag_s - sim_t) / self.dt + 1e-9))
+                held = allowed < n
+                n = min(n, allowed)
+        if held and self._held_since is None:
+            self._held_since = wall
+        elif not held and self._held_since is not None:
+            self.waited_s += wall - self._held_since
+            self._held_since = None
+        if n < due:  # cannot keep up, or waiting: re-anchor rather than racing to catch up later
+            self.anchor(wall, sim_t + n * self.dt)
+        return n

@@ -1,0 +1,88 @@
+"""Simulator pacing: free running at the real-time factor, capped per tick, and lockstep that
+never lets sim time run more than the stated lag ahead of the newest command."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from pliant_core.errors import ConfigError
+from pliant_core.pacing import Pacer
+
+
+def run(p: Pacer, walls: list[float], t: float = 0.0) -> tuple[float, list[int]]:
+    taken = []
+    for w in walls:
+        n = p.steps(w, t)
+        t += n * p.dt
+        taken.append(n)
+    return t, taken
+
+
+def test_free_running_follows_wall_time_times_the_factor() -> None:
+    p = Pacer(dt=0.004, real_time_factor=0.5, max_steps=100)
+    t, _ = run(p, [0.01 * k for k in range(1, 201)])  # 2 s of wall time
+    assert t == pytest.approx(1.0, abs=0.004)
+
+
+def test_a_stall_slows_sim_time_instead_of_racing() -> None:
+    p = Pacer(dt=0.01, real_time_factor=1.0, max_steps=2)
+    t, taken = run(p, [0.01, 0.02, 1.02, 1.03])  # a 1 s stall between ticks 2 and 3
+    assert taken == [1, 1, 2, 1]
+    assert t == pytest.approx(0.05)
+
+
+def test_lockstep_holds_sim_time_within_the_lag_of_the_oldest_source() -> None:
+    p = Pacer(dt=0.01, real_time_factor=1.0, max_steps=100, max_lag_s=0.05)
+    p.heard("finger 0", 0.0, wall=0.0)
+    p.heard("finger 1", 0.0, wall=0.0)
+    t, _ = run(p, [0.1, 0.2])
+    assert t == pytest.approx(0.05), "waits for the commands answering sim time 0"
+    assert p.held
+    p.heard("finger 0", 0.05, wall=0.25)
+    t, taken = run(p, [0.3], t)
+    assert taken == [0], "finger 1 is still behind"
+    p.heard("finger 1", 0.04, wall=0.3)
+    t, taken = run(p, [0.31, 0.32], t)
+    assert taken == [1, 1], "re-anchored while held: on at the wall pace, no catch-up burst"
+    assert not p.held
+    assert p.waited_s == pytest.approx(0.21), "held from wall 0.1 s until 0.31 s"
+    t, taken = run(p, [0.4], t)
+    assert t == pytest.approx(0.09), "up to the lag past the older source's command (0.04 s)"
+
+
+def test_a_silent_source_is_released_after_the_wall_timeout() -> None:
+    p = Pacer(dt=0.01, real_time_factor=1.0, max_steps=1000, max_lag_s=0.05, release_s=1.0)
+    p.heard("controller", 0.0, wall=0.0)
+    t, _ = run(p, [0.5, 0.9])
+    assert t == pytest.approx(0.05)
+    t, _ = run(p, [1.5], t)  # silent for 1.5 s of wall time: no longer waited for
+    assert p.released == 1
+    assert t == pytest.approx(0.65), "free running from the last anchor"
+    p.heard("controller", 0.75 - 1e-12, wall=1.5)  # it comes back: waited for again
+    t, _ = run(p, [2.5], t)
+    assert t == pytest.approx(0.80)
+
+
+def test_commands_before_any_source_and_nan_stamps_do_not_hold() -> None:
+    p = Pacer(dt=0.01, real_time_factor=1.0, max_steps=1000, max_lag_s=0.05)
+    p.heard("x", math.nan, wall=0.0)
+    t, _ = run(p, [0.5])
+    assert t == pytest.approx(0.5)
+    p.heard("x", 0.5, wall=0.5)
+    p.heard("x", 0.2, wall=0.6)  # an older stamp arriving late does not move the source back
+    t, _ = run(p, [1.0], t)
+    assert t == pytest.approx(0.55)
+    p.forget()
+    t, _ = run(p, [1.1], t)
+    assert t == pytest.approx(0.65)
+
+
+@pytest.mark.parametrize("kw, name", [({"dt": 0.0}, "dt"), ({"real_time_factor": -1.0}, "real_time_factor"),
+                                      ({"max_lag_s": math.nan}, "lockstep_max_lag_s"), ({"max_steps": 0}, "max_steps"),
+                                      ({"release_s": 0.0}, "release_s")])
+def test_bad_settings_are_refused_by_name(kw: dict[str, float], name: str) -> None:
+    args = {"dt": 0.01, "real_time_factor": 1.0, "max_steps": 10, **kw}
+    with pytest.raises(ConfigError, match=name):
+        Pacer(**args)  # type: ignore[arg-type]
