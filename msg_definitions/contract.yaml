@@ -136,7 +136,7 @@ topics:
     name: sim/status
     type: diagnostic_msgs/msg/DiagnosticStatus
     qos: {reliability: reliable, durability: volatile, depth: 10}
-    units: "sim_time_s s, real_time_factor, elastic_energy_j J, kinetic_energy_j J, commands_accepted, commands_rejected"
+    units: "sim_time_s s, real_time_factor (since the last status), elastic_energy_j J, kinetic_energy_j J, commands_accepted, commands_rejected, lockstep_waited_s s (wall), command_lag_max_s s (sim time past the oldest command's stamp)"
     frame: ""
     rate_hz: 1
     publishers: [deformable_sim]
@@ -312,7 +312,7 @@ topics:
     name: needle/ekf_diagnostics
     type: diagnostic_msgs/msg/DiagnosticStatus
     qos: {reliability: reliable, durability: volatile, depth: 10}
-    units: "values nis, accepted, rejected; message tracking / predicting / stale"
+    units: "values nis, accepted, rejected, inputs_late (poses filtered without their joint states); message tracking / predicting / stale"
     frame: ""
     rate_hz: 2
     publishers: [needle_ekf]
