@@ -15,12 +15,17 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 from numpy.typing import NDArray
 
+from pliant_core.errors import PliantError
 from pliant_core.needle.devices import TrackerSample
 
 FloatArray = NDArray[np.float64]
 
-__all__ = ["ActuatorReading", "FingerBackend", "FingerReading", "NeedleActuatorBackend", "TrackerBackend",
-           "TrackerSample"]
+__all__ = ["ActuatorReading", "DriverError", "FingerBackend", "FingerReading", "NeedleActuatorBackend",
+           "TrackerBackend", "TrackerSample"]
+
+
+class DriverError(PliantError, RuntimeError):
+    """The device failed, refused a command or stopped answering; the message says how."""
 
 
 @runtime_checkable

@@ -27,14 +27,13 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from pliant_core.errors import ConfigError, PliantError
-from pliant_drivers.interfaces import ActuatorReading
+from pliant_core.errors import ConfigError
+from pliant_drivers.interfaces import ActuatorReading, DriverError
 
 FloatArray = NDArray[np.float64]
 
 
-class DriverError(PliantError, RuntimeError):
-    """The device failed, refused a command or stopped answering; the message says how."""
+__all__ = ["DriverError", "SerialNeedleActuator"]
 
 
 class SerialNeedleActuator:

@@ -18,6 +18,7 @@ from pliant_core.deformable.config import resolve_table
 from pliant_core.errors import ConfigError
 from pliant_core.needle.devices import TrackerSample
 from pliant_core.needle.task import TRACKER_PARAMS, make_tracker
+from pliant_drivers.interfaces import DriverError
 
 FloatArray = NDArray[np.float64]
 
@@ -70,8 +71,20 @@ class NdiTracker:
         self.frame = 0
 
     def sample(self, truth: FloatArray | None) -> TrackerSample:
-        _, _, frames, tracking, quality = self.tracker.get_frame()
         self.frame += 1
+        try:
+            _, _, frames, tracking, quality = self.tracker.get_frame()
+        except OSError as exc:  # ndicapy raises on a bad reply (CRC, timeout, ERROR code)
+            raise DriverError(f"NDI tracker: {exc} (frame request {self.frame})") from None
+        if not self.dummy:
+            # get_frame does not check the reply: after a timeout or a bad CRC ndicapi keeps the
+            # previous frame's data, which must not be published as a new measurement.
+            import ndicapy
+
+            err = ndicapy.ndiGetError(self.tracker._device)
+            if err != ndicapy.NDI_OKAY:
+                raise DriverError(f"NDI tracker: {ndicapy.ndiErrorString(err)} (frame request "
+                                  f"{self.frame})")
         if self.tool >= len(tracking):
             return _missing(self.frame, "no such tool")
         m = np.asarray(tracking[self.tool], dtype=float)
