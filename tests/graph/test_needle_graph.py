@@ -28,6 +28,9 @@ def test_needle_insertion_graph_agrees_with_experiment_mode(tmp_path: Path, ros_
         assert set(KEYS) <= set(m), f"missing {set(KEYS) - set(m)}"
         assert m["tip_error_m"] < 1.5e-3
         assert m["ekf_position_rmse_m"] < 0.4e-3
+        # Roll is seen only through the bending; 0.012 rad in experiment mode, 0.013-0.04 rad
+        # through DDS (also with two busy processes beside it), once the EKF waits for the
+        # joint states covering each pose (it had been 0.1-1.1 rad when it did not).
         assert m["ekf_orientation_rmse_rad"] < 0.1
         assert 0.07 < m["insertion_length_m"] < 0.09, "the target is 80 mm deep"
         assert 2.0 < m["nees_mean"] < 15.0

@@ -12,7 +12,8 @@ loaded machine the run then slows down instead of the loop seeing seconds of del
 idle one nothing changes. A source silent for
 ``lockstep_release_s`` of wall time is no longer waited for (a controller that stopped on
 purpose must not freeze the simulation) until it sends again. Real hardware cannot wait:
-lockstep is a simulator feature only.
+lockstep is a simulator feature only (the nodes ignore it, and say so, with a real backend or
+without /clock).
 """
 
 from __future__ import annotations

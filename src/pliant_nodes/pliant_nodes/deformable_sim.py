@@ -60,10 +60,12 @@ class DeformableSim(PliantNode):
         # A stalled process must not integrate a long stretch on one stale command (it would
         # open a closed loop): past two nominal ticks, sim time slows down instead.
         max_steps = int(self.p["max_steps_per_tick"]) or max(1, math.ceil(2 * nominal))
-        if float(self.p["lockstep_max_lag_s"]) > 0 and not self.p["publish_clock"]:
-            raise ConfigError("lockstep_max_lag_s > 0 needs publish_clock: true (lockstep holds sim time, "
-                              "and without /clock there is none)")
-        self.pacer = Pacer(self.sim.cfg.dt, self.rtf, max_steps, float(self.p["lockstep_max_lag_s"]),
+        lag = float(self.p["lockstep_max_lag_s"])
+        if lag > 0 and not self.p["publish_clock"]:
+            self.get_logger().info(f"lockstep_max_lag_s {lag:g} s ignored: without /clock the other nodes "
+                                   "follow wall time, which cannot wait")
+            lag = 0.0
+        self.pacer = Pacer(self.sim.cfg.dt, self.rtf, max_steps, lag,
                            float(self.p["lockstep_release_s"]), wall_origin=self.wall_s())
         tick = self.rtf / float(self.p["publish_rate_hz"])
         if self.pacer.lockstep and self.pacer.max_lag_s < tick + 2 * self.sim.cfg.dt:

@@ -50,8 +50,10 @@ class NeedleActuator(PliantNode):
         self.publish_every = max(1, round(float(self.p["rate_hz"]) / float(self.p["publish_rate_hz"])))
         lag = float(self.p["lockstep_max_lag_s"])
         if lag > 0 and (self.p["backend"] != "sim" or not self.p["publish_clock"]):
-            raise ConfigError("lockstep_max_lag_s > 0 needs backend: sim and publish_clock: true (real "
-                              "hardware cannot wait for its controller)")
+            # The same parameter files serve a real device: it cannot wait for its controller.
+            self.get_logger().info(f"lockstep_max_lag_s {lag:g} s ignored: backend {self.p['backend']!r}"
+                                   f"{'' if self.p['publish_clock'] else ' without /clock'} runs in real time")
+            lag = 0.0
         # A stalled process slows sim time rather than jumping on a stale command.
         self.pacer = Pacer(self.dt, self.rtf, 2 * self.publish_every, lag, float(self.p["lockstep_release_s"]),
                            wall_origin=self.wall_s())

@@ -62,6 +62,7 @@ class NeedleEkfNode(PliantNode):
         self.last_joint: tuple[float, tuple[float, float] | None] | None = None  # (stamp, positions)
         self.pending: list[tuple[float, np.ndarray]] = []  # measurements waiting for their inputs, by stamp
         self.late = 0  # measurements filtered without the joint states up to their capture time
+        self.joints_seen = 0  # joint states since the last tick: is that stream still flowing?
         self.mode = "waiting"
         self.pub_est = publisher(self, "needle_estimate")
         self.pub_state = publisher(self, "needle_ekf_state")
@@ -102,6 +103,7 @@ class NeedleEkfNode(PliantNode):
         self.inputs_u.append(u)
         if self.t_filter is None:
             self.t_filter = t
+        self.joints_seen += 1
         if len(self.inputs_t) > 4000:  # keep ~20 s at 200 Hz
             del self.inputs_t[:1000], self.inputs_u[:1000]
         self.drain()
@@ -135,7 +137,10 @@ class NeedleEkfNode(PliantNode):
         self.drain()
 
     def drain(self, now: float | None = None) -> None:
-        """Filter the waiting measurements whose inputs have arrived (or waited long enough)."""
+        """Filter the waiting measurements whose inputs have arrived, or have waited long enough:
+        input_wait_s by the tracker's own later stamps, or by the node clock (``now``) once the
+        joint states have stopped coming. The clock alone is no evidence: rclpy keeps only the
+        newest /clock message, so under a backlog the clock runs ahead of queued joint states."""
         while self.pending:
             t = self.pending[0][0]
             covered = bool(self.inputs_t) and self.inputs_t[-1] >= t
@@ -170,7 +175,8 @@ class NeedleEkfNode(PliantNode):
         if self.t_filter is None:
             return
         now = self.now_s()
-        self.drain(now)
+        self.drain(now if self.joints_seen == 0 else None)
+        self.joints_seen = 0
         if self.t_meas is None:
             # No estimate before the first measurement: nothing may move on the prior alone.
             if now - self.t_filter > float(self.np["stale_timeout_s"]):
