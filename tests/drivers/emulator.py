@@ -1,33 +1,80 @@
-"""An emulated serial stepper/servo controller on a pseudo-terminal pair, speaking the
-protocol of pliant_drivers.serial_actuator; it can misbehave on cue."""
+"""Emulated serial devices on a pseudo-terminal pair: the plumbing (:class:`PtyDevice`) and a
+stepper/servo controller speaking the protocol of pliant_drivers.serial_actuator, which can
+misbehave on cue."""
 
 from __future__ import annotations
 
 import os
+import select
 import threading
 import time
+import tty
 
 
-class ActuatorEmulator:
-    """``mode``: "normal", "silent" (stops answering), "garbage" (answers noise), "fault"."""
+class PtyDevice:
+    """A device on the master side of a pseudo-terminal pair; clients open ``path``. Each
+    command (up to ``terminator``) goes to :meth:`handle` on a thread. The slave stays open
+    here too, so the master does not read EIO between two clients."""
+
+    terminator = b"\n"
 
     def __init__(self) -> None:
         self.master, self.slave = os.openpty()
+        tty.setraw(self.slave)  # raw before any client opens it: no echo, no CR→LF
         self.path = os.ttyname(self.slave)
         self.mode = "normal"
-        self.enabled = False
-        self.pos_mm = self.rot_deg = self.v = self.w = 0.0
-        self.last = time.monotonic()
         self.commands: list[str] = []
         self.stopped = threading.Event()
         self.thread = threading.Thread(target=self.serve, daemon=True)
+
+    def handle(self, command: str) -> None:
+        raise NotImplementedError
+
+    def write(self, data: bytes) -> None:
+        try:
+            os.write(self.master, data)
+        except OSError:  # closed at teardown while the client still says goodbye
+            self.stopped.set()
+
+    def serve(self) -> None:
+        buf = b""
+        while not self.stopped.is_set():
+            try:
+                # Wake up to see ``stopped``: a read blocked past close() would read from the
+                # next pty that reuses this descriptor number and steal its commands.
+                if not select.select([self.master], [], [], 0.05)[0]:
+                    continue
+                chunk = os.read(self.master, 1024)
+            except (OSError, ValueError):
+                return
+            buf += chunk
+            while self.terminator in buf:
+                line, buf = buf.split(self.terminator, 1)
+                self.handle(line.decode("ascii", errors="replace"))
+
+    def close(self) -> None:
+        self.stopped.set()
+        if self.thread.is_alive():
+            self.thread.join(timeout=2.0)
+        for fd in (self.slave, self.master):
+            try:
+                os.close(fd)
+            except OSError:
+                pass
+
+
+class ActuatorEmulator(PtyDevice):
+    """``mode``: "normal", "silent" (stops answering), "garbage" (answers noise), "fault"."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.enabled = False
+        self.pos_mm = self.rot_deg = self.v = self.w = 0.0
+        self.last = time.monotonic()
         self.thread.start()
 
     def reply(self, text: str) -> None:
-        try:
-            os.write(self.master, (text + "\n").encode("ascii"))
-        except OSError:  # closed at teardown while the node still says goodbye
-            self.stopped.set()
+        self.write((text + "\n").encode("ascii"))
 
     def integrate(self) -> None:
         now = time.monotonic()
@@ -36,7 +83,8 @@ class ActuatorEmulator:
             self.pos_mm += self.v * dt
             self.rot_deg += self.w * dt
 
-    def handle(self, line: str) -> None:
+    def handle(self, command: str) -> None:
+        line = command.strip()
         self.commands.append(line)
         if self.mode == "silent":
             return
@@ -64,23 +112,3 @@ class ActuatorEmulator:
             self.reply(f"P {self.pos_mm:.6f} {self.rot_deg:.6f} {self.v:.6f} {self.w:.6f} {status}")
         else:
             self.reply("ERR 2 unknown command")
-
-    def serve(self) -> None:
-        buf = b""
-        while not self.stopped.is_set():
-            try:
-                chunk = os.read(self.master, 1024)
-            except OSError:
-                return
-            buf += chunk
-            while b"\n" in buf:
-                line, buf = buf.split(b"\n", 1)
-                self.handle(line.decode("ascii", errors="replace").strip())
-
-    def close(self) -> None:
-        self.stopped.set()
-        for fd in (self.slave, self.master):
-            try:
-                os.close(fd)
-            except OSError:
-                pass

@@ -7,14 +7,12 @@ stops answering."""
 from __future__ import annotations
 
 import json
-import os
 import subprocess
 import sys
-import threading
-import tty
 from typing import Any
 
 import numpy as np
+from emulator import PtyDevice
 
 _ODD = (0, 1, 1, 0, 1, 0, 0, 1, 1, 0, 0, 1, 0, 1, 1, 0)
 
@@ -38,31 +36,23 @@ def _signed(value: float, digits: int) -> str:
     return f"{'+' if value >= 0 else '-'}{round(abs(value)):0{digits}d}"
 
 
-class AuroraEmulator:
+class AuroraEmulator(PtyDevice):
     HANDLE = 0x0A
+    terminator = b"\r"
 
     def __init__(self) -> None:
-        self.master, self.slave = os.openpty()
-        tty.setraw(self.slave)  # raw before ndicapi opens it: no echo, no CR→LF
-        self.path = os.ttyname(self.slave)
-        self.mode = "normal"
+        super().__init__()
         self.visible = True
         self.position_mm = np.array([12.34, -5.67, 89.01])
         self.quaternion = np.array([1.0, 0.0, 0.0, 0.0])  # (w, x, y, z)
         self.rms_mm = 0.05
         self.frame = 100
         self.initialised = self.enabled = self.tracking = False
-        self.commands: list[str] = []
-        self.stopped = threading.Event()
-        self.thread = threading.Thread(target=self.serve, daemon=True)
         self.thread.start()
 
     def send(self, body: str) -> None:
         crc = crc16(body) ^ (0x1234 if self.mode == "garbage" else 0)
-        try:
-            os.write(self.master, f"{body}{crc:04X}\r".encode("ascii"))
-        except OSError:
-            self.stopped.set()
+        self.write(f"{body}{crc:04X}\r".encode("ascii"))
 
     def tx_reply(self) -> str:
         self.frame += 1
@@ -104,26 +94,6 @@ class AuroraEmulator:
             self.send(self.tx_reply() if self.tracking else "ERROR0C")
         else:
             self.send("ERROR01")  # invalid command
-
-    def serve(self) -> None:
-        buf = b""
-        while not self.stopped.is_set():
-            try:
-                chunk = os.read(self.master, 1024)
-            except OSError:
-                return
-            buf += chunk
-            while b"\r" in buf:
-                line, buf = buf.split(b"\r", 1)
-                self.handle(line.decode("ascii", errors="replace"))
-
-    def close(self) -> None:
-        self.stopped.set()
-        for fd in (self.master, self.slave):
-            try:
-                os.close(fd)
-            except OSError:
-                pass
 
 
 class AuroraProcess:
