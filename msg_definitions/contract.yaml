@@ -256,13 +256,13 @@ topics:
   - id: needle_tip_truth
     name: needle/tip_truth
     type: geometry_msgs/msg/PoseStamped
-    qos: {reliability: best_effort, durability: volatile, depth: 5}
+    qos: {reliability: reliable, durability: volatile, depth: 100}
     units: "m; orientation = tip frame (z = needle axis)"
     frame: "world"
     rate_hz: 100
     publishers: [needle_actuator]
     subscribers: [magnetic_tracker, needle_monitor, recorder]
-    description: "Simulation only: the true tip pose."
+    description: "Simulation only: the true tip pose. Reliable: needle_monitor judges every estimate against the truth at its stamp (best effort, depth 5, lost samples under load and paired estimates with older truth)."
 
   - id: tracker_pose
     name: tracker/pose
@@ -301,7 +301,7 @@ topics:
     name: needle/ekf_state
     type: std_msgs/msg/Float64MultiArray
     qos: {reliability: reliable, durability: volatile, depth: 100}
-    units: "data = q (x, y, z m; α, β, γ rad) then the 6 × 6 covariance row by row"
+    units: "data = the estimate's stamp (s), q (x, y, z m; α, β, γ rad), then the 6 × 6 covariance row by row: 43 numbers"
     frame: ""
     rate_hz: 40
     publishers: [needle_ekf]

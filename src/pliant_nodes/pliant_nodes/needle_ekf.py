@@ -1,20 +1,21 @@
 """``needle_ekf``: continuous-discrete EKF of the needle tip (SPEC §4).
 
 Inputs: ``needle/joint_states`` (kept as a short history of speeds: with joint positions,
-the mean speed over each interval between two joint states — the encoders' exact increments —
-else the reported speeds from each stamp on) and ``tracker/pose`` (stamped with the capture
-time). A measurement waits until joint states
-up to its capture time have arrived (at most ``input_wait_s`` of sim time; then the last
-known speeds are used), so the result does not depend on which topic DDS delivered first.
-Then the filter predicts from its last time to the capture time with the speeds that were
-applied in between, gates and updates (:class:`pliant_core.needle.ekf.NeedleEKF`), and publishes ``needle/estimate``
-(PoseWithCovarianceStamped) and ``needle/ekf_state`` (q and the full covariance). Nothing is
-published before the first measurement. When no measurement came for 1.5 sample periods (a
-drop-out) it publishes predictions instead (the
-filter itself is not moved past data that may still arrive); after ``stale_timeout_s`` it
-withholds estimates (so the controller stops the needle) and ``needle/ekf_diagnostics``
-turns WARN with "tracker data stale". Diagnostics carry the NIS
-and the accepted / rejected counts.
+the mean speed over each interval between two joint states — the encoders' exact
+increments — else the reported speeds from each stamp on) and ``tracker/pose`` (stamped
+with the capture time). A measurement waits until the joint states up to its capture time
+have arrived (or the joint states have stopped for ``input_wait_s`` of wall time; then the
+last known speeds are used), so the result does not depend on which topic DDS — or this
+node's executor, under a backlog — delivered first. Then the filter predicts from its last
+time to the capture time with the speeds applied in between, gates and updates
+(:class:`pliant_core.needle.ekf.NeedleEKF`), and publishes ``needle/estimate``
+(PoseWithCovarianceStamped) and ``needle/ekf_state`` (its stamp in s, q and the full
+covariance: 43 numbers). Nothing is published before the first measurement. When the joint
+states run 1.5 sample periods past the last measurement (a drop-out) it publishes
+predictions at their time instead (the filter itself is not moved past data that may still
+arrive); past ``stale_timeout_s`` it withholds estimates (so the controller stops the
+needle) and ``needle/ekf_diagnostics`` turns WARN with "tracker data stale". Diagnostics
+carry the NIS, the accepted / rejected counts and the poses filtered without their inputs.
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ from bisect import bisect_right, insort
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped
+from rclpy.clock import Clock, ClockType
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
@@ -42,8 +44,8 @@ from pliant_nodes.runtime import PliantNode, run
 NODE_PARAMS: dict[str, Param] = {
     "tracker_rate_hz": Param(40.0, "expected tracker rate (predictions are published when it falls silent), Hz",
                              0.1, 1000.0),
-    "input_wait_s": Param(0.5, "a measurement waits this long for the joint states up to its capture time, "
-                          "then uses the last known speeds, s", 0.0, 10.0),
+    "input_wait_s": Param(0.5, "joint states silent this long (wall time) → waiting measurements use the last "
+                          "known speeds, s", 0.0, 10.0),
     "stale_timeout_s": Param(0.25, "no measurement for this long → no estimate published, diagnostics WARN, s",
                              1e-3, 100.0),
 }
@@ -62,7 +64,8 @@ class NeedleEkfNode(PliantNode):
         self.last_joint: tuple[float, tuple[float, float] | None] | None = None  # (stamp, positions)
         self.pending: list[tuple[float, np.ndarray]] = []  # measurements waiting for their inputs, by stamp
         self.late = 0  # measurements filtered without the joint states up to their capture time
-        self.joints_seen = 0  # joint states since the last tick: is that stream still flowing?
+        self.steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.joint_wall: float | None = None  # steady time of the last joint state: is that stream alive?
         self.mode = "waiting"
         self.pub_est = publisher(self, "needle_estimate")
         self.pub_state = publisher(self, "needle_ekf_state")
@@ -103,7 +106,7 @@ class NeedleEkfNode(PliantNode):
         self.inputs_u.append(u)
         if self.t_filter is None:
             self.t_filter = t
-        self.joints_seen += 1
+        self.joint_wall = self.steady_s()
         if len(self.inputs_t) > 4000:  # keep ~20 s at 200 Hz
             del self.inputs_t[:1000], self.inputs_u[:1000]
         self.drain()
@@ -136,16 +139,22 @@ class NeedleEkfNode(PliantNode):
         insort(self.pending, (t, g[:3, 3]), key=lambda m: m[0])
         self.drain()
 
-    def drain(self, now: float | None = None) -> None:
-        """Filter the waiting measurements whose inputs have arrived, or have waited long enough:
-        input_wait_s by the tracker's own later stamps, or by the node clock (``now``) once the
-        joint states have stopped coming. The clock alone is no evidence: rclpy keeps only the
-        newest /clock message, so under a backlog the clock runs ahead of queued joint states."""
+    def steady_s(self) -> float:
+        return float(self.steady.now().nanoseconds) * 1e-9
+
+    def joints_silent(self) -> bool:
+        return self.joint_wall is None or self.steady_s() - self.joint_wall > float(self.np["input_wait_s"])
+
+    def drain(self, force: bool = False) -> None:
+        """Filter the waiting measurements whose inputs have arrived; with ``force`` (the joint
+        states have stopped) the rest too. Neither the node clock nor the tracker's later stamps
+        are evidence that inputs are missing: rclpy keeps one /clock message, and the executor
+        takes one message per topic per turn, so under a backlog both run ahead of queued joint
+        states."""
         while self.pending:
             t = self.pending[0][0]
             covered = bool(self.inputs_t) and self.inputs_t[-1] >= t
-            newest = max(self.pending[-1][0], now if now is not None else -math.inf)
-            if not covered and newest - t <= float(self.np["input_wait_s"]):
+            if not covered and not force:
                 return
             if not covered:
                 self.late += 1
@@ -174,9 +183,12 @@ class NeedleEkfNode(PliantNode):
     def tick(self) -> None:
         if self.t_filter is None:
             return
-        now = self.now_s()
-        self.drain(now if self.joints_seen == 0 else None)
-        self.joints_seen = 0
+        flowing = not self.joints_silent()
+        # While joint states flow, "now" is the newest of them: the node clock runs ahead of
+        # queued data under a backlog, and a drop-out must be judged — and a prediction made —
+        # by the data, with speeds known up to its time.
+        now = self.inputs_t[-1] if flowing and self.inputs_t else self.now_s()
+        self.drain(force=not flowing)
         if self.t_meas is None:
             # No estimate before the first measurement: nothing may move on the prior alone.
             if now - self.t_filter > float(self.np["stale_timeout_s"]):
@@ -204,7 +216,7 @@ class NeedleEkfNode(PliantNode):
     def publish(self, ekf: NeedleEKF, t: float) -> None:
         h = cv.header(cv.stamp_from_seconds(t), "world")
         self.pub_est.publish(cv.estimate_msg(ekf.q, ekf.P, h))
-        self.pub_state.publish(Float64MultiArray(data=[float(v) for v in ekf.q] +
+        self.pub_state.publish(Float64MultiArray(data=[float(t)] + [float(v) for v in ekf.q] +
                                                  [float(v) for v in ekf.P.reshape(-1)]))
 
     def publish_diagnostics(self) -> None:

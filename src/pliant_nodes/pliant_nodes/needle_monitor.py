@@ -5,6 +5,10 @@ orientation errors, NEES) and with ``needle/target``; keeps the tracker's measur
 the figures. When ``needle_controller`` reports completion it publishes the run metrics
 (tip_error_m, ekf_position_rmse_m, ekf_orientation_rmse_rad, insertion_length_m, nees_mean),
 writes ``needle_trace.npz`` into the run directory and reports completion itself.
+
+Each estimate is judged against the truth at its own stamp: it waits until the truth up to
+that stamp has arrived (the topics come from different processes, and under a backlog the
+estimate can overtake the truth it is about).
 """
 
 from __future__ import annotations
@@ -47,7 +51,7 @@ class NeedleMonitor(PliantNode):
         self.pos_err: list[float] = []
         self.ang_err: list[float] = []
         self.nees: list[float] = []
-        self.last_est_t: float | None = None
+        self.waiting: deque[tuple[float, np.ndarray | None, np.ndarray | None]] = deque()  # (t, pose, q + P)
         self.done = False
         self.subs = [subscription(self, "needle_tip_truth", self.on_truth),
                      subscription(self, "needle_estimate", self.on_estimate),
@@ -70,6 +74,28 @@ class NeedleMonitor(PliantNode):
             self.truth.append((cv.seconds_from_stamp(msg.header.stamp), cv.matrix_from_pose(msg.pose)))
         except InputError:
             return
+        self.judge()
+
+    def judge(self, everything: bool = False) -> None:
+        """Compare the waiting estimates with the truth at their stamps, once it is here."""
+        newest = self.truth[-1][0] if self.truth else -math.inf
+        while self.waiting and (everything or self.waiting[0][0] <= newest + 1e-9):
+            t, g, state = self.waiting.popleft()
+            g_true = self.truth_at(t)
+            if g_true is None:
+                continue
+            if g is not None and self.trace is not None:
+                self.pos_err.append(float(np.linalg.norm(g[:3, 3] - g_true[:3, 3])))
+                self.ang_err.append(orientation_error(g_true[:3, :3], g[:3, :3]))
+                self.trace.t.append(t)
+                self.trace.true.append(g_true[:3, 3].copy())
+                self.trace.estimate.append(g[:3, 3].copy())
+                self.trace.depth.append(self.insertion)
+            if state is not None:
+                try:
+                    self.nees.append(nees(q_from_pose(g_true), state[:6], state[6:].reshape(6, 6)))
+                except np.linalg.LinAlgError:
+                    pass
 
     def on_target(self, msg: PointStamped) -> None:
         p = np.array([msg.point.x, msg.point.y, msg.point.z])
@@ -92,38 +118,23 @@ class NeedleMonitor(PliantNode):
     def on_estimate(self, msg: PoseWithCovarianceStamped) -> None:
         if self.trace is None or self.done:
             return
-        t = cv.seconds_from_stamp(msg.header.stamp)
-        g_true = self.truth_at(t)
         try:
             g = cv.matrix_from_pose(msg.pose.pose)
         except InputError:
             return
-        if g_true is None:
-            return
-        self.last_est_t = t
-        self.pos_err.append(float(np.linalg.norm(g[:3, 3] - g_true[:3, 3])))
-        self.ang_err.append(orientation_error(g_true[:3, :3], g[:3, :3]))
-        self.trace.t.append(t)
-        self.trace.true.append(g_true[:3, 3].copy())
-        self.trace.estimate.append(g[:3, 3].copy())
-        self.trace.depth.append(self.insertion)
+        self.waiting.append((cv.seconds_from_stamp(msg.header.stamp), g, None))
+        self.judge()
 
     def on_state(self, msg: Float64MultiArray) -> None:
-        if self.done or self.last_est_t is None or len(msg.data) != 42:
+        if self.done or len(msg.data) != 43:  # [stamp s, q (6), P (36)]
             return
-        g_true = self.truth_at(self.last_est_t)
-        if g_true is None:
-            return
-        q = np.asarray(msg.data[:6])
-        P = np.asarray(msg.data[6:]).reshape(6, 6)
-        try:
-            self.nees.append(nees(q_from_pose(g_true), q, P))
-        except np.linalg.LinAlgError:
-            return
+        self.waiting.append((float(msg.data[0]), None, np.asarray(msg.data[1:], dtype=float)))
+        self.judge()
 
     def on_status(self, msg: DiagnosticStatus) -> None:
         if self.done or not msg.name.endswith(f"/{self.p['controller']}"):
             return
+        self.judge(everything=True)
         self.done = True
         g = self.truth[-1][1] if self.truth else None
         tip = float(np.linalg.norm(g[:3, 3] - self.target)) if g is not None and self.target is not None else math.nan
