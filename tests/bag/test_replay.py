@@ -55,8 +55,11 @@ def test_replayed_tracker_and_actuator_data_reproduce_the_ekf(graph: Graph, tmp_
     graph.start(NodeSpec(name="needle_ekf", package="pliant_nodes", executable="needle_ekf",
                          params_files=(ROOT / "config" / "params" / "needle.yaml",), parameters=params))
     graph.wait_for_nodes(["/needle_ekf"], timeout_s=20)
+    # The player waits for a subscriber on every topic, but that is the writer's side of
+    # discovery: 2 s first, so the EKF's readers also know the new writer (else the first
+    # second of the bag can be lost: 1107 of 1250 estimates once).
     player = graph.start(NodeSpec(name="player", package="pliant_bag", executable="player", parameters={
-        "bag": str(bag), "topics": "/needle/joint_states,/tracker/pose,/clock", "delay_s": 0.2,
+        "bag": str(bag), "topics": "/needle/joint_states,/tracker/pose,/clock", "delay_s": 2.0,
         "wait_for_subscribers": 1}))
     assert wait_until(lambda: player.poll() is not None or player.last_exit_code is not None, 300), "player ended"
     assert player.last_exit_code == 0
@@ -79,9 +82,12 @@ def test_replayed_tracker_and_actuator_data_reproduce_the_ekf(graph: Graph, tmp_
 
 def test_replayed_object_state_reproduces_the_shape_planner(graph: Graph, tmp_path: Path) -> None:
     run_dir = tmp_path / "run"
-    # 8 s: the shape has settled, so the plan no longer depends on which boundary sample a tick saw.
+    # 8 s: the shape has settled, so the plan no longer depends on which boundary sample a tick
+    # saw. 1 s at rest first: the optimization planner's plan depends on the first contacts it
+    # saw, which the bag must hold (the recorder joins each stream once discovery matched it).
     code, _, out = run_cli("run", "shape_ellipse", "--record", "--quiet", "--domain-id", str(graph.domain_id),
                            "--run-dir", str(run_dir), "--set", "shape_planner.task_duration_s=8.0",
+                           "--set", "shape_planner.start_delay_s=1.0",
                            "--set", "deformable_sim.real_time_factor=0.5")
     assert code == 0, out[-3000:]
     bag = run_dir / "bag"
@@ -99,7 +105,7 @@ def test_replayed_object_state_reproduces_the_shape_planner(graph: Graph, tmp_pa
                          parameters={"metric_prefix": "", "task_duration_s": 100.0}))
     graph.wait_for_nodes(["/shape_planner"], timeout_s=20)
     player = graph.start(NodeSpec(name="player", package="pliant_bag", executable="player", parameters={
-        "bag": str(bag), "topics": "/object/boundary,/fingers/state,/clock", "delay_s": 0.2,
+        "bag": str(bag), "topics": "/object/boundary,/fingers/state,/clock", "delay_s": 2.0,
         "wait_for_subscribers": 1}))
     assert wait_until(lambda: player.poll() is not None or player.last_exit_code is not None, 300), "player ended"
     assert player.last_exit_code == 0

@@ -28,14 +28,22 @@ from pliant_nodes.interfaces import publisher, subscription
 from pliant_nodes.params import declare_table
 from pliant_nodes.runtime import PliantNode, run
 
-NODE_PARAMS = {"metric_prefix": Param("", "prefix of this planner's run metrics (e.g. 'proposed.')")}
+NODE_PARAMS = {
+    "metric_prefix": Param("", "prefix of this planner's run metrics (e.g. 'proposed.')"),
+    "start_delay_s": Param(0.0, "sim time with the object at rest before the first plan (a recorder started "
+                           "with the run then holds the initial state, which the optimization planner's "
+                           "plan depends on), s", 0.0, 3600.0),
+}
 
 
 class ShapePlanner(PliantNode):
     def __init__(self) -> None:
         super().__init__("shape_planner")
         self.p = declare_table(self, PLANNER_PARAMS)
-        self.prefix = str(declare_table(self, NODE_PARAMS)["metric_prefix"])
+        node_p = declare_table(self, NODE_PARAMS)
+        self.prefix = str(node_p["metric_prefix"])
+        self.start_delay = float(node_p["start_delay_s"])
+        self.first_input_t: float | None = None
         # The object's description (the same parameter file as deformable_sim).
         self.sim_params = declare_table(self, SIM_PARAMS)
         self.planner = make_planner(self.p, self.sim_params)  # ConfigError → exit 2 with the reason
@@ -72,6 +80,10 @@ class ShapePlanner(PliantNode):
             return
         now = self.get_clock().now()
         t = now.nanoseconds * 1e-9
+        if self.first_input_t is None:
+            self.first_input_t = t
+        if t - self.first_input_t < self.start_delay:
+            return
         try:
             self.desired = self.planner.plan(self.contacts, self.boundary)
         except PlanningError as exc:
