@@ -59,6 +59,7 @@ def test_a_silent_source_is_released_after_the_wall_timeout() -> None:
     assert t == pytest.approx(0.05)
     t, _ = run(p, [1.5], t)  # silent for 1.5 s of wall time: no longer waited for
     assert p.released == 1
+    assert (p.take_released(), p.take_released()) == (1, 0), "handed out once, for one log line"
     assert t == pytest.approx(0.65), "free running from the last anchor"
     p.heard("controller", 0.75 - 1e-12, wall=1.5)  # it comes back: waited for again
     t, _ = run(p, [2.5], t)

@@ -46,6 +46,7 @@ class Pacer:
     sim_origin: float = 0.0
     waited_s: float = 0.0  # wall time spent held back by lockstep
     released: int = 0  # sources dropped after a silence
+    _reported: int = 0  # of ``released``, how many take_released() has handed out
     _heard: dict[Hashable, tuple[float, float]] = field(default_factory=dict)  # source → (stamp, wall)
     _held_since: float | None = None
 
@@ -82,6 +83,11 @@ class Pacer:
     def forget(self) -> None:
         """Drop every source (after a reset or when the fingers are re-placed)."""
         self._heard.clear()
+
+    def take_released(self) -> int:
+        """Sources dropped since the last call (for the node to log once)."""
+        n, self._reported = self.released - self._reported, self.released
+        return n
 
     def oldest_command(self, wall: float) -> float | None:
         """The oldest newest-stamp among live sources, or None when none is live."""

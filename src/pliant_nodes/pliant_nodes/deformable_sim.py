@@ -73,7 +73,6 @@ class DeformableSim(PliantNode):
                 f"lockstep_max_lag_s {self.pacer.max_lag_s:g} s is below one publish interval of sim time "
                 f"({tick:g} s) + 2 dt: a controller answering each state one tick late will stall the sim "
                 f"(lower real_time_factor or raise publish_rate_hz)")
-        self.released = 0
         self.lag_max = 0.0  # the oldest command (sim time behind its stamp) since the last status
         self.status_t = (self.wall_s(), self.sim.t)  # achieved real-time factor since the last status
         self.paused = False
@@ -124,8 +123,7 @@ class DeformableSim(PliantNode):
                 # Waiting for the controllers: the same state again would only wake every
                 # subscriber (and take the CPU they need); a heartbeat twice a second.
                 return
-            if self.pacer.released > self.released:
-                self.released = self.pacer.released
+            if self.pacer.take_released():
                 self.get_logger().warning(f"lockstep: a finger's commands stopped for "
                                           f"{self.pacer.release_s:g} s; no longer waiting for it")
         self.publish_state()

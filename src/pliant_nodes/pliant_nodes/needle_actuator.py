@@ -57,7 +57,6 @@ class NeedleActuator(PliantNode):
         # A stalled process slows sim time rather than jumping on a stale command.
         self.pacer = Pacer(self.dt, self.rtf, 2 * self.publish_every, lag, float(self.p["lockstep_release_s"]),
                            wall_origin=self.wall_s())
-        self.released = 0
         self.pub_joints = publisher(self, "needle_joint_states")
         self.pub_status = publisher(self, "needle_actuator_status")
         self.pub_truth = publisher(self, "needle_tip_truth")
@@ -118,8 +117,7 @@ class NeedleActuator(PliantNode):
 
     def tick(self) -> None:
         due = self.pacer.steps(self.wall_s(), self.sim_t)
-        if self.pacer.released > self.released:
-            self.released = self.pacer.released
+        if self.pacer.take_released():
             self.get_logger().warning(f"lockstep: no command for {self.pacer.release_s:g} s; no longer waiting "
                                       f"for the controller")
         if due <= 0:
