@@ -8,7 +8,9 @@ from __future__ import annotations
 import itertools
 import json
 import signal
+import sqlite3
 from collections.abc import Callable
+from contextlib import closing
 from pathlib import Path
 
 import numpy as np
@@ -81,13 +83,27 @@ def test_recorder_closes_a_valid_bag_on_sigint_and_picks_up_late_topics(graph: G
     assert independent == got
 
 
+def committed(bag: Path) -> int:
+    """Messages committed so far in a sqlite3 bag being written (read only, as another reader)."""
+    total = 0
+    for db in bag.glob("*.db3"):
+        try:
+            with closing(sqlite3.connect(f"file:{db}?mode=ro", uri=True, timeout=1.0)) as con:
+                total += int(con.execute("SELECT COUNT(*) FROM messages").fetchone()[0])
+        except sqlite3.Error:  # not created or not initialised yet
+            pass
+    return total
+
+
 def test_recorder_killed_leaves_a_bag_that_reindex_recovers(graph: Graph, tmp_path: Path) -> None:
     seen = graph.collect(Header, "/probe/heartbeat", 100)
     graph.start(probe())
     rec = graph.start(recorder(tmp_path / "bag", storage="sqlite3"))
     assert wait_until(lambda: graph.node.count_subscribers("/probe/heartbeat") >= 2, 20)
     n = len(seen)
-    assert wait_until(lambda: len(seen) > n + 120, 10)  # > 2 s at 50 Hz: at least one commit
+    assert wait_until(lambda: len(seen) > n + 120, 10)  # > 2 s at 50 Hz
+    # ... and what the recorder committed (a loaded recorder can start receiving late).
+    assert wait_until(lambda: committed(tmp_path / "bag") >= 50, 20), "the recorder committed heartbeats"
     rec.send(signal.SIGKILL)
     assert ended(rec, 10) == -signal.SIGKILL
     r = recover(tmp_path / "bag")
