@@ -72,6 +72,8 @@ def test_recorder_closes_a_valid_bag_on_sigint_and_picks_up_late_topics(graph: G
     assert len(beats(tmp_path / "bag", "/late/probe/heartbeat")) > 10
     counts = json.loads(i.custom["pliant.counts"])
     assert counts["/probe/heartbeat"]["recorded"] == len(got) and counts["/probe/heartbeat"]["lost"] == 0
+    # samples the middleware calls lost before the match are beats published before the first recorded one
+    assert 0 <= counts["/probe/heartbeat"]["lost_before_first"] <= got[0] - 1
     qos = next(t.qos for t in i.topics if t.name == "/probe/heartbeat")
     assert qos.startswith("reliable/volatile"), "the publisher's offered QoS is stored"
     from mcap.reader import make_reader

@@ -14,8 +14,11 @@ duration (``split_size_mb``, ``split_duration_s``: one file each, one metadata.y
 closed and valid; after SIGKILL ``scripts/pliant bag reindex`` recovers what reached the
 disk: every complete chunk (MCAP) or everything up to the last commit (sqlite3: every 1,000
 messages and every second).
-Messages the middleware reports lost are counted per topic; final counts are logged, stored
-in the bag (custom data ``pliant.counts``) and published as run metrics.
+Messages the middleware reports lost are counted per topic — apart from those it reports
+before the topic's first message, which were published before the recorder matched the
+publisher (see :mod:`pliant_bag.losses`); final counts are logged, stored in the bag (custom
+data ``pliant.counts``: recorded, lost, lost_before_first per topic) and published as run
+metrics.
 """
 
 from __future__ import annotations
@@ -33,6 +36,7 @@ from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.qos import QoSProfile
 
 from pliant_bag.bagfile import BagWriter
+from pliant_bag.losses import LossLedger
 from pliant_bag.qos import for_subscription, to_bag
 from pliant_core.contract import QosSpec, load_contract
 from pliant_core.deformable.config import Param
@@ -98,7 +102,7 @@ class Recorder(PliantNode):
                                 split_size_bytes=int(p["split_size_mb"] * 1e6), split_duration_s=p["split_duration_s"])
         self.subs: dict[str, Any] = {}
         self.pending: dict[str, tuple[str, list[Any]]] = {}  # subscribed, no message yet
-        self.lost: dict[str, int] = {}
+        self.losses = LossLedger()
         self.skipped: set[str] = set()
         self.closed = False
         self.subscribe_contract()
@@ -143,7 +147,6 @@ class Recorder(PliantNode):
             self.get_logger().warning(f"not recording {name}: type {msgtype} is unknown here")
             return False
         self.pending[name] = (msgtype, [to_bag(q) for q in offered])
-        self.lost[name] = 0
         events = SubscriptionEventCallbacks(message_lost=self.lost_callback(name))
         self.subs[name] = self.create_subscription(cls, name, self.message_callback(name), qos, raw=True,
                                                    event_callbacks=events)
@@ -160,27 +163,26 @@ class Recorder(PliantNode):
             offered = [i.qos_profile for i in infos]
             self.start_recording(name, types[0], offered, for_subscription(offered, self.depth))
 
-    def message_callback(self, topic: str) -> Callable[[bytes], None]:
-        return lambda data: self.on_message(topic, data)
+    def message_callback(self, topic: str) -> Callable[..., None]:  # (bytes, message info)
+        return lambda data, info: self.on_message(topic, data, info)
 
     def lost_callback(self, topic: str) -> Callable[[Any], None]:
         return lambda info: self.on_lost(topic, info)
 
-    def on_message(self, topic: str, data: bytes) -> None:
+    def on_message(self, topic: str, data: bytes, info: dict[str, Any] | None = None) -> None:
         if self.closed:
             return
         if topic in self.pending:
             self.writer.add(topic, *self.pending.pop(topic))
         self.writer.write(topic, self.get_clock().now().nanoseconds, data)
+        sequence = (info or {}).get("publication_sequence_number")
+        self.losses.message(topic, int(sequence) if sequence else None)
 
     def on_lost(self, topic: str, info: Any) -> None:
-        self.lost[topic] += int(getattr(info, "total_count_change", 0))
-
-    def totals(self) -> tuple[int, int]:
-        return sum(self.writer.counts.values()), sum(self.lost.values())
+        self.losses.lost(topic, int(getattr(info, "total_count_change", 0)))
 
     def report(self) -> None:
-        n, lost = self.totals()
+        n, lost, _ = self.losses.totals()
         self.get_logger().info(f"{n} messages on {len(self.subs)} topics{f', {lost} LOST' if lost else ''}")
         self.publish_metrics({"bag_messages": n, "bag_messages_lost": lost})
 
@@ -188,12 +190,15 @@ class Recorder(PliantNode):
         if self.closed:
             return
         self.closed = True
-        counts = {t: {"recorded": c, "lost": self.lost.get(t, 0)} for t, c in sorted(self.writer.counts.items())}
+        counts = self.losses.as_dict()
         self.writer.set_custom("pliant.counts", json.dumps(counts))
         self.writer.close()
-        n, lost = self.totals()
-        lines = [f"  {t}: {c['recorded']}" + (f" ({c['lost']} lost)" if c["lost"] else "") for t, c in counts.items()]
-        print(f"[recorder] bag {self.path} closed: {n} messages, {lost} lost\n" + "\n".join(lines), flush=True)
+        n, lost, early = self.losses.totals()
+        lines = [f"  {t}: {c['recorded']}" + (f" ({c['lost']} lost)" if c["lost"] else "")
+                 + (f" ({c['lost_before_first']} before the recorder matched)" if c["lost_before_first"] else "")
+                 for t, c in counts.items()]
+        print(f"[recorder] bag {self.path} closed: {n} messages, {lost} lost"
+              + (f", {early} before the first message" if early else "") + "\n" + "\n".join(lines), flush=True)
 
     def destroy_node(self) -> None:
         self.close()
