@@ -41,7 +41,7 @@ topics:
     frame: ""
     rate_hz: 0
     publishers: ["*"]
-    subscribers: [orchestrator]
+    subscribers: [orchestrator, needle_monitor]
     description: "Completion signal a scenario can end on."
 
   - id: probe_heartbeat
@@ -74,7 +74,7 @@ topics:
     frame: "world (frame_id parameter)"
     rate_hz: 50
     publishers: [deformable_sim]
-    subscribers: [shape_planner, finger_controller, recorder]
+    subscribers: [shape_planner, target_planner, recorder]
     description: "Boundary points of the object, counter-clockwise; point i is where finger contacts are indexed."
 
   - id: object_nodes
@@ -85,7 +85,7 @@ topics:
     frame: "world"
     rate_hz: 50
     publishers: [deformable_sim]
-    subscribers: [shape_planner, recorder]
+    subscribers: [recorder]
     description: "Every mesh point: the boundary first, then the internal points."
 
   - id: object_target
@@ -96,7 +96,7 @@ topics:
     frame: "world"
     rate_hz: 50
     publishers: [deformable_sim]
-    subscribers: [finger_controller, recorder]
+    subscribers: [finger_controller, target_planner, recorder]
     description: "The internal target point (barycentric in its rest triangle)."
 
   - id: finger_state
@@ -107,7 +107,7 @@ topics:
     frame: "world"
     rate_hz: 50
     publishers: [deformable_sim, finger_driver]
-    subscribers: [finger_controller, shape_planner, recorder]
+    subscribers: [finger_controller, shape_planner, target_planner, recorder]
     description: "State of every finger."
 
   - id: finger_command
@@ -184,7 +184,7 @@ topics:
     frame: ""
     rate_hz: 0
     publishers: [target_planner]
-    subscribers: [deformable_sim, finger_driver, recorder]
+    subscribers: [deformable_sim, recorder]
     description: "Place the (pushing) fingers at these boundary points before the task starts (latched). The simulator re-places its fingers there, holding, at the current sim time."
 
   - id: target_contacts
@@ -239,7 +239,7 @@ topics:
     frame: ""
     rate_hz: 100
     publishers: [needle_actuator]
-    subscribers: [needle_ekf, needle_monitor, recorder]
+    subscribers: [needle_ekf, needle_controller, needle_monitor, recorder]
     description: "Measured axis positions and speeds (the EKF's inputs)."
 
   - id: needle_actuator_status
@@ -283,7 +283,7 @@ topics:
     frame: ""
     rate_hz: 40
     publishers: [magnetic_tracker]
-    subscribers: [needle_ekf, recorder]
+    subscribers: [recorder]
     description: "One per sample, visible or not: visibility, quality and frame number."
 
   - id: needle_estimate

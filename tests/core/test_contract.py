@@ -71,3 +71,43 @@ def test_markdown_table_has_a_row_per_topic() -> None:
     for t in c.topics.values():
         assert f"| `{t.name}` | `{t.type}` |" in table
 
+
+
+def _uses(source: Path) -> tuple[str | None, set[tuple[str, str]]]:
+    """The node name a module's class passes to ``super().__init__`` and the contract ids it
+    opens through :mod:`pliant_nodes.interfaces` (publisher / subscription / service)."""
+    import ast
+
+    name, used = None, set()
+    for n in ast.walk(ast.parse(source.read_text())):
+        if not isinstance(n, ast.Call):
+            continue
+        f = n.func
+        if isinstance(f, ast.Attribute) and f.attr == "__init__" and n.args and isinstance(n.args[0], ast.Constant):
+            name = str(n.args[0].value)
+        if isinstance(f, ast.Name) and f.id in ("publisher", "subscription", "service") and len(n.args) >= 2 \
+                and isinstance(n.args[1], ast.Constant):
+            used.add((f.id, str(n.args[1].value)))
+    return name, used
+
+
+def test_contract_lists_what_each_node_publishes_subscribes_and_serves() -> None:
+    """The contract's publishers / subscribers / servers are the topics each node's code opens
+    (the orchestrator and the recorder open topics by other means; '*' entries are the shared
+    PliantNode base — run metrics and status — and rclpy's /clock)."""
+    c = load_contract(CONTRACT)
+    code: dict[str, set[tuple[str, str]]] = {}
+    for source in sorted((ROOT / "src").glob("pliant_*/pliant_*/*.py")):
+        name, used = _uses(source)
+        if source.stem == "runtime":
+            name = "*"
+        if name is not None and used:
+            code.setdefault(name, set()).update(used)
+    for node in [*sorted(set(c.nodes) - {"orchestrator", "recorder"}), "*"]:
+        listed = {("publisher", t.id) for t in c.topics.values() if node in t.publishers}
+        if node != "*":
+            listed |= {("subscription", t.id) for t in c.topics.values() if node in t.subscribers}
+        listed |= {("service", s.id) for s in c.services.values() if node in s.servers}
+        assert code.get(node, set()) == listed, (
+            f"{node}: the code opens {sorted(code.get(node, set()) - listed)} beyond the contract, "
+            f"and the contract lists {sorted(listed - code.get(node, set()))} that the code does not open")
