@@ -279,7 +279,7 @@ topics:
     name: tracker/status
     type: diagnostic_msgs/msg/DiagnosticStatus
     qos: {reliability: reliable, durability: volatile, depth: 100}
-    units: "values visible (0/1), quality_m, frame_number, reason (dropout / out_of_volume); stamp via name"
+    units: "values visible (0/1), quality_m, frame_number (0 unknown), reason (dropout / out_of_volume / driver_error), stamp (capture time, s); level ERROR on a driver error"
     frame: ""
     rate_hz: 40
     publishers: [magnetic_tracker]

@@ -95,6 +95,9 @@ def test_magnetic_tracker_node_on_the_emulated_aurora(graph: Graph) -> None:
         emu.mode = "garbage"
         n = len(poses)
         assert not wait_until(lambda: len(poses) > n + 1, 1.0), "no pose published from a bad reply"
+        bad = [s for s in list(status) if {kv.key: kv.value for kv in s.values}["reason"] == "driver_error"]
+        assert bad and bad[-1].level == DiagnosticStatus.ERROR and "CRC" in bad[-1].message, "the status says why"
+        assert all({kv.key: kv.value for kv in s.values}["visible"] == "0" for s in bad)
         emu.mode = "normal"
         assert wait_until(lambda: len(poses) > n + 3, 10.0), "back once the device answers"
         assert proc.poll() is None, "the node kept running"

@@ -5,7 +5,9 @@ beside them.
 
 Samples at ``rate_hz`` and publishes, per sample, ``tracker/status`` (visible, quality,
 frame number, why not visible) and, when the tool is visible, ``tracker/pose`` stamped with
-the capture time. A backend that raises is logged and the node keeps sampling.
+the capture time. A backend that raises is logged, its sample is published as a status
+(not visible, reason ``driver_error``, level ERROR, the error in the message) and the node
+keeps sampling.
 
 - ``sim``: samples ``needle/tip_truth`` with Gaussian noise (``sigma``), bursts of drop-outs
   and a measurement volume (seeded), and publishes each sample ``latency_s`` after its
@@ -43,7 +45,7 @@ class MagneticTracker(PliantNode):
         self.device: TrackerBackend = load_device(self, "tracker", self.backend, self.p)
         self.truth: Any = None
         self.last_sample_t: float | None = None
-        self.queue: deque[tuple[float, Any, TrackerSample]] = deque()
+        self.queue: deque[tuple[float, Any, TrackerSample, str]] = deque()
         self.latency = float(self.p["latency_s"]) if self.device.needs_truth else 0.0
         self.pub_pose = publisher(self, "tracker_pose")
         self.pub_status = publisher(self, "tracker_status")
@@ -73,25 +75,29 @@ class MagneticTracker(PliantNode):
             self.last_sample_t = t
         else:
             stamp, g = now.to_msg(), None
+        error = ""
         try:
             sample = self.device.sample(g)
         except Exception as exc:  # a driver error must not end the node: report it, try again
             self.get_logger().error(f"tracker backend {self.backend!r} failed: {exc}", throttle_duration_sec=2.0)
-            return
-        self.queue.append((now.nanoseconds * 1e-9 + self.latency, stamp, sample))
+            nan = float("nan")
+            sample = TrackerSample(np.full(3, nan), np.full((3, 3), nan), False, nan, 0, "driver_error")
+            error = f"not visible: driver error: {exc}"
+        self.queue.append((now.nanoseconds * 1e-9 + self.latency, stamp, sample, error))
         if self.release is None:
             self.publish_due()
 
     def publish_due(self) -> None:
         t = self.get_clock().now().nanoseconds * 1e-9
         while self.queue and self.queue[0][0] <= t:
-            _, stamp, s = self.queue.popleft()
+            _, stamp, s, error = self.queue.popleft()
             values = {"visible": "1" if s.visible else "0", "quality_m": repr(s.quality),
                       "frame_number": str(s.frame), "reason": s.reason,
                       "stamp": repr(cv.seconds_from_stamp(stamp))}
+            level = DiagnosticStatus.OK if s.visible else DiagnosticStatus.ERROR if error else DiagnosticStatus.WARN
             self.pub_status.publish(DiagnosticStatus(
-                level=DiagnosticStatus.OK if s.visible else DiagnosticStatus.WARN, name=self.get_fully_qualified_name(),
-                message="visible" if s.visible else f"not visible: {s.reason}",
+                level=level, name=self.get_fully_qualified_name(),
+                message="visible" if s.visible else error or f"not visible: {s.reason}",
                 values=[KeyValue(key=k, value=v) for k, v in values.items()]))
             if s.visible:
                 g = np.eye(4)
