@@ -8,7 +8,7 @@ import math
 import pytest
 
 from pliant_core.errors import ConfigError
-from pliant_core.pacing import Pacer
+from pliant_core.pacing import AnswerGate, Pacer
 
 
 def run(p: Pacer, walls: list[float], t: float = 0.0) -> tuple[float, list[int]]:
@@ -87,3 +87,25 @@ def test_bad_settings_are_refused_by_name(kw: dict[str, float], name: str) -> No
     args = {"dt": 0.01, "real_time_factor": 1.0, "max_steps": 10, **kw}
     with pytest.raises(ConfigError, match=name):
         Pacer(**args)  # type: ignore[arg-type]
+
+
+def test_answer_gate_takes_one_measurement_per_period_of_their_own_time() -> None:
+    gate = AnswerGate(0.01)
+    stamps = [0.004 * k for k in range(1, 26)]  # a 4 ms simulator step, sums of floats
+    answered = [(t, gate.due(t)) for t in stamps]
+    got = [(round(t, 6), round(dt, 6)) for t, dt in answered if dt is not None]
+    assert got == [(0.004, 0.01), (0.016, 0.012), (0.028, 0.012), (0.04, 0.012), (0.052, 0.012),
+                   (0.064, 0.012), (0.076, 0.012), (0.088, 0.012), (0.1, 0.012)]
+    gate = AnswerGate(0.01)
+    assert gate.due(1.0) == 0.01
+    assert gate.due(1.0) is None, "the same state again (a paused or holding simulator)"
+    assert gate.due(0.5) is None, "an older one"
+    assert gate.due(float("nan")) is None
+    assert gate.due(1.02) == pytest.approx(0.02), "dt is the data time between the answers"
+    assert gate.due(1.0299999999) == pytest.approx(0.01), "a stamp a float rounding short of the period"
+
+
+def test_answer_gate_refuses_a_bad_period() -> None:
+    for bad in (0.0, -1.0, float("inf")):
+        with pytest.raises(ConfigError, match="period_s"):
+            AnswerGate(bad)

@@ -73,8 +73,8 @@ def test_target_controller_commands_its_finger_pushes_only_and_stops_on_bad_inpu
         f, u = np.asarray(msg.effort), plan.directions[1]
         assert float(f @ u) >= 0.0 and abs(f[0] * u[1] - f[1] * u[0]) < 1e-12, "a push along its direction"
     assert ports and all(p.vector.x >= -1e-9 and p.vector.z >= 0 for p in ports)
-    # Garbage: NaN measurements bring no command (and no crash). Commands from the last good
-    # sample go on until it is stale (input_timeout_s 0.25 s); then there is silence.
+    # Garbage: NaN measurements bring no command (and no crash): the controller answers
+    # measurements, and a NaN one is refused, so there is silence.
     seen = {"n": len(commands), "since": graph.node.get_clock().now().nanoseconds}
 
     def quiet_for_half_a_second() -> bool:

@@ -117,3 +117,38 @@ class Pacer:
         if n < due:  # cannot keep up, or waiting: re-anchor rather than racing to catch up later
             self.anchor(wall, sim_t + n * self.dt)
         return n
+
+
+@dataclass
+class AnswerGate:
+    """Which measurements a measurement-driven controller answers, by the measurements' own
+    time (capture stamps, seconds): the first one, then each at least ``period_s`` after the
+    last one answered — so at most ``1 / period_s`` updates per second of data time, with
+    ``dt`` the time between the measurements answered. A repeated or older stamp is never
+    answered. ``tolerance_s`` absorbs stamps that are sums of a simulator's step.
+
+    Why not a timer on the node clock: a simulator in lockstep holds its clock until the loop
+    answers its newest state, and a clock-driven timer then never fires again — the loop
+    stood still until the simulator's release (3 s), several times a run on a loaded host."""
+
+    period_s: float
+    tolerance_s: float = 1e-6
+    last: float | None = None
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.period_s) and self.period_s > 0):
+            raise ConfigError(f"AnswerGate.period_s must be a finite number > 0, got {self.period_s!r}")
+
+    def due(self, t: float) -> float | None:
+        """``dt`` to use if the measurement stamped ``t`` is to be answered (it is then the
+        last one answered), else None."""
+        if not math.isfinite(t):
+            return None
+        if self.last is None:
+            self.last = t
+            return self.period_s
+        dt = t - self.last
+        if dt < self.period_s - self.tolerance_s:
+            return None
+        self.last = t
+        return dt

@@ -5,23 +5,29 @@ the fingers listed in ``fingers`` (all by default) toward ``shape/desired_contac
 their own ``fingers/state``: one process for all fingers, or one process per finger (each in
 its own namespace, topics remapped to the shared ones) — the law is per finger and no finger
 uses another's data. Publishes ``fingers/command`` (forces, or position targets in
-``position`` mode) on a timer at ``control_rate_hz`` of node-clock time, with the measured
-dt. Stale or missing inputs → no command (the finger driver then holds). Every command is
-stamped with the capture time of the measurement it was computed from (the simulator's
-lockstep measures the loop's latency by it).
+``position`` mode) in answer to ``fingers/state``: a state at least 1 / ``control_rate_hz``
+of its own time after the last one answered gets one update, with dt the time between the two
+(:class:`pliant_core.pacing.AnswerGate`). No state or no desired contacts → no command (the
+finger driver then holds). Every command is stamped with the capture time of the
+measurement it answers (the simulator's lockstep measures the loop's latency by it).
 
 ``task: target`` — one pushing finger of the target task (SPEC §3): finger ``finger`` of the
 plan on ``target/contacts``. From ``object/target`` (its stamp gives the measured dt) and
-``target/desired`` it runs the target PI law, takes its own push-only share and passes it
-through its passivity port (observer only under ``target_control: pi``); publishes the
-force command for its finger on ``fingers/command`` and ``target/port`` (observer energy,
-α, force). One process per finger, each in its own namespace; nothing from the other fingers.
+``target/desired`` it runs the target PI law on each new target measurement (at most
+``control_rate_hz`` of data time; one older than ``input_timeout_s`` by the node clock when it
+arrives is not answered), takes its own push-only share and passes it through its passivity
+port (observer only under ``target_control: pi``); publishes the force command for its finger
+on ``fingers/command`` and ``target/port`` (observer energy, α, force). One process per
+finger, each in its own namespace; nothing from the other fingers.
+
+Both tasks answer measurements instead of running a node-clock timer: a simulator in lockstep
+holds its clock until the loop has answered its newest state, and a clock-driven timer does not
+fire while the clock stands still.
 """
 
 from __future__ import annotations
 
 import sys
-from typing import Any
 
 import numpy as np
 from geometry_msgs.msg import PointStamped, PoseArray, Vector3, Vector3Stamped
@@ -29,6 +35,7 @@ from sensor_msgs.msg import JointState
 
 from pliant_core.deformable.config import SIM_PARAMS, Param
 from pliant_core.errors import InputError
+from pliant_core.pacing import AnswerGate
 from pliant_core.shape.task import CONTROLLER_PARAMS, make_controller, object_model
 from pliant_core.target.task import CONTROL_PARAMS as TARGET_PARAMS
 from pliant_core.target.task import TargetFinger
@@ -40,8 +47,8 @@ from pliant_nodes.runtime import PliantNode, run
 TASK_PARAMS: dict[str, Param] = {
     "task": Param("shape", "shape (shape control, SPEC §2) | target (one pushing finger of the target task, §3)",
                   choices=("shape", "target")),
-    "input_timeout_s": Param(0.25, "target task: no command when the target measurement is older than this, s",
-                             1e-3, 100.0),
+    "input_timeout_s": Param(0.25, "target task: a target measurement older than this when it arrives (node "
+                             "clock) is not answered, s", 1e-3, 100.0),
 }
 
 
@@ -61,13 +68,10 @@ class FingerControllerNode(PliantNode):
         self.ctrl, self.ids, self.p = make_controller(p, sim_params)
         self.ids_arr = np.asarray(self.ids)
         self.model = object_model(sim_params, self.p["model_stiffness_scale"]) if self.p["feedforward"] else None
-        self.state: tuple[np.ndarray, np.ndarray] | None = None
-        self.state_stamp: Any = None  # builtin_interfaces Time of the state in self.state
         self.desired: np.ndarray | None = None
-        self.last_t: float | None = None
+        self.gate = AnswerGate(1.0 / float(self.p["control_rate_hz"]))
         self.sub_s = subscription(self, "finger_state", self.on_state)
         self.sub_d = subscription(self, "shape_desired_contacts", self.on_desired)
-        self.timer = self.create_timer(1.0 / float(self.p["control_rate_hz"]), self.tick)
         self.get_logger().info(f"{self.ctrl.mode} control of fingers {self.ids[0]}..{self.ids[-1]} "
                                f"({len(self.ids)} fingers) at {self.p['control_rate_hz']:g} Hz")
 
@@ -77,8 +81,19 @@ class FingerControllerNode(PliantNode):
         except InputError as exc:
             self.get_logger().warning(f"ignored finger state: {exc}", throttle_duration_sec=2.0)
             return
-        self.state = (pos, vel)
-        self.state_stamp = msg.header.stamp
+        if self.desired is None:
+            return
+        dt = self.gate.due(cv.seconds_from_stamp(msg.header.stamp))
+        if dt is None:
+            return  # within a control period of the last answer, or the same state again (paused)
+        ff = self.model.contact_forces(self.desired)[self.ids_arr] if self.model is not None else None
+        try:
+            u = self.ctrl.update(pos, vel, self.desired[self.ids_arr], dt, ff)
+        except InputError as exc:
+            self.get_logger().warning(f"no command: {exc}", throttle_duration_sec=2.0)
+            return
+        mode = "position" if self.ctrl.mode == "position" else "force"
+        self.pub.publish(cv.finger_command(cv.header(msg.header.stamp, "world"), self.ids, u, mode=mode))
 
     def on_desired(self, msg: PoseArray) -> None:
         pts = cv.points_from_pose_array(msg)
@@ -87,25 +102,6 @@ class FingerControllerNode(PliantNode):
                                       throttle_duration_sec=2.0)
             return
         self.desired = pts
-
-    def tick(self) -> None:
-        t = self.get_clock().now().nanoseconds * 1e-9
-        if self.state is None or self.desired is None:
-            self.last_t = t
-            return
-        dt = t - self.last_t if self.last_t is not None else 1.0 / float(self.p["control_rate_hz"])
-        self.last_t = t
-        if dt <= 0:
-            return  # sim time did not advance (paused): send nothing new
-        p, v = self.state
-        ff = self.model.contact_forces(self.desired)[self.ids_arr] if self.model is not None else None
-        try:
-            u = self.ctrl.update(p, v, self.desired[self.ids_arr], dt, ff)
-        except InputError as exc:
-            self.get_logger().warning(f"no command: {exc}", throttle_duration_sec=2.0)
-            return
-        mode = "position" if self.ctrl.mode == "position" else "force"
-        self.pub.publish(cv.finger_command(cv.header(self.state_stamp, "world"), self.ids, u, mode=mode))
 
 
     # ------------------------------------------------------------------ target task
@@ -120,7 +116,7 @@ class FingerControllerNode(PliantNode):
         self.sub_c = subscription(self, "target_contacts", self.on_contacts)
         self.sub_x = subscription(self, "object_target", self.on_target)
         self.sub_r = subscription(self, "target_desired", self.on_reference)
-        self.timer = self.create_timer(1.0 / float(self.tp["control_rate_hz"]), self.tick_target)
+        self.gate = AnswerGate(1.0 / float(self.tp["control_rate_hz"]))
         self.get_logger().info(f"target task: finger {self.k}, {self.tp['target_control']} control at "
                                f"{self.tp['control_rate_hz']:g} Hz; waiting for the contact plan")
 
@@ -141,6 +137,8 @@ class FingerControllerNode(PliantNode):
             self.x = (cv.seconds_from_stamp(msg.header.stamp), cv.point_from_msg(msg))
         except InputError as exc:
             self.get_logger().warning(f"ignored target: {exc}", throttle_duration_sec=2.0)
+            return
+        self.control_target()
 
     def on_reference(self, msg: PointStamped) -> None:
         try:
@@ -154,7 +152,7 @@ class FingerControllerNode(PliantNode):
             v_d = (x_d - self.ref[1]) / (t - self.ref[0])
         self.ref = (t, x_d, v_d)
 
-    def tick_target(self) -> None:
+    def control_target(self) -> None:
         if self.finger is None or self.u is None or self.x is None or self.ref is None:
             return
         t_x, x = self.x
@@ -162,7 +160,8 @@ class FingerControllerNode(PliantNode):
         if now.nanoseconds * 1e-9 - t_x > float(self.task["input_timeout_s"]):
             self.get_logger().warning("target measurement is stale: no command", throttle_duration_sec=2.0)
             return
-        fresh = self.finger.t_prev != t_x
+        if self.gate.due(t_x) is None:
+            return
         try:
             f = self.finger.update(t_x, x, self.ref[1], self.ref[2])
         except InputError as exc:
@@ -170,10 +169,9 @@ class FingerControllerNode(PliantNode):
             return
         h = cv.header(cv.stamp_from_seconds(t_x), "world")  # the measurement it answers
         self.pub.publish(cv.finger_command(h, [self.k], (f * self.u)[None, :], mode="force"))
-        if fresh:  # the port stepped on a new measurement
-            port = self.finger.port
-            self.pub_port.publish(Vector3Stamped(header=cv.header(cv.stamp_from_seconds(t_x), ""),
-                                                 vector=Vector3(x=port.energy, y=port.alpha, z=f)))
+        port = self.finger.port
+        self.pub_port.publish(Vector3Stamped(header=cv.header(cv.stamp_from_seconds(t_x), ""),
+                                             vector=Vector3(x=port.energy, y=port.alpha, z=f)))
 
 
 def main(args: list[str] | None = None) -> int:

@@ -43,7 +43,8 @@ PLANNER_PARAMS: dict[str, Param] = {
 CONTROLLER_PARAMS: dict[str, Param] = {
     "control_mode": Param("robust", "pi | pd | robust (PI + robust term) | position (position-based)",
                           choices=MODES),
-    "control_rate_hz": Param(100.0, "control rate, Hz", 1.0, 10000.0),
+    "control_rate_hz": Param(100.0, "largest control rate, in the measurements' own time: one answered per 1/rate, Hz",
+                             1.0, 10000.0),
     "kp": Param(150.0, "position gain, N/m", 0.0, 1e7),
     "ki": Param(300.0, "integral gain, N/(m·s)", 0.0, 1e7),
     "kd": Param(6.0, "damping gain, N·s/m", 0.0, 1e6),

@@ -42,7 +42,8 @@ PLANNER_PARAMS: dict[str, Param] = {
 
 CONTROL_PARAMS: dict[str, Param] = {
     "finger": Param(0, "which of the three planned contacts this controller drives (0, 1, 2)", 0, 2),
-    "control_rate_hz": Param(100.0, "control rate, Hz", 1.0, 10000.0),
+    "control_rate_hz": Param(100.0, "largest control rate, in the measurements' own time: one answered per 1/rate, Hz",
+                             1.0, 10000.0),
     "target_control": Param("pi", "pi (baseline, observer only) | passivity (observer + passivity controller)",
                             choices=TARGET_CONTROLS),
     "target_kp": Param(TargetGains.kp, "target position gain, N/m", 0.0, 1e6),
