@@ -54,5 +54,6 @@ def test_needle_scenario_runs_unchanged_with_the_ndi_dummy_tracker_and_never_mov
     assert code == 0, out[-3000:]
     assert all(n["exit_code"] == 0 for n in summary["nodes"].values()), summary["nodes"]
     assert summary["metrics"]["insertion_length_m"] == 0.0, "no tracker data: the needle never moves"
+    assert summary["contract"]["violations"] == [], "real backends, the same topics"
     log = (tmp_path / "run" / "logs" / "needle_controller.log").read_text()
     assert "Traceback" not in log

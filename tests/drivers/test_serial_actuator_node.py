@@ -66,6 +66,7 @@ def test_needle_scenario_runs_unchanged_on_the_emulated_serial_actuator(device: 
         "--set", "magnetic_tracker.tracker_type=dummy")
     assert code == 0, out[-3000:]
     assert all(n["exit_code"] == 0 for n in summary["nodes"].values()), summary["nodes"]
+    assert summary["contract"]["violations"] == [], "real backends, the same topics"
     assert device.commands[:2] == ["DIS", "EN"] and "Q" in device.commands, "the graph drove the device"
     assert device.commands[-2:] == ["V 0 0", "DIS"], "stopped and disabled at shutdown"
     assert summary["metrics"]["insertion_length_m"] == 0.0, "no tracker data: no motion"

@@ -23,6 +23,7 @@ def test_needle_insertion_graph_agrees_with_experiment_mode(tmp_path: Path, ros_
     code, exp, out = run_cli("experiment", "needle_insertion", "--run-dir", str(tmp_path / "exp"))
     assert code == 0, out[-3000:]
     assert len(graph["nodes"]) == 6
+    assert graph["contract"]["violations"] == [] and graph["contract"]["endpoints_checked"] > 20
     for run in (graph, exp):
         m = run["metrics"]
         assert set(KEYS) <= set(m), f"missing {set(KEYS) - set(m)}"

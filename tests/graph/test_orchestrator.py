@@ -90,6 +90,17 @@ def test_run_to_completion_writes_summary_logs_and_metrics(tmp_path: Path, ros_d
     assert resolved == {"/b": {"ros__parameters": {"rate_hz": 7.0}}}
     assert yaml.safe_load((run.run_dir / "scenario.yaml").read_text())["name"] == "t_complete"
     assert not pids_alive(all_pids(summary))
+    assert summary["contract"]["violations"] == [] and summary["contract"]["endpoints_checked"] >= 4
+
+
+def test_the_running_graph_is_checked_against_the_contract(tmp_path: Path, ros_domain: int) -> None:
+    stray = {**probe("stray"), "remappings": {"probe/heartbeat": "/undeclared/heartbeat"}}
+    run = Run(tmp_path, ros_domain, {"nodes": [probe("main"), stray], "end": {"duration_s": 1.0}})
+    code, summary = run.finish()
+    assert code == 0 and summary["ok"], "a contradiction is reported, it does not fail the run"
+    assert summary["contract"]["violations"] == [
+        "/stray publishes /undeclared/heartbeat (std_msgs/msg/Header), which the contract does not list"]
+    assert "contract: /stray publishes /undeclared/heartbeat" in run.output()
 
 
 def test_duration_end_and_non_required_node_exit(tmp_path: Path, ros_domain: int) -> None:

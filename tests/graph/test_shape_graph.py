@@ -22,6 +22,7 @@ def test_orchestrated_shape_run_agrees_with_experiment_mode(tmp_path: Path, ros_
     code, graph, out = run_cli("run", "shape_ellipse", "--domain-id", str(ros_domain), "--run-dir",
                               str(tmp_path / "graph"), "--quiet", *SHORT, *SLOW)
     assert code == 0, out[-3000:]
+    assert graph["contract"]["violations"] == [] and graph["contract"]["endpoints_checked"] > 20
     code, exp, out = run_cli("experiment", "shape_ellipse", "--run-dir", str(tmp_path / "exp"), *SHORT)
     assert code == 0, out[-3000:]
     g, e = graph["metrics"], exp["metrics"]
@@ -48,4 +49,5 @@ def test_one_controller_process_per_finger(tmp_path: Path, ros_domain: int) -> N
                                 timeout=600)
     assert code == 0, out[-3000:]
     assert len(summary["nodes"]) == 8
+    assert summary["contract"]["violations"] == [], "namespaced controllers keep the contract"
     assert summary["metrics"]["rms_error_final_rel"] < 0.01

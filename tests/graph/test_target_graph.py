@@ -27,6 +27,7 @@ def test_target_task_graph_agrees_with_experiment_mode(scenario: str, tmp_path: 
     code, exp, out = run_cli("experiment", scenario, "--run-dir", str(tmp_path / "exp"))
     assert code == 0, out[-3000:]
     assert len(graph["nodes"]) == 5
+    assert graph["contract"]["violations"] == [] and graph["contract"]["endpoints_checked"] > 20
     for run in (graph, exp):
         m = run["metrics"]
         assert set(KEYS) <= set(m), f"missing metrics: {set(KEYS) - set(m)}"

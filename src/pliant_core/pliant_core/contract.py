@@ -16,7 +16,7 @@ from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import yaml
 
@@ -120,19 +120,31 @@ class Contract:
 
     def topic_by_name(self, name: str) -> TopicSpec | None:
         """The topic whose ROS name is ``name`` (relative names match their last part)."""
-        for spec in self.topics.values():
-            if spec.name == name or spec.name.lstrip("/") == name.lstrip("/"):
-                return spec
-        for spec in self.topics.values():
-            if not spec.name.startswith("/") and name.endswith("/" + spec.name):
-                return spec
-        return None
+        return _by_name(self.topics.values(), name)
+
+    def service_by_name(self, name: str) -> ServiceSpec | None:
+        """The service whose ROS name is ``name`` (relative names match their last part)."""
+        return _by_name(self.services.values(), name)
 
     def published_by(self, node: str) -> list[TopicSpec]:
         return [t for t in self.topics.values() if node in t.publishers or ANY_NODE in t.publishers]
 
     def subscribed_by(self, node: str) -> list[TopicSpec]:
         return [t for t in self.topics.values() if node in t.subscribers]
+
+
+_Spec = TypeVar("_Spec", TopicSpec, ServiceSpec)
+
+
+def _by_name(specs: Iterable[_Spec], name: str) -> _Spec | None:
+    specs = list(specs)
+    for spec in specs:
+        if spec.name.lstrip("/") == name.lstrip("/"):
+            return spec
+    for spec in specs:
+        if not spec.name.startswith("/") and name.endswith("/" + spec.name):
+            return spec
+    return None
 
 
 def _require(entry: Mapping[str, Any], key: str, where: str) -> Any:

@@ -1,4 +1,5 @@
-"""The orchestrator's window on the graph: node presence, topic traffic, metrics, sim time.
+"""The orchestrator's window on the graph: node presence, topic traffic, metrics, sim time,
+and the endpoints (publishers, subscriptions, services) the run's nodes opened.
 
 One rclpy node in its own context on the run's domain, spun in a background thread. It
 subscribes raw (no deserialisation) to the readiness topics and to the metrics and status
@@ -8,7 +9,7 @@ topics of the contract.
 from __future__ import annotations
 
 import threading
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 from typing import Any
 
 import rclpy
@@ -16,11 +17,15 @@ from diagnostic_msgs.msg import DiagnosticStatus
 from rclpy.context import Context
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 
 from pliant_core.contract import Contract, TopicSpec
+from pliant_core.graph_audit import Endpoint
 from pliant_nodes.interfaces import message_class, qos_profile
+
+_RELIABILITY = {ReliabilityPolicy.RELIABLE: "reliable", ReliabilityPolicy.BEST_EFFORT: "best_effort"}
+_DURABILITY = {DurabilityPolicy.VOLATILE: "volatile", DurabilityPolicy.TRANSIENT_LOCAL: "transient_local"}
 
 
 class GraphMonitor:
@@ -105,6 +110,30 @@ class GraphMonitor:
         for name, ns in self.node.get_node_names_and_namespaces():
             names.add(f"{ns.rstrip('/')}/{name}")
         return names
+
+    def endpoints(self, nodes: Mapping[str, tuple[str, ...]]) -> set[Endpoint]:
+        """The publishers, subscriptions and service servers of the nodes ``nodes`` names
+        (fully qualified name → the names the contract may list it under), as discovery
+        sees them now."""
+        out: set[Endpoint] = set()
+        g = self.node
+        for name, _types in g.get_topic_names_and_types():
+            for kind, infos in (("publisher", g.get_publishers_info_by_topic(name)),
+                                ("subscription", g.get_subscriptions_info_by_topic(name))):
+                for i in infos:
+                    fqn = f"{i.node_namespace.rstrip('/')}/{i.node_name}"
+                    if fqn in nodes:
+                        q = i.qos_profile
+                        out.add(Endpoint(kind, name, i.topic_type, fqn, nodes[fqn], _RELIABILITY.get(q.reliability),
+                                         _DURABILITY.get(q.durability)))
+        for fqn, aliases in nodes.items():
+            ns, _, node = fqn.rpartition("/")
+            try:
+                services = g.get_service_names_and_types_by_node(node, ns or "/")
+            except Exception:  # the node has gone (or is not discovered yet): nothing to see
+                continue
+            out.update(Endpoint("server", name, types[0], fqn, aliases) for name, types in services if types)
+        return out
 
     def topic_count(self, name: str) -> int:
         """Messages seen so far on the resolved topic ``name``."""

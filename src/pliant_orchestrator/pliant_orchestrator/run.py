@@ -1,4 +1,9 @@
-"""One orchestrated run: resolve, start, wait for readiness, supervise, stop, summarise."""
+"""One orchestrated run: resolve, start, wait for readiness, supervise, stop, summarise.
+
+Once the graph is ready, and again when the run ends, the endpoints the scenario's nodes
+opened are checked against the contract (:mod:`pliant_core.graph_audit`); what contradicts it
+is printed and listed in summary.json under ``contract.violations`` (the run's outcome does
+not depend on it: a lab's driver may add topics of its own)."""
 
 from __future__ import annotations
 
@@ -19,6 +24,7 @@ from typing import Any
 import yaml
 
 from pliant_core.contract import load_contract
+from pliant_core.graph_audit import Endpoint, audit
 from pliant_orchestrator.errors import LaunchError, ScenarioError
 from pliant_orchestrator.launcher import ManagedProcess, child_env, stop_all
 from pliant_orchestrator.scenario import NodeSpec, Scenario
@@ -151,6 +157,9 @@ def run_scenario(scenario: Scenario, opts: RunOptions) -> RunResult:
         for s in scenario.nodes
     ]
     monitor = None
+    # The recorder subscribes to every topic by design: it is not audited.
+    audited = {s.fqn: (s.name, s.executable) for s in scenario.nodes if s.package != "pliant_bag"}
+    seen: set[Endpoint] = set()
     reason = "not started"
     ok = False
     started_at = datetime.now(UTC).astimezone()
@@ -169,7 +178,10 @@ def run_scenario(scenario: Scenario, opts: RunOptions) -> RunResult:
                 if not _wait(_node_up(monitor, p), 30.0):
                     raise LaunchError("the recorder did not come up within 30 s (see logs/recorder.log)")
         t_start = time.monotonic()
-        ok, reason, ready_after, elapsed = _supervise(scenario, procs, monitor, opts, say, stop_signal, t_start)
+        ok, reason, ready_after, elapsed = _supervise(scenario, procs, monitor, opts, say, stop_signal, t_start,
+                                                      on_ready=lambda: seen.update(monitor.endpoints(audited)))
+        if ready_after is not None:
+            seen.update(monitor.endpoints(audited))  # endpoints opened later (by a task, on a message)
     except LaunchError as exc:
         reason = str(exc)
         ok = False
@@ -193,6 +205,9 @@ def run_scenario(scenario: Scenario, opts: RunOptions) -> RunResult:
             say(f"figures: {', '.join(f.name for f in figures) or 'none (no data was written)'}")
         except Exception as exc:  # a figure must never lose the run's summary
             say(f"figures could not be made: {exc}")
+    violations = audit(contract, seen)
+    for v in violations:
+        say(f"contract: {v}")
     failed_exit = [p.name for p in procs if p.spec.required and p.last_exit_code not in (0, None)]
     if ok and failed_exit:
         ok = False
@@ -218,6 +233,7 @@ def run_scenario(scenario: Scenario, opts: RunOptions) -> RunResult:
             for p in procs
         },
         "metrics": {k: v for k, v in sorted(metrics.items()) if math.isfinite(v)},
+        "contract": {"endpoints_checked": len(seen), "violations": violations},
         "artefacts": sorted(
             str(f.relative_to(run_dir)) for f in run_dir.rglob("*")
             if f.is_file() and f.parts[len(run_dir.parts)] not in ("logs", "params")
@@ -231,9 +247,10 @@ def run_scenario(scenario: Scenario, opts: RunOptions) -> RunResult:
 
 
 def _supervise(scenario: Scenario, procs: list[ManagedProcess], monitor: Any, opts: RunOptions,
-               say: Callable[[str], None], stop_signal: list[int], t_start: float
-               ) -> tuple[bool, str, float | None, float]:
-    """Main loop; returns (ok, reason, ready_after_s, run_time_s)."""
+               say: Callable[[str], None], stop_signal: list[int], t_start: float,
+               on_ready: Callable[[], None] = lambda: None) -> tuple[bool, str, float | None, float]:
+    """Main loop; returns (ok, reason, ready_after_s, run_time_s); ``on_ready`` is called once
+    the graph is ready."""
     ready_at: float | None = None
     run_start: float | None = None
     sim_start: float | None = None
@@ -278,6 +295,7 @@ def _supervise(scenario: Scenario, procs: list[ManagedProcess], monitor: Any, op
                 ready_at = run_start = now
                 live = f", topics {', '.join(n for _, n in ready_topics)} live" if ready_topics else ""
                 say(f"graph ready after {now - t_start:.2f} s: {len(expected)} nodes{live}")
+                on_ready()
             elif now - t_start > scenario.ready.timeout_s:
                 parts = []
                 if missing:
@@ -341,6 +359,9 @@ def format_summary(summary: dict[str, Any], run_dir: Path) -> str:
         lines.append("metrics:")
         for k, v in summary["metrics"].items():
             lines.append(f"  {k:<32} {v:.6g}")
+    contract = summary.get("contract", {})
+    if contract.get("violations"):
+        lines.append(f"contract: {len(contract['violations'])} contradiction(s) in the running graph (above)")
     if summary["artefacts"]:
         lines.append(f"artefacts: {', '.join(summary['artefacts'])}")
     lines.append(f"run directory: {run_dir}")
