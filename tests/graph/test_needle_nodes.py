@@ -1,6 +1,7 @@
 """Needle nodes alone, in their own processes: the actuator refuses NaN, latches its e-stop and
-rests on a command timeout; the controller never moves on a NaN or unreachable target; the
-ndi tracker backend runs in dummy mode; the EKF reports stale tracker data."""
+rests on a command timeout; the controller never moves on a NaN or unreachable target and
+judges an estimate's age by the actuator's time; the ndi tracker backend runs in dummy mode;
+the EKF reports stale tracker data."""
 
 from __future__ import annotations
 
@@ -140,3 +141,35 @@ def test_ekf_waits_for_the_joint_states_up_to_a_measurement(graph: Graph) -> Non
     pose(t0 + 0.3, 0.003)  # no joint state covers it, ever
     assert wait_until(lambda: any(abs(cv.seconds_from_stamp(e.header.stamp) - (t0 + 0.3)) < 1e-6
                                   for e in estimates[n:]), 5), "filtered after input_wait_s anyway"
+
+
+def test_controller_judges_an_estimate_by_the_actuator_time_and_stops_when_estimates_stop(graph: Graph) -> None:
+    commands = graph.collect(JointState, "/needle/command", contract_qos("needle_command"))
+    proc = graph.start(node("needle_controller", stale_timeout_s=0.3))
+    graph.wait_for_nodes(["/needle_controller"], timeout_s=20)
+    est = graph.publisher(PoseWithCovarianceStamped, "/needle/estimate", contract_qos("needle_estimate"))
+    target = graph.publisher(PointStamped, "/needle/target", contract_qos("needle_target"))
+    joints = graph.publisher(JointState, "/needle/joint_states", contract_qos("needle_joint_states"))
+    for pub in (est, target, joints):
+        graph.wait_for_subscribers(pub)
+    lag = {"s": 2.0}  # a backlog: the data are 2 s behind the node clock, estimates and joints alike
+
+    def feed(estimate: bool = True) -> None:
+        t = graph.node.get_clock().now().nanoseconds * 1e-9 - lag["s"]
+        h = cv.header(cv.stamp_from_seconds(t), "world")
+        if estimate:
+            est.publish(cv.estimate_msg(np.zeros(6), np.eye(6) * 1e-8, h))
+        msg = PointStamped(header=h)
+        msg.point.z = 0.08  # straight ahead, 80 mm deep
+        target.publish(msg)
+        joints.publish(cv.needle_joints(h, [0.0, 0.0], positions=[0.0, 0.0]))
+
+    def moving() -> bool:
+        return bool(commands) and commands[-1].velocity[0] > 0.0
+
+    assert wait_until(lambda: (feed(), moving())[1], 15), "2 s behind the clock but fresh by the data: it inserts"
+    assert wait_until(lambda: (feed(estimate=False), not moving())[1], 5), "estimates stopped: the needle stops"
+    n = len(commands)
+    assert wait_until(lambda: (feed(estimate=False), len(commands) > n + 10)[1], 5)
+    assert all(c.velocity[0] == 0.0 and c.velocity[1] == 0.0 for c in commands[n:]), "and stays stopped"
+    assert proc.poll() is None

@@ -3,7 +3,10 @@
 From ``needle/estimate`` (the EKF) and ``needle/target`` (it may move during insertion) it
 runs :class:`pliant_core.needle.control.NeedleSteering` at ``control_rate_hz`` and publishes
 ``needle/command`` (insertion and rotation speeds). No target, a NaN target or an estimate
-older than ``stale_timeout_s`` → zero speeds and a clear message. It stops when the target
+older than ``stale_timeout_s`` → zero speeds and a clear message. The estimate's age is
+measured against the newest joint state's stamp (the actuator's time) while joint states
+come, else against the node clock: under a backlog rclpy's clock (it keeps one /clock message)
+runs ahead of the data still queued, and judged by it a fresh estimate looked stale. It stops when the target
 is reached (the tip passes the target's plane), unreachable (it would need more curvature
 than the needle has, or lies behind) or the maximum insertion is reached; once the stage is
 at rest it reports completion (run_status: OK when reached) with its estimated final error.
@@ -37,6 +40,7 @@ class NeedleController(PliantNode):
         self.t_est = 0.0
         self.target: np.ndarray | None = None
         self.insertion: float | None = None
+        self.t_joint: float | None = None  # stamp of the newest joint state, s
         self.last_insertion: float | None = None
         self.speed = 0.0
         self.stopped: tuple[str, str] | None = None
@@ -73,6 +77,9 @@ class NeedleController(PliantNode):
             self.speed, _ = cv.parse_needle_velocity(msg)
         except InputError:
             return
+        t = cv.seconds_from_stamp(msg.header.stamp)
+        if t > 0 and (self.t_joint is None or t > self.t_joint):
+            self.t_joint = t
         names = list(msg.name)
         if len(msg.position) == len(names):
             self.insertion = float(msg.position[names.index("insertion")])
@@ -94,7 +101,7 @@ class NeedleController(PliantNode):
         if self.now_s() - self.armed_at < float(self.p["start_delay_s"]):
             self.command(0.0, 0.0)
             return
-        age = self.now_s() - self.t_est
+        age = (self.t_joint if self.t_joint is not None else self.now_s()) - self.t_est
         if age > float(self.p["stale_timeout_s"]):
             self.command(0.0, 0.0)
             self.get_logger().warning(f"tip estimate is {age:.2f} s old: needle stopped", throttle_duration_sec=2.0)

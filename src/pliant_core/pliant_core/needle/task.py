@@ -87,7 +87,8 @@ CONTROLLER_PARAMS: dict[str, Param] = {
     "max_insertion": Param(0.15, "maximum insertion length, m", 1e-3, 10.0),
     "retarget_distance": Param(0.5e-3, "re-plan the plane when the target leaves it by this, m", 1e-7, 1.0),
     "control_rate_hz": Param(50.0, "control rate, Hz", 1.0, 10000.0),
-    "stale_timeout_s": Param(0.5, "no fresh estimate for this long → stop the needle, s", 1e-3, 100.0),
+    "stale_timeout_s": Param(0.5, "estimate older than this (against the newest joint state's stamp, else the "
+                             "node clock) → stop the needle, s", 1e-3, 100.0),
     "start_delay_s": Param(0.0, "wait this long (node clock) after the first estimate before inserting, s",
                            0.0, 3600.0),
 }
