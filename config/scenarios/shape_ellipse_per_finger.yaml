@@ -7,7 +7,7 @@ nodes:
     # Eight Python processes share the machine. Lockstep within 0.02 s of every finger's
     # command (a delay of 0.03 s already makes these loops ring) at 0.3x real time: states
     # every 0.003 s of sim time. On 2 cores this runs at about 0.1x real time.
-    parameters: {publish_rate_hz: 100.0, n_fingers: 6, real_time_factor: 0.3, lockstep_max_lag_s: 0.02}
+    parameters: {start_paused: true, publish_rate_hz: 100.0, n_fingers: 6, real_time_factor: 0.3, lockstep_max_lag_s: 0.02}
   - name: shape_planner
     package: pliant_nodes
     executable: shape_planner
@@ -58,6 +58,7 @@ nodes:
 ready:
   timeout_s: 60
   topics: [object_boundary, finger_state, clock]
+  call: [sim_resume]   # sim time starts once every node is up (the sim starts paused)
 end:
   on_complete: [shape_planner]
   timeout_s: 600   # wall; lockstep makes a loaded machine slower, not wrong

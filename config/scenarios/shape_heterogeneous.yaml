@@ -5,7 +5,7 @@ nodes:
     package: pliant_nodes
     executable: deformable_sim
     params_files: [params/deformable_sim.yaml, params/shape_object.yaml, params/shape_heterogeneous.yaml]
-    parameters: {publish_rate_hz: 100.0}
+    parameters: {start_paused: true, publish_rate_hz: 100.0}
     remappings: {/clock: /position_based/clock}
   - name: shape_planner
     namespace: position_based
@@ -26,7 +26,7 @@ nodes:
     package: pliant_nodes
     executable: deformable_sim
     params_files: [params/deformable_sim.yaml, params/shape_object.yaml, params/shape_heterogeneous.yaml]
-    parameters: {publish_rate_hz: 100.0}
+    parameters: {start_paused: true, publish_rate_hz: 100.0}
     remappings: {/clock: /proposed/clock}
   - name: shape_planner
     namespace: proposed
@@ -45,6 +45,7 @@ nodes:
 ready:
   timeout_s: 60
   topics: [object_boundary, finger_state]
+  call: [sim_resume]   # sim time starts once every node is up (the sim starts paused)
 end:
   on_complete: [position_based.shape_planner, proposed.shape_planner]
   timeout_s: 180

@@ -5,6 +5,7 @@ nodes:
     executable: deformable_sim
     params_files: [params/deformable_sim.yaml, params/shape_object.yaml]
     parameters:
+      start_paused: true
       publish_rate_hz: 100.0
   - name: shape_planner
     package: pliant_nodes
@@ -23,6 +24,7 @@ nodes:
 ready:
   timeout_s: 30
   topics: [object_boundary, finger_state, clock]
+  call: [sim_resume]   # sim time starts once every node is up (the sim starts paused)
 end:
   on_complete: [shape_planner]
   timeout_s: 120

@@ -6,7 +6,7 @@ nodes:
     params_files: [params/deformable_sim.yaml, params/target_object.yaml]
     # Five Python processes share this machine's cores; below real time the per-finger
     # loops see their measurements on time (see README, "Real time").
-    parameters: {publish_rate_hz: 100.0, real_time_factor: 0.3}
+    parameters: {start_paused: true, publish_rate_hz: 100.0, real_time_factor: 0.3}
   - name: target_planner
     package: pliant_nodes
     executable: target_planner
@@ -35,6 +35,7 @@ nodes:
 ready:
   timeout_s: 60
   topics: [object_boundary, object_target, clock]
+  call: [sim_resume]   # sim time starts once every node is up (the sim starts paused)
 end:
   on_complete: [target_planner]
   timeout_s: 600   # wall; lockstep makes a loaded machine slower, not wrong

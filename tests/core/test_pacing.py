@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 
 from pliant_core.errors import ConfigError
@@ -89,20 +90,33 @@ def test_bad_settings_are_refused_by_name(kw: dict[str, float], name: str) -> No
         Pacer(**args)  # type: ignore[arg-type]
 
 
-def test_answer_gate_takes_one_measurement_per_period_of_their_own_time() -> None:
+def test_answer_gate_answers_every_measurement_at_the_rate_or_slower_and_caps_faster_ones() -> None:
+    rng = np.random.default_rng(7)
+    jittered = 0.01 * np.arange(1, 501) + rng.uniform(-0.002, 0.002, 500)  # a 100 Hz driver, wall stamps
     gate = AnswerGate(0.01)
-    stamps = [0.004 * k for k in range(1, 26)]  # a 4 ms simulator step, sums of floats
-    answered = [(t, gate.due(t)) for t in stamps]
-    got = [(round(t, 6), round(dt, 6)) for t, dt in answered if dt is not None]
-    assert got == [(0.004, 0.01), (0.016, 0.012), (0.028, 0.012), (0.04, 0.012), (0.052, 0.012),
-                   (0.064, 0.012), (0.076, 0.012), (0.088, 0.012), (0.1, 0.012)]
+    assert all(gate.answer(float(t)) is not None for t in jittered), "100 Hz with jitter: every state"
     gate = AnswerGate(0.01)
-    assert gate.due(1.0) == 0.01
-    assert gate.due(1.0) is None, "the same state again (a paused or holding simulator)"
-    assert gate.due(0.5) is None, "an older one"
-    assert gate.due(float("nan")) is None
-    assert gate.due(1.02) == pytest.approx(0.02), "dt is the data time between the answers"
-    assert gate.due(1.0299999999) == pytest.approx(0.01), "a stamp a float rounding short of the period"
+    assert all(gate.answer(0.02 * k) is not None for k in range(1, 200)), "slower: every state"
+    gate = AnswerGate(0.01)
+    fast = [k * 0.001 for k in range(1, 2001)]  # 1 kHz for 2 s
+    answered = [t for t in fast if gate.answer(t) is not None]
+    assert 199 <= len(answered) <= 201, "at most one per period on average"
+    assert np.diff(answered).min() >= 0.005 - 1e-12, "never closer than half a period"
+    gate = AnswerGate(0.01)
+    grid = [0.004 * k for k in range(1, 501)]  # a simulator with a 4 ms step, at 0.3x real time
+    answered = [t for t in grid if gate.answer(t) is not None]
+    gaps = np.diff(answered)
+    assert abs(gaps.mean() - 0.01) < 5e-4 and gaps.max() <= 0.012 + 1e-9, "about the control rate"
+
+
+def test_answer_gate_gives_the_data_time_between_answers_and_skips_repeats() -> None:
+    gate = AnswerGate(0.01)
+    assert gate.answer(1.0) == 0.01, "the first: one nominal period"
+    assert gate.answer(1.0) is None, "the same state again (a paused or holding simulator)"
+    assert gate.answer(0.5) is None, "an older one"
+    assert gate.answer(float("nan")) is None
+    assert gate.answer(1.002) is None, "too early for its slot"
+    assert gate.answer(1.03) == pytest.approx(0.03), "dt is the data time between the answers"
 
 
 def test_answer_gate_refuses_a_bad_period() -> None:

@@ -8,6 +8,7 @@ from typing import Any
 import pytest
 import yaml
 
+from pliant_core.contract import load_contract
 from pliant_orchestrator.docs import render_readme
 from pliant_orchestrator.launcher import ros_args
 from pliant_orchestrator.run import resolved_parameters
@@ -36,6 +37,9 @@ def test_every_shipped_scenario_validates() -> None:
     for name in names:
         sc = load_scenario(name)
         assert sc.nodes
+    hetero = load_scenario("shape_heterogeneous")  # two simulators, each in its namespace, both started
+    assert hetero.ready_calls(load_contract()) == [("sim_resume", "/position_based/sim/resume"),
+                                                   ("sim_resume", "/proposed/sim/resume")]
 
 
 @pytest.mark.parametrize(
@@ -54,6 +58,7 @@ def test_every_shipped_scenario_validates() -> None:
         (lambda d: d.update(end={"on_complete": ["ghost"]}), r"on_complete names unknown node 'ghost'"),
         (lambda d: d.update(end={"duration_s": 1, "clock": "lunar"}), r"end.clock must be one of"),
         (lambda d: d.update(ready={"topics": ["no_topic"]}), r"'no_topic' is not a topic id of the contract"),
+        (lambda d: d.update(ready={"call": ["no_service"]}), r"'no_service' is not a Trigger service id .*sim_resume"),
         (lambda d: d.update(nodes=[]), r"'nodes' must be a non-empty list"),
         (lambda d: d.update(extra=1), r"unknown key\(s\) \['extra'\]"),
     ],

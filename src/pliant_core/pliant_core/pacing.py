@@ -122,33 +122,34 @@ class Pacer:
 @dataclass
 class AnswerGate:
     """Which measurements a measurement-driven controller answers, by the measurements' own
-    time (capture stamps, seconds): the first one, then each at least ``period_s`` after the
-    last one answered — so at most ``1 / period_s`` updates per second of data time, with
-    ``dt`` the time between the measurements answered. A repeated or older stamp is never
-    answered. ``tolerance_s`` absorbs stamps that are sums of a simulator's step.
+    time (capture stamps, seconds): on average at most one per ``period_s``, every one when
+    they come at that rate or slower (jitter of up to a quarter period included), ``dt`` the
+    time between the measurements answered. Each answer has a slot: a measurement is answered
+    from half a period before the slot on, and the next slot is one period after this one or
+    after this measurement, whichever is later — so answers are never closer than half a
+    period, and never more than one per period in the long run. A repeated or older stamp is
+    never answered.
 
     Why not a timer on the node clock: a simulator in lockstep holds its clock until the loop
     answers its newest state, and a clock-driven timer then never fires again — the loop
     stood still until the simulator's release (3 s), several times a run on a loaded host."""
 
     period_s: float
-    tolerance_s: float = 1e-6
-    last: float | None = None
+    last: float | None = None   # stamp of the last measurement answered
+    slot: float = -math.inf     # the next answer's slot
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.period_s) and self.period_s > 0):
             raise ConfigError(f"AnswerGate.period_s must be a finite number > 0, got {self.period_s!r}")
 
-    def due(self, t: float) -> float | None:
+    def answer(self, t: float) -> float | None:
         """``dt`` to use if the measurement stamped ``t`` is to be answered (it is then the
         last one answered), else None."""
-        if not math.isfinite(t):
+        if not math.isfinite(t) or (self.last is not None and t <= self.last):
             return None
-        if self.last is None:
-            self.last = t
-            return self.period_s
-        dt = t - self.last
-        if dt < self.period_s - self.tolerance_s:
+        if t < self.slot - 0.5 * self.period_s:
             return None
+        dt = t - self.last if self.last is not None else self.period_s
         self.last = t
+        self.slot = max(self.slot + self.period_s, t + self.period_s)
         return dt

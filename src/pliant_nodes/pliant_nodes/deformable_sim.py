@@ -41,6 +41,8 @@ NODE_PARAMS: dict[str, Param] = {
     "marker_rate_hz": Param(10.0, "RViz/Foxglove markers rate, Hz (0 = none)", 0.0, 100.0),
     "real_time_factor": Param(1.0, "simulated seconds per wall second", 0.01, 1000.0),
     "publish_clock": Param(True, "publish /clock (sim time) and stamp messages with it"),
+    "start_paused": Param(False, "hold sim time at 0 (state still published) until sim/resume: a scenario's "
+                          "ready.call starts it once every node is up"),
     "frame_id": Param("world", "frame of every published position"),
     "max_steps_per_tick": Param(0, "cap on integration steps per timer tick; beyond it sim time slows down "
                                 "rather than racing to catch up (0 = two nominal ticks)", 0, 10**7),
@@ -75,7 +77,9 @@ class DeformableSim(PliantNode):
                 f"(lower real_time_factor or raise publish_rate_hz)")
         self.lag_max = 0.0  # the oldest command (sim time behind its stamp) since the last status
         self.status_t = (self.wall_s(), self.sim.t)  # achieved real-time factor since the last status
-        self.paused = False
+        self.paused = bool(self.p["start_paused"])
+        if self.paused:
+            self.get_logger().info("paused at sim time 0 until sim/resume")
         self.rejected = 0
         self.accepted = 0
         self.pub_boundary = publisher(self, "object_boundary")

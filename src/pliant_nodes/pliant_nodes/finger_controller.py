@@ -5,11 +5,11 @@ the fingers listed in ``fingers`` (all by default) toward ``shape/desired_contac
 their own ``fingers/state``: one process for all fingers, or one process per finger (each in
 its own namespace, topics remapped to the shared ones) — the law is per finger and no finger
 uses another's data. Publishes ``fingers/command`` (forces, or position targets in
-``position`` mode) in answer to ``fingers/state``: a state at least 1 / ``control_rate_hz``
-of its own time after the last one answered gets one update, with dt the time between the two
-(:class:`pliant_core.pacing.AnswerGate`). No state or no desired contacts → no command (the
-finger driver then holds). Every command is stamped with the capture time of the
-measurement it answers (the simulator's lockstep measures the loop's latency by it).
+``position`` mode) in answer to ``fingers/state``: at most one update per 1 / ``control_rate_hz``
+of the states' own time on average, every state when they come at that rate or slower, with
+dt the time between the states answered (:class:`pliant_core.pacing.AnswerGate`). No state
+or no desired contacts → no command (the finger driver then holds). Every command is stamped
+with the capture time of the measurement it answers (the simulator's lockstep measures the loop's latency by it).
 
 ``task: target`` — one pushing finger of the target task (SPEC §3): finger ``finger`` of the
 plan on ``target/contacts``. From ``object/target`` (its stamp gives the measured dt) and
@@ -83,7 +83,7 @@ class FingerControllerNode(PliantNode):
             return
         if self.desired is None:
             return
-        dt = self.gate.due(cv.seconds_from_stamp(msg.header.stamp))
+        dt = self.gate.answer(cv.seconds_from_stamp(msg.header.stamp))
         if dt is None:
             return  # within a control period of the last answer, or the same state again (paused)
         ff = self.model.contact_forces(self.desired)[self.ids_arr] if self.model is not None else None
@@ -160,7 +160,7 @@ class FingerControllerNode(PliantNode):
         if now.nanoseconds * 1e-9 - t_x > float(self.task["input_timeout_s"]):
             self.get_logger().warning("target measurement is stale: no command", throttle_duration_sec=2.0)
             return
-        if self.gate.due(t_x) is None:
+        if self.gate.answer(t_x) is None:
             return
         try:
             f = self.finger.update(t_x, x, self.ref[1], self.ref[2])

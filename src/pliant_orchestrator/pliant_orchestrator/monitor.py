@@ -135,6 +135,28 @@ class GraphMonitor:
             out.update(Endpoint("server", name, types[0], fqn, aliases) for name, types in services if types)
         return out
 
+    def call_trigger(self, name: str, timeout_s: float = 10.0) -> tuple[bool, str]:
+        """Call the std_srvs/Trigger service ``name``: (success, message); (False, why) when it
+        is not there or does not answer within ``timeout_s``."""
+        import time
+
+        from std_srvs.srv import Trigger
+
+        client = self.node.create_client(Trigger, name)
+        try:
+            if not client.wait_for_service(timeout_sec=timeout_s):
+                return False, f"service {name} not available after {timeout_s:g} s"
+            future = client.call_async(Trigger.Request())
+            deadline = time.monotonic() + timeout_s
+            while not future.done() and time.monotonic() < deadline:
+                self.new_data.wait(0.01)  # the executor thread completes the future
+            result = future.result() if future.done() else None
+            if result is None:
+                return False, f"service {name} did not answer within {timeout_s:g} s"
+            return bool(result.success), str(result.message)
+        finally:
+            self.node.destroy_client(client)
+
     def topic_count(self, name: str) -> int:
         """Messages seen so far on the resolved topic ``name``."""
         with self.lock:

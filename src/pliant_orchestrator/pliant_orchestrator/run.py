@@ -178,8 +178,17 @@ def run_scenario(scenario: Scenario, opts: RunOptions) -> RunResult:
                 if not _wait(_node_up(monitor, p), 30.0):
                     raise LaunchError("the recorder did not come up within 30 s (see logs/recorder.log)")
         t_start = time.monotonic()
+
+        def on_ready() -> None:
+            seen.update(monitor.endpoints(audited))
+            for service_id, name in scenario.ready_calls(contract):
+                called, message = monitor.call_trigger(name)
+                if not called:
+                    raise LaunchError(f"ready.call {service_id}: {name} failed: {message}")
+                say(f"called {name}: {message}")
+
         ok, reason, ready_after, elapsed = _supervise(scenario, procs, monitor, opts, say, stop_signal, t_start,
-                                                      on_ready=lambda: seen.update(monitor.endpoints(audited)))
+                                                      on_ready=on_ready)
         if ready_after is not None:
             seen.update(monitor.endpoints(audited))  # endpoints opened later (by a task, on a message)
     except LaunchError as exc:

@@ -29,7 +29,7 @@ _NODE_KEYS = {
 }
 _TOP_KEYS = {"name", "description", "nodes", "ready", "end", "record", "progress_metric", "report"}
 REPORT_KINDS = ("shape", "target", "needle")
-_READY_KEYS = {"timeout_s", "topics"}
+_READY_KEYS = {"timeout_s", "topics", "call"}
 _END_KEYS = {"duration_s", "clock", "on_complete", "timeout_s"}
 
 
@@ -79,6 +79,7 @@ class NodeSpec:
 class ReadySpec:
     timeout_s: float = 30.0
     topics: tuple[str, ...] = ()
+    call: tuple[str, ...] = ()  # contract service ids (std_srvs/Trigger) called once ready
 
 
 @dataclass(frozen=True)
@@ -109,24 +110,25 @@ class Scenario:
             f"scenario {self.name!r} has no node {name!r}; nodes: {', '.join(n.name for n in self.nodes)}"
         )
 
-    def ready_topics(self, contract: Contract) -> list[tuple[str, str]]:
-        """(topic id, fully resolved name) for each readiness topic.
+    def resolve(self, name: str, listed: tuple[str, ...]) -> list[str]:
+        """A contract name, fully resolved: a relative one in the namespace of every scenario
+        node named in ``listed`` (by executable or node name), else in the root namespace."""
+        if name.startswith("/"):
+            return [name]
+        spaces = sorted({n.fqn.rsplit("/", 1)[0] for n in self.nodes if n.executable in listed or n.name in listed})
+        return [f"{ns}/{name}" for ns in spaces or [""]]
 
-        A relative contract name is resolved in the namespace of every scenario node that
-        the contract lists as a publisher of it (by executable or node name).
-        """
-        out: list[tuple[str, str]] = []
-        for topic_id in self.ready.topics:
-            spec = contract.topic(topic_id)
-            if spec.name.startswith("/"):
-                out.append((topic_id, spec.name))
-                continue
-            spaces = sorted({
-                n.fqn.rsplit("/", 1)[0] for n in self.nodes
-                if n.executable in spec.publishers or n.name in spec.publishers
-            }) or [""]
-            out.extend((topic_id, f"{ns}/{spec.name}") for ns in spaces)
-        return out
+    def ready_topics(self, contract: Contract) -> list[tuple[str, str]]:
+        """(topic id, fully resolved name) for each readiness topic; a relative name resolves
+        in the namespace of every scenario node the contract lists as its publisher."""
+        return [(t, name) for t in self.ready.topics
+                for name in self.resolve(contract.topic(t).name, contract.topic(t).publishers)]
+
+    def ready_calls(self, contract: Contract) -> list[tuple[str, str]]:
+        """(service id, fully resolved name) for each service to call once the graph is ready;
+        a relative name resolves in the namespace of every scenario node serving it."""
+        return [(c, name) for c in self.ready.call
+                for name in self.resolve(contract.service(c).name, contract.service(c).servers)]
 
     def to_dict(self) -> dict[str, Any]:
         """The fully resolved scenario, as written to the run directory."""
@@ -144,7 +146,8 @@ class Scenario:
                 }
                 for n in self.nodes
             ],
-            "ready": {"timeout_s": self.ready.timeout_s, "topics": list(self.ready.topics)},
+            "ready": {"timeout_s": self.ready.timeout_s, "topics": list(self.ready.topics),
+                      "call": list(self.ready.call)},
             "end": {
                 "duration_s": self.end.duration_s, "clock": self.end.clock,
                 "on_complete": list(self.end.on_complete), "timeout_s": self.end.timeout_s,
@@ -304,9 +307,15 @@ def parse_scenario(data: Any, *, path: Path | None = None, cfg: Path | None = No
                 f"{where0}: ready.topics: {t!r} is not a topic id of the contract "
                 f"(known: {', '.join(sorted(contract.topics))})"
             )
+    calls = _type(ready_raw.get("call", []), list, f"{where0}: ready.call", "a list of contract service ids")
+    for c in calls:
+        if not isinstance(c, str) or c not in contract.services or contract.services[c].type != "std_srvs/srv/Trigger":
+            triggers = sorted(k for k, v in contract.services.items() if v.type == "std_srvs/srv/Trigger")
+            raise ScenarioError(f"{where0}: ready.call: {c!r} is not a Trigger service id of the contract "
+                                f"(known: {', '.join(triggers)})")
     ready = ReadySpec(
         timeout_s=_positive(ready_raw.get("timeout_s", 30.0), f"{where0}: ready.timeout_s"),
-        topics=tuple(topics),
+        topics=tuple(topics), call=tuple(calls),
     )
 
     end_raw = _type(data.get("end", {}) or {}, Mapping, f"{where0}: end", "a mapping")
