@@ -118,14 +118,23 @@ def test_player_plays_a_real_bag_byte_for_byte_with_its_timing(graph: Graph, rea
     bag = realbag("sqlite3_talker")
     recorded = [(t, bytes(d)) for _, t, d in messages(bag, ["/topic"])]
     got: list[tuple[int, bytes]] = []
-    graph.node.create_subscription(String, "/topic", lambda d: got.append(
-        (graph.node.get_clock().now().nanoseconds, bytes(d))), 100, raw=True)
+    # The middleware's reception time: this test process's own executor may run late.
+    graph.node.create_subscription(String, "/topic", lambda d, info: got.append(
+        (int(info["received_timestamp"]), bytes(d))), 100, raw=True)
     proc = graph.start(player(bag, rate=4.0, topics="/topic", wait_for_subscribers=1))
     assert wait_until(lambda: len(got) == 10, 20), f"received {len(got)} of 10"
     assert [d for _, d in got] == [d for _, d in recorded], "the recorded bytes, unchanged"
-    want = np.diff([t for t, _ in recorded]) / 4.0
-    have = np.diff([t for t, _ in got])
-    assert np.abs(have - want).max() < 0.1e9, "inter-message timing kept (÷ rate), within 100 ms"
+    # Each message against the recorded schedule ÷ rate (0.5 s apart → 125 ms), anchored at the
+    # earliest: the VM stalls a process for 25-150 ms now and then (once 200 ms: one message
+    # late, the next two on time again), so the typical lateness must be small and the worst
+    # bounded; messages sent as they are read, without timing, fail the span.
+    want = (np.array([t for t, _ in recorded]) - recorded[0][0]) / 4.0
+    late = np.array([t for t, _ in got]) - got[0][0] - want
+    late -= late.min()
+    assert np.median(late) < 20e6, f"timing kept (÷ rate): median lateness {np.median(late) * 1e-6:.1f} ms"
+    assert late.max() < 300e6, f"worst lateness {late.max() * 1e-6:.1f} ms"
+    span = got[-1][0] - got[0][0]
+    assert abs(span - want[-1]) < 300e6, f"played over {span * 1e-9:.3f} s; recorded ÷ rate {want[-1] * 1e-9:.3f} s"
     assert ended(proc, 10) == 0, "ends when played"
 
 
