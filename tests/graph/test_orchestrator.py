@@ -201,3 +201,22 @@ def test_malformed_scenario_starts_nothing(tmp_path: Path, ros_domain: int) -> N
     assert result.returncode == 2
     assert "no executable 'ghost'" in result.stderr
     assert not (tmp_path / "r").exists()
+
+
+def test_monitor_teardown_is_bounded_when_dds_hangs(ros_domain: int) -> None:
+    import time
+
+    from pliant_core.contract import load_contract
+    from pliant_orchestrator.monitor import GraphMonitor
+
+    monitor = GraphMonitor(ros_domain, load_contract())
+    release = threading.Event()
+    real = monitor.node.destroy_node
+    monitor.node.destroy_node = lambda: (release.wait(), real())[1]  # a DDS teardown that hangs
+    t0 = time.monotonic()
+    assert monitor.close(timeout_s=0.5) is False, "reported, not waited for"
+    assert time.monotonic() - t0 < 2.0
+    assert not monitor._thread.is_alive(), "the spin thread stopped before the node was destroyed"
+    release.set()
+    monitor = GraphMonitor(ros_domain, load_contract())
+    assert monitor.close() is True

@@ -55,6 +55,10 @@ def cmd_run(args: argparse.Namespace) -> int:
             echo_nodes=not args.quiet,
         ),
     )
+    if not result.clean_teardown:  # summary written and printed; do not wait on a hung DDS thread
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(result.exit_code)
     return result.exit_code
 
 

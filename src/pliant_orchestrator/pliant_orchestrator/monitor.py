@@ -174,9 +174,23 @@ class GraphMonitor:
         with self.lock:
             return self.status.get(node_fqn)
 
-    def close(self) -> None:
-        try:
-            self.node.destroy_node()
-        finally:
-            rclpy.try_shutdown(context=self.context)
-            self._thread.join(timeout=2.0)
+    def close(self, timeout_s: float = 10.0) -> bool:
+        """Stop the spin thread, then destroy the node in this one; False when DDS did not
+        finish within ``timeout_s`` (then left to the process's exit).
+
+        Order and bound both matter: destroyed under a spinning executor, the node's last
+        writers were deleted from the executor thread, holding the GIL; and Fast DDS 2.14 can
+        deadlock between discovery's participant removal (all nodes had just exited) and its
+        timer thread — once it hung a CI run's orchestrator after the run was over."""
+        done = threading.Event()
+
+        def teardown() -> None:
+            try:
+                rclpy.try_shutdown(context=self.context)
+                self._thread.join(timeout=2.0)
+                self.node.destroy_node()
+            finally:
+                done.set()
+
+        threading.Thread(target=teardown, name="monitor-teardown", daemon=True).start()
+        return done.wait(timeout_s)

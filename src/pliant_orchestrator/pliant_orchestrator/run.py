@@ -51,6 +51,7 @@ class RunResult:
     exit_code: int
     reason: str
     summary: dict[str, Any] = field(default_factory=dict)
+    clean_teardown: bool = True  # False: a DDS participant may hang the interpreter's exit
 
 
 def default_run_dir(scenario: Scenario, base: Path | None = None) -> Path:
@@ -160,6 +161,7 @@ def run_scenario(scenario: Scenario, opts: RunOptions) -> RunResult:
     # The recorder subscribes to every topic by design: it is not audited.
     audited = {s.fqn: (s.name, s.executable) for s in scenario.nodes if s.package != "pliant_bag"}
     seen: set[Endpoint] = set()
+    clean_teardown = True
     reason = "not started"
     ok = False
     started_at = datetime.now(UTC).astimezone()
@@ -201,8 +203,9 @@ def run_scenario(scenario: Scenario, opts: RunOptions) -> RunResult:
         say("stopping nodes")
         stop_all(procs, sigint_timeout_s=opts.sigint_timeout_s, sigterm_timeout_s=opts.sigterm_timeout_s, log=say)
         metrics = monitor.flat_metrics() if monitor is not None else {}
-        if monitor is not None:
-            monitor.close()
+        if monitor is not None and not monitor.close():
+            clean_teardown = False
+            say("the orchestrator's DDS participant did not close within 10 s: left to the process exit")
         for s, handler in previous.items():
             signal.signal(s, handler)
 
@@ -252,7 +255,7 @@ def run_scenario(scenario: Scenario, opts: RunOptions) -> RunResult:
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
     for line in format_summary(summary, run_dir).splitlines():
         say(line)
-    return RunResult(ok=ok, exit_code=exit_code, reason=reason, summary=summary)
+    return RunResult(ok=ok, exit_code=exit_code, reason=reason, summary=summary, clean_teardown=clean_teardown)
 
 
 def _supervise(scenario: Scenario, procs: list[ManagedProcess], monitor: Any, opts: RunOptions,
