@@ -9,6 +9,7 @@ topics of the contract.
 from __future__ import annotations
 
 import threading
+import time
 from collections.abc import Iterable, Mapping
 from typing import Any
 
@@ -44,6 +45,7 @@ class GraphMonitor:
         self.sim_time_s: float | None = None
         self.new_data = threading.Event()
         self._subs: list[Any] = []
+        self._clients: dict[str, Any] = {}
         for topic_id, name in watch_topics:
             self._watch(contract.topic(topic_id), name)
         self._subscribe(contract.topic("run_metrics"), self._on_metrics)
@@ -137,25 +139,22 @@ class GraphMonitor:
 
     def call_trigger(self, name: str, timeout_s: float = 10.0) -> tuple[bool, str]:
         """Call the std_srvs/Trigger service ``name``: (success, message); (False, why) when it
-        is not there or does not answer within ``timeout_s``."""
-        import time
-
+        is not there or does not answer within ``timeout_s``. The client lives as long as the
+        node (destroyed under the spinning executor, its writer would be deleted from that
+        thread)."""
         from std_srvs.srv import Trigger
 
-        client = self.node.create_client(Trigger, name)
-        try:
-            if not client.wait_for_service(timeout_sec=timeout_s):
-                return False, f"service {name} not available after {timeout_s:g} s"
-            future = client.call_async(Trigger.Request())
-            deadline = time.monotonic() + timeout_s
-            while not future.done() and time.monotonic() < deadline:
-                self.new_data.wait(0.01)  # the executor thread completes the future
-            result = future.result() if future.done() else None
-            if result is None:
-                return False, f"service {name} did not answer within {timeout_s:g} s"
-            return bool(result.success), str(result.message)
-        finally:
-            self.node.destroy_client(client)
+        client = self._clients.get(name) or self._clients.setdefault(name, self.node.create_client(Trigger, name))
+        if not client.wait_for_service(timeout_sec=timeout_s):
+            return False, f"service {name} not available after {timeout_s:g} s"
+        future = client.call_async(Trigger.Request())
+        deadline = time.monotonic() + timeout_s
+        while not future.done() and time.monotonic() < deadline:
+            self.new_data.wait(0.01)  # the executor thread completes the future
+        result = future.result() if future.done() else None
+        if result is None:
+            return False, f"service {name} did not answer within {timeout_s:g} s"
+        return bool(result.success), str(result.message)
 
     def topic_count(self, name: str) -> int:
         """Messages seen so far on the resolved topic ``name``."""
