@@ -62,7 +62,9 @@ def test_recorder_closes_a_valid_bag_on_sigint_and_picks_up_late_topics(graph: G
     graph.start(probe("late"))
     assert wait_until(lambda: graph.node.count_subscribers("/late/probe/heartbeat") >= 1, 20), "late topic picked up"
     n = len(seen)
-    assert wait_until(lambda: len(seen) > n + 50, 10)
+    # 3 s of heartbeats: discovery seen from this process is not the recorder's reader matched
+    # to the probe's writer (a CI run once had the recorder record nothing of it in 1 s).
+    assert wait_until(lambda: len(seen) > n + 150, 20)
     rec.send(signal.SIGINT)
     assert ended(rec, 15) == 0
     i = info(tmp_path / "bag")
