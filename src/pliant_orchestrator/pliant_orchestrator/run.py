@@ -159,7 +159,7 @@ def run_scenario(scenario: Scenario, opts: RunOptions) -> RunResult:
     ]
     monitor = None
     # The recorder subscribes to every topic by design: it is not audited.
-    audited = {s.fqn: (s.name, s.executable) for s in scenario.nodes if s.package != "pliant_bag"}
+    audited = {s.fqn: s.contract_names for s in scenario.nodes if s.package != "pliant_bag"}
     seen: set[Endpoint] = set()
     clean_teardown = True
     reason = "not started"

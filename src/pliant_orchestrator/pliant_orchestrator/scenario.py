@@ -68,6 +68,11 @@ class NodeSpec:
         return self.fqn.lstrip("/").replace("/", ".")
 
     @property
+    def contract_names(self) -> tuple[str, str]:
+        """The names the contract may list this node under: its node name and its executable."""
+        return self.name, self.executable
+
+    @property
     def fqn(self) -> str:
         ns = self.namespace.rstrip("/")
         if ns and not ns.startswith("/"):
@@ -115,7 +120,7 @@ class Scenario:
         node named in ``listed`` (by executable or node name), else in the root namespace."""
         if name.startswith("/"):
             return [name]
-        spaces = sorted({n.fqn.rsplit("/", 1)[0] for n in self.nodes if n.executable in listed or n.name in listed})
+        spaces = sorted({n.fqn.rsplit("/", 1)[0] for n in self.nodes if set(n.contract_names) & set(listed)})
         return [f"{ns}/{name}" for ns in spaces or [""]]
 
     def ready_topics(self, contract: Contract) -> list[tuple[str, str]]:
