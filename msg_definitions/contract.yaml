@@ -136,7 +136,7 @@ topics:
     name: sim/status
     type: diagnostic_msgs/msg/DiagnosticStatus
     qos: {reliability: reliable, durability: volatile, depth: 10}
-    units: "sim_time_s s, real_time_factor (since the last status), elastic_energy_j J, kinetic_energy_j J, commands_accepted, commands_rejected, lockstep_waited_s s (wall), command_lag_max_s s (sim time past the oldest command's stamp)"
+    units: "sim_time_s s, real_time_factor (since the last status), elastic_energy_j J, kinetic_energy_j J, commands_accepted, commands_rejected, lockstep_waited_s s (wall), command_lag_max_s s (sim time past the oldest command's stamp), loop_latency_p50_s / loop_latency_p99_s / loop_latency_max_s s (wall time from publishing a finger state to receiving the command that answers it, over the last status period; nan without commands)"
     frame: ""
     rate_hz: 1
     publishers: [deformable_sim]

@@ -8,10 +8,10 @@
     real_time_factor: 1.0        # sim seconds per wall second (0.01–1000)
     publish_clock: true          # publish /clock and stamp with sim time
     frame_id: world
-    # lockstep: sim time waits while it runs more than this ahead of a finger's newest command
-    # (its stamp is the measurement it answers), so a loaded machine slows the run instead of
-    # delaying the control loop; 0 = free running, as hardware is
-    lockstep_max_lag_s: 0.03     # s (above a 100 Hz controller's period + one publish interval)
+    # lockstep (opt-in): sim time waits while it runs more than this ahead of a finger's newest
+    # command (its stamp is the measurement it answers), so a slow machine slows the run instead
+    # of delaying the control loop; 0 = free running at real_time_factor, as hardware is
+    lockstep_max_lag_s: 0.0      # s (e.g. 0.03: above a 100 Hz controller's period + one publish interval)
     lockstep_release_s: 3.0      # s of wall time; a silent source is then no longer waited for
     # object: a disc of 5 cm radius, 36 boundary points
     radius: 0.05                 # m

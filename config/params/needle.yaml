@@ -13,8 +13,8 @@
     command_timeout_s: 0.3        # s
     rate_hz: 200.0                # Hz, integration
     publish_rate_hz: 100.0        # Hz, joint states, ground truth, /clock
-    lockstep_max_lag_s: 0.1       # s: sim time waits while it runs this far ahead of the controller's
-                                  # clock (its commands' stamps; it ticks every 0.02 s); 0 = free running
+    lockstep_max_lag_s: 0.0       # s, opt-in (e.g. 0.1): sim time waits while it runs this far ahead of
+                                  # the controller's clock (its commands' stamps); 0 = free running
     # magnetic_tracker (backend sim)
     sigma: 0.0005                 # m (NDI Aurora class)
     dropout_probability: 0.02

@@ -12,3 +12,6 @@ end:
   duration_s: 5.0
   clock: sim
 progress_metric: sim_elastic_energy_j
+expect:   # the run fails (exit 1) unless every one holds
+  sim_time_s: {ge: 4.0}                # the simulator ran (metrics once per simulated second)
+  sim_commands_rejected: {eq: 0.0}

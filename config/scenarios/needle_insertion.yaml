@@ -33,3 +33,6 @@ end:
   timeout_s: 600   # wall; lockstep makes a loaded machine slower, not wrong
 progress_metric: insertion_length_m
 report: needle
+expect:   # the run fails (exit 1) unless every one holds
+  tip_error_m: {lt: 0.001}             # true tip 1 mm or closer to the target at the end
+  reached: {eq: 1.0}                   # the tip reached the target's plane

@@ -26,3 +26,6 @@ end:
   timeout_s: 600   # wall; lockstep makes a loaded machine slower, not wrong
 progress_metric: rms_error_m
 report: shape
+expect:   # the run fails (exit 1) unless every one holds
+  rms_error_final_rel: {lt: 0.01}   # final RMS shape error below 1 % of the radius
+  peak_finger_force_n: {le: 10.0}   # N, within the fingers' force limit

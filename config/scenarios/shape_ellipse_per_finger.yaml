@@ -4,10 +4,9 @@ nodes:
     package: pliant_nodes
     executable: deformable_sim
     params_files: [params/deformable_sim.yaml, params/shape_object.yaml]
-    # Eight Python processes share the machine. Lockstep within 0.02 s of every finger's
-    # command (a delay of 0.03 s already makes these loops ring) at 0.3x real time: states
-    # every 0.003 s of sim time. On 2 cores this runs at about 0.1x real time.
-    parameters: {start_paused: true, publish_rate_hz: 100.0, n_fingers: 6, real_time_factor: 0.3, lockstep_max_lag_s: 0.02}
+    # Eight Python processes share the machine, free-running at 1.0x real time: states every
+    # 0.01 s; a loop delay of 0.03 s already makes these loops ring (README, "Real time").
+    parameters: {start_paused: true, publish_rate_hz: 100.0, n_fingers: 6}
   - name: shape_planner
     package: pliant_nodes
     executable: shape_planner
@@ -64,3 +63,6 @@ end:
   timeout_s: 600   # wall; lockstep makes a loaded machine slower, not wrong
 progress_metric: rms_error_m
 report: shape
+expect:   # the run fails (exit 1) unless every one holds
+  rms_error_final_rel: {lt: 0.01}   # final RMS shape error below 1 % of the radius
+  peak_finger_force_n: {le: 10.0}   # N, within the fingers' force limit

@@ -51,3 +51,7 @@ end:
   timeout_s: 180
 progress_metric: proposed.rms_error_m
 report: shape
+expect:   # the run fails (exit 1) unless every one holds
+  proposed.rms_error_final_rel: {lt: 0.01}        # the proposed controller reaches the shape
+  proposed.peak_finger_force_n: {le: 10.0}
+  position_based.rms_error_final_rel: {lt: 0.1}   # the baseline ends near it (about 2.6 %), not diverged

@@ -17,3 +17,5 @@ end:
   on_complete: [probe_a]
   duration_s: 30
 progress_metric: probe_beats
+expect:   # the run fails (exit 1) unless every one holds
+  probe_beats: {gt: 0.0}

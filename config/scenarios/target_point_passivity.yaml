@@ -4,9 +4,8 @@ nodes:
     package: pliant_nodes
     executable: deformable_sim
     params_files: [params/deformable_sim.yaml, params/target_object.yaml]
-    # Five Python processes share this machine's cores; below real time the per-finger
-    # loops see their measurements on time (see README, "Real time").
-    parameters: {start_paused: true, publish_rate_hz: 100.0, real_time_factor: 0.3}
+    # Five Python processes, free-running at 1.0x real time (see README, "Real time").
+    parameters: {start_paused: true, publish_rate_hz: 100.0}
   - name: target_planner
     package: pliant_nodes
     executable: target_planner
@@ -41,3 +40,8 @@ end:
   timeout_s: 600   # wall; lockstep makes a loaded machine slower, not wrong
 progress_metric: target_error_m
 report: target
+expect:   # the run fails (exit 1) unless every one holds
+  target_error_final_m: {lt: 0.0005}   # within 0.5 mm of the goal, 8 s after the motion starts
+  min_observer_energy_j: {ge: -1.0e-9} # every finger's port stays passive
+  max_pull_force_n: {le: 0.0}
+  peak_finger_force_n: {le: 10.0}

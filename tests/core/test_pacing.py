@@ -123,3 +123,27 @@ def test_answer_gate_refuses_a_bad_period() -> None:
     for bad in (0.0, -1.0, float("inf")):
         with pytest.raises(ConfigError, match="period_s"):
             AnswerGate(bad)
+
+
+def test_loop_latency_pairs_commands_with_the_state_they_answer() -> None:
+    from pliant_core.pacing import LoopLatency
+
+    lat = LoopLatency(keep=3)
+    for k in range(5):
+        lat.sent(k * 0.01, 100.0 + k * 0.01)
+    lat.sent(0.04, 999.0)  # republished (paused): the first publication counts
+    assert lat.answered(0.04, 100.045) == pytest.approx(0.005)
+    assert lat.answered(0.03, 100.05) == pytest.approx(0.02)
+    assert lat.answered(0.0, 100.06) is None and lat.unmatched == 1  # older than the 3 remembered
+    assert lat.answered(0.02, 100.0) == 0.0  # clocks never make it negative
+    window = lat.take()
+    assert window["n"] == 3 and window["max_s"] == pytest.approx(0.02) and window["p50_s"] == pytest.approx(0.005)
+    assert lat.take()["n"] == 0 and math.isnan(lat.take()["p99_s"])
+    assert len(lat.total) == 3
+
+
+def test_loop_latency_percentiles_are_nearest_rank() -> None:
+    from pliant_core.pacing import LoopLatency
+
+    p = LoopLatency.percentiles([float(i) for i in range(1, 101)])
+    assert (p["p50_s"], p["p99_s"], p["max_s"], p["n"]) == (50.0, 99.0, 100.0, 100.0)

@@ -93,6 +93,26 @@ def test_run_to_completion_writes_summary_logs_and_metrics(tmp_path: Path, ros_d
     assert summary["contract"]["violations"] == [] and summary["contract"]["endpoints_checked"] >= 4
 
 
+def test_a_run_that_misses_an_expectation_fails(tmp_path: Path, ros_domain: int) -> None:
+    # The probe completes (its own status is OK); the scenario's goals decide the run.
+    sc = {"name": "t_expect", "nodes": [probe("a", rate_hz=20.0, complete_after_s=1.0)],
+          "end": {"on_complete": ["a"], "duration_s": 60},
+          "expect": {"probe_beats": {"ge": 10, "lt": 5}, "never_reported_m": {"lt": 1.0}}}
+    run = Run(tmp_path, ros_domain, sc)
+    code, summary = run.finish()
+    assert code == 1, run.output()
+    assert summary["ok"] is False and summary["exit_code"] == 1
+    assert summary["reason"].startswith("complete: a: complete after")
+    assert "expectation(s) not met: probe_beats < 5 (got " in summary["reason"]
+    assert "never_reported_m < 1 (not reported)" in summary["reason"]
+    by = {(e["metric"], e["op"]): e for e in summary["expectations"]}
+    assert by[("probe_beats", "ge")]["ok"] is True and by[("probe_beats", "ge")]["value"] >= 10
+    assert by[("probe_beats", "lt")]["ok"] is False
+    assert by[("never_reported_m", "lt")] == {"metric": "never_reported_m", "op": "lt", "bound": 1.0,
+                                              "value": None, "ok": False}
+    assert "FAIL probe_beats < 5" in run.output() and "ok   probe_beats >= 10" in run.output()
+
+
 def test_the_running_graph_is_checked_against_the_contract(tmp_path: Path, ros_domain: int) -> None:
     stray = {**probe("stray"), "remappings": {"probe/heartbeat": "/undeclared/heartbeat"}}
     run = Run(tmp_path, ros_domain, {"nodes": [probe("main"), stray], "end": {"duration_s": 1.0}})

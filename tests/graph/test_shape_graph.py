@@ -11,16 +11,14 @@ from pliant_orchestrator.testing import run_cli
 
 pytestmark = [pytest.mark.graph, pytest.mark.slow]
 ROOT = Path(__file__).resolve().parents[2]
-# Half real time: on a shared 2-core machine the DDS loop's latency in sim time halves too.
 SHORT = ["--set", "shape_planner.task_duration_s=6.0"]
-SLOW = ["--set", "deformable_sim.real_time_factor=0.5"]
 
 
 
 
 def test_orchestrated_shape_run_agrees_with_experiment_mode(tmp_path: Path, ros_domain: int) -> None:
     code, graph, out = run_cli("run", "shape_ellipse", "--domain-id", str(ros_domain), "--run-dir",
-                              str(tmp_path / "graph"), "--quiet", *SHORT, *SLOW)
+                              str(tmp_path / "graph"), "--quiet", *SHORT)
     assert code == 0, out[-3000:]
     assert graph["contract"]["violations"] == [] and graph["contract"]["endpoints_checked"] > 20
     code, exp, out = run_cli("experiment", "shape_ellipse", "--run-dir", str(tmp_path / "exp"), *SHORT)
@@ -32,7 +30,12 @@ def test_orchestrated_shape_run_agrees_with_experiment_mode(tmp_path: Path, ros_
         for key in ("rms_error_final_m", "rms_error_final_rel", "time_to_5pct_s", "time_to_1pct_s",
                     "peak_finger_force_n"):
             assert key in m
-    # Stated tolerances between the DDS graph (latency, jitter, asynchronous start) and the lockstep run.
+    # The simulator free-runs at 1.0x (the shipped default): the loop's own latency, measured.
+    assert g["sim_real_time_factor"] > 0.9
+    assert g["loop_latency_p99_s"] < 0.02, "two control periods"
+    assert graph["expectations"] and all(e["ok"] for e in graph["expectations"])
+    assert all(e["ok"] for e in exp["expectations"]), "experiment mode holds the same goals"
+    # Stated tolerances between the DDS graph (latency, jitter, asynchronous start) and the stepped run.
     assert abs(g["rms_error_initial_m"] - e["rms_error_initial_m"]) < 2e-4, "same object, same plan"
     assert abs(g["rms_error_final_m"] - e["rms_error_final_m"]) < 2e-4
     assert abs(g["time_to_1pct_s"] - e["time_to_1pct_s"]) < 2.0
@@ -41,9 +44,22 @@ def test_orchestrated_shape_run_agrees_with_experiment_mode(tmp_path: Path, ros_
         assert {"shapes.png", "rms_error.png", "shape_trace.npz"} <= set(run["artefacts"])
 
 
+def test_shape_run_in_lockstep(tmp_path: Path, ros_domain: int) -> None:
+    # Lockstep stays an option (slow machines, deterministic runs): the sim waits for the commands.
+    code, summary, out = run_cli("run", "shape_ellipse", "--domain-id", str(ros_domain), "--run-dir",
+                                 str(tmp_path / "run"), "--quiet", *SHORT,
+                                 "--set", "deformable_sim.lockstep_max_lag_s=0.03")
+    assert code == 0, out[-3000:]
+    assert "lockstep within 0.03 s of the commands" in (tmp_path / "run" / "logs" / "deformable_sim.log").read_text()
+    assert summary["metrics"]["rms_error_final_rel"] < 0.01
+    assert summary["metrics"]["loop_latency_p99_s"] < 0.02, "two control periods"
+    assert all(n["cpu_core_fraction"] is not None for n in summary["nodes"].values())
+
+
 def test_one_controller_process_per_finger(tmp_path: Path, ros_domain: int) -> None:
-    # Eight Python processes on two cores: the sim waits for every finger's command (lockstep,
-    # scenario file), so a loaded machine makes the run slower, not the loop worse.
+    # Eight Python processes on two cores, free-running at 1.0x: the loops hold their accuracy
+    # only while a command follows its state within about 0.03 s (a SingleThreadedExecutor in
+    # each process took 38 ms p50 / 229 ms p99, and the loops rang to 0.7 of the radius).
     code, summary, out = run_cli("run", "shape_ellipse_per_finger", "--domain-id", str(ros_domain), "--run-dir",
                                 str(tmp_path / "run"), "--quiet", "--set", "shape_planner.task_duration_s=6.0",
                                 timeout=600)
@@ -51,3 +67,5 @@ def test_one_controller_process_per_finger(tmp_path: Path, ros_domain: int) -> N
     assert len(summary["nodes"]) == 8
     assert summary["contract"]["violations"] == [], "namespaced controllers keep the contract"
     assert summary["metrics"]["rms_error_final_rel"] < 0.01
+    assert summary["metrics"]["loop_latency_p99_s"] < 0.02, "two control periods"
+    assert all(n["cpu_core_fraction"] is not None for n in summary["nodes"].values())

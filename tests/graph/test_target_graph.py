@@ -40,7 +40,9 @@ def test_target_task_graph_agrees_with_experiment_mode(scenario: str, tmp_path: 
             assert m["min_observer_energy_j"] < -1e-4, "under PI the observers go negative"
         assert {"target_path.png", "finger_forces.png", "observer_energies.png", "target_trace.npz"} <= set(
             run["artefacts"])
-    # Stated tolerances between the asynchronous DDS graph and the lockstep run.
+    assert all(e["ok"] for e in graph["expectations"]) and all(e["ok"] for e in exp["expectations"])
+    assert graph["metrics"]["sim_real_time_factor"] > 0.9, "free-running at 1.0x"
+    # Stated tolerances between the asynchronous DDS graph and the stepped run.
     g, e = graph["metrics"], exp["metrics"]
     assert abs(g["time_to_1mm_s"] - e["time_to_1mm_s"]) < 5.0, "the DDS loop converges later under load"
     assert abs(g["peak_finger_force_n"] - e["peak_finger_force_n"]) < 3.0, "DDS delays make the pushes rougher"

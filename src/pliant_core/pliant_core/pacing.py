@@ -19,7 +19,8 @@ without /clock).
 from __future__ import annotations
 
 import math
-from collections.abc import Hashable
+from collections import deque
+from collections.abc import Hashable, Iterable
 from dataclasses import dataclass, field
 
 from pliant_core.deformable.config import Param
@@ -153,3 +154,60 @@ class AnswerGate:
         self.last = t
         self.slot = max(self.slot + self.period_s, t + self.period_s)
         return dt
+
+
+@dataclass
+class LoopLatency:
+    """Wall time from publishing a state to receiving the command that answers it.
+
+    A simulator calls :meth:`sent` with each state's stamp when it publishes it, and
+    :meth:`answered` with a command's stamp (the state it answers) when it arrives: the
+    difference of the two wall times is the whole closed loop — DDS both ways, the
+    controller's executor and its control law. The newest ``keep`` sent stamps are
+    remembered (a command answering an older one is not counted: it is no latency sample of
+    this window but the sign of a controller far behind, counted as ``unmatched``). Latencies
+    collect until :meth:`take`, which returns their percentiles and starts a new window;
+    :attr:`total` keeps every sample of the run.
+    """
+
+    keep: int = 500
+    samples: list[float] = field(default_factory=list)
+    total: deque[float] = field(default_factory=lambda: deque(maxlen=100_000))  # the run's newest
+    unmatched: int = 0
+    _sent: dict[float, float] = field(default_factory=dict)  # stamp → wall time published
+
+    def sent(self, stamp: float, wall: float) -> None:
+        if stamp in self._sent:
+            return  # the same state again (paused, or a heartbeat while held): first publication counts
+        self._sent[stamp] = wall
+        if len(self._sent) > self.keep:
+            del self._sent[next(iter(self._sent))]
+
+    def answered(self, stamp: float, wall: float) -> float | None:
+        """The latency of one command, s, or None when its state is not remembered."""
+        t0 = self._sent.get(stamp)
+        if t0 is None:
+            self.unmatched += 1
+            return None
+        lat = max(0.0, wall - t0)
+        self.samples.append(lat)
+        self.total.append(lat)
+        return lat
+
+    @staticmethod
+    def percentiles(values: Iterable[float]) -> dict[str, float]:
+        """``p50_s``, ``p99_s``, ``max_s`` and ``n`` of ``values`` (NaN when empty)."""
+        if not values:
+            return {"p50_s": math.nan, "p99_s": math.nan, "max_s": math.nan, "n": 0.0}
+        v = sorted(values)
+
+        def at(q: float) -> float:  # nearest rank
+            return v[min(len(v) - 1, math.ceil(q * len(v)) - 1)]
+
+        return {"p50_s": at(0.50), "p99_s": at(0.99), "max_s": v[-1], "n": float(len(v))}
+
+    def take(self) -> dict[str, float]:
+        """Percentiles of the window since the last take; starts a new window."""
+        out = self.percentiles(self.samples)
+        self.samples = []
+        return out

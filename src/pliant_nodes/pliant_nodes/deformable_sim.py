@@ -30,7 +30,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from pliant_core.deformable.config import SIM_PARAMS, Param, build_simulator, replace_fingers
 from pliant_core.errors import ConfigError, InputError
-from pliant_core.pacing import PACING_PARAMS, Pacer
+from pliant_core.pacing import PACING_PARAMS, LoopLatency, Pacer
 from pliant_nodes import conversions as cv
 from pliant_nodes.interfaces import publisher, service, subscription
 from pliant_nodes.params import declare_table
@@ -75,9 +75,12 @@ class DeformableSim(PliantNode):
                 f"lockstep_max_lag_s {self.pacer.max_lag_s:g} s is below one publish interval of sim time "
                 f"({tick:g} s) + 2 dt: a controller answering each state one tick late will stall the sim "
                 f"(lower real_time_factor or raise publish_rate_hz)")
+        self.latency = LoopLatency()  # wall time from a finger state to the command answering it
         self.lag_max = 0.0  # the oldest command (sim time behind its stamp) since the last status
         self.status_t = (self.wall_s(), self.sim.t)  # achieved real-time factor since the last status
         self.paused = bool(self.p["start_paused"])
+        # (wall, sim) when sim time started running: the run's achieved real-time factor.
+        self.run_origin: tuple[float, float] | None = None if self.paused else (self.wall_s(), self.sim.t)
         if self.paused:
             self.get_logger().info("paused at sim time 0 until sim/resume")
         self.rejected = 0
@@ -146,6 +149,7 @@ class DeformableSim(PliantNode):
         if self.sim.nf:
             self.pub_fingers.publish(cv.finger_state(
                 h, self.sim.finger_positions(), self.sim.finger_velocities(), self.sim.contact_forces()))
+            self.latency.sent(cv.seconds_from_stamp(stamp), self.wall_s())
 
     def publish_markers(self) -> None:
         h = cv.header(self._stamp(), self.frame)
@@ -175,6 +179,13 @@ class DeformableSim(PliantNode):
             out.append(target)
         self.pub_markers.publish(MarkerArray(markers=out))
 
+    def _achieved_rtf(self) -> float:
+        """Sim seconds per wall second since sim time first ran (NaN before)."""
+        if self.run_origin is None:
+            return math.nan
+        wall = self.wall_s() - self.run_origin[0]
+        return (self.sim.t - self.run_origin[1]) / wall if wall > 0 else math.nan
+
     def publish_status(self) -> None:
         e = self.sim.energies()
         wall = self.wall_s()
@@ -184,13 +195,21 @@ class DeformableSim(PliantNode):
                   "kinetic_energy_j": e["kinetic_j"], "commands_accepted": self.accepted,
                   "commands_rejected": self.rejected, "lockstep_waited_s": self.pacer.waited_s,
                   "command_lag_max_s": self.lag_max}
+        window = self.latency.take()
+        values.update({"loop_latency_p50_s": window["p50_s"], "loop_latency_p99_s": window["p99_s"],
+                       "loop_latency_max_s": window["max_s"]})
         self.lag_max = 0.0
         self.pub_status.publish(DiagnosticStatus(
             level=DiagnosticStatus.OK, name=self.get_fully_qualified_name(),
             message="paused" if self.paused else "running",
             values=[KeyValue(key=k, value=repr(float(v))) for k, v in values.items()]))
-        self.publish_metrics({"sim_time_s": self.sim.t, "sim_commands_rejected": self.rejected,
-                              "sim_elastic_energy_j": e["elastic_j"]})
+        metrics = {"sim_time_s": self.sim.t, "sim_commands_rejected": self.rejected,
+                   "sim_elastic_energy_j": e["elastic_j"], "sim_real_time_factor": self._achieved_rtf()}
+        run = self.latency.percentiles(self.latency.total)
+        if run["n"]:
+            metrics.update({"loop_latency_p50_s": run["p50_s"], "loop_latency_p99_s": run["p99_s"],
+                            "loop_latency_max_s": run["max_s"]})
+        self.publish_metrics(metrics)
 
     # --------------------------------------------------------------- commands and services
     def on_command(self, msg: JointState) -> None:
@@ -203,6 +222,7 @@ class DeformableSim(PliantNode):
             self.accepted += 1
             stamp, wall = cv.seconds_from_stamp(msg.header.stamp), self.wall_s()
             self.lag_max = max(self.lag_max, self.sim.t - stamp)
+            self.latency.answered(stamp, wall)
             for i in ids:
                 self.pacer.heard(int(i), stamp, wall)
         except InputError as exc:
@@ -240,6 +260,8 @@ class DeformableSim(PliantNode):
         if self.paused:
             self.paused = False
             self.pacer.anchor(self.wall_s(), self.sim.t)
+            if self.run_origin is None:
+                self.run_origin = (self.wall_s(), self.sim.t)
         res.success, res.message = True, f"running from sim time {self.sim.t:.3f} s"
         return res
 

@@ -7,6 +7,7 @@ end the node quietly with exit code 0 — no traceback on Ctrl-C.
 
 from __future__ import annotations
 
+import os
 import sys
 from collections.abc import Callable
 from typing import TypeVar
@@ -15,7 +16,7 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from rclpy._rclpy_pybind11 import RCLError
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException, ParameterException
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 
 from pliant_nodes.interfaces import publisher
@@ -50,14 +51,41 @@ class PliantNode(Node):
         )
 
 
-def run(factory: Callable[[], N], args: list[str] | None = None) -> int:
-    """Create the node with ``factory`` and spin it; returns the process exit code."""
+EXECUTORS = ("events", "single")
+
+
+def make_executor(kind: str = "events") -> Executor:
+    """The executor a node process spins: ``events`` (default) or ``single``.
+
+    ``events`` is rclpy's EventsExecutor (C++ event queue): the closed loops need it. Measured
+    free-running at 1.0x on 2 cores, the per-finger shape scenario (8 processes) ended at 0.72
+    of the radius RMS with the SingleThreadedExecutor (commands 38 ms p50 / 229 ms p99 behind
+    the state they answer: every spin rebuilds the wait set in Python) and at 7.5e-5 with the
+    EventsExecutor. It is spun with ``spin_once(timeout_sec=...)`` only: its ``spin()`` busy-loops
+    and ignores signals in Jazzy. ``single`` is kept for callbacks that take the message info
+    (the recorder), which the EventsExecutor does not pass. ``PLIANT_EXECUTOR`` in the
+    environment overrides the choice for every node (to compare the two).
+    """
+    kind = os.environ.get("PLIANT_EXECUTOR", kind)
+    if kind not in EXECUTORS:
+        raise ValueError(f"PLIANT_EXECUTOR must be one of {', '.join(EXECUTORS)}, got {kind!r}")
+    if kind == "events":
+        from rclpy.experimental import EventsExecutor
+
+        return EventsExecutor()
+    return SingleThreadedExecutor()
+
+
+def run(factory: Callable[[], N], args: list[str] | None = None, *, executor_kind: str = "events") -> int:
+    """Create the node with ``factory`` and spin it on ``executor_kind`` (see
+    :func:`make_executor`); returns the process exit code."""
     try:
         rclpy.init(args=args if args is not None else sys.argv)
     except Exception as exc:  # malformed --ros-args: rcl's own message, no traceback
         print(f"[FATAL] cannot start: {exc}", file=sys.stderr, flush=True)
         return 2
     node: N | None = None
+    executor: Executor | None = None
     code = 0
     try:
         try:
@@ -67,7 +95,7 @@ def run(factory: Callable[[], N], args: list[str] | None = None) -> int:
             # Bad configuration (ConfigError, out-of-range parameter): a clear message, no traceback.
             print(f"[FATAL] cannot start: {exc}", file=sys.stderr, flush=True)
             return 2
-        executor = SingleThreadedExecutor()
+        executor = make_executor(executor_kind)
         executor.add_node(node)
         failures = 0
         while rclpy.ok() and node.exit_code is None:
@@ -93,10 +121,31 @@ def run(factory: Callable[[], N], args: list[str] | None = None) -> int:
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
+        if executor is not None:
+            try:
+                # The executor lets go of the node's handles before they are destroyed (the
+                # EventsExecutor holds them in C++).
+                executor.shutdown(timeout_sec=1.0)
+            except Exception as exc:
+                print(f"[WARN] executor shutdown: {exc}", file=sys.stderr, flush=True)
         if node is not None:
             try:
                 node.destroy_node()
             except Exception as exc:  # a race with the signal handler's shutdown: not worth a traceback
                 print(f"[WARN] {node.get_name()}: teardown after shutdown: {exc}", file=sys.stderr, flush=True)
-        rclpy.try_shutdown()
+        shutdown_quietly()
     return code
+
+
+def shutdown_quietly() -> None:
+    """``rclpy.try_shutdown`` that tolerates losing the race with the signal handler.
+
+    ``try_shutdown`` checks ``ok()`` and then shuts down; rclpy's signal handler thread can shut
+    the context down between the two, and rcl then raises "rcl_shutdown already called" — the
+    state we wanted. A CI run saw a finger controller exit 1 on exactly that at a normal stop.
+    """
+    try:
+        rclpy.try_shutdown()
+    except RCLError as exc:
+        if "already called" not in str(exc):
+            raise

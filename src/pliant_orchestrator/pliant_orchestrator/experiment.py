@@ -27,6 +27,7 @@ from pliant_core.target.experiment import run_target_experiment
 from pliant_core.target.task import CONTROL_PARAMS as TARGET_CONTROL_PARAMS
 from pliant_core.target.task import PLANNER_PARAMS as TARGET_PLANNER_PARAMS
 from pliant_orchestrator.errors import ScenarioError
+from pliant_orchestrator.expectations import judge, judge_runs
 from pliant_orchestrator.reports import make_report
 from pliant_orchestrator.run import format_summary, resolved_parameters
 from pliant_orchestrator.scenario import NodeSpec, Scenario
@@ -68,8 +69,9 @@ def run_experiment(scenario: Scenario, run_dir: Path, say: Callable[[str], None]
         raise ScenarioError(f"--seeds must be >= 0, got {seeds}")
     if seeds and not any(n.executable == "needle_controller" for n in scenario.nodes):
         raise ScenarioError("--seeds is for needle scenarios (a needle_controller)")
+    per_run: list[dict[str, float]] = []
     if any(n.executable == "needle_controller" for n in scenario.nodes):
-        metrics = _run_needle(scenario, run_dir, say, seeds)
+        metrics = _run_needle(scenario, run_dir, say, seeds, per_run)
         kind, traces = "needle", ["needle_trace.npz"]
     elif any(n.executable == "target_planner" for n in scenario.nodes):
         metrics = _run_target(scenario, run_dir, say)
@@ -79,11 +81,16 @@ def run_experiment(scenario: Scenario, run_dir: Path, say: Callable[[str], None]
         kind, traces = "shape", [p.name for p in run_dir.glob("shape_trace*.npz")]
     artefacts = [str(p.relative_to(run_dir)) for p in make_report(kind, run_dir)]
     finite = {k: v for k, v in sorted(metrics.items()) if isinstance(v, float) and math.isfinite(v)}
+    # With --seeds every seeded run is held to the scenario's expectations.
+    expectations, unmet = judge_runs(scenario.expect, per_run) if per_run else judge(scenario.expect, finite)
+    if unmet:
+        ok, reason = False, unmet
     summary = {
         "scenario": scenario.name, "mode": "experiment",
         "started_at": started_at.isoformat(timespec="seconds"), "ok": ok, "reason": reason, "exit_code": 0 if ok else 1,
         "wall_time_s": round(time.monotonic() - started, 3), "ready_after_s": 0.0, "nodes": {},
         "metrics": finite, "metrics_not_reached": sorted(k for k in metrics if k not in finite),
+        "expectations": expectations,
         "artefacts": sorted(artefacts + traces),
     }
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
@@ -99,9 +106,11 @@ def _needle_node(scenario: Scenario, executable: str) -> dict[str, Any]:
     return resolved_parameters(nodes[0])
 
 
-def _run_needle(scenario: Scenario, run_dir: Path, say: Callable[[str], None], seeds: int) -> dict[str, float]:
-    """One insertion (the scenario's target), or ``seeds`` seeded feasible targets; each with
-    the same inputs replayed open loop (the nominal plan without feedback) for comparison."""
+def _run_needle(scenario: Scenario, run_dir: Path, say: Callable[[str], None], seeds: int,
+                per_run: list[dict[str, float]]) -> dict[str, float]:
+    """One insertion (the scenario's target), or ``seeds`` seeded feasible targets (each run's
+    metrics appended to ``per_run``); each with the same inputs replayed open loop (the nominal
+    plan without feedback) for comparison."""
     from pliant_core.needle import task as nt
 
     tables = {"needle_actuator": nt.ACTUATOR_PARAMS, "magnetic_tracker": nt.TRACKER_PARAMS,
@@ -136,6 +145,7 @@ def _run_needle(scenario: Scenario, run_dir: Path, say: Callable[[str], None], s
         ekf = {**p["needle_ekf"], "curvature": kappa_hat}
         res, blind = one(p["needle_actuator"], {**p["magnetic_tracker"], "seed": 1000 + k}, ekf, ctl,
                          {**p["needle_target"], "target": target.tolist()})
+        per_run.append({k: float(v) for k, v in res.metrics.items()})
         errors.append(res.metrics["tip_error_m"])
         blind_errors.append(blind.metrics["tip_error_m"])
         nees_runs.append(res.metrics["nees_mean"])

@@ -68,6 +68,16 @@ def child_env(domain_id: int, *, localhost_only: bool = True, extra: dict[str, s
     return env
 
 
+def process_cpu_seconds(pid: int) -> float | None:
+    """User + system CPU time a live process has used, s (Linux /proc); None when unknown."""
+    try:
+        with open(f"/proc/{pid}/stat", encoding="ascii") as f:
+            fields = f.read().rsplit(")", 1)[1].split()  # after "pid (comm)": state is field 3
+        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    except (OSError, IndexError, ValueError):
+        return None
+
+
 @dataclass
 class ManagedProcess:
     """One node process and its bookkeeping (restarts, exit code, log file)."""
@@ -88,6 +98,13 @@ class ManagedProcess:
     @property
     def name(self) -> str:
         return self.spec.label
+
+    def cpu_sample(self) -> tuple[int, float] | None:
+        """(pid, CPU seconds so far) of the running process, None when it is not running."""
+        if self.proc is None or self.proc.poll() is not None:
+            return None
+        cpu = process_cpu_seconds(self.proc.pid)
+        return None if cpu is None else (self.proc.pid, cpu)
 
     def command(self) -> list[str]:
         return executable_command(self.spec.package, self.spec.executable) + ros_args(self.spec)

@@ -26,6 +26,7 @@ import yaml
 from pliant_core.contract import load_contract
 from pliant_core.graph_audit import Endpoint, audit
 from pliant_orchestrator.errors import LaunchError, ScenarioError
+from pliant_orchestrator.expectations import format_results, judge
 from pliant_orchestrator.launcher import ManagedProcess, child_env, stop_all
 from pliant_orchestrator.scenario import NodeSpec, Scenario
 
@@ -161,6 +162,7 @@ def run_scenario(scenario: Scenario, opts: RunOptions) -> RunResult:
     # The recorder subscribes to every topic by design: it is not audited.
     audited = {s.fqn: s.contract_names for s in scenario.nodes if s.package != "pliant_bag"}
     seen: set[Endpoint] = set()
+    cpu_start: dict[str, tuple[int, float] | None] = {}
     clean_teardown = True
     reason = "not started"
     ok = False
@@ -182,6 +184,9 @@ def run_scenario(scenario: Scenario, opts: RunOptions) -> RunResult:
         t_start = time.monotonic()
 
         def on_ready() -> None:
+            cpu_start.update({p.name: p.cpu_sample() for p in procs})
+            cpu_start["(wall)"] = (0, time.monotonic())
+            cpu_start["(orchestrator)"] = (0, time.process_time())
             seen.update(monitor.endpoints(audited))
             for service_id, name in scenario.ready_calls(contract):
                 called, message = monitor.call_trigger(name)
@@ -200,6 +205,7 @@ def run_scenario(scenario: Scenario, opts: RunOptions) -> RunResult:
         reason = f"cannot start: {exc}"
         ok = False
     finally:
+        cpu = _cpu_use(procs, cpu_start)
         say("stopping nodes")
         stop_all(procs, sigint_timeout_s=opts.sigint_timeout_s, sigterm_timeout_s=opts.sigterm_timeout_s, log=say)
         metrics = monitor.flat_metrics() if monitor is not None else {}
@@ -224,6 +230,11 @@ def run_scenario(scenario: Scenario, opts: RunOptions) -> RunResult:
     if ok and failed_exit:
         ok = False
         reason += f"; required node(s) ended with a non-zero exit code: {', '.join(failed_exit)}"
+    final_metrics = {k: v for k, v in sorted(metrics.items()) if math.isfinite(v)}
+    expectations, unmet = judge(scenario.expect, final_metrics)
+    if ok and unmet:
+        ok = False
+        reason += f"; {unmet}"
     if stop_signal:
         exit_code = EXIT_SIGNAL.get(signal.Signals(stop_signal[0]), EXIT_FAILED)
     else:
@@ -241,10 +252,13 @@ def run_scenario(scenario: Scenario, opts: RunOptions) -> RunResult:
         "nodes": {
             p.name: {"exit_code": p.last_exit_code, "exit_codes": p.exit_codes, "restarts": p.restarts,
                      "pids": p.pids,
-                     "required": p.spec.required, "log": str(p.log_path.relative_to(run_dir))}
+                     "required": p.spec.required, "log": str(p.log_path.relative_to(run_dir)),
+                     "cpu_core_fraction": cpu.get(p.name)}
             for p in procs
         },
-        "metrics": {k: v for k, v in sorted(metrics.items()) if math.isfinite(v)},
+        "orchestrator_cpu_core_fraction": cpu.get("(orchestrator)"),
+        "metrics": final_metrics,
+        "expectations": expectations,
         "contract": {"endpoints_checked": len(seen), "violations": violations},
         "artefacts": sorted(
             str(f.relative_to(run_dir)) for f in run_dir.rglob("*")
@@ -272,7 +286,8 @@ def _supervise(scenario: Scenario, procs: list[ManagedProcess], monitor: Any, op
     end = scenario.end
 
     def done(ok: bool, reason: str) -> tuple[bool, str, float | None, float]:
-        return ok, reason, _rel(ready_at, t_start), _rel(time.monotonic(), run_start)
+        # A run that never became ready has no ready time (not 0 s).
+        return ok, reason, None if ready_at is None else ready_at - t_start, _rel(time.monotonic(), run_start)
 
     while True:
         now = time.monotonic()
@@ -342,6 +357,22 @@ def _supervise(scenario: Scenario, procs: list[ManagedProcess], monitor: Any, op
         monitor.new_data.clear()
 
 
+def _cpu_use(procs: list[ManagedProcess], start: dict[str, tuple[int, float] | None]) -> dict[str, float]:
+    """CPU per process since readiness, as a fraction of one core (a process restarted in
+    between is left out: its counter began again)."""
+    if "(wall)" not in start:
+        return {}
+    wall = time.monotonic() - start["(wall)"][1]  # type: ignore[index]
+    if wall <= 0.5:
+        return {}
+    out = {"(orchestrator)": round((time.process_time() - start["(orchestrator)"][1]) / wall, 4)}  # type: ignore[index]
+    for p in procs:
+        s0, s1 = start.get(p.name), p.cpu_sample()
+        if s0 is not None and s1 is not None and s0[0] == s1[0]:
+            out[p.name] = round((s1[1] - s0[1]) / wall, 4)
+    return out
+
+
 def _rel(t: float | None, t0: float | None) -> float:
     return 0.0 if t is None or t0 is None else t - t0
 
@@ -366,11 +397,19 @@ def format_summary(summary: dict[str, Any], run_dir: Path) -> str:
         "nodes:",
     ]
     for name, n in summary["nodes"].items():
-        lines.append(f"  {name:<24} exit {n['exit_code']!s:<5} restarts {n['restarts']}")
+        cpu = n.get("cpu_core_fraction")
+        load = "" if cpu is None else f"  cpu {cpu * 100:5.1f} %"
+        lines.append(f"  {name:<24} exit {n['exit_code']!s:<5} restarts {n['restarts']}{load}")
+    if summary.get("orchestrator_cpu_core_fraction") is not None:
+        lines.append(f"  {'(orchestrator)':<24} cpu {summary['orchestrator_cpu_core_fraction'] * 100:.1f} % "
+                     "(of one core, from readiness to the stop)")
     if summary["metrics"]:
         lines.append("metrics:")
         for k, v in summary["metrics"].items():
             lines.append(f"  {k:<32} {v:.6g}")
+    if summary.get("expectations"):
+        lines.append("expectations:")
+        lines.extend(format_results(summary["expectations"]))
     contract = summary.get("contract", {})
     if contract.get("violations"):
         lines.append(f"contract: {len(contract['violations'])} contradiction(s) in the running graph (above)")

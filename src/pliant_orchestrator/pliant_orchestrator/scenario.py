@@ -19,6 +19,7 @@ import yaml
 
 from pliant_core.contract import Contract, load_contract
 from pliant_orchestrator.errors import ScenarioError
+from pliant_orchestrator.expectations import Expectation, parse_expectations
 
 CLOCKS = ("wall", "sim")
 _NODE_NAME_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
@@ -27,7 +28,7 @@ _NODE_KEYS = {
     "name", "package", "executable", "namespace", "params_files", "parameters", "remappings",
     "required", "respawn", "respawn_max", "respawn_delay_s", "description",
 }
-_TOP_KEYS = {"name", "description", "nodes", "ready", "end", "record", "progress_metric", "report"}
+_TOP_KEYS = {"name", "description", "nodes", "ready", "end", "record", "progress_metric", "report", "expect"}
 REPORT_KINDS = ("shape", "target", "needle")
 _READY_KEYS = {"timeout_s", "topics", "call"}
 _END_KEYS = {"duration_s", "clock", "on_complete", "timeout_s"}
@@ -106,6 +107,7 @@ class Scenario:
     progress_metric: str | None
     path: Path | None = None
     report: str | None = None
+    expect: tuple[Expectation, ...] = ()
 
     def node(self, name: str) -> NodeSpec:
         for n in self.nodes:
@@ -160,6 +162,8 @@ class Scenario:
             "record": dict(self.record),
             "progress_metric": self.progress_metric,
             "report": self.report,
+            "expect": {m: {e.op: e.bound for e in self.expect if e.metric == m}
+                       for m in dict.fromkeys(e.metric for e in self.expect)},
         }
 
 
@@ -358,6 +362,7 @@ def parse_scenario(data: Any, *, path: Path | None = None, cfg: Path | None = No
     if report is not None and report not in REPORT_KINDS:
         raise ScenarioError(f"{where0}: report must be one of {REPORT_KINDS}, got {report!r}")
     return Scenario(
+        expect=parse_expectations(data.get("expect"), where0),
         report=report,
         name=name,
         description=_type(data.get("description", ""), str, f"{where0}: description", "a string"),

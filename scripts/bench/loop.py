@@ -1,0 +1,181 @@
+"""Closed-loop latency, real-time factor and CPU of the graph (``scripts/pliant bench loop``).
+
+In one run on this machine, side by side:
+
+1. the raw hop: a JointState of 6 fingers (what the loops carry) echoed by a second process
+   (raw bytes back, no conversion), one-way time = round trip / 2, 2,000 samples at 200 Hz;
+2. each closed loop as a real graph run (``pliant run``), free-running at 1.0x: the loop
+   latency deformable_sim measures (wall time from publishing a finger state to receiving the
+   command that answers it), the achieved real-time factor, the busiest node's CPU and the
+   orchestrator's, and the scenario's own goal — with every node on the EventsExecutor (the
+   default) and, for the decentralised loops, on the SingleThreadedExecutor for comparison;
+3. the ellipse at ``n_boundary`` 36, 72 and 144 (implicit integrator above 36).
+
+Prints a table and, last, one JSON line with the numbers. Goals: each loop's p99 at most two
+control periods (0.02 s at 100 Hz). The needle loop (tracker → EKF → controller → actuator)
+has no per-command stamp pairing yet: its row gives real-time factor, CPU and the tip error.
+Options: ``--quick`` (skip the SingleThreadedExecutor comparison and the scaling runs).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parents[2]
+PERIOD_S = 0.01  # the finger controllers' control period (100 Hz)
+ECHO = """
+import sys, rclpy
+from rclpy.node import Node
+from rclpy.experimental import EventsExecutor
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+rclpy.init(domain_id=int(sys.argv[1]))
+node = Node("bench_echo")
+qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
+pub = node.create_publisher(JointState, "/bench/back", qos)
+node.create_subscription(JointState, "/bench/out", lambda raw: pub.publish(raw), qos, raw=True)
+ex = EventsExecutor()
+ex.add_node(node)
+while rclpy.ok():
+    ex.spin_once(timeout_sec=0.1)
+"""
+
+
+def raw_hop(domain: int, n: int = 2000) -> dict[str, float]:
+    """One-way latency of a 6-finger JointState between two processes, s."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import JointState
+
+    from pliant_core.pacing import LoopLatency
+
+    env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+    echo = subprocess.Popen([sys.executable, "-c", ECHO, str(domain)], env=env)
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=domain, args=[])
+    node = Node("bench_hop", context=ctx)
+    qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
+    pub = node.create_publisher(JointState, "/bench/out", qos)
+    sent: dict[int, float] = {}
+    rtt: list[float] = []
+
+    def back(msg: JointState) -> None:
+        t0 = sent.pop(msg.header.stamp.nanosec, None)
+        if t0 is not None:
+            rtt.append(time.perf_counter() - t0)
+
+    node.create_subscription(JointState, "/bench/back", back, qos)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    names = [f"finger_{k}/{a}" for k in range(6) for a in "xy"]
+    try:
+        deadline = time.monotonic() + 20.0
+        while pub.get_subscription_count() == 0 or node.count_publishers("/bench/back") == 0:
+            ex.spin_once(timeout_sec=0.05)
+            if time.monotonic() > deadline:
+                raise RuntimeError("the echo process was not discovered within 20 s")
+        k = 0
+        next_t = time.perf_counter()
+        while len(rtt) < n and k < 2 * n:
+            now = time.perf_counter()
+            if now >= next_t:
+                msg = JointState(name=names, position=[0.0] * 12, velocity=[0.0] * 12, effort=[0.0] * 12)
+                msg.header.stamp.nanosec = k
+                sent[k] = now
+                pub.publish(msg)
+                k += 1
+                next_t += 0.005
+            ex.spin_once(timeout_sec=max(0.0, next_t - time.perf_counter()))
+    finally:
+        ex.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+        echo.terminate()
+        echo.wait(timeout=10)
+    return LoopLatency.percentiles([r / 2 for r in rtt])
+
+
+def graph_run(scenario: str, domain: int, executor: str, extra: list[str], tmp: Path) -> dict[str, Any]:
+    run_dir = tmp / f"{scenario}-{executor}-{domain}"
+    env = {**os.environ, "PLIANT_EXECUTOR": executor}
+    t0 = time.monotonic()
+    proc = subprocess.run([sys.executable, "-m", "pliant_orchestrator.cli", "run", scenario, "--quiet",
+                           "--domain-id", str(domain), "--run-dir", str(run_dir), *extra],
+                          env=env, cwd=ROOT, capture_output=True, text=True, timeout=900, check=False)
+    wall = time.monotonic() - t0
+    try:
+        summary = json.loads((run_dir / "summary.json").read_text())
+    except (OSError, ValueError):
+        return {"ok": False, "error": proc.stdout[-500:] + proc.stderr[-500:], "wall_s": wall}
+    m = summary["metrics"]
+    cpu = {name: n.get("cpu_core_fraction") for name, n in summary["nodes"].items()}
+    busiest = max((v, k) for k, v in cpu.items() if v is not None) if any(cpu.values()) else (None, "")
+    failed = [f"{e['metric']}={e['value']}" for e in summary.get("expectations", []) if not e["ok"]]
+    return {"ok": summary["ok"], "p50_s": m.get("loop_latency_p50_s"), "p99_s": m.get("loop_latency_p99_s"),
+            "rtf": m.get("sim_real_time_factor"), "cpu_max_core": busiest[0], "cpu_max_node": busiest[1],
+            "cpu_orchestrator": summary.get("orchestrator_cpu_core_fraction"), "nodes": len(cpu),
+            "goal": ", ".join(failed) or "met", "wall_s": wall, "period_s": PERIOD_S}
+
+
+def fmt(v: Any, scale: float = 1.0, spec: str = ".2f") -> str:
+    return "—" if v is None else format(v * scale, spec)
+
+
+def main(argv: list[str]) -> int:
+    quick = "--quick" in argv
+    base = 80 + (os.getpid() % 10)  # a domain id per run of this benchmark
+    cases: list[tuple[str, str, str, list[str]]] = [
+        ("shape_ellipse", "shape_ellipse", "events", []),
+        ("shape_ellipse_per_finger", "shape_ellipse_per_finger", "events", []),
+        ("target_point", "target_point", "events", []),
+        ("target_point_passivity", "target_point_passivity", "events", []),
+        ("needle_insertion", "needle_insertion", "events", []),
+    ]
+    if not quick:
+        cases += [(f"{name} (single)", name, "single", [])
+                  for name in ("shape_ellipse_per_finger", "target_point_passivity")]
+        for n in (72, 144):
+            obj = [f"--set={node}.{k}={v}" for node in ("deformable_sim", "shape_planner", "finger_controller")
+                   for k, v in (("n_boundary", n), ("integrator", "implicit"))]
+            cases.append((f"shape_ellipse n_boundary={n}", "shape_ellipse", "events", obj))
+    print("raw hop: 6-finger JointState echoed by a second process ...", flush=True)
+    hop = raw_hop(base)
+    print(f"  one-way p50 {hop['p50_s'] * 1e3:.3f} ms, p99 {hop['p99_s'] * 1e3:.3f} ms ({hop['n']:.0f} samples)")
+    results: dict[str, dict[str, Any]] = {}
+    with tempfile.TemporaryDirectory(prefix="pliant-bench-loop-") as tmp:
+        for i, (label, scenario, executor, extra) in enumerate(cases):
+            print(f"[{i + 1}/{len(cases)}] {label} ...", flush=True)
+            results[label] = graph_run(scenario, base + 1 + i, executor, extra, Path(tmp))
+    print()
+    head = f"{'loop':<36} {'p50 ms':>7} {'p99 ms':>7} {'p99/T':>6} {'rtf':>5} {'cpu max':>8} {'orch':>6}  goal"
+    print(head)
+    print("─" * len(head))
+    for label, r in results.items():
+        if "error" in r:
+            print(f"{label:<36} failed to run: {r['error'][-200:]}")
+            continue
+        ratio = None if r["p99_s"] is None else r["p99_s"] / PERIOD_S
+        print(f"{label:<36} {fmt(r['p50_s'], 1e3):>7} {fmt(r['p99_s'], 1e3):>7} {fmt(ratio, 1, '.2f'):>6} "
+              f"{fmt(r['rtf']):>5} {fmt(r['cpu_max_core'], 100, '.0f'):>7}% {fmt(r['cpu_orchestrator'], 100, '.0f'):>5}%"
+              f"  {r['goal']}")
+    print(f"raw hop one-way p99 {hop['p99_s'] * 1e3:.3f} ms; goal p99 ≤ 2 control periods "
+          f"({2 * PERIOD_S * 1e3:.0f} ms); p99/T = p99 over one period")
+    line = {"raw_hop_p50_s": hop["p50_s"], "raw_hop_p99_s": hop["p99_s"],
+            "loops": {k: {f: v.get(f) for f in ("p50_s", "p99_s", "period_s", "rtf", "cpu_max_core", "ok")}
+                      for k, v in results.items()}}
+    print(json.dumps(line))
+    return 0 if all(r.get("ok") for r in results.values()) else 1
+
+
+if __name__ == "__main__":
+    sys.path.insert(0, str(ROOT / "src" / "pliant_core"))
+    sys.exit(main(sys.argv[1:]))
