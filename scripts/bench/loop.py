@@ -164,9 +164,9 @@ def main(argv: list[str]) -> int:
             print(f"{label:<36} failed to run: {r['error'][-200:]}")
             continue
         ratio = None if r["p99_s"] is None else r["p99_s"] / PERIOD_S
+        cpu, orch = fmt(r["cpu_max_core"], 100, ".0f"), fmt(r["cpu_orchestrator"], 100, ".0f")
         print(f"{label:<36} {fmt(r['p50_s'], 1e3):>7} {fmt(r['p99_s'], 1e3):>7} {fmt(ratio, 1, '.2f'):>6} "
-              f"{fmt(r['rtf']):>5} {fmt(r['cpu_max_core'], 100, '.0f'):>7}% {fmt(r['cpu_orchestrator'], 100, '.0f'):>5}%"
-              f"  {r['goal']}")
+              f"{fmt(r['rtf']):>5} {cpu:>7}% {orch:>5}%  {r['goal']}")
     print(f"raw hop one-way p99 {hop['p99_s'] * 1e3:.3f} ms; goal p99 ≤ 2 control periods "
           f"({2 * PERIOD_S * 1e3:.0f} ms); p99/T = p99 over one period")
     line = {"raw_hop_p50_s": hop["p50_s"], "raw_hop_p99_s": hop["p99_s"],

@@ -50,7 +50,7 @@ def test_needle_scenario_runs_unchanged_with_the_ndi_dummy_tracker_and_never_mov
                                                                                    ros_domain: int) -> None:
     code, summary, out = run_cli("run", "needle_insertion", "--quiet", "--domain-id", str(ros_domain), "--run-dir",
                                  str(tmp_path / "run"), "--set", "magnetic_tracker.backend=ndi", "--set",
-                                 "magnetic_tracker.tracker_type=dummy", "--duration", "6")
+                                 "magnetic_tracker.tracker_type=dummy", "--duration", "6", "--no-expect")
     assert code == 0, out[-3000:]
     assert all(n["exit_code"] == 0 for n in summary["nodes"].values()), summary["nodes"]
     assert summary["metrics"]["insertion_length_m"] == 0.0, "no tracker data: the needle never moves"

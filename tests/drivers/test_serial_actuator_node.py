@@ -60,7 +60,7 @@ def test_needle_scenario_runs_unchanged_on_the_emulated_serial_actuator(device: 
                                                                         ros_domain: int) -> None:
     code, summary, out = run_cli(
         "run", "needle_insertion", "--quiet", "--domain-id", str(ros_domain), "--run-dir", str(tmp_path / "run"),
-        "--duration", "6", "--set", "needle_actuator.backend=serial",
+        "--duration", "6", "--no-expect", "--set", "needle_actuator.backend=serial",
         "--set", f"needle_actuator.serial_port={device.path}", "--set", "needle_actuator.rate_hz=50.0",
         "--set", "needle_actuator.publish_rate_hz=25.0", "--set", "magnetic_tracker.backend=ndi",
         "--set", "magnetic_tracker.tracker_type=dummy")

@@ -93,6 +93,31 @@ def test_run_to_completion_writes_summary_logs_and_metrics(tmp_path: Path, ros_d
     assert summary["contract"]["violations"] == [] and summary["contract"]["endpoints_checked"] >= 4
 
 
+def test_a_node_stopped_while_it_starts_exits_cleanly(tmp_path: Path, ros_domain: int) -> None:
+    # A stop during the node's imports or first spin: the signal waits (blocked) and ends the
+    # node as soon as it is up. Before, a SIGINT taken by Python's default handler during the
+    # import was raised inside rclpy's executor wait later, which never returned (SIGKILL).
+    import time
+
+    env = {**os.environ, "ROS_DOMAIN_ID": str(ros_domain), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+    for k, delay in enumerate((0.05, 0.15, 0.3, 0.45, 0.6, 0.9)):
+        log = tmp_path / f"probe{k}.log"
+        with log.open("w") as out:
+            proc = subprocess.Popen([sys.executable, "-m", "pliant_orchestrator.entry", "pliant_nodes.probe:main",
+                                     "--ros-args", "-r", f"__node:=early{k}"], stdout=out, stderr=subprocess.STDOUT,
+                                    env=env, cwd=ROOT)
+            time.sleep(delay)
+            proc.send_signal(signal.SIGINT if k % 2 == 0 else signal.SIGTERM)
+            try:
+                code = proc.wait(timeout=8.0)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                raise AssertionError(f"probe stopped {delay} s after start still ran 8 s later") from None
+        text = log.read_text()
+        assert code == 0, f"stopped {delay} s after start: exit {code}\n{text}"
+        assert "Traceback" not in text and "WARN" not in text, text
+
+
 def test_a_run_that_misses_an_expectation_fails(tmp_path: Path, ros_domain: int) -> None:
     # The probe completes (its own status is OK); the scenario's goals decide the run.
     sc = {"name": "t_expect", "nodes": [probe("a", rate_hz=20.0, complete_after_s=1.0)],
@@ -103,7 +128,7 @@ def test_a_run_that_misses_an_expectation_fails(tmp_path: Path, ros_domain: int)
     assert code == 1, run.output()
     assert summary["ok"] is False and summary["exit_code"] == 1
     assert summary["reason"].startswith("complete: a: complete after")
-    assert "expectation(s) not met: probe_beats < 5 (got " in summary["reason"]
+    assert "expectation(s) not met: " in summary["reason"] and "probe_beats < 5 (got " in summary["reason"]
     assert "never_reported_m < 1 (not reported)" in summary["reason"]
     by = {(e["metric"], e["op"]): e for e in summary["expectations"]}
     assert by[("probe_beats", "ge")]["ok"] is True and by[("probe_beats", "ge")]["value"] >= 10

@@ -78,6 +78,14 @@ def test_malformed_yaml_params_file(tmp_path: Path) -> None:
         parse_scenario(data, cfg=tmp_path)
 
 
+def test_params_file_whose_top_level_is_not_a_mapping(tmp_path: Path) -> None:
+    (tmp_path / "list.yaml").write_text("- ros__parameters: {rate_hz: 5.0}\n")
+    data = base()
+    data["nodes"][0]["params_files"] = ["list.yaml"]
+    with pytest.raises(ScenarioError, match=r"list.yaml must map node names .* its top level is a list"):
+        parse_scenario(data, cfg=tmp_path)
+
+
 def test_unknown_scenario_lists_the_available_ones() -> None:
     with pytest.raises(ScenarioError, match=r"available: .*sim_smoke"):
         load_scenario("no_such_scenario")

@@ -1,14 +1,17 @@
 """Common node life cycle: init, spin until shutdown or a requested exit, clean teardown.
 
-Jazzy idioms: ``rclpy.init`` installs SIGINT/SIGTERM handlers that shut the context down;
-spinning then raises ``ExternalShutdownException`` (or ``KeyboardInterrupt``), both of which
-end the node quietly with exit code 0 — no traceback on Ctrl-C.
+SIGINT and SIGTERM end the spin loop (checked between ``spin_once`` calls, 0.1 s apart), then
+the executor, the node and the context are shut down in that order and the process exits 0 —
+no traceback on Ctrl-C. rclpy's own signal handlers are not installed (see ``run``); a second
+signal raises ``KeyboardInterrupt``, which ends the node quietly too.
 """
 
 from __future__ import annotations
 
 import os
+import signal
 import sys
+import threading
 from collections.abc import Callable
 from typing import TypeVar
 
@@ -18,6 +21,7 @@ from rclpy._rclpy_pybind11 import RCLError
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException, ParameterException
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
 
 from pliant_nodes.interfaces import publisher
 
@@ -79,10 +83,15 @@ def make_executor(kind: str = "events") -> Executor:
 def run(factory: Callable[[], N], args: list[str] | None = None, *, executor_kind: str = "events") -> int:
     """Create the node with ``factory`` and spin it on ``executor_kind`` (see
     :func:`make_executor`); returns the process exit code."""
+    # Our own signal handling, not rclpy's (see _StopRequest): rclpy's handler also shut the
+    # context down under a node still being constructed (1 of 25 SIGINTed probes exited 1 on
+    # "rcl node's context is invalid").
+    stop = _StopRequest()
     try:
-        rclpy.init(args=args if args is not None else sys.argv)
+        rclpy.init(args=args if args is not None else sys.argv, signal_handler_options=SignalHandlerOptions.NO)
     except Exception as exc:  # malformed --ros-args: rcl's own message, no traceback
         print(f"[FATAL] cannot start: {exc}", file=sys.stderr, flush=True)
+        stop.restore()
         return 2
     node: N | None = None
     executor: Executor | None = None
@@ -98,7 +107,7 @@ def run(factory: Callable[[], N], args: list[str] | None = None, *, executor_kin
         executor = make_executor(executor_kind)
         executor.add_node(node)
         failures = 0
-        while rclpy.ok() and node.exit_code is None:
+        while rclpy.ok() and node.exit_code is None and not stop.requested.is_set():
             try:
                 executor.spin_once(timeout_sec=0.1)
                 failures = 0
@@ -134,15 +143,54 @@ def run(factory: Callable[[], N], args: list[str] | None = None, *, executor_kin
             except Exception as exc:  # a race with the signal handler's shutdown: not worth a traceback
                 print(f"[WARN] {node.get_name()}: teardown after shutdown: {exc}", file=sys.stderr, flush=True)
         shutdown_quietly()
+        stop.restore()
     return code
 
 
-def shutdown_quietly() -> None:
-    """``rclpy.try_shutdown`` that tolerates losing the race with the signal handler.
+class _StopRequest:
+    """SIGINT / SIGTERM for a node process, taken by a thread of its own.
 
-    ``try_shutdown`` checks ``ok()`` and then shuts down; rclpy's signal handler thread can shut
-    the context down between the two, and rcl then raises "rcl_shutdown already called" — the
-    state we wanted. A CI run saw a finger controller exit 1 on exactly that at a normal stop.
+    Both signals are blocked before rclpy starts its threads (they inherit the mask), and one
+    daemon thread waits for them with ``sigwait``: the first asks the spin loop to end (it looks
+    between two ``spin_once`` calls, at most 0.1 s apart) and the loop tears down in order.
+
+    A signal that arrives before this (the node process still importing) is caught too: the
+    orchestrator's entry blocks both signals before it imports anything, and the pending one is
+    taken here at once (see ``pliant_orchestrator.entry``). Should the loop still not have ended
+    ``grace_s`` after the stop request, the process exits 0 from this thread without DDS
+    teardown (logged) rather than wait for a SIGKILL; no run here has needed it.
+    """
+
+    SIGNALS = frozenset({signal.SIGINT, signal.SIGTERM})
+
+    def __init__(self, grace_s: float = 2.0) -> None:
+        self.requested = threading.Event()
+        self.finished = threading.Event()
+        self.grace_s = grace_s
+        signal.pthread_sigmask(signal.SIG_BLOCK, self.SIGNALS)
+        threading.Thread(target=self._wait, name="pliant-signals", daemon=True).start()
+
+    def _wait(self) -> None:
+        signal.sigwait(self.SIGNALS)
+        self.requested.set()
+        if self.finished.wait(self.grace_s):
+            return
+        print(f"[WARN] the executor did not return within {self.grace_s:g} s of the stop request: "
+              "exiting without DDS teardown", file=sys.stderr, flush=True)
+        os._exit(0)
+
+    def restore(self) -> None:
+        """The loop has ended. The signals stay blocked: the process is about to exit, and an
+        escalating SIGTERM still pending must not kill it with -15 on the way out."""
+        self.finished.set()
+
+
+def shutdown_quietly() -> None:
+    """``rclpy.try_shutdown`` that tolerates losing a race with another shutdown.
+
+    ``try_shutdown`` checks ``ok()`` and then shuts down; if the context is shut down between
+    the two, rcl raises "rcl_shutdown already called" — the state we wanted. A CI run saw a
+    finger controller exit 1 on exactly that at a normal stop.
     """
     try:
         rclpy.try_shutdown()

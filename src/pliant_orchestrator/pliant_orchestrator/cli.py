@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import math
 import os
 import subprocess
 import sys
@@ -40,6 +42,11 @@ def cmd_run(args: argparse.Namespace) -> int:
     from pliant_orchestrator.scenario import describe
 
     scenario = _scenario(args)
+    if args.no_expect:
+        scenario = dataclasses.replace(scenario, expect=())
+        print("[pliant] --no-expect: the scenario's expectations are not judged", flush=True)
+    if not (math.isfinite(args.stop_timeout) and 0 < args.stop_timeout <= 600):
+        raise PliantError(f"--stop-timeout must be a number of seconds in (0, 600], got {args.stop_timeout!r}")
     run_dir = Path(args.run_dir) if args.run_dir else default_run_dir(scenario)
     if args.record:
         scenario = with_recorder(scenario, run_dir, storage=args.record_storage)
@@ -154,6 +161,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--stop-timeout", type=float, default=5.0, help="s to wait after SIGINT and after SIGTERM")
     r.add_argument("--network-discovery", action="store_true", help="discover beyond localhost")
     r.add_argument("--quiet", action="store_true", help="do not echo node output (it is still logged)")
+    r.add_argument("--no-expect", action="store_true",
+                   help="do not judge the scenario's expectations (a partial run, e.g. a --duration shorter "
+                        "than the task); summary.json says they were skipped")
     r.add_argument("--record", action="store_true", help="record every contract topic into <run dir>/bag")
     r.add_argument("--record-storage", choices=("mcap", "sqlite3"), default="mcap")
     r.add_argument("--shape", help="desired shape (JSON) for every shape_planner, e.g. '{\"kind\": \"square\", "

@@ -72,8 +72,11 @@ class GraphMonitor:
 
         def on_msg(_raw: bytes, topic_id: str = name) -> None:
             with self.lock:
-                self.counts[topic_id] = self.counts.get(topic_id, 0) + 1
-            self.new_data.set()
+                n = self.counts[topic_id] = self.counts.get(topic_id, 0) + 1
+            if n == 1:
+                # Only the first message matters to the supervising loop (readiness): waking it
+                # for each of a 100 Hz stream's messages cost the orchestrator ~10 % of a core.
+                self.new_data.set()
 
         qos = qos_profile(spec.qos)
         # Best-effort matches both reliable and best-effort publishers.

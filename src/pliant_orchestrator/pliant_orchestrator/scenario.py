@@ -252,9 +252,12 @@ def _node(entry: Any, i: int, where0: str, cfg: Path) -> NodeSpec:
         if not p.is_file():
             raise ScenarioError(f"{where}.params_files: {f!r} does not exist (looked for {p})")
         try:
-            yaml.safe_load(p.read_text(encoding="utf-8"))
+            content = yaml.safe_load(p.read_text(encoding="utf-8"))
         except yaml.YAMLError as exc:
             raise ScenarioError(f"{where}.params_files: {p} is malformed YAML: {exc}") from None
+        if content is not None and not isinstance(content, Mapping):
+            raise ScenarioError(f"{where}.params_files: {p} must map node names (or /**) to "
+                                f"{{ros__parameters: {{...}}}}, its top level is a {type(content).__name__}")
         paths.append(p)
     params = _type(entry.get("parameters", {}) or {}, Mapping, f"{where}.parameters", "a mapping")
     params = {str(k): _param_value(v, f"{where}.parameters.{k}") for k, v in params.items()}
