@@ -209,7 +209,7 @@ def main(args: list[str] | None = None) -> int:
     # SingleThreadedExecutor: the EventsExecutor took 2x more messages per second, but under an
     # 8 kHz backlog it did not return to the loop after SIGINT, and the bag stayed unclosed; it
     # also does not pass the message info (publication sequence numbers) the loss ledger needs.
-    return run(Recorder, args, executor_kind="single")
+    return run(Recorder, args)
 
 
 if __name__ == "__main__":

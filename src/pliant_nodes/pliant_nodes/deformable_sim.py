@@ -267,7 +267,8 @@ class DeformableSim(PliantNode):
 
 
 def main(args: list[str] | None = None) -> int:
-    return run(DeformableSim, args)
+    # EventsExecutor: the closed loop's hot path (see runtime.make_executor); no sim-time timers.
+    return run(DeformableSim, args, executor_kind="events")
 
 
 if __name__ == "__main__":

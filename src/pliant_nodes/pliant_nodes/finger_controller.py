@@ -175,7 +175,8 @@ class FingerControllerNode(PliantNode):
 
 
 def main(args: list[str] | None = None) -> int:
-    return run(FingerControllerNode, args)
+    # EventsExecutor: the closed loop's hot path (see runtime.make_executor); no sim-time timers.
+    return run(FingerControllerNode, args, executor_kind="events")
 
 
 if __name__ == "__main__":

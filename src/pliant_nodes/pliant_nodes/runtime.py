@@ -58,17 +58,20 @@ class PliantNode(Node):
 EXECUTORS = ("events", "single")
 
 
-def make_executor(kind: str = "events") -> Executor:
-    """The executor a node process spins: ``events`` (default) or ``single``.
+def make_executor(kind: str = "single") -> Executor:
+    """The executor a node process spins: ``single`` (default) or ``events``.
 
-    ``events`` is rclpy's EventsExecutor (C++ event queue): the closed loops need it. Measured
+    ``events`` is rclpy's EventsExecutor (C++ event queue): the closed loops' hot path —
+    ``deformable_sim`` and ``finger_controller``, which have no sim-time timers — needs it. Measured
     free-running at 1.0x on 2 cores, the per-finger shape scenario (8 processes) ended at 0.72
     of the radius RMS with the SingleThreadedExecutor (commands 38 ms p50 / 229 ms p99 behind
     the state they answer: every spin rebuilds the wait set in Python) and at 7.5e-5 with the
     EventsExecutor. It is spun with ``spin_once(timeout_sec=...)`` only: its ``spin()`` busy-loops
-    and ignores signals in Jazzy. ``single`` is kept for callbacks that take the message info
-    (the recorder), which the EventsExecutor does not pass. ``PLIANT_EXECUTOR`` in the
-    environment overrides the choice for every node (to compare the two).
+    and ignores signals in Jazzy. The other nodes keep ``single``: the recorder's callbacks take
+    the message info, which the EventsExecutor does not pass, and a ``shape_planner`` (sim-time
+    timers) on the EventsExecutor once never returned from ``spin_once`` at a normal stop in a
+    suite run (SIGKILLed). ``PLIANT_EXECUTOR`` in the environment overrides the choice for
+    every node (to compare the two).
     """
     kind = os.environ.get("PLIANT_EXECUTOR", kind)
     if kind not in EXECUTORS:
@@ -80,7 +83,7 @@ def make_executor(kind: str = "events") -> Executor:
     return SingleThreadedExecutor()
 
 
-def run(factory: Callable[[], N], args: list[str] | None = None, *, executor_kind: str = "events") -> int:
+def run(factory: Callable[[], N], args: list[str] | None = None, *, executor_kind: str = "single") -> int:
     """Create the node with ``factory`` and spin it on ``executor_kind`` (see
     :func:`make_executor`); returns the process exit code."""
     # Our own signal handling, not rclpy's (see _StopRequest): rclpy's handler also shut the
