@@ -100,7 +100,10 @@ def test_a_node_stopped_while_it_starts_exits_cleanly(tmp_path: Path, ros_domain
     import time
 
     env = {**os.environ, "ROS_DOMAIN_ID": str(ros_domain), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
-    for k, delay in enumerate((0.05, 0.15, 0.3, 0.45, 0.6, 0.9)):
+    # From 0.15 s: a signal within the interpreter's own start (before any Python code of ours
+    # runs, ~0.05 s here) still takes the default action — the process ends by the signal (-2),
+    # nothing started, no traceback; a CI run hit that window at 0.05 s.
+    for k, delay in enumerate((0.15, 0.25, 0.35, 0.45, 0.6, 0.9)):
         log = tmp_path / f"probe{k}.log"
         with log.open("w") as out:
             proc = subprocess.Popen([sys.executable, "-m", "pliant_orchestrator.entry", "pliant_nodes.probe:main",
