@@ -43,8 +43,11 @@ pub = node.create_publisher(JointState, "/bench/back", qos)
 node.create_subscription(JointState, "/bench/out", lambda raw: pub.publish(raw), qos, raw=True)
 ex = EventsExecutor()
 ex.add_node(node)
-while rclpy.ok():
-    ex.spin_once(timeout_sec=0.1)
+try:
+    while rclpy.ok():
+        ex.spin_once(timeout_sec=0.1)
+except Exception:  # terminated by the benchmark: the context is shut down under the loop
+    pass
 """
 
 
