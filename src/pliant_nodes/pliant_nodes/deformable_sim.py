@@ -1,4 +1,4 @@
-"""``deformable_sim``: the planar deformable object and its fingers, simulated (SPEC §1).
+"""``deformable_sim``: the planar deformable object and its fingers, simulated.
 
 It is also the finger hardware in simulation: it takes ``fingers/command`` and publishes
 ``fingers/state`` exactly as a real finger driver would, and re-places its fingers where

@@ -1,6 +1,6 @@
 """``finger_controller``: finger control for either task, chosen by the ``task`` parameter.
 
-``task: shape`` — position PI / PD / robust control of a group of fingers (SPEC §2). Drives
+``task: shape`` — position PI / PD / robust control of a group of fingers. Drives
 the fingers listed in ``fingers`` (all by default) toward ``shape/desired_contacts`` from
 their own ``fingers/state``: one process for all fingers, or one process per finger (each in
 its own namespace, topics remapped to the shared ones) — the law is per finger and no finger
@@ -11,7 +11,7 @@ dt the time between the states answered (:class:`pliant_core.pacing.AnswerGate`)
 or no desired contacts → no command (the finger driver then holds). Every command is stamped
 with the capture time of the measurement it answers (the simulator's lockstep measures the loop's latency by it).
 
-``task: target`` — one pushing finger of the target task (SPEC §3): finger ``finger`` of the
+``task: target`` — one pushing finger of the target task: finger ``finger`` of the
 plan on ``target/contacts``. From ``object/target`` (its stamp gives the measured dt) and
 ``target/desired`` it runs the target PI law on each new target measurement (at most
 ``control_rate_hz`` of data time; one older than ``input_timeout_s`` by the node clock when it
@@ -45,7 +45,7 @@ from pliant_nodes.params import declare_table
 from pliant_nodes.runtime import PliantNode, run
 
 TASK_PARAMS: dict[str, Param] = {
-    "task": Param("shape", "shape (shape control, SPEC §2) | target (one pushing finger of the target task, §3)",
+    "task": Param("shape", "shape (shape control) | target (one pushing finger of the target task)",
                   choices=("shape", "target")),
     "input_timeout_s": Param(0.25, "target task: a target measurement older than this when it arrives (node "
                              "clock) is not answered, s", 1e-3, 100.0),

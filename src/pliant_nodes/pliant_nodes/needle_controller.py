@@ -1,4 +1,4 @@
-"""``needle_controller``: steers the needle tip to the target (SPEC §4).
+"""``needle_controller``: steers the needle tip to the target.
 
 From ``needle/estimate`` (the EKF) and ``needle/target`` (it may move during insertion) it
 runs :class:`pliant_core.needle.control.NeedleSteering` at ``control_rate_hz`` and publishes

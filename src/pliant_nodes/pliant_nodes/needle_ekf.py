@@ -1,4 +1,4 @@
-"""``needle_ekf``: continuous-discrete EKF of the needle tip (SPEC §4).
+"""``needle_ekf``: continuous-discrete EKF of the needle tip.
 
 Inputs: ``needle/joint_states`` (kept as a short history of speeds: with joint positions,
 the mean speed over each interval between two joint states — the encoders' exact

@@ -1,4 +1,4 @@
-"""``shape_planner``: desired contact points and the shape error, from the object state (SPEC §2).
+"""``shape_planner``: desired contact points and the shape error, from the object state.
 
 Subscribes to ``object/boundary`` and ``fingers/state``; at ``plan_rate_hz`` (node clock —
 sim time with use_sim_time) publishes ``shape/desired_contacts`` (finger k's desired point

@@ -1,4 +1,4 @@
-"""``target_planner``: the target-point task (SPEC §3) — contacts, placement, reference, metrics.
+"""``target_planner``: the target-point task — contacts, placement, reference, metrics.
 
 1. Waits for the object (``object/boundary``, ``object/target``), plans the three optimal
    contacts for moving the target from where it is to ``goal`` (push directions = inward

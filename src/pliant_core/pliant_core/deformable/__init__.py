@@ -1,4 +1,4 @@
-"""Planar deformable object: mass–spring–damper mesh, dynamics, finger contacts (SPEC §1)."""
+"""Planar deformable object: mass–spring–damper mesh, dynamics, finger contacts."""
 
 from __future__ import annotations
 

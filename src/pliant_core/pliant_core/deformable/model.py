@@ -1,4 +1,4 @@
-"""Dynamics of the mass–spring–damper object coupled to point-robot fingers (SPEC §1).
+"""Dynamics of the mass–spring–damper object coupled to point-robot fingers.
 
     m_i p̈_i = Σ_j [k_ij (|p_j − p_i| − l0_ij) + c_ij (ṗ_j − ṗ_i)·e_ij] e_ij − c_g ṗ_i + f_i^contact
 

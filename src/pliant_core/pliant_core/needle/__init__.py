@@ -1,3 +1,3 @@
-"""Steering a flexible bevel-tip needle (SPEC §4): kinematics, devices, EKF, control."""
+"""Steering a flexible bevel-tip needle: kinematics, devices, EKF, control."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Needle steering to a 3-D target (SPEC §4): Kallem–Cowan plane holding in a rotated target
+"""Needle steering to a 3-D target: Kallem–Cowan plane holding in a rotated target
 frame, in-plane side selection, robust term, stop criteria.
 
 Target frame T: its origin is the tip when the frame is (re)defined, z_T the tip heading,

@@ -1,4 +1,4 @@
-"""Continuous-discrete EKF of the needle tip (SPEC §4).
+"""Continuous-discrete EKF of the needle tip.
 
 State q = (x, y, z, α, β, γ) (m, rad); model q̇ = f(q, u) + w, w ~ N(0, Q_c) with known
 inputs u = (u₁ insertion m/s, u₂ rotation rad/s). Between measurements the state and the

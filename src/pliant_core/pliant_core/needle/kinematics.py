@@ -1,4 +1,4 @@
-"""Bevel-tip needle kinematics (SPEC §4; Webster et al. unicycle model).
+"""Bevel-tip needle kinematics (Webster et al. unicycle model).
 
 The tip frame g ∈ SE(3) moves as ġ = g (V̂₁ u₁ + V̂₂ u₂) with body twists (linear part first)
 V₁ = [0, 0, 1, κ, 0, 0] (insertion at speed u₁ m/s bends the needle with curvature κ 1/m,

@@ -1,4 +1,4 @@
-"""Finger control (SPEC §2): each finger on its own, no communication between fingers.
+"""Finger control: each finger on its own, no communication between fingers.
 
 Modes, per finger with position p, velocity v, desired contact p_d and ẽ = p − p_d:
 - ``pd``:     u = u_ff − Kp ẽ − Kd v

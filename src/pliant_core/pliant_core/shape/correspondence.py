@@ -1,6 +1,6 @@
 """Which point of the desired curve each contact should go to.
 
-Geometry-based shortest distance (SPEC §2, estimation-based planning (a)): each contact's
+Geometry-based shortest distance (estimation-based planning (a)): each contact's
 closest curve point, then the cyclic order of the contacts is restored by isotonic
 regression on the unwrapped arc lengths (pool-adjacent-violators), so no two contacts swap
 places along the curve.

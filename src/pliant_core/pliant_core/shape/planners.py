@@ -1,4 +1,4 @@
-"""Where the contacts should go (SPEC §2).
+"""Where the contacts should go.
 
 - :class:`ShortestDistancePlanner` — each contact to its closest desired-curve point,
   order preserved; computed once from the first contact positions.

@@ -1,4 +1,4 @@
-"""Moving a target point inside the object with three pushing fingers (SPEC §3): optimal
+"""Moving a target point inside the object with three pushing fingers: optimal
 contact locations, push-only force allocation, PI and passivity-based control."""
 
 from __future__ import annotations

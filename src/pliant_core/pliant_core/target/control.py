@@ -1,4 +1,4 @@
-"""Target-point control with three pushing fingers (SPEC §3).
+"""Target-point control with three pushing fingers.
 
 - :class:`LineTrajectory`: straight line from start to goal at a limited speed.
 - :class:`TargetPI`: desired force on the target F = Kp e + Ki ∫e + Kd ė (e = x_d − x),
