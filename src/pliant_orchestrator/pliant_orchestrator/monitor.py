@@ -2,8 +2,9 @@
 and the endpoints (publishers, subscriptions, services) the run's nodes opened.
 
 One rclpy node in its own context on the run's domain, spun in a background thread. It
-subscribes raw (no deserialisation) to the readiness topics and to the metrics and status
-topics of the contract.
+subscribes raw (no deserialisation) to the readiness topics until each has delivered its
+first message, and for the whole run to the metrics and status topics of the contract (and
+to /clock when the run ends on sim time).
 """
 
 from __future__ import annotations
@@ -45,6 +46,7 @@ class GraphMonitor:
         self.sim_time_s: float | None = None
         self.new_data = threading.Event()
         self._subs: list[Any] = []
+        self._retire: list[Any] = []  # readiness watchers that have seen their first message
         self._clients: dict[str, Any] = {}
         for topic_id, name in watch_topics:
             self._watch(contract.topic(topic_id), name)
@@ -61,6 +63,12 @@ class GraphMonitor:
         try:
             while self.context.ok():
                 self.executor.spin_once(timeout_sec=0.05)
+                if self._retire:
+                    # Here, between two spins of this thread: never under the spinning executor.
+                    for sub in self._retire:
+                        self._subs.remove(sub)
+                        self.node.destroy_subscription(sub)
+                    self._retire.clear()
         except (ExternalShutdownException, KeyboardInterrupt):
             pass
         except Exception:  # context torn down under us at shutdown
@@ -74,14 +82,17 @@ class GraphMonitor:
             with self.lock:
                 n = self.counts[topic_id] = self.counts.get(topic_id, 0) + 1
             if n == 1:
-                # Only the first message matters to the supervising loop (readiness): waking it
-                # for each of a 100 Hz stream's messages cost the orchestrator ~10 % of a core.
+                # Only the first message matters (readiness): the subscription is then dropped —
+                # taking every message of a few 100 Hz streams for the whole run cost the
+                # orchestrator several % of a core (and woke the supervising loop for each).
+                self._retire.append(sub)
                 self.new_data.set()
 
         qos = qos_profile(spec.qos)
         # Best-effort matches both reliable and best-effort publishers.
         qos.reliability = ReliabilityPolicy.BEST_EFFORT
-        self._subs.append(self.node.create_subscription(message_class(spec.type), name, on_msg, qos, raw=True))
+        sub = self.node.create_subscription(message_class(spec.type), name, on_msg, qos, raw=True)
+        self._subs.append(sub)
 
     def _subscribe(self, spec: TopicSpec, cb: Any) -> None:
         cls = message_class(spec.type)
