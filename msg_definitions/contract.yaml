@@ -75,7 +75,7 @@ topics:
     rate_hz: 50
     publishers: [deformable_sim]
     subscribers: [shape_planner, target_planner, recorder]
-    description: "Boundary points of the object, counter-clockwise; point i is where finger contacts are indexed."
+    description: "Boundary points of the object, counter-clockwise; point i is where finger contacts are indexed. Like object/nodes, object/target and object/markers, published only while it has a subscriber."
 
   - id: object_nodes
     name: object/nodes

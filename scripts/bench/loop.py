@@ -9,7 +9,8 @@ In one run on this machine, side by side:
    command that answers it), the achieved real-time factor, the busiest node's CPU and the
    orchestrator's, and the scenario's own goal — with every node on the EventsExecutor (the
    default) and, for the decentralised loops, on the SingleThreadedExecutor for comparison;
-3. the ellipse at ``n_boundary`` 36, 72 and 144 (implicit integrator above 36).
+3. the ellipse at ``n_boundary`` 36, 72 and 144 (implicit integrator above 36), and the
+   36-node decentralized ellipse at 1.0x besides its shipped 0.5x.
 
 Prints a table and, last, one JSON line with the numbers. Goals: each loop's p99 at most two
 control periods (0.02 s at 100 Hz). The needle loop (tracker → EKF → controller → actuator)
@@ -139,6 +140,7 @@ def main(argv: list[str]) -> int:
     cases: list[tuple[str, str, str, list[str]]] = [
         ("shape_ellipse", "shape_ellipse", "events", []),
         ("shape_ellipse_per_finger", "shape_ellipse_per_finger", "events", []),
+        ("shape_ellipse_decentralized (0.5x)", "shape_ellipse_decentralized", "events", []),
         ("target_point", "target_point", "events", []),
         ("target_point_passivity", "target_point_passivity", "events", []),
         ("needle_insertion", "needle_insertion", "events", []),
@@ -146,6 +148,9 @@ def main(argv: list[str]) -> int:
     if not quick:
         cases += [(f"{name} (single)", name, "single", [])
                   for name in ("shape_ellipse_per_finger", "target_point_passivity")]
+        # The 36-node graph at the 1.0x it does not hold on 2 cores (README, "Real time").
+        cases.append(("shape_ellipse_decentralized (1.0x)", "shape_ellipse_decentralized", "events",
+                      ["--set=deformable_sim.real_time_factor=1.0"]))
         for n in (72, 144):
             obj = [f"--set={node}.{k}={v}" for node in ("deformable_sim", "shape_planner", "finger_controller")
                    for k, v in (("n_boundary", n), ("integrator", "implicit"))]

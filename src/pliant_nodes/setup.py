@@ -19,6 +19,24 @@ NODES = {
     "needle_target": "pliant_nodes.needle_target:main",
     "needle_monitor": "pliant_nodes.needle_monitor:main",
     "finger_driver": "pliant_nodes.finger_driver:main",
+    "pliant_container": "pliant_nodes.container:main",
+}
+
+# The node classes, for composition: a pliant_container process creates them by these names
+# (one process, several nodes; see pliant_nodes.container).
+COMPONENTS = {
+    "pliant_probe": "pliant_nodes.probe:Probe",
+    "deformable_sim": "pliant_nodes.deformable_sim:DeformableSim",
+    "shape_planner": "pliant_nodes.shape_planner:ShapePlanner",
+    "finger_controller": "pliant_nodes.finger_controller:FingerControllerNode",
+    "target_planner": "pliant_nodes.target_planner:TargetPlanner",
+    "needle_actuator": "pliant_nodes.needle_actuator:NeedleActuator",
+    "magnetic_tracker": "pliant_nodes.magnetic_tracker:MagneticTracker",
+    "needle_ekf": "pliant_nodes.needle_ekf:NeedleEkfNode",
+    "needle_controller": "pliant_nodes.needle_controller:NeedleController",
+    "needle_target": "pliant_nodes.needle_target:NeedleTarget",
+    "needle_monitor": "pliant_nodes.needle_monitor:NeedleMonitor",
+    "finger_driver": "pliant_nodes.finger_driver:FingerDriver",
 }
 
 setup(
@@ -36,5 +54,8 @@ setup(
     maintainer_email="dev@pliant.invalid",
     description="Pliant ROS 2 nodes",
     license="Apache-2.0",
-    entry_points={"console_scripts": [f"{name} = {target}" for name, target in NODES.items()]},
+    entry_points={
+        "console_scripts": [f"{name} = {target}" for name, target in NODES.items()],
+        "pliant.components": [f"{name} = {target}" for name, target in COMPONENTS.items()],
+    },
 )

@@ -170,6 +170,35 @@ def test_anti_windup_stops_the_integrator_while_saturated() -> None:
     assert np.linalg.norm(u) < 1.0
 
 
+@pytest.mark.parametrize("mode", ["pi", "pd", "robust", "position"])
+def test_scalar_and_vectorised_laws_agree(mode: str) -> None:
+    """The per-finger plain-Python law (few fingers) and the numpy one are the same law: the
+    same commands and integrator state over a run that saturates, clamps the integral and
+    crosses the robust term's boundary layer."""
+    rng = np.random.default_rng(7)
+    g = FingerGains(kp=150.0, ki=300.0, kd=6.0, rho=0.2, epsilon=0.001, force_limit=2.0, integral_limit=0.5)
+    a = FingerController(3, g, mode, vectorised=False)
+    b = FingerController(3, g, mode, vectorised=True)
+    saturated = clamped = inside = 0
+    for k in range(400):
+        scale = 0.03 if k % 50 < 25 else 0.0005  # far (saturated) and near (boundary layer)
+        p, pd = rng.normal(scale=scale, size=(3, 2)), rng.normal(scale=scale, size=(3, 2))
+        v, ff = rng.normal(scale=0.05, size=(3, 2)), rng.normal(scale=0.5, size=(3, 2))
+        ua = a.update(p, v, pd, 0.01, ff if k % 3 else None)
+        ub = b.update(p, v, pd, 0.01, ff if k % 3 else None)
+        assert np.allclose(ua, ub, rtol=1e-12, atol=1e-14), k
+        assert np.allclose(a.integral, b.integral, rtol=1e-12, atol=1e-15) and np.array_equal(a.saturated, b.saturated)
+        saturated += int(b.saturated.sum())
+        clamped += int((np.linalg.norm(b.integral, axis=1) >= 0.5 / 300.0 * (1 - 1e-9)).sum())
+        inside += int((np.linalg.norm(p - pd, axis=1) < 0.001).sum())
+    if mode != "position":
+        assert saturated > 50 and inside > 50
+    if mode in ("pi", "robust"):
+        assert clamped > 50
+    with pytest.raises(InputError, match="velocity must be finite"):
+        a.update(p, np.full((3, 2), np.inf), pd, 0.01)
+
+
 def test_settle_time_and_metrics() -> None:
     t = np.arange(6.0)
     assert settle_time(t, np.array([5, 1, 0.1, 2, 0.05, 0.01]), 0.5) == 4.0

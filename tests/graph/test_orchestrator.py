@@ -93,6 +93,31 @@ def test_run_to_completion_writes_summary_logs_and_metrics(tmp_path: Path, ros_d
     assert summary["contract"]["violations"] == [] and summary["contract"]["endpoints_checked"] >= 4
 
 
+def test_nodes_composed_into_a_container_run_supervised_as_one_process(tmp_path: Path, ros_domain: int) -> None:
+    sc = {
+        "name": "t_composed",
+        "nodes": [{**probe("a", namespace="x", rate_hz=20.0, complete_after_s=1.0), "container": "box"},
+                  {**probe("b", rate_hz=5.0), "container": "box"},
+                  probe("c", rate_hz=5.0)],
+        "ready": {"topics": ["probe_heartbeat"], "timeout_s": 30},
+        "end": {"on_complete": ["a"], "duration_s": 60},
+    }
+    run = Run(tmp_path, ros_domain, sc, "--set", "b.rate_hz=7.0")
+    code, summary = run.finish()
+    assert code == 0, run.output()
+    nodes = summary["nodes"]
+    assert set(nodes) == {"x.a", "b", "c"}
+    assert nodes["x.a"]["container"] == nodes["b"]["container"] == "box" and nodes["c"]["container"] is None
+    assert nodes["x.a"]["pids"] == nodes["b"]["pids"] != nodes["c"]["pids"]  # one process for the two
+    box = summary["containers"]["box"]
+    assert box["nodes"] == ["x.a", "b"] and box["exit_code"] == 0 and box["log"] == "logs/box.log"
+    log = (run.run_dir / "logs" / "box.log").read_text()
+    assert "probe up, heartbeat at 20 Hz" in log and "probe up, heartbeat at 7 Hz" in log  # each its own parameters
+    assert "/x/probe/heartbeat" in run.output() and "3 nodes in 2 processes" in run.output()
+    assert summary["contract"]["violations"] == []
+    assert not pids_alive(all_pids(summary))
+
+
 def test_a_node_stopped_while_it_starts_exits_cleanly(tmp_path: Path, ros_domain: int) -> None:
     # A stop during the node's imports or first spin: the signal waits (blocked) and ends the
     # node as soon as it is up. Before, a SIGINT taken by Python's default handler during the

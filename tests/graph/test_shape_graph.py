@@ -71,3 +71,20 @@ def test_one_controller_process_per_finger(tmp_path: Path, ros_domain: int) -> N
     assert summary["metrics"]["rms_error_final_rel"] < 0.01
     assert summary["metrics"]["loop_latency_p99_s"] < 0.02, "two control periods"
     assert all(n["cpu_core_fraction"] is not None for n in summary["nodes"].values())
+
+
+def test_36_finger_controller_nodes_composed_into_four_containers(tmp_path: Path, ros_domain: int) -> None:
+    # Decentralized control: one node per finger, each with its own name, namespace and
+    # parameters, nine nodes per process — free-running (no lockstep) at the shipped 0.5x.
+    code, summary, out = run_cli("run", "shape_ellipse_decentralized", "--domain-id", str(ros_domain),
+                                 "--run-dir", str(tmp_path / "run"), "--quiet", *SHORT, timeout=600)
+    assert code == 0, out[-3000:]
+    nodes, containers = summary["nodes"], summary["containers"]
+    assert len(nodes) == 38 and sorted(containers) == ["fingers_0", "fingers_1", "fingers_2", "fingers_3"]
+    assert all(len(c["nodes"]) == 9 and c["exit_code"] == 0 for c in containers.values())
+    assert nodes["finger_17.finger_controller"]["container"] == "fingers_1"
+    assert summary["contract"]["violations"] == [], "36 namespaced controllers keep the contract"
+    assert summary["metrics"]["rms_error_final_rel"] < 0.01
+    assert summary["metrics"]["sim_commands_rejected"] == 0
+    log = (tmp_path / "run" / "logs" / "fingers_1.log").read_text()
+    assert "container: 9 nodes" in log and "robust control of fingers 17..17 (1 fingers)" in log

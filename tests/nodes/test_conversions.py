@@ -40,6 +40,37 @@ def test_finger_command_round_trip_both_modes() -> None:
         assert np.array_equal(back, vals[[1, 2, 0]])
 
 
+@pytest.mark.parametrize(("fingers", "mode", "frame"), [([5], "force", "world"), ([0, 11, 3], "position", "w"),
+                                                      ([35], "force", "a_much_longer_frame_name")])
+def test_serialized_finger_commands_equal_built_ones(fingers: list[int], mode: str, frame: str) -> None:
+    """The raw commands the finger controllers publish decode to exactly the JointState that
+    finger_command builds, every time (no value of an earlier command survives)."""
+    writer = cv.FingerCommandWriter(fingers, mode, frame)
+    for t in (0.0, 1.25, 123456.000000001, 2.0**31 - 1.5):
+        stamp = cv.stamp_from_seconds(t)
+        vals = RNG.normal(scale=3.0, size=(len(fingers), 2))
+        got = deserialize_message(writer.serialize(stamp, vals), JointState)
+        want = cv.finger_command(cv.header(stamp, frame), fingers, vals, mode=mode)
+        assert got == want
+        ids, back, got_mode = cv.parse_finger_joints(got, 36)
+        order = np.argsort(fingers)
+        assert got_mode == mode and ids == sorted(fingers) and np.array_equal(back, vals[order])
+    with pytest.raises(ValueError, match="2 values expected, got 4"):
+        cv.FingerCommandWriter([1], "force", "world").serialize(cv.stamp_from_seconds(0.0), np.zeros((2, 2)))
+
+
+def test_finger_motion_reads_only_the_wanted_fingers() -> None:
+    p, v, f = (RNG.normal(size=(4, 2)) for _ in range(3))
+    p[0, 0] = np.nan  # another finger's NaN
+    msg = deserialize_message(serialize_message(cv.finger_state(Header(), p, v, f)), JointState)
+    pos, vel = cv.parse_finger_motion(msg, [2, 1])
+    assert np.array_equal(pos, p[[2, 1]]) and np.array_equal(vel, v[[2, 1]])
+    with pytest.raises(InputError, match="NaN"):
+        cv.parse_finger_motion(msg, [0])
+    with pytest.raises(InputError, match=r"lacks finger\(s\) \[7\]"):
+        cv.parse_finger_motion(msg, [7])
+
+
 def test_finger_state_parses_by_field() -> None:
     p, v, f = (RNG.normal(size=(2, 2)) for _ in range(3))
     msg = cv.finger_state(Header(), p, v, f)
@@ -110,3 +141,61 @@ def test_needle_pose_and_estimate_round_trips() -> None:
     cmd.name = ["insertion"]
     with pytest.raises(InputError, match="needle joints"):
         cv.parse_needle_velocity(cmd)
+
+
+def _joint_states() -> list[JointState]:
+    p, v, f = (RNG.normal(size=(36, 2)) for _ in range(3))
+    out = [cv.finger_state(cv.header(cv.stamp_from_seconds(12.5), "world"), p, v, f),
+           cv.finger_state(cv.header(cv.stamp_from_seconds(0.0), ""), p[:3], v[:3], f[:3], fingers=[9, 10, 200]),
+           cv.finger_command(cv.header(cv.stamp_from_seconds(3.0), "odd_frame"), [5, 17], f[:2], mode="force"),
+           cv.finger_command(cv.header(cv.stamp_from_seconds(2.0**31 - 1.0), "w"), [1], p[:1], mode="position"),
+           JointState(name=["a", "bb", "ccc"], position=[1.0, float("nan"), -0.0], effort=[float("inf")] * 3),
+           JointState()]
+    return out
+
+
+def test_raw_joint_state_reader_matches_the_type_support() -> None:
+    """Every field the reader returns equals the middleware's own deserialization — first
+    sight of a layout (verified) and the cached path alike."""
+    reader = cv.JointStateReader()
+    for _ in range(3):
+        for msg in _joint_states():
+            raw = serialize_message(msg)
+            got = reader.read(raw)
+            assert isinstance(got, cv.RawJointState)
+            assert (got.header.stamp.sec, got.header.stamp.nanosec) == (msg.header.stamp.sec, msg.header.stamp.nanosec)
+            assert got.header.frame_id == msg.header.frame_id and got.name == tuple(msg.name)
+            for field in ("position", "velocity", "effort"):
+                assert np.asarray(getattr(msg, field)).tobytes() == getattr(got, field).astype("<f8").tobytes()
+    assert reader.enabled and reader.fallbacks == 0
+    msg = _joint_states()[0]
+    state = reader.read(serialize_message(msg))
+    pairs = zip(cv.parse_finger_state(state), cv.parse_finger_state(msg), strict=True)
+    assert all(np.array_equal(a, b) for a, b in pairs)
+
+
+def test_raw_joint_state_reader_falls_back_on_what_it_cannot_read() -> None:
+    reader = cv.JointStateReader()
+    raw = bytearray(serialize_message(_joint_states()[2]))
+    raw[1] = 7  # another encapsulation: not this reader's to read, the type support decides
+    assert isinstance(reader.read(bytes(raw)), JointState)
+    assert reader.fallbacks == 1 and reader.enabled
+    with pytest.raises(Exception):  # noqa: B017 - the type support's own error, whatever it is
+        reader.read(b"\x00\x01\x00\x00" + b"\xff" * 40)  # a string length past the end
+    assert reader.fallbacks == 2
+
+
+def test_raw_joint_state_reader_switches_off_when_it_disagrees(monkeypatch: pytest.MonkeyPatch) -> None:
+    reader = cv.JointStateReader()
+    real = cv.JointStateReader._view
+
+    def wrong(raw: bytes, e: str, sec: int, nanosec: int, lay: object) -> cv.RawJointState:
+        got = real(raw, e, sec, nanosec, lay)  # type: ignore[arg-type]
+        return cv.RawJointState(cv.RawHeader(cv.RawStamp(sec + 1, nanosec), got.header.frame_id), got.name,
+                                got.position, got.velocity, got.effort)
+
+    monkeypatch.setattr(cv.JointStateReader, "_view", staticmethod(wrong))
+    msg = _joint_states()[0]
+    got = reader.read(serialize_message(msg))
+    assert isinstance(got, JointState) and got.header.stamp.sec == msg.header.stamp.sec
+    assert not reader.enabled and reader.fallbacks == 1

@@ -122,6 +122,51 @@ def test_ros_args_and_resolved_parameters(tmp_path: Path) -> None:
     assert resolved_parameters(spec) == {"rate_hz": 8.0, "exit_code": 1}
 
 
+def _composed() -> dict[str, Any]:
+    probe = {"package": "pliant_nodes", "executable": "pliant_probe"}
+    return {"nodes": [{"name": "a", "namespace": "x", "container": "box", **probe},
+                      {"name": "solo", **probe},
+                      {"name": "b", "container": "box", **probe}],
+            "end": {"duration_s": 1.0}}
+
+
+def test_nodes_naming_a_container_share_one_process() -> None:
+    from pliant_orchestrator.launcher import container_command
+    from pliant_orchestrator.scenario import ContainerSpec
+
+    sc = parse_scenario(_composed())
+    procs = sc.processes()
+    assert [p.label for p in procs] == ["box", "solo"]  # at the place of its first node
+    box = procs[0]
+    assert isinstance(box, ContainerSpec) and box.fqns == ("/x/a", "/b")
+    cmd = container_command(box)
+    assert cmd[-2] == "--spec" and "pliant_nodes.container:main" in cmd
+    import json
+
+    spec = json.loads(cmd[-1])
+    assert [(n["label"], n["executable"]) for n in spec] == [("x.a", "pliant_probe"), ("b", "pliant_probe")]
+    assert spec[0]["args"][:5] == ["--ros-args", "-r", "__node:=a", "-r", "__ns:=/x"]
+    assert sc.to_dict()["nodes"][1]["container"] is None and sc.to_dict()["nodes"][2]["container"] == "box"
+
+
+@pytest.mark.parametrize(
+    ("mutate", "message"),
+    [
+        (lambda d: d["nodes"][0].update(container="no good"), r"container: 'no good' must match"),
+        (lambda d: d["nodes"][0].update(container="solo"), r"container 'solo' has the name of a node"),
+        (lambda d: d["nodes"][2].update(respawn=True),
+         r"nodes of container 'box' disagree on respawn \(x.a: False, b: True\)"),
+        (lambda d: d["nodes"][0].update(package="pliant_bag", executable="recorder"),
+         r"pliant_bag/recorder cannot be composed: .*no pliant.components entry point"),
+    ],
+)
+def test_malformed_containers_are_rejected(mutate: Any, message: str) -> None:
+    data = _composed()
+    mutate(data)
+    with pytest.raises(ScenarioError, match=message):
+        parse_scenario(data)
+
+
 def test_readme_topics_table_is_current() -> None:
     text = (ROOT / "README.md").read_text()
     assert render_readme(text) == text, "README topics table is stale: run scripts/pliant docs"

@@ -56,8 +56,8 @@ PLAYER_PARAMS: dict[str, Param] = {
 
 
 class Player(PliantNode):
-    def __init__(self) -> None:
-        super().__init__("player")
+    def __init__(self, **node_options: Any) -> None:
+        super().__init__("player", **node_options)
         p = declare_table(self, PLAYER_PARAMS)
         if not p["bag"]:
             raise ConfigError("player: the bag parameter is required (-p bag:=PATH)")

@@ -76,8 +76,8 @@ def contract_matcher() -> re.Pattern[str]:
 
 
 class Recorder(PliantNode):
-    def __init__(self) -> None:
-        super().__init__("recorder")
+    def __init__(self, **node_options: Any) -> None:
+        super().__init__("recorder", **node_options)
         p = declare_table(self, RECORDER_PARAMS)
         try:
             custom = json.loads(p["custom_data"])

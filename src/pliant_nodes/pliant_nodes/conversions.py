@@ -9,8 +9,12 @@ one controller for all fingers and one process per finger use the same topic.
 
 from __future__ import annotations
 
+import array
+import functools
 import math
+import struct
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 from builtin_interfaces.msg import Time
@@ -41,7 +45,7 @@ def stamp_from_seconds(t: float) -> Time:
     return Time(sec=int(sec), nanosec=min(round((t - sec) * 1e9), 999_999_999))
 
 
-def seconds_from_stamp(stamp: Time) -> float:
+def seconds_from_stamp(stamp: Time | RawStamp) -> float:
     return float(stamp.sec) + float(stamp.nanosec) * 1e-9
 
 
@@ -123,25 +127,14 @@ def finger_command(h: Header, fingers: Sequence[int], values: FloatArray, *, mod
     raise ValueError(f"mode must be 'position' or 'force', got {mode!r}")
 
 
-def parse_finger_joints(msg: JointState, n_fingers: int, field: str | None = None
-                        ) -> tuple[list[int], FloatArray, str]:
-    """(finger ids, (k, 2) values, mode) of a finger JointState; InputError names the problem.
-
-    ``field`` forces which array is read (``position``, ``velocity`` or ``effort``); by
-    default a command must carry exactly one of position or effort.
-    """
-    names = list(msg.name)
-    if field is None:
-        has_p, has_e = len(msg.position) > 0, len(msg.effort) > 0
-        if has_p == has_e:
-            raise InputError("finger command must carry either position (targets, m) or effort (forces, N), "
-                             "not both and not neither")
-        field = "position" if has_p else "effort"
-    values = list(getattr(msg, field))
-    if len(values) != len(names):
-        raise InputError(f"finger command: {len(names)} names but {len(values)} {field} values")
-    per: dict[int, dict[str, float]] = {}
-    for name, value in zip(names, values, strict=True):
+@functools.lru_cache(maxsize=256)
+def finger_layout(names: tuple[str, ...], n_fingers: int) -> tuple[tuple[int, ...], NDArray[np.intp]]:
+    """(finger ids in ascending order, (k, 2) index of each finger's x and y value) of a list of
+    finger joint names; InputError names the problem. Cached: a topic's messages list the same
+    names every time, and parsing them (72 strings for 36 fingers) cost more than the control law
+    in a 36-node decentralized graph."""
+    per: dict[int, dict[str, int]] = {}
+    for i, name in enumerate(names):
         finger, _, axis = name.partition("/")
         if not finger.startswith("finger_") or axis not in ("x", "y") or not finger[7:].isdigit():
             raise InputError(f"finger command: bad joint name {name!r} (expected finger_<k>/x or finger_<k>/y)")
@@ -150,36 +143,267 @@ def parse_finger_joints(msg: JointState, n_fingers: int, field: str | None = Non
             raise InputError(f"finger command: finger {k} does not exist (0..{n_fingers - 1})")
         if axis in per.setdefault(k, {}):
             raise InputError(f"finger command: joint {name!r} given twice")
-        per[k][axis] = float(value)
-    ids = sorted(per)
+        per[k][axis] = i
+    ids = tuple(sorted(per))
     missing = [f"finger_{k}/{a}" for k in ids for a in ("x", "y") if a not in per[k]]
     if missing:
         raise InputError(f"finger command: missing {', '.join(missing)} (both axes are needed)")
-    arr = np.array([[per[k]["x"], per[k]["y"]] for k in ids], dtype=float).reshape(-1, 2)
-    if not np.all(np.isfinite(arr)):
+    index = np.array([[per[k]["x"], per[k]["y"]] for k in ids], dtype=np.intp).reshape(-1, 2)
+    index.flags.writeable = False
+    return ids, index
+
+
+def _field_values(msg: JointState | RawJointState, field: str, n_names: int, index: NDArray[np.intp]) -> FloatArray:
+    seq = getattr(msg, field)
+    # A deserialized message holds its doubles in an array.array: read it in place.
+    values = np.frombuffer(seq, dtype=float) if isinstance(seq, array.array) and seq.typecode == "d" \
+        else np.asarray(seq, dtype=float)
+    if len(values) != n_names:
+        raise InputError(f"finger command: {n_names} names but {len(values)} {field} values")
+    arr = values[index]
+    if not np.isfinite(arr).all():
         raise InputError("finger command: NaN or infinite value")
-    return ids, arr, "position" if field == "position" else "force" if field == "effort" else field
+    return arr
 
 
-def parse_finger_state(msg: JointState, wanted: Sequence[int] | None = None
+class FingerCommandWriter:
+    """Serialized finger commands (CDR, as the middleware sends them) for a fixed set of
+    fingers, mode and frame: the names are serialized once, each command only writes its stamp
+    and values into a copy, and is published raw (``Publisher.publish`` takes bytes).
+
+    Building a JointState and having rclpy convert and serialize it cost ~140 us per command
+    on a 2 GHz core, this ~10 us: a 36-node decentralized graph sends 3,600 commands/s. The
+    byte offsets of stamp and values are found in a template serialized by the middleware's
+    own type support (with marker values), not assumed from the CDR rules.
+    """
+
+    _SEC, _NSEC = 0x1A2B3C4D, 0x0A1B2C3D
+
+    def __init__(self, fingers: Sequence[int], mode: str, frame_id: str) -> None:
+        from rclpy.serialization import serialize_message
+
+        n = 2 * len(fingers)
+        if n == 0:
+            raise ValueError("FingerCommandWriter needs at least one finger")
+        markers = [float.fromhex(f"0x1.{i + 1:03x}5a5a5a5a5p-1011") for i in range(n)]
+        msg = finger_command(header(Time(sec=self._SEC, nanosec=self._NSEC), frame_id), fingers,
+                             np.array(markers).reshape(-1, 2), mode=mode)
+        raw = serialize_message(msg)
+        order = "<" if raw[1] == 1 else ">"  # CDR encapsulation: 0x0001 little, 0x0000 big endian
+        self._stamp_fmt, self._values_fmt = f"{order}iI", f"{order}{n}d"
+        self._stamp_at = _find_once(raw, struct.pack(self._stamp_fmt, self._SEC, self._NSEC), "stamp")
+        self._values_at = _find_once(raw, struct.pack(self._values_fmt, *markers), "values")
+        self._buf = bytearray(raw)
+        self.n_values = n
+
+    def serialize(self, stamp: Time | RawStamp, values: FloatArray) -> bytes:
+        """The command stamped ``stamp`` with (k, 2) ``values`` (m or N), serialized."""
+        flat = np.asarray(values, dtype=float).reshape(-1).tolist()
+        if len(flat) != self.n_values:
+            raise ValueError(f"FingerCommandWriter: {self.n_values} values expected, got {len(flat)}")
+        struct.pack_into(self._stamp_fmt, self._buf, self._stamp_at, stamp.sec, stamp.nanosec)
+        struct.pack_into(self._values_fmt, self._buf, self._values_at, *flat)
+        return bytes(self._buf)
+
+
+def _find_once(raw: bytes, pattern: bytes, what: str) -> int:
+    at = raw.find(pattern)
+    if at < 0 or raw.find(pattern, at + 1) >= 0:
+        raise RuntimeError(f"FingerCommandWriter: the {what} marker is not found exactly once in the template")
+    return at
+
+
+@dataclass(frozen=True)
+class RawStamp:
+    sec: int
+    nanosec: int
+
+
+@dataclass(frozen=True)
+class RawHeader:
+    stamp: RawStamp
+    frame_id: str
+
+
+@dataclass(frozen=True)
+class RawJointState:
+    """A JointState read from its serialized bytes by :class:`JointStateReader`: the fields the
+    parsers here use, the arrays as read-only views of the bytes."""
+
+    header: RawHeader
+    name: tuple[str, ...]
+    position: FloatArray
+    velocity: FloatArray
+    effort: FloatArray
+
+
+@dataclass
+class _JointLayout:
+    prefix: bytes               # the serialized frame id and names (from byte 12 on)
+    frame_id: str
+    names: tuple[str, ...]
+    counts: tuple[tuple[int, int, int], ...]  # (offset of the count, count, offset of the doubles) per array
+
+
+class JointStateReader:
+    """Reads serialized ``sensor_msgs/JointState`` (plain CDR, as Fast DDS and rmw_zenoh send
+    ROS 2 messages) without building the Python message, which rclpy takes ~80 us for a
+    2-joint command and several times that for a 72-joint finger state on a 2 GHz core — the
+    simulator of a 36-node decentralized graph takes 3,600 commands/s.
+
+    The frame id and names of a layout are decoded once; later messages with the same bytes
+    there only have their stamp and array counts read, and the arrays are numpy views. The first
+    message of every new layout is also deserialized by the middleware's type support and
+    compared field by field: on any difference (or another encapsulation) the reader
+    switches itself off for good and every message is deserialized the usual way (``fallbacks``).
+    """
+
+    MAX_LAYOUTS = 512
+
+    def __init__(self) -> None:
+        # message length → prefix length → prefix bytes → layout: one slice and one lookup
+        # per message, however many layouts (a simulator hears one per finger node).
+        self._layouts: dict[int, dict[int, dict[bytes, _JointLayout]]] = {}
+        self._n_layouts = 0
+        self.enabled = True
+        self.fallbacks = 0
+
+    def read(self, raw: bytes) -> RawJointState | JointState:
+        if self.enabled:
+            try:
+                return self._read(raw)
+            except (struct.error, ValueError, IndexError, UnicodeDecodeError):
+                pass  # malformed for this reader: the type support decides below
+        self.fallbacks += 1
+        from rclpy.serialization import deserialize_message
+
+        return deserialize_message(raw, JointState)
+
+    def _read(self, raw: bytes) -> RawJointState:
+        if len(raw) < 16 or raw[0] != 0 or raw[1] not in (0, 1):
+            raise ValueError("not plain CDR")
+        e = "<" if raw[1] == 1 else ">"
+        sec, nanosec = struct.unpack_from(f"{e}iI", raw, 4)
+        for size, by_prefix in self._layouts.get(len(raw), {}).items():
+            lay = by_prefix.get(raw[12:12 + size])
+            if lay is not None and all(struct.unpack_from(f"{e}I", raw, at)[0] == n for at, n, _ in lay.counts):
+                return self._view(raw, e, sec, nanosec, lay)
+        lay = self._parse_layout(raw, e)
+        msg = self._view(raw, e, sec, nanosec, lay)
+        self._verify(raw, msg)
+        if self._n_layouts < self.MAX_LAYOUTS:
+            self._layouts.setdefault(len(raw), {}).setdefault(len(lay.prefix), {})[lay.prefix] = lay
+            self._n_layouts += 1
+        return msg
+
+    @staticmethod
+    def _parse_layout(raw: bytes, e: str) -> _JointLayout:
+        def u32(at: int) -> int:
+            return int(struct.unpack_from(f"{e}I", raw, at)[0])
+
+        def text(at: int) -> tuple[str, int]:
+            n = u32(at)
+            if n < 1 or at + 4 + n > len(raw) or raw[at + 4 + n - 1] != 0:
+                raise ValueError("bad string")
+            return raw[at + 4:at + 4 + n - 1].decode("utf-8"), at + 4 + n
+
+        def align(at: int, k: int) -> int:  # CDR aligns from the end of the 4-byte encapsulation
+            return at + (-(at - 4)) % k
+
+        frame_id, at = text(12)
+        at = align(at, 4)
+        n_names, at = u32(at), at + 4
+        names = []
+        for _ in range(n_names):
+            name, at = text(align(at, 4))
+            names.append(name)
+        prefix_end = at
+        counts = []
+        for _ in range(3):  # position, velocity, effort
+            at = align(at, 4)
+            n, count_at = u32(at), at
+            at += 4
+            if n:
+                at = align(at, 8)
+            counts.append((count_at, n, at))
+            at += 8 * n
+        if at > len(raw):
+            raise ValueError("arrays run past the end")
+        return _JointLayout(raw[12:prefix_end], frame_id, tuple(names), tuple(counts))
+
+    @staticmethod
+    def _view(raw: bytes, e: str, sec: int, nanosec: int, lay: _JointLayout) -> RawJointState:
+        dtype = np.dtype(f"{e}f8")
+        arrays = [np.frombuffer(raw, dtype=dtype, count=n, offset=at) for _, n, at in lay.counts]
+        return RawJointState(RawHeader(RawStamp(sec, nanosec), lay.frame_id), lay.names, *arrays)
+
+    def _verify(self, raw: bytes, got: RawJointState) -> None:
+        from rclpy.serialization import deserialize_message
+
+        ref = deserialize_message(raw, JointState)
+        same = (ref.header.stamp.sec == got.header.stamp.sec and ref.header.stamp.nanosec == got.header.stamp.nanosec
+                and ref.header.frame_id == got.header.frame_id and tuple(ref.name) == got.name
+                and all(np.asarray(getattr(ref, f), dtype=float).astype("<f8").tobytes()
+                        == getattr(got, f).astype("<f8").tobytes() for f in ("position", "velocity", "effort")))
+        if not same:
+            self.enabled = False
+            raise ValueError("this reader disagrees with the type support: switched off")
+
+
+def parse_finger_joints(msg: JointState | RawJointState, n_fingers: int, field: str | None = None
+                        ) -> tuple[list[int], FloatArray, str]:
+    """(finger ids, (k, 2) values, mode) of a finger JointState; InputError names the problem.
+
+    ``field`` forces which array is read (``position``, ``velocity`` or ``effort``); by
+    default a command must carry exactly one of position or effort.
+    """
+    names = tuple(msg.name)
+    if field is None:
+        has_p, has_e = len(msg.position) > 0, len(msg.effort) > 0
+        if has_p == has_e:
+            raise InputError("finger command must carry either position (targets, m) or effort (forces, N), "
+                             "not both and not neither")
+        field = "position" if has_p else "effort"
+    if len(getattr(msg, field)) != len(names):
+        raise InputError(f"finger command: {len(names)} names but {len(getattr(msg, field))} {field} values")
+    ids, index = finger_layout(names, n_fingers)
+    arr = _field_values(msg, field, len(names), index)
+    return list(ids), arr, "position" if field == "position" else "force" if field == "effort" else field
+
+
+def parse_finger_state(msg: JointState | RawJointState, wanted: Sequence[int] | None = None
                        ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """(positions, velocities, forces), each (k, 2), of fingers ``wanted`` (default: all,
-    which the message must then list as 0..n-1). InputError names what is wrong."""
-    n = len(msg.name) // 2
-    ids, pos, _ = parse_finger_joints(msg, n, "position")
-    _, vel, _ = parse_finger_joints(msg, n, "velocity")
-    _, eff, _ = parse_finger_joints(msg, n, "effort")
-    index = {k: i for i, k in enumerate(ids)}
+    which the message must then list as 0..n-1); only the wanted fingers' values are read (a
+    NaN of another finger is not this reader's concern). InputError names what is wrong."""
+    names = tuple(msg.name)
+    index = _state_index(names, None if wanted is None else tuple(wanted))
+    return (_field_values(msg, "position", len(names), index), _field_values(msg, "velocity", len(names), index),
+            _field_values(msg, "effort", len(names), index))
+
+
+def parse_finger_motion(msg: JointState | RawJointState, wanted: Sequence[int]) -> tuple[FloatArray, FloatArray]:
+    """(positions, velocities), each (k, 2), of fingers ``wanted``: :func:`parse_finger_state`
+    without the forces, which a finger's control law does not use."""
+    names = tuple(msg.name)
+    index = _state_index(names, tuple(wanted))
+    return _field_values(msg, "position", len(names), index), _field_values(msg, "velocity", len(names), index)
+
+
+@functools.lru_cache(maxsize=256)
+def _state_index(names: tuple[str, ...], wanted: tuple[int, ...] | None) -> NDArray[np.intp]:
+    ids, index = finger_layout(names, len(names) // 2)
     if wanted is None:
-        if ids != list(range(n)):
+        if ids != tuple(range(len(names) // 2)):
             raise InputError("finger state must list every finger 0..n-1")
-        return pos, vel, eff
-    missing = [k for k in wanted if k not in index]
+        return index
+    row = {k: i for i, k in enumerate(ids)}
+    missing = [k for k in wanted if k not in row]
     if missing:
         raise InputError(f"finger state lacks finger(s) {missing}")
-    rows = [index[k] for k in wanted]
-    return pos[rows], vel[rows], eff[rows]
-
+    out = index[[row[k] for k in wanted]]
+    out.flags.writeable = False
+    return out
 
 
 # ---------------------------------------------------------------------------- needle

@@ -51,8 +51,10 @@ NODE_PARAMS: dict[str, Param] = {
 
 
 class DeformableSim(PliantNode):
-    def __init__(self) -> None:
-        super().__init__("deformable_sim")
+    executor_kind = "events"  # the closed loop's hot path, no sim-time timers (runtime.make_executor)
+
+    def __init__(self, **node_options: Any) -> None:
+        super().__init__("deformable_sim", **node_options)
         self.p = declare_table(self, NODE_PARAMS)
         self.sim_params = declare_table(self, SIM_PARAMS)
         self.sim = build_simulator(self.sim_params)  # ConfigError → clear message, exit code 2
@@ -92,7 +94,9 @@ class DeformableSim(PliantNode):
         self.pub_markers = publisher(self, "object_markers")
         self.pub_status = publisher(self, "sim_status")
         self.pub_clock = publisher(self, "clock") if self.p["publish_clock"] else None
-        self.sub_cmd = subscription(self, "finger_command", self.on_command)
+        # Raw: read by a JointStateReader (the decentralized graph sends 3,600 commands/s).
+        self.reader = cv.JointStateReader()
+        self.sub_cmd = subscription(self, "finger_command", self.on_command_raw, raw=True)
         self.sub_place = subscription(self, "finger_placement", self.on_placement)
         self.srv = [service(self, "sim_reset", self.on_reset), service(self, "sim_pause", self.on_pause),
                     service(self, "sim_resume", self.on_resume)]
@@ -142,9 +146,13 @@ class DeformableSim(PliantNode):
         h = cv.header(stamp, self.frame)
         if self.pub_clock is not None:
             self.pub_clock.publish(Clock(clock=stamp))
-        self.pub_boundary.publish(cv.polygon_stamped(self.sim.boundary(), h))
-        self.pub_nodes.publish(cv.pose_array(self.sim.positions(), h))
-        if self.sim.target_tri >= 0:
+        # Topics nobody subscribes to (object/nodes without a recorder, say) are not built:
+        # a PoseArray of every point each tick was a tenth of this node's time.
+        if self.pub_boundary.get_subscription_count():
+            self.pub_boundary.publish(cv.polygon_stamped(self.sim.boundary(), h))
+        if self.pub_nodes.get_subscription_count():
+            self.pub_nodes.publish(cv.pose_array(self.sim.positions(), h))
+        if self.sim.target_tri >= 0 and self.pub_target.get_subscription_count():
             self.pub_target.publish(cv.point_stamped(self.sim.target_position(), h))
         if self.sim.nf:
             self.pub_fingers.publish(cv.finger_state(
@@ -152,6 +160,8 @@ class DeformableSim(PliantNode):
             self.latency.sent(cv.seconds_from_stamp(stamp), self.wall_s())
 
     def publish_markers(self) -> None:
+        if not self.pub_markers.get_subscription_count():
+            return
         h = cv.header(self._stamp(), self.frame)
         pts = self.sim.positions()
 
@@ -212,7 +222,16 @@ class DeformableSim(PliantNode):
         self.publish_metrics(metrics)
 
     # --------------------------------------------------------------- commands and services
-    def on_command(self, msg: JointState) -> None:
+    def on_command_raw(self, raw: bytes) -> None:
+        try:
+            msg = self.reader.read(raw)
+        except Exception as exc:  # the type support's own error on bytes that are no JointState
+            self.rejected += 1
+            self.get_logger().warning(f"rejected finger command: undecodable ({exc})", throttle_duration_sec=1.0)
+            return
+        self.on_command(msg)
+
+    def on_command(self, msg: JointState | cv.RawJointState) -> None:
         try:
             ids, values, mode = cv.parse_finger_joints(msg, self.sim.nf)
             if mode == "position":
@@ -267,8 +286,7 @@ class DeformableSim(PliantNode):
 
 
 def main(args: list[str] | None = None) -> int:
-    # EventsExecutor: the closed loop's hot path (see runtime.make_executor); no sim-time timers.
-    return run(DeformableSim, args, executor_kind="events")
+    return run(DeformableSim, args)
 
 
 if __name__ == "__main__":

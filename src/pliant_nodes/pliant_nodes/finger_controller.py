@@ -2,9 +2,12 @@
 
 ``task: shape`` — position PI / PD / robust control of a group of fingers. Drives
 the fingers listed in ``fingers`` (all by default) toward ``shape/desired_contacts`` from
-their own ``fingers/state``: one process for all fingers, or one process per finger (each in
-its own namespace, topics remapped to the shared ones) — the law is per finger and no finger
-uses another's data. Publishes ``fingers/command`` (forces, or position targets in
+their own ``fingers/state``: one node for all fingers, or one node per finger (each in its own
+namespace, topics remapped to the shared ones; a process each, or several composed into one
+container process) — the law is per finger and no finger uses another's data. The state is
+read raw (:class:`pliant_nodes.conversions.JointStateReader`, newest sample only) and the
+command published raw (:class:`~pliant_nodes.conversions.FingerCommandWriter`): 36 such nodes
+read 3,600 states and send 3,600 commands per second. Publishes ``fingers/command`` (forces, or position targets in
 ``position`` mode) in answer to ``fingers/state``: at most one update per 1 / ``control_rate_hz``
 of the states' own time on average, every state when they come at that rate or slower, with
 dt the time between the states answered (:class:`pliant_core.pacing.AnswerGate`). No state
@@ -28,6 +31,7 @@ fire while the clock stands still.
 from __future__ import annotations
 
 import sys
+from typing import Any
 
 import numpy as np
 from geometry_msgs.msg import PointStamped, PoseArray, Vector3, Vector3Stamped
@@ -53,8 +57,10 @@ TASK_PARAMS: dict[str, Param] = {
 
 
 class FingerControllerNode(PliantNode):
-    def __init__(self) -> None:
-        super().__init__("finger_controller")
+    executor_kind = "events"  # the closed loop's hot path, no sim-time timers (runtime.make_executor)
+
+    def __init__(self, **node_options: Any) -> None:
+        super().__init__("finger_controller", **node_options)
         self.task = declare_table(self, TASK_PARAMS)
         self.pub = publisher(self, "finger_command")
         if self.task["task"] == "target":
@@ -70,14 +76,24 @@ class FingerControllerNode(PliantNode):
         self.model = object_model(sim_params, self.p["model_stiffness_scale"]) if self.p["feedforward"] else None
         self.desired: np.ndarray | None = None
         self.gate = AnswerGate(1.0 / float(self.p["control_rate_hz"]))
-        self.sub_s = subscription(self, "finger_state", self.on_state)
+        self.writer = cv.FingerCommandWriter(self.ids, "position" if self.ctrl.mode == "position" else "force", "world")
+        self.reader = cv.JointStateReader()  # raw: 36 nodes each read every 72-joint state
+        self.sub_s = subscription(self, "finger_state", self.on_state_raw, raw=True, latest_only=True)
         self.sub_d = subscription(self, "shape_desired_contacts", self.on_desired)
         self.get_logger().info(f"{self.ctrl.mode} control of fingers {self.ids[0]}..{self.ids[-1]} "
                                f"({len(self.ids)} fingers) at {self.p['control_rate_hz']:g} Hz")
 
-    def on_state(self, msg: JointState) -> None:
+    def on_state_raw(self, raw: bytes) -> None:
         try:
-            pos, vel, _ = cv.parse_finger_state(msg, self.ids)
+            msg = self.reader.read(raw)
+        except Exception as exc:  # the type support's own error on bytes that are no JointState
+            self.get_logger().warning(f"ignored finger state: undecodable ({exc})", throttle_duration_sec=2.0)
+            return
+        self.on_state(msg)
+
+    def on_state(self, msg: JointState | cv.RawJointState) -> None:
+        try:
+            pos, vel = cv.parse_finger_motion(msg, self.ids)
         except InputError as exc:
             self.get_logger().warning(f"ignored finger state: {exc}", throttle_duration_sec=2.0)
             return
@@ -86,14 +102,12 @@ class FingerControllerNode(PliantNode):
         dt = self.gate.answer(cv.seconds_from_stamp(msg.header.stamp))
         if dt is None:
             return  # within a control period of the last answer, or the same state again (paused)
-        ff = self.model.contact_forces(self.desired)[self.ids_arr] if self.model is not None else None
         try:
-            u = self.ctrl.update(pos, vel, self.desired[self.ids_arr], dt, ff)
+            u = self.ctrl.update(pos, vel, self.desired_own, dt, self.ff)
         except InputError as exc:
             self.get_logger().warning(f"no command: {exc}", throttle_duration_sec=2.0)
             return
-        mode = "position" if self.ctrl.mode == "position" else "force"
-        self.pub.publish(cv.finger_command(cv.header(msg.header.stamp, "world"), self.ids, u, mode=mode))
+        self.pub.publish(self.writer.serialize(msg.header.stamp, u))  # stamped with the state it answers
 
     def on_desired(self, msg: PoseArray) -> None:
         pts = cv.points_from_pose_array(msg)
@@ -102,6 +116,9 @@ class FingerControllerNode(PliantNode):
                                       throttle_duration_sec=2.0)
             return
         self.desired = pts
+        self.desired_own = pts[self.ids_arr]
+        # Feed-forward: the model's forces at the desired contacts (they change at the plan's rate).
+        self.ff = self.model.contact_forces(pts)[self.ids_arr] if self.model is not None else None
 
 
     # ------------------------------------------------------------------ target task
@@ -117,6 +134,7 @@ class FingerControllerNode(PliantNode):
         self.sub_x = subscription(self, "object_target", self.on_target)
         self.sub_r = subscription(self, "target_desired", self.on_reference)
         self.gate = AnswerGate(1.0 / float(self.tp["control_rate_hz"]))
+        self.writer = cv.FingerCommandWriter([self.k], "force", "world")
         self.get_logger().info(f"target task: finger {self.k}, {self.tp['target_control']} control at "
                                f"{self.tp['control_rate_hz']:g} Hz; waiting for the contact plan")
 
@@ -167,16 +185,15 @@ class FingerControllerNode(PliantNode):
         except InputError as exc:
             self.get_logger().warning(f"no command: {exc}", throttle_duration_sec=2.0)
             return
-        h = cv.header(cv.stamp_from_seconds(t_x), "world")  # the measurement it answers
-        self.pub.publish(cv.finger_command(h, [self.k], (f * self.u)[None, :], mode="force"))
+        stamp = cv.stamp_from_seconds(t_x)  # the measurement it answers
+        self.pub.publish(self.writer.serialize(stamp, (f * self.u)[None, :]))
         port = self.finger.port
         self.pub_port.publish(Vector3Stamped(header=cv.header(cv.stamp_from_seconds(t_x), ""),
                                              vector=Vector3(x=port.energy, y=port.alpha, z=f)))
 
 
 def main(args: list[str] | None = None) -> int:
-    # EventsExecutor: the closed loop's hot path (see runtime.make_executor); no sim-time timers.
-    return run(FingerControllerNode, args, executor_kind="events")
+    return run(FingerControllerNode, args)
 
 
 if __name__ == "__main__":

@@ -12,6 +12,7 @@ bad one is refused whole (the fingers keep their last safe command); without a c
 from __future__ import annotations
 
 import sys
+from typing import Any
 
 import numpy as np
 from sensor_msgs.msg import JointState
@@ -36,8 +37,8 @@ DRIVER_PARAMS: dict[str, Param] = {
 
 
 class FingerDriver(PliantNode):
-    def __init__(self) -> None:
-        super().__init__("finger_driver")
+    def __init__(self, **node_options: Any) -> None:
+        super().__init__("finger_driver", **node_options)
         self.p = declare_table(self, DRIVER_PARAMS)
         self.device: FingerBackend = load_device(self, "finger", str(self.p["backend"]), self.p)
         self.n = int(self.device.n_fingers)

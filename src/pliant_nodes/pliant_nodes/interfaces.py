@@ -45,15 +45,19 @@ def publisher(node: Node, topic_id: str) -> Any:
 
 
 def subscription(node: Node, topic_id: str, callback: Callable[[Any], None], *, raw: bool = False,
-                 namespace: str | None = None, **kwargs: Any) -> Any:
-    """``namespace``: read a relative topic in another namespace (e.g. another node's port)."""
+                 namespace: str | None = None, latest_only: bool = False, **kwargs: Any) -> Any:
+    """``namespace``: read a relative topic in another namespace (e.g. another node's port).
+    ``latest_only``: keep only the newest sample (history depth 1) — a controller answering
+    states never works through a backlog of old ones after a stall; the rest of the contract's
+    QoS is kept."""
     spec = topic(topic_id)
     name = spec.name
     if namespace is not None and not name.startswith("/"):
         name = f"{namespace.rstrip('/')}/{name}"
-    return node.create_subscription(
-        message_class(spec.type), name, callback, qos_profile(spec.qos), raw=raw, **kwargs
-    )
+    qos = qos_profile(spec.qos)
+    if latest_only:
+        qos.depth = 1
+    return node.create_subscription(message_class(spec.type), name, callback, qos, raw=raw, **kwargs)
 
 
 def service(node: Node, service_id: str, callback: Callable[[Any, Any], Any]) -> Any:

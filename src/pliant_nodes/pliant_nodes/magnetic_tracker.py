@@ -38,8 +38,8 @@ from pliant_nodes.runtime import PliantNode, run
 
 
 class MagneticTracker(PliantNode):
-    def __init__(self) -> None:
-        super().__init__("magnetic_tracker")
+    def __init__(self, **node_options: Any) -> None:
+        super().__init__("magnetic_tracker", **node_options)
         self.p = declare_table(self, TRACKER_PARAMS)
         self.backend = str(self.p["backend"])
         self.device: TrackerBackend = load_device(self, "tracker", self.backend, self.p)

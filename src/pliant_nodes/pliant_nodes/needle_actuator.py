@@ -36,8 +36,8 @@ from pliant_nodes.runtime import PliantNode, run
 
 
 class NeedleActuator(PliantNode):
-    def __init__(self) -> None:
-        super().__init__("needle_actuator")
+    def __init__(self, **node_options: Any) -> None:
+        super().__init__("needle_actuator", **node_options)
         self.p = declare_table(self, {**ACTUATOR_PARAMS, **PACING_PARAMS})
         self.act = make_actuator(self.p)  # ConfigError → exit 2 with the reason
         self.device: NeedleActuatorBackend = load_device(self, "needle_actuator", str(self.p["backend"]), self.p)

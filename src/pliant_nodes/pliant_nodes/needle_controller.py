@@ -18,6 +18,7 @@ stale-estimate stop, must go on; a simulator in lockstep waits for this clock).
 from __future__ import annotations
 
 import sys
+from typing import Any
 
 import numpy as np
 from geometry_msgs.msg import PointStamped, PoseWithCovarianceStamped
@@ -32,8 +33,8 @@ from pliant_nodes.runtime import PliantNode, run
 
 
 class NeedleController(PliantNode):
-    def __init__(self) -> None:
-        super().__init__("needle_controller")
+    def __init__(self, **node_options: Any) -> None:
+        super().__init__("needle_controller", **node_options)
         self.p = declare_table(self, CONTROLLER_PARAMS)
         self.steer = make_steering(self.p)
         self.g: np.ndarray | None = None

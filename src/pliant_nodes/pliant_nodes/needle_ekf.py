@@ -24,6 +24,7 @@ import copy
 import math
 import sys
 from bisect import bisect_right, insort
+from typing import Any
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
@@ -52,8 +53,8 @@ NODE_PARAMS: dict[str, Param] = {
 
 
 class NeedleEkfNode(PliantNode):
-    def __init__(self) -> None:
-        super().__init__("needle_ekf")
+    def __init__(self, **node_options: Any) -> None:
+        super().__init__("needle_ekf", **node_options)
         self.p = declare_table(self, EKF_PARAMS)
         self.np = declare_table(self, NODE_PARAMS)
         self.ekf: NeedleEKF = make_ekf(self.p)

@@ -18,6 +18,7 @@ import os
 import sys
 from collections import deque
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus
@@ -41,8 +42,8 @@ NODE_PARAMS: dict[str, Param] = {
 
 
 class NeedleMonitor(PliantNode):
-    def __init__(self) -> None:
-        super().__init__("needle_monitor")
+    def __init__(self, **node_options: Any) -> None:
+        super().__init__("needle_monitor", **node_options)
         self.p = declare_table(self, NODE_PARAMS)
         self.truth: deque[tuple[float, np.ndarray]] = deque(maxlen=2000)
         self.target: np.ndarray | None = None

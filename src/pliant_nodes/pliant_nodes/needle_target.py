@@ -4,6 +4,7 @@ drifting at ``drift`` m/s to stand for tissue deformation (or an imaging system'
 from __future__ import annotations
 
 import sys
+from typing import Any
 
 import numpy as np
 
@@ -16,8 +17,8 @@ from pliant_nodes.runtime import PliantNode, run
 
 
 class NeedleTarget(PliantNode):
-    def __init__(self) -> None:
-        super().__init__("needle_target")
+    def __init__(self, **node_options: Any) -> None:
+        super().__init__("needle_target", **node_options)
         self.p = declare_table(self, TARGET_PARAMS)
         self.target = np.asarray(self.p["target"], dtype=float)
         self.drift = np.asarray(self.p["drift"], dtype=float)

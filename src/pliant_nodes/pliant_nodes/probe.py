@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import signal
 import sys
+from typing import Any
 
 import rclpy
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
@@ -34,8 +35,8 @@ def _float_param(lo: float, hi: float, text: str) -> ParameterDescriptor:
 
 
 class Probe(PliantNode):
-    def __init__(self) -> None:
-        super().__init__("pliant_probe")
+    def __init__(self, **node_options: Any) -> None:
+        super().__init__("pliant_probe", **node_options)
         rate = self.declare_parameter("rate_hz", 10.0, _float_param(0.1, 1000.0, "heartbeat rate, Hz")).value
         self.complete_after = self.declare_parameter(
             "complete_after_s", 0.0, _float_param(0.0, 1e6, "report completion after, s (0 = never)")

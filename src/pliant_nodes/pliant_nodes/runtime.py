@@ -12,8 +12,8 @@ import os
 import signal
 import sys
 import threading
-from collections.abc import Callable
-from typing import TypeVar
+from collections.abc import Callable, Sequence
+from typing import ClassVar, TypeVar
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
@@ -26,10 +26,19 @@ from rclpy.signals import SignalHandlerOptions
 from pliant_nodes.interfaces import publisher
 
 N = TypeVar("N", bound="PliantNode")
+# Set when any node of this process asks to exit: the spin loop then looks at which (looking at
+# every node after each callback cost a 36-node container 3 % of its time).
+_EXIT_REQUESTED = threading.Event()
 
 
 class PliantNode(Node):
-    """A Node that can ask to end the process and report run metrics and completion."""
+    """A Node that can ask to end the process and report run metrics and completion.
+
+    ``executor_kind`` is the executor its process spins (:func:`make_executor`); keyword
+    arguments go to rclpy's ``Node`` (a container passes each node its own ``cli_args``).
+    """
+
+    executor_kind: ClassVar[str] = "single"
 
     def __init__(self, name: str, **kwargs: object) -> None:
         super().__init__(name, **kwargs)  # type: ignore[arg-type]
@@ -40,6 +49,7 @@ class PliantNode(Node):
     def request_exit(self, code: int = 0) -> None:
         """End spinning after the current callback; ``main`` returns ``code``."""
         self.exit_code = code
+        _EXIT_REQUESTED.set()
 
     def publish_metrics(self, metrics: dict[str, float]) -> None:
         """Publish a flat name → number map (SI units in the names) for summary.json."""
@@ -83,9 +93,20 @@ def make_executor(kind: str = "single") -> Executor:
     return SingleThreadedExecutor()
 
 
-def run(factory: Callable[[], N], args: list[str] | None = None, *, executor_kind: str = "single") -> int:
-    """Create the node with ``factory`` and spin it on ``executor_kind`` (see
-    :func:`make_executor`); returns the process exit code."""
+def run(factory: Callable[[], N], args: list[str] | None = None, *, executor_kind: str | None = None) -> int:
+    """Create the node with ``factory`` and spin it on ``executor_kind`` (default: the node
+    class's ``executor_kind``, see :func:`make_executor`); returns the process exit code."""
+    kind = executor_kind or str(getattr(factory, "executor_kind", "single"))
+    return run_nodes([("", factory)], args, executor_kind=kind)
+
+
+def run_nodes(factories: Sequence[tuple[str, Callable[[], PliantNode]]], args: list[str] | None = None, *,
+              executor_kind: str = "single") -> int:
+    """Create several nodes in this process (``(label, factory)`` each: a container, or one
+    node with an empty label) and spin them on one executor until a stop is requested or every
+    node has asked to exit. Returns the process exit code: 2 when a node cannot be created (bad
+    configuration, named by its label), else the first non-zero code a node asked for, else 0.
+    """
     # Our own signal handling, not rclpy's (see _StopRequest): rclpy's handler also shut the
     # context down under a node still being constructed (1 of 25 SIGINTed probes exited 1 on
     # "rcl node's context is invalid").
@@ -96,21 +117,27 @@ def run(factory: Callable[[], N], args: list[str] | None = None, *, executor_kin
         print(f"[FATAL] cannot start: {exc}", file=sys.stderr, flush=True)
         stop.restore()
         return 2
-    node: N | None = None
+    nodes: list[PliantNode] = []
     executor: Executor | None = None
-    code = 0
+    codes: list[int] = []
     try:
-        try:
-            node = factory()
-        except (ValueError, ParameterException, InvalidParameterValueException,
-                InvalidParameterTypeException) as exc:
-            # Bad configuration (ConfigError, out-of-range parameter): a clear message, no traceback.
-            print(f"[FATAL] cannot start: {exc}", file=sys.stderr, flush=True)
-            return 2
+        for label, factory in factories:
+            if stop.requested.is_set():
+                return 0
+            try:
+                nodes.append(factory())
+            except (ValueError, ParameterException, InvalidParameterValueException,
+                    InvalidParameterTypeException) as exc:
+                # Bad configuration (ConfigError, out-of-range parameter): a clear message, no traceback.
+                print(f"[FATAL] cannot start{' ' + label if label else ''}: {exc}", file=sys.stderr, flush=True)
+                return 2
         executor = make_executor(executor_kind)
-        executor.add_node(node)
+        for node in nodes:
+            executor.add_node(node)
+        live = list(nodes)
         failures = 0
-        while rclpy.ok() and node.exit_code is None and not stop.requested.is_set():
+        context = rclpy.get_default_context()
+        while live and not stop.requested.is_set() and context.ok():
             try:
                 executor.spin_once(timeout_sec=0.1)
                 failures = 0
@@ -127,27 +154,35 @@ def run(factory: Callable[[], N], args: list[str] | None = None, *, executor_kin
                 failures += 1
                 if failures > 100:
                     raise
-                node.get_logger().warning(f"spin failed ({exc}); continuing", throttle_duration_sec=5.0)
-        if node.exit_code is not None:
-            code = node.exit_code
+                live[0].get_logger().warning(f"spin failed ({exc}); continuing", throttle_duration_sec=5.0)
+            if not _EXIT_REQUESTED.is_set():
+                continue
+            _EXIT_REQUESTED.clear()
+            for node in [n for n in live if n.exit_code is not None]:
+                codes.append(int(node.exit_code or 0))
+                live.remove(node)
+                executor.remove_node(node)
+                if len(nodes) > 1:
+                    node.get_logger().info(f"finished (code {node.exit_code}); {len(live)} of "
+                                           f"{len(nodes)} nodes of this process still running")
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
         if executor is not None:
             try:
-                # The executor lets go of the node's handles before they are destroyed (the
+                # The executor lets go of the nodes' handles before they are destroyed (the
                 # EventsExecutor holds them in C++).
                 executor.shutdown(timeout_sec=1.0)
             except Exception as exc:
                 print(f"[WARN] executor shutdown: {exc}", file=sys.stderr, flush=True)
-        if node is not None:
+        for node in nodes:
             try:
                 node.destroy_node()
             except Exception as exc:  # a race with the signal handler's shutdown: not worth a traceback
                 print(f"[WARN] {node.get_name()}: teardown after shutdown: {exc}", file=sys.stderr, flush=True)
         shutdown_quietly()
         stop.restore()
-    return code
+    return next((c for c in codes if c), 0)
 
 
 class _StopRequest:

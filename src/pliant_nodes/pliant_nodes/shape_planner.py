@@ -12,6 +12,7 @@ from __future__ import annotations
 import os
 import sys
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from geometry_msgs.msg import PolygonStamped
@@ -37,8 +38,8 @@ NODE_PARAMS = {
 
 
 class ShapePlanner(PliantNode):
-    def __init__(self) -> None:
-        super().__init__("shape_planner")
+    def __init__(self, **node_options: Any) -> None:
+        super().__init__("shape_planner", **node_options)
         self.p = declare_table(self, PLANNER_PARAMS)
         node_p = declare_table(self, NODE_PARAMS)
         self.prefix = str(node_p["metric_prefix"])

@@ -21,6 +21,7 @@ import os
 import sys
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from geometry_msgs.msg import PointStamped, PolygonStamped, Vector3Stamped
@@ -41,8 +42,8 @@ PLACED_TOLERANCE_M = 1e-3
 
 
 class TargetPlanner(PliantNode):
-    def __init__(self) -> None:
-        super().__init__("target_planner")
+    def __init__(self, **node_options: Any) -> None:
+        super().__init__("target_planner", **node_options)
         self.p = declare_table(self, PLANNER_PARAMS)
         pattern = str(self.p["finger_namespace"])
         if "{k}" not in pattern:

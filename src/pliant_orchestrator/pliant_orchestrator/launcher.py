@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
-from pliant_orchestrator.scenario import NodeSpec, executable_command
+from pliant_orchestrator.scenario import ContainerSpec, NodeSpec, ProcessSpec, executable_command
 
 _PR_SET_PDEATHSIG = 1
 _libc: Any = None
@@ -53,6 +53,14 @@ def ros_args(spec: NodeSpec, params_files: list[Path] | None = None) -> list[str
     return args
 
 
+def container_command(spec: ContainerSpec) -> list[str]:
+    """The command line of a container process: ``pliant_container`` with each node's own
+    ``--ros-args`` (see :mod:`pliant_nodes.container`)."""
+    nodes = [{"label": n.label, "package": n.package, "executable": n.executable, "args": ros_args(n)}
+             for n in spec.nodes]
+    return [*executable_command("pliant_nodes", "pliant_container"), "--spec", json.dumps(nodes)]
+
+
 def child_env(domain_id: int, *, localhost_only: bool = True, extra: dict[str, str] | None = None) -> dict[str, str]:
     env = dict(os.environ)
     env["ROS_DOMAIN_ID"] = str(domain_id)
@@ -80,9 +88,10 @@ def process_cpu_seconds(pid: int) -> float | None:
 
 @dataclass
 class ManagedProcess:
-    """One node process and its bookkeeping (restarts, exit code, log file)."""
+    """One node process — or container of nodes — and its bookkeeping (restarts, exit code,
+    log file)."""
 
-    spec: NodeSpec
+    spec: ProcessSpec
     log_path: Path
     env: dict[str, str]
     echo: Callable[[str], None] | None = None
@@ -107,6 +116,8 @@ class ManagedProcess:
         return None if cpu is None else (self.proc.pid, cpu)
 
     def command(self) -> list[str]:
+        if isinstance(self.spec, ContainerSpec):
+            return container_command(self.spec)
         return executable_command(self.spec.package, self.spec.executable) + ros_args(self.spec)
 
     def start(self) -> None:

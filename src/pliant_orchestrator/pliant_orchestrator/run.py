@@ -28,7 +28,7 @@ from pliant_core.graph_audit import Endpoint, audit
 from pliant_orchestrator.errors import LaunchError, ScenarioError
 from pliant_orchestrator.expectations import format_results, judge
 from pliant_orchestrator.launcher import ManagedProcess, child_env, stop_all
-from pliant_orchestrator.scenario import NodeSpec, Scenario
+from pliant_orchestrator.scenario import ContainerSpec, NodeSpec, Scenario
 
 EXIT_OK, EXIT_FAILED, EXIT_CONFIG = 0, 1, 2
 EXIT_SIGNAL = {signal.SIGINT: 130, signal.SIGTERM: 143}
@@ -114,7 +114,7 @@ def with_recorder(scenario: Scenario, run_dir: Path, *, storage: str = "mcap") -
 
 
 def _node_up(monitor: Any, proc: ManagedProcess) -> Callable[[], bool]:
-    return lambda: proc.spec.fqn in monitor.node_names() or not proc.running
+    return lambda: set(proc.spec.fqns) <= monitor.node_names() or not proc.running
 
 
 def _wait(predicate: Callable[[], bool], timeout_s: float) -> bool:
@@ -156,7 +156,7 @@ def run_scenario(scenario: Scenario, opts: RunOptions) -> RunResult:
     procs = [
         ManagedProcess(spec=s, log_path=run_dir / "logs" / f"{s.label}.log", env=env,
                        echo=console if opts.echo_nodes else None)
-        for s in scenario.nodes
+        for s in scenario.processes()
     ]
     monitor = None
     # The recorder subscribes to every topic by design: it is not audited.
@@ -176,7 +176,7 @@ def run_scenario(scenario: Scenario, opts: RunOptions) -> RunResult:
         say(f"run {scenario.name} on ROS_DOMAIN_ID={opts.domain_id} → {run_dir}")
         for p in procs:
             p.start()
-            if p.spec.package == "pliant_bag" and p.spec.executable == "recorder":
+            if isinstance(p.spec, NodeSpec) and p.spec.package == "pliant_bag" and p.spec.executable == "recorder":
                 # The recorder subscribes to the contract's topics when it starts: wait for it,
                 # so that the bag holds the run from its first message.
                 if not _wait(_node_up(monitor, p), 30.0):
@@ -249,13 +249,13 @@ def run_scenario(scenario: Scenario, opts: RunOptions) -> RunResult:
         "wall_time_s": round(time.monotonic() - started, 3),
         "ready_after_s": None if ready_after is None else round(ready_after, 3),
         "run_time_s": round(elapsed, 3),
-        "nodes": {
-            p.name: {"exit_code": p.last_exit_code, "exit_codes": p.exit_codes, "restarts": p.restarts,
-                     "pids": p.pids,
-                     "required": p.spec.required, "log": str(p.log_path.relative_to(run_dir)),
-                     "cpu_core_fraction": cpu.get(p.name)}
-            for p in procs
-        },
+        # One entry per node; the nodes of a container share its process (its pids, exit
+        # codes, CPU and log), listed once more under "containers".
+        "nodes": {label: {**_process_entry(p, run_dir, cpu),
+                          "container": p.name if isinstance(p.spec, ContainerSpec) else None}
+                  for p in procs for label in _labels(p)},
+        "containers": {p.name: {**_process_entry(p, run_dir, cpu), "nodes": _labels(p)}
+                       for p in procs if isinstance(p.spec, ContainerSpec)},
         "orchestrator_cpu_core_fraction": cpu.get("(orchestrator)"),
         "metrics": final_metrics,
         "expectations": expectations,
@@ -281,7 +281,7 @@ def _supervise(scenario: Scenario, procs: list[ManagedProcess], monitor: Any, op
     run_start: float | None = None
     sim_start: float | None = None
     next_progress = 0.0
-    expected = {p.spec.fqn for p in procs}
+    expected = {fqn for p in procs for fqn in p.spec.fqns}
     ready_topics = scenario.ready_topics(load_contract())
     end = scenario.end
 
@@ -313,7 +313,7 @@ def _supervise(scenario: Scenario, procs: list[ManagedProcess], monitor: Any, op
                 say(f"node {p.name} exited with code {code} (not required; run goes on)")
                 # Gone for good: readiness must not wait to discover it (it may exit before
                 # discovery ever saw it on a loaded machine).
-                expected.discard(p.spec.fqn)
+                expected.difference_update(p.spec.fqns)
 
         if ready_at is None:
             missing = sorted(expected - monitor.node_names())
@@ -357,6 +357,16 @@ def _supervise(scenario: Scenario, procs: list[ManagedProcess], monitor: Any, op
         monitor.new_data.clear()
 
 
+def _labels(p: ManagedProcess) -> list[str]:
+    return [n.label for n in p.spec.nodes] if isinstance(p.spec, ContainerSpec) else [p.name]
+
+
+def _process_entry(p: ManagedProcess, run_dir: Path, cpu: dict[str, float]) -> dict[str, Any]:
+    return {"exit_code": p.last_exit_code, "exit_codes": p.exit_codes, "restarts": p.restarts, "pids": p.pids,
+            "required": p.spec.required, "log": str(p.log_path.relative_to(run_dir)),
+            "cpu_core_fraction": cpu.get(p.name)}
+
+
 def _cpu_use(procs: list[ManagedProcess], start: dict[str, tuple[int, float] | None]) -> dict[str, float]:
     """CPU per process since readiness, as a fraction of one core (a process restarted in
     between is left out: its counter began again)."""
@@ -396,10 +406,13 @@ def format_summary(summary: dict[str, Any], run_dir: Path) -> str:
         f"wall time {summary['wall_time_s']:.1f} s, ready after {summary['ready_after_s']} s",
         "nodes:",
     ]
-    for name, n in summary["nodes"].items():
+    containers = summary.get("containers", {})
+    rows = [(name, n, "") for name, n in summary["nodes"].items() if not n.get("container")]
+    rows += [(name, c, f"  (container of {len(c['nodes'])} nodes)") for name, c in containers.items()]
+    for name, n, what in rows:
         cpu = n.get("cpu_core_fraction")
         load = "" if cpu is None else f"  cpu {cpu * 100:5.1f} %"
-        lines.append(f"  {name:<24} exit {n['exit_code']!s:<5} restarts {n['restarts']}{load}")
+        lines.append(f"  {name:<24} exit {n['exit_code']!s:<5} restarts {n['restarts']}{load}{what}")
     if summary.get("orchestrator_cpu_core_fraction") is not None:
         lines.append(f"  {'(orchestrator)':<24} cpu {summary['orchestrator_cpu_core_fraction'] * 100:.1f} % "
                      "(of one core, from readiness to the stop)")

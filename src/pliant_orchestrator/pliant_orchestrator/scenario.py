@@ -26,8 +26,9 @@ _NODE_NAME_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
 _NS_RE = re.compile(r"^(/[A-Za-z_][A-Za-z0-9_]*)*/?$")
 _NODE_KEYS = {
     "name", "package", "executable", "namespace", "params_files", "parameters", "remappings",
-    "required", "respawn", "respawn_max", "respawn_delay_s", "description",
+    "required", "respawn", "respawn_max", "respawn_delay_s", "description", "container",
 }
+COMPONENT_GROUP = "pliant.components"  # node classes a container can create (pliant_nodes.container)
 _TOP_KEYS = {"name", "description", "nodes", "ready", "end", "record", "progress_metric", "report", "expect"}
 REPORT_KINDS = ("shape", "target", "needle")
 _READY_KEYS = {"timeout_s", "topics", "call"}
@@ -62,6 +63,12 @@ class NodeSpec:
     respawn: bool = False
     respawn_max: int = 3
     respawn_delay_s: float = 0.5
+    container: str = ""  # the container process it shares with other nodes; "" = a process of its own
+
+    @property
+    def fqns(self) -> tuple[str, ...]:
+        """The fully qualified names of the nodes this spec's process hosts."""
+        return (self.fqn,)
 
     @property
     def label(self) -> str:
@@ -79,6 +86,43 @@ class NodeSpec:
         if ns and not ns.startswith("/"):
             ns = "/" + ns
         return f"{ns}/{self.name}"
+
+
+@dataclass(frozen=True)
+class ContainerSpec:
+    """One process hosting several nodes of the scenario (their ``container:`` name); it is
+    started, supervised, respawned and stopped as one, with the members' process settings
+    (required, respawn), which must agree."""
+
+    name: str
+    nodes: tuple[NodeSpec, ...]
+
+    @property
+    def label(self) -> str:
+        return self.name
+
+    @property
+    def fqns(self) -> tuple[str, ...]:
+        return tuple(n.fqn for n in self.nodes)
+
+    @property
+    def required(self) -> bool:
+        return self.nodes[0].required
+
+    @property
+    def respawn(self) -> bool:
+        return self.nodes[0].respawn
+
+    @property
+    def respawn_max(self) -> int:
+        return self.nodes[0].respawn_max
+
+    @property
+    def respawn_delay_s(self) -> float:
+        return self.nodes[0].respawn_delay_s
+
+
+ProcessSpec = NodeSpec | ContainerSpec
 
 
 @dataclass(frozen=True)
@@ -108,6 +152,19 @@ class Scenario:
     path: Path | None = None
     report: str | None = None
     expect: tuple[Expectation, ...] = ()
+
+    def processes(self) -> tuple[ProcessSpec, ...]:
+        """The processes to start, in the order of the nodes: a node of its own, or a container
+        (at the place of its first node) hosting every node that names it."""
+        out: list[ProcessSpec] = []
+        seen: set[str] = set()
+        for n in self.nodes:
+            if not n.container:
+                out.append(n)
+            elif n.container not in seen:
+                seen.add(n.container)
+                out.append(ContainerSpec(n.container, tuple(m for m in self.nodes if m.container == n.container)))
+        return tuple(out)
 
     def node(self, name: str) -> NodeSpec:
         for n in self.nodes:
@@ -149,7 +206,7 @@ class Scenario:
                     "namespace": n.namespace, "params_files": [str(p) for p in n.params_files],
                     "parameters": dict(n.parameters), "remappings": dict(n.remappings),
                     "required": n.required, "respawn": n.respawn, "respawn_max": n.respawn_max,
-                    "respawn_delay_s": n.respawn_delay_s,
+                    "respawn_delay_s": n.respawn_delay_s, "container": n.container or None,
                 }
                 for n in self.nodes
             ],
@@ -272,7 +329,15 @@ def _node(entry: Any, i: int, where0: str, cfg: Path) -> NodeSpec:
         executable_command(entry["package"], entry["executable"])
     except ScenarioError as exc:
         raise ScenarioError(f"{where}: {exc}") from None
+    container = _type(entry.get("container", ""), str, f"{where}.container", "a container name")
+    if container:
+        if not _NODE_NAME_RE.match(container):
+            raise ScenarioError(f"{where}.container: {container!r} must match [A-Za-z_][A-Za-z0-9_]*")
+        if not component_registered(entry["package"], entry["executable"]):
+            raise ScenarioError(f"{where}.container: {entry['package']}/{entry['executable']} cannot be composed: "
+                                f"its package registers no {COMPONENT_GROUP} entry point of that name")
     return NodeSpec(
+        container=container,
         name=name,
         package=entry["package"],
         executable=entry["executable"],
@@ -285,6 +350,30 @@ def _node(entry: Any, i: int, where0: str, cfg: Path) -> NodeSpec:
         respawn_max=respawn_max,
         respawn_delay_s=_positive(entry.get("respawn_delay_s", 0.5), f"{where}.respawn_delay_s", allow_zero=True),
     )
+
+
+def component_registered(package: str, executable: str) -> bool:
+    """Whether distribution ``package`` registers ``executable`` for composition."""
+    try:
+        dist = metadata.distribution(package)
+    except metadata.PackageNotFoundError:
+        return False
+    return any(ep.group == COMPONENT_GROUP and ep.name == executable for ep in dist.entry_points)
+
+
+def _check_containers(nodes: tuple[NodeSpec, ...], where0: str) -> None:
+    labels = {n.label for n in nodes}
+    for name in dict.fromkeys(n.container for n in nodes if n.container):
+        members = [n for n in nodes if n.container == name]
+        if name in labels:
+            raise ScenarioError(f"{where0}: container {name!r} has the name of a node; name it apart "
+                                "(its log is logs/<container>.log)")
+        for key in ("required", "respawn", "respawn_max", "respawn_delay_s"):
+            values = {getattr(n, key) for n in members}
+            if len(values) > 1:
+                raise ScenarioError(f"{where0}: the nodes of container {name!r} disagree on {key} "
+                                    f"({', '.join(f'{n.label}: {getattr(n, key)}' for n in members)}): "
+                                    "a container starts, respawns and stops as one process")
 
 
 def parse_scenario(data: Any, *, path: Path | None = None, cfg: Path | None = None,
@@ -306,6 +395,7 @@ def parse_scenario(data: Any, *, path: Path | None = None, cfg: Path | None = No
         if n.fqn in seen:
             raise ScenarioError(f"{where0}: two nodes are named {n.fqn!r}")
         seen.add(n.fqn)
+    _check_containers(nodes, where0)
 
     contract = contract if contract is not None else load_contract()
     ready_raw = _type(data.get("ready", {}) or {}, Mapping, f"{where0}: ready", "a mapping")
@@ -460,4 +550,6 @@ def describe(scenario: Scenario) -> str:
         parts.append(f"{end.duration_s:g} s {end.clock}")
     if end.on_complete:
         parts.append("until " + ", ".join(end.on_complete) + " complete")
-    return f"{len(scenario.nodes)} nodes, ends {' or '.join(parts)}"
+    procs = scenario.processes()
+    where = f" in {len(procs)} processes" if len(procs) != len(scenario.nodes) else ""
+    return f"{len(scenario.nodes)} nodes{where}, ends {' or '.join(parts)}"

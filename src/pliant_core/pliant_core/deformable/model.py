@@ -279,10 +279,11 @@ class Simulator:
     # ---------------------------------------------------------------- inputs
     def _finger_ids(self, fingers: Sequence[int]) -> NDArray[np.int64]:
         ids = np.asarray(fingers, dtype=np.int64).reshape(-1)
-        if ids.size and (ids.min() < 0 or ids.max() >= self.nf):
-            raise InputError(f"finger index out of range 0..{self.nf - 1}: {ids.tolist()}")
-        if np.unique(ids).size != ids.size:
-            raise InputError(f"finger index repeated in one command: {ids.tolist()}")
+        listed = ids.tolist()  # plain Python: a command names one to a few dozen fingers
+        if listed and (min(listed) < 0 or max(listed) >= self.nf):
+            raise InputError(f"finger index out of range 0..{self.nf - 1}: {listed}")
+        if len(set(listed)) != len(listed):
+            raise InputError(f"finger index repeated in one command: {listed}")
         return ids
 
     def _check_values(self, values: FloatArray | Sequence[Sequence[float]], ids: NDArray[np.int64],
@@ -290,7 +291,7 @@ class Simulator:
         arr = np.asarray(values, dtype=float)
         if arr.shape != (ids.size, 2):
             raise InputError(f"{what}: expected shape ({ids.size}, 2), got {arr.shape}")
-        if not np.all(np.isfinite(arr)):
+        if not np.isfinite(arr).all():
             raise InputError(f"{what}: NaN or infinite value")
         return arr
 
@@ -310,9 +311,9 @@ class Simulator:
         """Actuator forces (N); beyond a finger's force limit → InputError, nothing changes."""
         ids = self._finger_ids(fingers)
         arr = self._check_values(forces, ids, "force command")
-        mag = np.linalg.norm(arr, axis=1)
+        mag = np.hypot(arr[:, 0], arr[:, 1])
         bad = mag > self.fmax[ids] * (1 + 1e-12)
-        if np.any(bad):
+        if bad.any():
             k = int(np.flatnonzero(bad)[0])
             raise InputError(f"force command of finger {int(ids[k])} is {mag[k]:.4g} N; "
                              f"limit {self.fmax[ids][k]:.4g} N")

@@ -23,6 +23,10 @@ from pliant_core.errors import ConfigError, InputError
 
 FloatArray = NDArray[np.float64]
 MODES = ("pi", "pd", "robust", "position")
+# Up to this many fingers the law runs in plain Python (one finger per node in decentralized
+# control): numpy's per-call overhead made the vectorised law cost ~200 us for one finger on a
+# 2 GHz core, the scalar one ~15 us. Both compute the same law (a test holds them together).
+SCALAR_MAX_FINGERS = 4
 
 
 @dataclass(frozen=True)
@@ -49,10 +53,14 @@ class FingerGains:
 class FingerController:
     """Independent controllers for ``n`` fingers (vectorised, but no finger uses another's data)."""
 
-    def __init__(self, n: int, gains: FingerGains | None = None, mode: str = "robust") -> None:
+    def __init__(self, n: int, gains: FingerGains | None = None, mode: str = "robust", *,
+                 vectorised: bool | None = None) -> None:
+        """``vectorised``: compute with numpy (True) or finger by finger in plain Python (False);
+        by default numpy above ``SCALAR_MAX_FINGERS`` fingers."""
         if mode not in MODES:
             raise ConfigError(f"finger control mode {mode!r} not in {MODES}")
         self.n, self.mode = n, mode
+        self.scalar = n <= SCALAR_MAX_FINGERS if vectorised is None else not vectorised
         self.g = gains or FingerGains()
         self.integral = np.zeros((n, 2))
         self.saturated = np.zeros(n, dtype=bool)
@@ -64,13 +72,17 @@ class FingerController:
     def update(self, p: FloatArray, v: FloatArray, p_d: FloatArray, dt: float,
                feedforward: FloatArray | None = None) -> FloatArray:
         """Force commands (n, 2) N — or, in ``position`` mode, position targets (m)."""
+        scalar = self.scalar and self.mode != "position"
         for name, arr in (("position", p), ("velocity", v), ("desired", p_d)):
-            if np.shape(arr) != (self.n, 2) or not np.all(np.isfinite(arr)):
+            # (the scalar law checks finiteness on its own copies of the values)
+            if np.shape(arr) != (self.n, 2) or not (scalar or np.isfinite(arr).all()):
                 raise InputError(f"finger controller: {name} must be finite with shape ({self.n}, 2)")
         if not (math.isfinite(dt) and dt > 0):
             raise InputError(f"finger controller: dt must be > 0 s, got {dt!r}")
         if self.mode == "position":
             return np.array(p_d, dtype=float)
+        if scalar:
+            return self._update_scalar(p, v, p_d, dt, feedforward)
         g = self.g
         err = np.asarray(p) - np.asarray(p_d)
         u = -g.kp * err - g.kd * np.asarray(v)
@@ -93,3 +105,42 @@ class FingerController:
         self.saturated = mag > g.force_limit
         u[self.saturated] *= (g.force_limit / mag[self.saturated])[:, None]
         return np.asarray(u)
+
+    def _update_scalar(self, p: FloatArray, v: FloatArray, p_d: FloatArray, dt: float,
+                       feedforward: FloatArray | None) -> FloatArray:
+        """:meth:`update` for a few fingers, finger by finger (the same law, same state)."""
+        g = self.g
+        integrate, robust = self.mode in ("pi", "robust"), self.mode == "robust"
+        lim = g.integral_limit / max(g.ki, 1e-12)
+        pl, vl, dl = np.asarray(p).tolist(), np.asarray(v).tolist(), np.asarray(p_d).tolist()
+        for name, rows in (("position", pl), ("velocity", vl), ("desired", dl)):
+            if not all(math.isfinite(x) for row in rows for x in row):
+                raise InputError(f"finger controller: {name} must be finite with shape ({self.n}, 2)")
+        fl = np.asarray(feedforward).tolist() if feedforward is not None else None
+        il, sl = self.integral.tolist(), self.saturated.tolist()
+        out = []
+        for i in range(self.n):
+            ex, ey = pl[i][0] - dl[i][0], pl[i][1] - dl[i][1]
+            ux, uy = -g.kp * ex - g.kd * vl[i][0], -g.kp * ey - g.kd * vl[i][1]
+            if fl is not None:
+                ux, uy = ux + fl[i][0], uy + fl[i][1]
+            if integrate:
+                ix, iy = il[i]
+                if not (sl[i] and -ex * ux - ey * uy > 0):
+                    ix, iy = ix + ex * dt, iy + ey * dt
+                mag = math.sqrt(ix * ix + iy * iy)
+                if mag > lim:
+                    ix, iy = ix * (lim / mag), iy * (lim / mag)
+                il[i] = [ix, iy]
+                ux, uy = ux - g.ki * ix, uy - g.ki * iy
+            if robust:
+                d = max(math.sqrt(ex * ex + ey * ey), g.epsilon)
+                ux, uy = ux - g.rho * ex / d, uy - g.rho * ey / d
+            mag = math.sqrt(ux * ux + uy * uy)
+            sl[i] = mag > g.force_limit
+            if sl[i]:
+                ux, uy = ux * (g.force_limit / mag), uy * (g.force_limit / mag)
+            out.append([ux, uy])
+        self.integral[:] = il
+        self.saturated = np.array(sl, dtype=bool)
+        return np.array(out, dtype=float).reshape(self.n, 2)
