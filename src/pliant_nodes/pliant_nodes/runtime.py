@@ -38,7 +38,7 @@ class PliantNode(Node):
     arguments go to rclpy's ``Node`` (a container passes each node its own ``cli_args``).
     """
 
-    executor_kind: ClassVar[str] = "single"
+    executor_kind: ClassVar[str] = "events"
 
     def __init__(self, name: str, **kwargs: object) -> None:
         super().__init__(name, **kwargs)  # type: ignore[arg-type]
@@ -68,20 +68,22 @@ class PliantNode(Node):
 EXECUTORS = ("events", "single")
 
 
-def make_executor(kind: str = "single") -> Executor:
-    """The executor a node process spins: ``single`` (default) or ``events``.
+def make_executor(kind: str = "events") -> Executor:
+    """The executor a node process spins: ``events`` (default) or ``single``.
 
-    ``events`` is rclpy's EventsExecutor (C++ event queue): the closed loops' hot path —
-    ``deformable_sim`` and ``finger_controller``, which have no sim-time timers — needs it. Measured
-    free-running at 1.0x on 2 cores, the per-finger shape scenario (8 processes) ended at 0.72
-    of the radius RMS with the SingleThreadedExecutor (commands 38 ms p50 / 229 ms p99 behind
-    the state they answer: every spin rebuilds the wait set in Python) and at 7.5e-5 with the
-    EventsExecutor. It is spun with ``spin_once(timeout_sec=...)`` only: its ``spin()`` busy-loops
-    and ignores signals in Jazzy. The other nodes keep ``single``: the recorder's callbacks take
-    the message info, which the EventsExecutor does not pass, and a ``shape_planner`` (sim-time
-    timers) on the EventsExecutor once never returned from ``spin_once`` at a normal stop in a
-    suite run (SIGKILLed). ``PLIANT_EXECUTOR`` in the environment overrides the choice for
-    every node (to compare the two).
+    ``events`` is rclpy's EventsExecutor (C++ event queue). The SingleThreadedExecutor rebuilds
+    its wait set in Python on every spin: measured free-running at 1.0x on 2 cores, the
+    per-finger shape scenario (8 processes) ended at 0.72 of the radius RMS with it (commands
+    38 ms p50 / 229 ms p99 behind the state they answer) and at 7.5e-5 with the EventsExecutor;
+    on a slower 2-core VM the needle graph (6 processes, sim-time timers) ended 1.2-2.3 mm from
+    its target with it, 0.55-0.60 mm with the EventsExecutor, each node 10-35 % of a core
+    instead of 20-37 %. It is spun with ``spin_once(timeout_sec=...)`` only: its ``spin()``
+    busy-loops and ignores signals in Jazzy. A node that needs the message info (the recorder)
+    or that was never measured on it (the player) asks for ``single`` (its class's
+    ``executor_kind``). A ``shape_planner`` on the EventsExecutor once did not return from
+    ``spin_once`` at a normal stop; since then a stop request ends the process after a 2 s grace
+    (see ``_StopRequest``), and no run has needed it. ``PLIANT_EXECUTOR`` in the environment
+    overrides the choice for every node (to compare the two).
     """
     kind = os.environ.get("PLIANT_EXECUTOR", kind)
     if kind not in EXECUTORS:
@@ -96,12 +98,12 @@ def make_executor(kind: str = "single") -> Executor:
 def run(factory: Callable[[], N], args: list[str] | None = None, *, executor_kind: str | None = None) -> int:
     """Create the node with ``factory`` and spin it on ``executor_kind`` (default: the node
     class's ``executor_kind``, see :func:`make_executor`); returns the process exit code."""
-    kind = executor_kind or str(getattr(factory, "executor_kind", "single"))
+    kind = executor_kind or str(getattr(factory, "executor_kind", "events"))
     return run_nodes([("", factory)], args, executor_kind=kind)
 
 
 def run_nodes(factories: Sequence[tuple[str, Callable[[], PliantNode]]], args: list[str] | None = None, *,
-              executor_kind: str = "single") -> int:
+              executor_kind: str = "events") -> int:
     """Create several nodes in this process (``(label, factory)`` each: a container, or one
     node with an empty label) and spin them on one executor until a stop is requested or every
     node has asked to exit. Returns the process exit code: 2 when a node cannot be created (bad
