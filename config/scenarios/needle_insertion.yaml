@@ -36,3 +36,4 @@ report: needle
 expect:   # the run fails (exit 1) unless every one holds
   tip_error_m: {lt: 0.001}             # true tip 1 mm or closer to the target at the end
   reached: {eq: 1.0}                   # the tip reached the target's plane
+  actuator_commands_refused: {eq: 0}   # no garbage command (NaN, beyond 10x a speed limit) reached the stage

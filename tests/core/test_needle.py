@@ -125,8 +125,15 @@ def test_steering_reaches_targets_despite_curvature_error_and_stops_otherwise() 
 def test_actuator_enforces_limits_timeout_and_estop() -> None:
     lim = ActuatorLimits(travel=0.01, max_speed=0.01, max_accel=0.05, command_timeout_s=0.2)
     a = Actuator(lim)
-    a.set_command(0.5, 100.0, 0.0)
+    a.set_command(0.05, 30.0, 0.0)  # within 10x the limits: a saturated controller, clamped
     assert a.command == (0.01, lim.max_rotation_speed) and a.clamped == 1
+    for bad in ((0.5, 0.0), (-1e300, 0.0), (0.0, 100.0), (0.0, -1e300)):  # beyond: garbage, refused
+        a.set_command(0.005, 1.0, 0.0)
+        with pytest.raises(InputError, match=r"beyond 10x the speed limits \(insertion \|u\| <= 0.1 m/s"):
+            a.set_command(*bad, 0.0)
+        assert a.command == (0.0, 0.0), "the axes stop on a refused command"
+    assert a.rejected == 4 and a.clamped == 1
+    a.set_command(0.05, 30.0, 0.0)
     v, _ = a.step(0.01, 0.0)
     assert v <= 0.05 * 0.01, "acceleration limited"
     t = 0.0

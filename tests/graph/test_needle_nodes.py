@@ -1,6 +1,6 @@
-"""Needle nodes alone, in their own processes: the actuator refuses NaN, latches its e-stop and
-rests on a command timeout; the controller never moves on a NaN or unreachable target and
-judges an estimate's age by the actuator's time; the ndi tracker backend runs in dummy mode;
+"""Needle nodes alone, in their own processes: the actuator refuses NaN and absurd speeds,
+latches its e-stop and rests on a command timeout; the controller never moves on a NaN or
+unreachable target and judges an estimate's age by the actuator's time; the ndi tracker backend runs in dummy mode;
 the EKF reports stale tracker data."""
 
 from __future__ import annotations
@@ -42,11 +42,13 @@ def test_actuator_refuses_nan_latches_estop_and_rests_on_timeout(graph: Graph) -
     def send(u1: float, u2: float = 0.0) -> None:
         cmd.publish(cv.needle_joints(Header(), [u1, u2]))
 
-    assert wait_until(lambda: (send(0.5), speed() > 0.009)[1], 10), "moves, at most at its speed limit"
+    assert wait_until(lambda: (send(0.05), speed() > 0.009)[1], 10), "moves, at most at its speed limit"
     assert speed() <= 0.01 + 1e-12
     assert wait_until(lambda: speed() == 0.0, 5), "no command for 0.3 s: at rest"
     send(float("nan"))
     assert not wait_until(lambda: speed() != 0.0, 0.5), "NaN never moves it"
+    for garbage in (1e300, -1e300, 0.5):  # beyond 10x the 0.01 m/s limit: refused, not clamped
+        assert not wait_until(lambda g=garbage: (send(g), speed() != 0.0)[1], 0.5), f"{garbage} never moves it"
     assert call_trigger(graph, "/needle/estop").success
     assert not wait_until(lambda: (send(0.005), speed() != 0.0)[1], 1.0), "e-stop latches"
     assert call_trigger(graph, "/needle/reset_estop").success

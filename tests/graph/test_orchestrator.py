@@ -207,14 +207,20 @@ def test_respawn_with_backoff_then_required_exit_ends_the_run(tmp_path: Path, ro
 
 
 def test_readiness_timeout_names_what_is_missing(tmp_path: Path, ros_domain: int) -> None:
-    # The probe publishes heartbeats only every 10 s, so the topic stays silent.
-    sc = {"nodes": [probe("slow", rate_hz=0.1)], "ready": {"topics": ["probe_heartbeat"], "timeout_s": 3},
+    # The probe publishes its first heartbeat 10 s after it starts, so the topic stays silent.
+    # (Whether the node itself is up within the 6 s depends on the machine: a fresh-clone CI
+    # run with two busy loops beside it had not seen it yet — the message then names it too.)
+    sc = {"nodes": [probe("slow", rate_hz=0.1)], "ready": {"topics": ["probe_heartbeat"], "timeout_s": 6},
           "end": {"duration_s": 5}}
     run = Run(tmp_path, ros_domain, sc)
     code, summary = run.finish()
-    assert code == 1
-    expected = "graph not ready after 3 s — topics without messages: /probe/heartbeat (probe_heartbeat)"
-    assert expected in summary["reason"]
+    assert code == 1 and summary["ready_after_s"] is None
+    reason = summary["reason"]
+    assert reason.startswith("graph not ready after 6 s — "), reason
+    assert reason.endswith("topics without messages: /probe/heartbeat (probe_heartbeat)"), reason
+    assert reason in ("graph not ready after 6 s — topics without messages: /probe/heartbeat (probe_heartbeat)",
+                      "graph not ready after 6 s — nodes not in the graph: /slow; "
+                      "topics without messages: /probe/heartbeat (probe_heartbeat)")
 
 
 def test_out_of_range_parameter_stops_the_node_with_a_clear_message(tmp_path: Path, ros_domain: int) -> None:

@@ -2,8 +2,9 @@
 
 Velocity commands on ``needle/command`` (joints insertion m/s, rotation rad/s); every limit is
 enforced here by :class:`pliant_core.needle.devices.Actuator` whatever the backend: speed
-(clamped, counted), acceleration, travel (stops there), command timeout (decelerates to
-rest), NaN (refused, stops). Services ``needle/estop`` (latches) and ``needle/reset_estop``.
+(clamped up to 10x the limit, counted; beyond it refused, the axes stop), acceleration, travel
+(stops there), command timeout (decelerates to rest), NaN or infinite (refused, stops).
+Services ``needle/estop`` (latches) and ``needle/reset_estop``.
 Publishes ``needle/joint_states`` at ``rate_hz`` and ``needle/actuator_status``.
 
 The device is a backend found by name (``backend``) among the entry points of group
@@ -151,7 +152,8 @@ class NeedleActuator(PliantNode):
                                                  values=[KeyValue(key=k, value=repr(float(v)))
                                                          for k, v in values.items()]))
         if math.isfinite(a.position):
-            self.publish_metrics({"insertion_length_m": a.position, "actuator_commands_clamped": a.clamped})
+            self.publish_metrics({"insertion_length_m": a.position, "actuator_commands_clamped": a.clamped,
+                                  "actuator_commands_refused": a.rejected})
 
     def destroy_node(self) -> None:
         # Safe by default: zero speed on shutdown.

@@ -85,7 +85,7 @@ def make_executor(kind: str = "events") -> Executor:
     (see ``_StopRequest``), and no run has needed it. ``PLIANT_EXECUTOR`` in the environment
     overrides the choice for every node (to compare the two).
     """
-    kind = os.environ.get("PLIANT_EXECUTOR", kind)
+    kind = os.environ.get("PLIANT_EXECUTOR") or kind  # empty = unset
     if kind not in EXECUTORS:
         raise ValueError(f"PLIANT_EXECUTOR must be one of {', '.join(EXECUTORS)}, got {kind!r}")
     if kind == "events":
@@ -133,7 +133,11 @@ def run_nodes(factories: Sequence[tuple[str, Callable[[], PliantNode]]], args: l
                 # Bad configuration (ConfigError, out-of-range parameter): a clear message, no traceback.
                 print(f"[FATAL] cannot start{' ' + label if label else ''}: {exc}", file=sys.stderr, flush=True)
                 return 2
-        executor = make_executor(executor_kind)
+        try:
+            executor = make_executor(executor_kind)
+        except ValueError as exc:  # a bad PLIANT_EXECUTOR
+            print(f"[FATAL] cannot start: {exc}", file=sys.stderr, flush=True)
+            return 2
         for node in nodes:
             executor.add_node(node)
         live = list(nodes)

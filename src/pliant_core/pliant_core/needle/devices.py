@@ -15,6 +15,11 @@ from pliant_core.errors import ConfigError, InputError
 FloatArray = NDArray[np.float64]
 
 
+# A speed command up to this many times an axis' limit is clamped to the limit; beyond it,
+# refused (no controller asks for that: it is a bug or garbage, e.g. ±1e300).
+SANITY_FACTOR = 10.0
+
+
 @dataclass(frozen=True)
 class ActuatorLimits:
     travel: float = 0.2                 # m, insertion stage travel from its home (0)
@@ -50,15 +55,24 @@ class Actuator:
         self.status = "idle"
 
     def set_command(self, u1: float, u2: float, t: float) -> None:
-        """Velocity command (m/s, rad/s) at time t; NaN → InputError, the axes stop."""
+        """Velocity command (m/s, rad/s) at time t. Within ``SANITY_FACTOR`` times an axis'
+        speed limit it is clamped to the limit (a controller's saturation); NaN, infinite or
+        beyond that bound it is no command but garbage: InputError, and the axes stop."""
+        lim = self.lim
         if not (math.isfinite(u1) and math.isfinite(u2)):
             self.rejected += 1
             self.command = (0.0, 0.0)
             raise InputError(f"actuator command must be finite, got insertion {u1!r} m/s, rotation {u2!r} rad/s")
+        if abs(u1) > SANITY_FACTOR * lim.max_speed or abs(u2) > SANITY_FACTOR * lim.max_rotation_speed:
+            self.rejected += 1
+            self.command = (0.0, 0.0)
+            raise InputError(f"actuator command beyond {SANITY_FACTOR:g}x the speed limits (insertion |u| <= "
+                             f"{SANITY_FACTOR * lim.max_speed:g} m/s, rotation |w| <= "
+                             f"{SANITY_FACTOR * lim.max_rotation_speed:.4g} rad/s), got {u1!r} m/s, {u2!r} rad/s: "
+                             "refused, axes stopped")
         if self.estopped:
             self.rejected += 1
             raise InputError("actuator is e-stopped: commands are refused until reset")
-        lim = self.lim
         c1 = max(-lim.max_speed, min(lim.max_speed, u1))
         c2 = max(-lim.max_rotation_speed, min(lim.max_rotation_speed, u2))
         if (c1, c2) != (u1, u2):

@@ -274,6 +274,8 @@ def run_needle_experiment(actuator: Mapping[str, Any], tracker: Mapping[str, Any
         "ekf_rejected": float(filt.rejected),
         "rotation_saturations": float(steer.saturations),
         "reached": 1.0 if stop == "reached" else 0.0,
+        "actuator_commands_clamped": float(act.clamped),
+        "actuator_commands_refused": float(act.rejected),
     }
     return NeedleResult(metrics=metrics, trace=trace, stop=stop, message=message, inputs=inputs)
 
