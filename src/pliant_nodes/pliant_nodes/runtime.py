@@ -8,6 +8,7 @@ signal raises ``KeyboardInterrupt``, which ends the node quietly too.
 
 from __future__ import annotations
 
+import faulthandler
 import os
 import signal
 import sys
@@ -29,6 +30,7 @@ N = TypeVar("N", bound="PliantNode")
 # Set when any node of this process asks to exit: the spin loop then looks at which (looking at
 # every node after each callback cost a 36-node container 3 % of its time).
 _EXIT_REQUESTED = threading.Event()
+TEARDOWN_DUMP_S = 3.0  # a teardown longer than this writes every thread's stack to stderr
 
 
 class PliantNode(Node):
@@ -174,6 +176,11 @@ def run_nodes(factories: Sequence[tuple[str, Callable[[], PliantNode]]], args: l
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
+        # Should the teardown hang with the GIL held (the 2 s grace exit of _StopRequest then
+        # cannot run either), faulthandler's own C thread writes every thread's stack to the
+        # node's log before the orchestrator escalates (SIGTERM after 5 s): the evidence. One
+        # needle_ekf on the EventsExecutor was SIGKILLed at a stop on a heavily loaded machine.
+        faulthandler.dump_traceback_later(TEARDOWN_DUMP_S, exit=False)
         if executor is not None:
             try:
                 # The executor lets go of the nodes' handles before they are destroyed (the
@@ -187,6 +194,7 @@ def run_nodes(factories: Sequence[tuple[str, Callable[[], PliantNode]]], args: l
             except Exception as exc:  # a race with the signal handler's shutdown: not worth a traceback
                 print(f"[WARN] {node.get_name()}: teardown after shutdown: {exc}", file=sys.stderr, flush=True)
         shutdown_quietly()
+        faulthandler.cancel_dump_traceback_later()
         stop.restore()
     return next((c for c in codes if c), 0)
 
