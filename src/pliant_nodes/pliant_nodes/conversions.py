@@ -364,9 +364,7 @@ def parse_finger_joints(msg: JointState | RawJointState, n_fingers: int, field: 
             raise InputError("finger command must carry either position (targets, m) or effort (forces, N), "
                              "not both and not neither")
         field = "position" if has_p else "effort"
-    if len(getattr(msg, field)) != len(names):
-        raise InputError(f"finger command: {len(names)} names but {len(getattr(msg, field))} {field} values")
-    ids, index = finger_layout(names, n_fingers)
+    ids, index = finger_layout(names, n_fingers)  # (the value count is _field_values' to check)
     arr = _field_values(msg, field, len(names), index)
     return list(ids), arr, "position" if field == "position" else "force" if field == "effort" else field
 

@@ -28,6 +28,8 @@ _NODE_KEYS = {
     "name", "package", "executable", "namespace", "params_files", "parameters", "remappings",
     "required", "respawn", "respawn_max", "respawn_delay_s", "description", "container",
 }
+# The node settings that belong to its process: the nodes of one container must agree on them.
+PROCESS_SETTINGS = ("required", "respawn", "respawn_max", "respawn_delay_s")
 COMPONENT_GROUP = "pliant.components"  # node classes a container can create (pliant_nodes.container)
 _TOP_KEYS = {"name", "description", "nodes", "ready", "end", "record", "progress_metric", "report", "expect"}
 REPORT_KINDS = ("shape", "target", "needle")
@@ -92,7 +94,7 @@ class NodeSpec:
 class ContainerSpec:
     """One process hosting several nodes of the scenario (their ``container:`` name); it is
     started, supervised, respawned and stopped as one, with the members' process settings
-    (required, respawn), which must agree."""
+    (``PROCESS_SETTINGS``), which must agree: each is read from its first node."""
 
     name: str
     nodes: tuple[NodeSpec, ...]
@@ -368,7 +370,7 @@ def _check_containers(nodes: tuple[NodeSpec, ...], where0: str) -> None:
         if name in labels:
             raise ScenarioError(f"{where0}: container {name!r} has the name of a node; name it apart "
                                 "(its log is logs/<container>.log)")
-        for key in ("required", "respawn", "respawn_max", "respawn_delay_s"):
+        for key in PROCESS_SETTINGS:
             values = {getattr(n, key) for n in members}
             if len(values) > 1:
                 raise ScenarioError(f"{where0}: the nodes of container {name!r} disagree on {key} "
