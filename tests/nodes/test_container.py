@@ -36,7 +36,7 @@ def _probe(label: str, name: str, ns: str, **params: object) -> dict[str, object
 def test_components_are_the_node_classes() -> None:
     assert component_class("pliant_nodes", "pliant_probe") is Probe
     assert component_class("pliant_nodes", "finger_controller") is FingerControllerNode
-    assert FingerControllerNode.executor_kind == "events" and Probe.executor_kind == "events"
+    assert FingerControllerNode.executor_kind == "events" and Probe.executor_kind == "single"
     with pytest.raises(ContainerSpecError, match=r"no node pliant_nodes/nope .*: .*pliant_nodes/pliant_probe"):
         component_class("pliant_nodes", "nope")
     with pytest.raises(ContainerSpecError, match="not valid JSON"):
@@ -50,7 +50,7 @@ def test_nodes_keep_their_own_names_and_parameters_and_the_process_ends_with_the
                        _probe("q", "q", "/", rate_hz=5.0, exit_after_s=1.0, exit_code=3)], ros_domain)
     out = done.stdout + done.stderr
     assert done.returncode == 3, out  # the first non-zero code a node asked for
-    assert "container: 2 nodes (a.p, q) on the events executor" in out
+    assert "container: 2 nodes (a.p, q) on the single executor" in out
     assert "[INFO] [a.p]: probe up, heartbeat at 20 Hz" in out
     assert "[INFO] [q]: probe up, heartbeat at 5 Hz" in out
     assert "[INFO] [a.p]: finished (code 0); 1 of 2 nodes of this process still running" in out

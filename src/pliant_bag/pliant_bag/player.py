@@ -56,8 +56,6 @@ PLAYER_PARAMS: dict[str, Param] = {
 
 
 class Player(PliantNode):
-    executor_kind = "single"  # its timing was measured on it (runtime.make_executor)
-
     def __init__(self, **node_options: Any) -> None:
         super().__init__("player", **node_options)
         p = declare_table(self, PLAYER_PARAMS)

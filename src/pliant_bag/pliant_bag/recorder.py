@@ -76,8 +76,6 @@ def contract_matcher() -> re.Pattern[str]:
 
 
 class Recorder(PliantNode):
-    executor_kind = "single"  # its callbacks take the message info (see main)
-
     def __init__(self, **node_options: Any) -> None:
         super().__init__("recorder", **node_options)
         p = declare_table(self, RECORDER_PARAMS)

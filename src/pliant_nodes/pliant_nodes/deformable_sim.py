@@ -51,6 +51,8 @@ NODE_PARAMS: dict[str, Param] = {
 
 
 class DeformableSim(PliantNode):
+    executor_kind = "events"  # the closed loop's hot path, no sim-time timers (runtime.make_executor)
+
     def __init__(self, **node_options: Any) -> None:
         super().__init__("deformable_sim", **node_options)
         self.p = declare_table(self, NODE_PARAMS)

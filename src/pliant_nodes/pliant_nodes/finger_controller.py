@@ -57,6 +57,8 @@ TASK_PARAMS: dict[str, Param] = {
 
 
 class FingerControllerNode(PliantNode):
+    executor_kind = "events"  # the closed loop's hot path, no sim-time timers (runtime.make_executor)
+
     def __init__(self, **node_options: Any) -> None:
         super().__init__("finger_controller", **node_options)
         self.task = declare_table(self, TASK_PARAMS)

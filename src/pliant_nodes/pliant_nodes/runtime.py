@@ -40,7 +40,7 @@ class PliantNode(Node):
     arguments go to rclpy's ``Node`` (a container passes each node its own ``cli_args``).
     """
 
-    executor_kind: ClassVar[str] = "events"
+    executor_kind: ClassVar[str] = "single"
 
     def __init__(self, name: str, **kwargs: object) -> None:
         super().__init__(name, **kwargs)  # type: ignore[arg-type]
@@ -70,22 +70,22 @@ class PliantNode(Node):
 EXECUTORS = ("events", "single")
 
 
-def make_executor(kind: str = "events") -> Executor:
-    """The executor a node process spins: ``events`` (default) or ``single``.
+def make_executor(kind: str = "single") -> Executor:
+    """The executor a node process spins: ``single`` (default) or ``events``.
 
-    ``events`` is rclpy's EventsExecutor (C++ event queue). The SingleThreadedExecutor rebuilds
-    its wait set in Python on every spin: measured free-running at 1.0x on 2 cores, the
-    per-finger shape scenario (8 processes) ended at 0.72 of the radius RMS with it (commands
-    38 ms p50 / 229 ms p99 behind the state they answer) and at 7.5e-5 with the EventsExecutor;
-    on a slower 2-core VM the needle graph (6 processes, sim-time timers) ended 1.2-2.3 mm from
-    its target with it, 0.55-0.60 mm with the EventsExecutor, each node 10-35 % of a core
-    instead of 20-37 %. It is spun with ``spin_once(timeout_sec=...)`` only: its ``spin()``
-    busy-loops and ignores signals in Jazzy. A node that needs the message info (the recorder)
-    or that was never measured on it (the player) asks for ``single`` (its class's
-    ``executor_kind``). A ``shape_planner`` on the EventsExecutor once did not return from
-    ``spin_once`` at a normal stop; since then a stop request ends the process after a 2 s grace
-    (see ``_StopRequest``), and no run has needed it. ``PLIANT_EXECUTOR`` in the environment
-    overrides the choice for every node (to compare the two).
+    ``events`` is rclpy's EventsExecutor (C++ event queue), for the closed loops' hot path —
+    ``deformable_sim`` and ``finger_controller`` (their class's ``executor_kind``), which have no
+    sim-time timers. The SingleThreadedExecutor rebuilds its wait set in Python on every spin:
+    free-running at 1.0x on 2 cores the per-finger shape scenario (8 processes) ended at 0.72 of
+    the radius RMS with it (commands 38 ms p50 / 229 ms p99 behind their state) and at 7.5e-5
+    with the EventsExecutor. It is spun with ``spin_once(timeout_sec=...)`` only: its ``spin()``
+    busy-loops and ignores signals in Jazzy. Nodes with sim-time timers keep ``single``: with
+    every node on the EventsExecutor, a fresh-clone suite with two busy loops beside it failed
+    target_point (8.7 mm, goal 0.5 mm) and the serial-actuator needle run (the stage never
+    driven), and one needle_ekf hung at a stop holding the GIL (SIGKILLed) — although idle the
+    needle graph did better on it on a slow VM (0.55-0.60 mm vs 1.2-2.3 mm). The recorder needs
+    the message info, which the EventsExecutor does not pass. ``PLIANT_EXECUTOR`` in the
+    environment overrides the choice for every node (to compare the two).
     """
     kind = os.environ.get("PLIANT_EXECUTOR") or kind  # empty = unset
     if kind not in EXECUTORS:
@@ -100,12 +100,12 @@ def make_executor(kind: str = "events") -> Executor:
 def run(factory: Callable[[], N], args: list[str] | None = None, *, executor_kind: str | None = None) -> int:
     """Create the node with ``factory`` and spin it on ``executor_kind`` (default: the node
     class's ``executor_kind``, see :func:`make_executor`); returns the process exit code."""
-    kind = executor_kind or str(getattr(factory, "executor_kind", "events"))
+    kind = executor_kind or str(getattr(factory, "executor_kind", "single"))
     return run_nodes([("", factory)], args, executor_kind=kind)
 
 
 def run_nodes(factories: Sequence[tuple[str, Callable[[], PliantNode]]], args: list[str] | None = None, *,
-              executor_kind: str = "events") -> int:
+              executor_kind: str = "single") -> int:
     """Create several nodes in this process (``(label, factory)`` each: a container, or one
     node with an empty label) and spin them on one executor until a stop is requested or every
     node has asked to exit. Returns the process exit code: 2 when a node cannot be created (bad
