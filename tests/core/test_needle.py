@@ -11,7 +11,7 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from pliant_core.errors import ConfigError, InputError
-from pliant_core.needle.control import NeedleSteering, SteeringConfig, fit_curvature
+from pliant_core.needle.control import NeedleSteering, StageHistory, SteeringConfig, fit_curvature, stop_distance
 from pliant_core.needle.devices import Actuator, ActuatorLimits, TrackerConfig, TrackerSim
 from pliant_core.needle.ekf import EkfConfig, NeedleEKF
 from pliant_core.needle.kinematics import jacobian, lie_algebra_rank, pose_from_q, q_from_pose, qdot, step_pose
@@ -120,6 +120,54 @@ def test_steering_reaches_targets_despite_curvature_error_and_stops_otherwise() 
     assert steer_to(np.array([0.0, 0.001, 0.3]), 10.0, 10.0)[0] == "max_depth"
     with pytest.raises(InputError, match="target"):
         NeedleSteering().update(np.eye(4), np.array([np.nan, 0.0, 0.05]))
+
+
+def test_stage_history_carries_a_pose_over_the_motion_since_its_capture() -> None:
+    # A tip inserted and turned at changing speeds; joint positions every 10 ms, as the actuator publishes.
+    kappa, dt = 8.0, 0.01
+    g = pose_from_q(np.array([0.001, -0.002, 0.03, 0.1, -0.2, 0.3]))
+    hist = StageHistory(horizon_s=0.5)
+    s = th = 0.0
+    poses = {}
+    for k in range(60):
+        t = k * dt
+        hist.add(t, s, th)
+        poses[k] = g
+        u1, u2 = 0.005 * (1 + 0.5 * math.sin(k / 7)), 3.0 * math.cos(k / 5)
+        g = step_pose(g, u1, u2, kappa, dt)
+        s, th = s + u1 * dt, th + u2 * dt
+    newest = poses[59]
+    assert np.allclose(hist.propagate(poses[50], 0.50, kappa), newest, atol=1e-12), "exact per interval"
+    # Between two samples the joint positions are interpolated: the pose captured half-way.
+    half = step_pose(poses[55], 0.005 * (1 + 0.5 * math.sin(55 / 7)), 3.0 * math.cos(55 / 5), kappa, dt / 2)
+    assert np.allclose(hist.propagate(half, 0.555, kappa), newest, atol=1e-12)
+    assert np.array_equal(hist.propagate(poses[5], 0.05, kappa), poses[5]), "older than the horizon: unchanged"
+    assert np.array_equal(hist.propagate(newest, 0.7, kappa), newest), "ahead of the history: unchanged"
+    assert not hist.add(0.3, 0.0, 0.0) and not hist.add(0.9, math.nan, 0.0), "late or garbage samples ignored"
+    assert hist.newest == pytest.approx(0.59)
+    with pytest.raises(ConfigError, match="horizon_s"):
+        StageHistory(horizon_s=0.0)
+
+
+def test_steering_stops_its_stop_distance_before_the_target_plane() -> None:
+    # 5 mm/s braking at 0.05 m/s² takes 0.25 mm, 20 ms of latency 0.1 mm more.
+    assert stop_distance(0.005, 0.05, 0.02) == pytest.approx(0.35e-3)
+    with pytest.raises(ConfigError, match="braking_accel"):
+        stop_distance(0.005, 0.0, 0.02)
+    with pytest.raises(ConfigError, match="stop_distance"):
+        SteeringConfig(stop_distance=-1e-3)
+    target = np.array([0.0, -0.002, 0.05])
+    ctrl = NeedleSteering(SteeringConfig(kappa=10.0, stop_distance=0.35e-3))
+    g, ahead = np.eye(4), math.inf
+    for _ in range(100000):
+        cmd = ctrl.update(g, target)
+        if cmd.stop:
+            break
+        ahead = float((target - g[:3, 3]) @ g[:3, 2])
+        g = step_pose(g, cmd.u1, cmd.u2, 10.0, 0.002)
+    assert cmd.stop == "reached" and "before it" in cmd.message
+    stopped_at = float((target - g[:3, 3]) @ g[:3, 2])
+    assert 0.34e-3 < stopped_at <= 0.35e-3 < ahead, "the first pose within the stop distance ends the insertion"
 
 
 def test_actuator_enforces_limits_timeout_and_estop() -> None:

@@ -6,10 +6,14 @@ runs :class:`pliant_core.needle.control.NeedleSteering` at ``control_rate_hz`` a
 older than ``stale_timeout_s`` → zero speeds and a clear message. The estimate's age is
 measured against the newest joint state's stamp (the actuator's time) while joint states
 come, else against the node clock: under a backlog rclpy's clock (it keeps one /clock message)
-runs ahead of the data still queued, and judged by it a fresh estimate looked stale. It stops when the target
-is reached (the tip passes the target's plane), unreachable (it would need more curvature
-than the needle has, or lies behind) or the maximum insertion is reached; once the stage is
-at rest it reports completion (run_status: OK when reached) with its estimated final error.
+runs ahead of the data still queued, and judged by it a fresh estimate looked stale. The
+estimate describes the tip at its capture time; the law acts on it carried forward to the newest
+joint state over the stage's motion since (:class:`pliant_core.needle.control.StageHistory`).
+It stops when the target is reached (the tip within the braking distance at ``braking_accel``
+plus ``command_latency_s`` of travel before the target's plane, so that it comes to rest in
+it), unreachable (it would need more curvature than the needle has, or lies behind) or the
+maximum insertion is reached; once the stage is at rest it reports completion (run_status: OK
+when reached) with its estimated final error.
 Commands carry the node clock's time when they were computed (not the estimate's capture
 time: the estimate may rightly stop during a tracker drop-out while this loop, and its
 stale-estimate stop, must go on; a simulator in lockstep waits for this clock).
@@ -25,6 +29,7 @@ from geometry_msgs.msg import PointStamped, PoseWithCovarianceStamped
 from sensor_msgs.msg import JointState
 
 from pliant_core.errors import InputError
+from pliant_core.needle.control import StageHistory
 from pliant_core.needle.task import CONTROLLER_PARAMS, make_steering
 from pliant_nodes import conversions as cv
 from pliant_nodes.interfaces import publisher, subscription
@@ -43,6 +48,7 @@ class NeedleController(PliantNode):
         self.insertion: float | None = None
         self.t_joint: float | None = None  # stamp of the newest joint state, s
         self.last_insertion: float | None = None
+        self.stage = StageHistory()
         self.speed = 0.0
         self.stopped: tuple[str, str] | None = None
         self.reported = False
@@ -81,9 +87,10 @@ class NeedleController(PliantNode):
         t = cv.seconds_from_stamp(msg.header.stamp)
         if t > 0 and (self.t_joint is None or t > self.t_joint):
             self.t_joint = t
-        names = list(msg.name)
-        if len(msg.position) == len(names):
-            self.insertion = float(msg.position[names.index("insertion")])
+        pos = cv.parse_needle_positions(msg)
+        if pos is not None:
+            self.insertion = pos[0]
+            self.stage.add(t, *pos)
 
     def command(self, u1: float, u2: float) -> None:
         self.pub.publish(cv.needle_joints(cv.header(self.get_clock().now().to_msg(), ""), [u1, u2]))
@@ -112,7 +119,8 @@ class NeedleController(PliantNode):
             ds = self.insertion - self.last_insertion if self.last_insertion is not None else 0.0
             self.last_insertion = self.insertion
         try:
-            cmd = self.steer.update(self.g, self.target, ds)
+            g_now = self.stage.propagate(self.g, self.t_est, float(self.p["curvature"]))
+            cmd = self.steer.update(g_now, self.target, ds)
         except InputError as exc:
             self.command(0.0, 0.0)
             self.get_logger().error(f"no motion: {exc}", throttle_duration_sec=2.0)

@@ -14,11 +14,20 @@ follows the sign of ψ, the angle from the heading to the line of sight, with a 
 band: the needle turns toward the target, then zig-zags about the line of sight. Switching
 sides turns the bevel through γ = ±π/2, where the law is singular: there the rotation runs at
 its limit (saturated, counted and reported) until the law can take over.
+
+Latency: a tip estimate describes the tip when the tracker captured it, tens of ms before the
+controller acts on it (tracker latency, transport, filtering). :class:`StageHistory` keeps the
+stage's joint positions and carries the estimate forward to the newest of them over the motion
+made since (exact for the model: one body twist per interval), so the law acts on the tip as it
+is now. The insertion stops ``stop_distance`` before the target's plane: the stage's braking
+distance plus what it travels while the stop command is on its way, so the tip comes to rest
+in the plane rather than beyond it.
 """
 
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -26,7 +35,7 @@ from numpy.typing import NDArray
 from scipy.linalg import solve_continuous_lyapunov
 
 from pliant_core.errors import ConfigError, InputError
-from pliant_core.needle.kinematics import q_from_pose
+from pliant_core.needle.kinematics import exp_twist, q_from_pose
 
 FloatArray = NDArray[np.float64]
 
@@ -46,6 +55,7 @@ class SteeringConfig:
     max_insertion: float = 0.15        # m
     retarget_distance: float = 0.5e-3  # m, redefine the frame when the target leaves its plane by this
     singular_cos: float = 0.2          # |cos β cos γ| below this: saturate
+    stop_distance: float = 0.0         # m, stop this far before the target's plane (braking, latency)
 
     def __post_init__(self) -> None:
         for name in ("kappa", "insertion_speed", "max_rotation_speed", "pole", "epsilon", "flip_band",
@@ -57,6 +67,74 @@ class SteeringConfig:
             raise ConfigError(f"steering rho must be >= 0, got {self.rho!r}")
         if not 0 < self.reachable_margin <= 1:
             raise ConfigError(f"steering reachable_margin must be in (0, 1], got {self.reachable_margin!r}")
+        if not (math.isfinite(self.stop_distance) and self.stop_distance >= 0):
+            raise ConfigError(f"steering stop_distance must be >= 0 m, got {self.stop_distance!r}")
+
+
+def stop_distance(speed: float, braking_accel: float, command_latency_s: float) -> float:
+    """Insertion between the decision to stop and rest (m): what the stage travels while the
+    command is on its way (speed × latency) and while it brakes (speed² / (2 × deceleration))."""
+    if not (speed >= 0 and braking_accel > 0 and command_latency_s >= 0):
+        raise ConfigError(f"stop distance: speed {speed!r} m/s and latency {command_latency_s!r} s must be >= 0, "
+                          f"braking_accel {braking_accel!r} m/s² > 0")
+    return speed * command_latency_s + speed**2 / (2.0 * braking_accel)
+
+
+class StageHistory:
+    """The stage's joint positions (insertion s m, rotation θ rad) by time, the last
+    ``horizon_s`` of them, to carry a tip pose captured earlier forward to the newest sample."""
+
+    def __init__(self, horizon_s: float = 2.0) -> None:
+        if not (math.isfinite(horizon_s) and horizon_s > 0):
+            raise ConfigError(f"stage history horizon_s must be > 0, got {horizon_s!r}")
+        self.horizon_s = horizon_s
+        self.samples: deque[tuple[float, float, float]] = deque()
+
+    @property
+    def newest(self) -> float | None:
+        return self.samples[-1][0] if self.samples else None
+
+    def add(self, t: float, s: float, theta: float) -> bool:
+        """Append a sample; a stamp not after the newest, or a non-finite value, is ignored
+        (False)."""
+        if not (math.isfinite(t) and math.isfinite(s) and math.isfinite(theta)):
+            return False
+        if self.samples and t <= self.samples[-1][0]:
+            return False
+        self.samples.append((t, s, theta))
+        while self.samples[0][0] < t - self.horizon_s:
+            self.samples.popleft()
+        return True
+
+    def covers(self, t: float) -> bool:
+        return bool(self.samples) and self.samples[0][0] <= t <= self.samples[-1][0]
+
+    def _at(self, t: float) -> tuple[float, float]:
+        prev = self.samples[0]
+        for cur in self.samples:
+            if cur[0] >= t:
+                if cur[0] == prev[0]:
+                    return cur[1], cur[2]
+                w = (t - prev[0]) / (cur[0] - prev[0])
+                return prev[1] + w * (cur[1] - prev[1]), prev[2] + w * (cur[2] - prev[2])
+            prev = cur
+        return prev[1], prev[2]
+
+    def propagate(self, g: FloatArray, t0: float, kappa: float) -> FloatArray:
+        """Tip pose ``g`` (at time t0) carried to the newest sample with curvature ``kappa``:
+        per interval between samples, insertion Δs bends by κΔs while the bevel turns Δθ. A t0
+        outside the history (too old, or ahead of it) returns ``g`` unchanged."""
+        if not self.covers(t0):
+            return np.asarray(g, dtype=float)
+        s, th = self._at(t0)
+        out = np.asarray(g, dtype=float)
+        for tk, sk, thk in self.samples:
+            if tk <= t0:
+                continue
+            ds, dth = sk - s, thk - th
+            out = out @ exp_twist(np.array([0.0, 0.0, ds, kappa * ds, 0.0, dth]))
+            s, th = sk, thk
+        return out
 
 
 @dataclass(frozen=True)
@@ -126,8 +204,9 @@ class NeedleSteering:
         d = target - g[:3, 3]
         if self.frame is None and float(d @ g[:3, 2]) <= 0.0:
             return self._stop("unreachable", "the target is behind the needle tip")
-        if float(d @ g[:3, 2]) <= 0.0:
-            return self._stop("reached", f"target plane reached at {np.linalg.norm(d) * 1e3:.2f} mm from the target")
+        if float(d @ g[:3, 2]) <= c.stop_distance:
+            return self._stop("reached", f"target plane reached at {np.linalg.norm(d) * 1e3:.2f} mm from the target"
+                              + (f" (stopping {c.stop_distance * 1e3:.2f} mm before it)" if c.stop_distance else ""))
         if self.frame is None:
             need = required_curvature(g, target)
             if need > c.reachable_margin * c.kappa:

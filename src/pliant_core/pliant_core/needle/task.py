@@ -5,6 +5,7 @@ true needle, tracker, EKF and controller stepped in one process, deterministic p
 from __future__ import annotations
 
 import math
+from collections import deque
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -15,7 +16,7 @@ from numpy.typing import NDArray
 
 from pliant_core.deformable.config import Param, resolve_table
 from pliant_core.errors import ConfigError
-from pliant_core.needle.control import NeedleSteering, SteeringConfig, required_curvature
+from pliant_core.needle.control import NeedleSteering, StageHistory, SteeringConfig, required_curvature, stop_distance
 from pliant_core.needle.devices import Actuator, ActuatorLimits, TrackerConfig, TrackerSim
 from pliant_core.needle.ekf import EkfConfig, NeedleEKF, nees
 from pliant_core.needle.kinematics import pose_from_q, q_from_pose, step_pose
@@ -91,6 +92,10 @@ CONTROLLER_PARAMS: dict[str, Param] = {
                              "node clock) → stop the needle, s", 1e-3, 100.0),
     "start_delay_s": Param(0.0, "wait this long (node clock) after the first estimate before inserting, s",
                            0.0, 3600.0),
+    "braking_accel": Param(0.05, "the stage's deceleration on a stop command (its max_accel), m/s²: the insertion "
+                           "stops its braking distance before the target's plane", 1e-6, 100.0),
+    "command_latency_s": Param(0.02, "from the newest joint state to a command taking effect (transport, the "
+                               "stage's cycle), s: the insertion also stops this much travel early", 0.0, 1.0),
 }
 TARGET_PARAMS: dict[str, Param] = {
     "target": Param([0.006, -0.008, 0.08], "target position [x, y, z], m (world)"),
@@ -135,7 +140,8 @@ def make_steering(p: Mapping[str, Any]) -> NeedleSteering:
         kappa=p["curvature"], insertion_speed=p["insertion_speed"], max_rotation_speed=p["max_rotation_speed"],
         pole=p["pole"], rho=p["rho"], epsilon=p["epsilon"], flip_band=p["flip_band"],
         reachable_margin=p["reachable_margin"], max_insertion=p["max_insertion"],
-        retarget_distance=p["retarget_distance"]))
+        retarget_distance=p["retarget_distance"],
+        stop_distance=stop_distance(p["insertion_speed"], p["braking_accel"], p["command_latency_s"])))
 
 
 def orientation_error(R_true: FloatArray, R_est: FloatArray) -> float:
@@ -213,12 +219,21 @@ def run_needle_experiment(actuator: Mapping[str, Any], tracker: Mapping[str, Any
     replay_i = 0
     t = 0.0
     k = 0
+    # As in the graph: an estimate reaches the controller latency_s after its capture, and the
+    # controller carries it forward over the stage's motion since (its joint positions).
+    stage = StageHistory()
+    stage.add(t, act.position, act.angle)
+    in_flight: deque[tuple[float, float, FloatArray]] = deque()  # (due, capture time, q)
+    seen_t, seen_q = 0.0, filt.q.copy()
     limit_t = 3.0 * cp["max_insertion"] / cp["insertion_speed"] + 10.0
     while t < limit_t:
         target_now = t0_target + drift * t
+        while in_flight and in_flight[0][0] <= t + 1e-12:
+            _, seen_t, seen_q = in_flight.popleft()
         if k % n_ctrl == 0:
             if feedback:
-                cmd = steer.update(pose_from_q(filt.q), target_now, act.position - last_s)
+                g_now = stage.propagate(pose_from_q(seen_q), seen_t, cp["curvature"])
+                cmd = steer.update(g_now, target_now, act.position - last_s)
                 last_s = act.position
                 if cmd.stop:
                     stop, message = cmd.stop, cmd.message
@@ -238,6 +253,7 @@ def run_needle_experiment(actuator: Mapping[str, Any], tracker: Mapping[str, Any
         u_hist.append((v, w))
         t += dt
         k += 1
+        stage.add(t, act.position, act.angle)
         if k % n_track == 0:
             # EKF: predict over the sample interval with the applied speeds, then update.
             for v_i, w_i in u_hist:
@@ -250,6 +266,7 @@ def run_needle_experiment(actuator: Mapping[str, Any], tracker: Mapping[str, Any
                 trace.measured.append(s.position)
             else:
                 trace.measured.append(np.full(3, np.nan))
+            in_flight.append((t + tp["latency_s"], t, filt.q.copy()))
             q_true = q_from_pose(g)
             est = pose_from_q(filt.q)
             errs_pos.append(float(np.linalg.norm(est[:3, 3] - g[:3, 3])))
@@ -261,6 +278,12 @@ def run_needle_experiment(actuator: Mapping[str, Any], tracker: Mapping[str, Any
             trace.depth.append(act.position)
             if progress is not None and len(trace.t) % round(tp["rate_hz"]) == 0:
                 progress(t, float(np.linalg.norm(g[:3, 3] - target_now)))
+    # The stage brakes to rest after the last command, as a real one does; the tip error counts there.
+    act.set_command(0.0, 0.0, t)
+    while (act.speed or act.rotation_speed) and t < limit_t + 10.0:
+        v, w = act.step(dt, t)
+        g = step_pose(g, v, w, kappa, dt)
+        t += dt
     target_end = t0_target + drift * t
     trace.target = target_end
     tip_err = float(np.linalg.norm(g[:3, 3] - target_end))
