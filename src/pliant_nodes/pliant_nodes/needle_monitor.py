@@ -8,7 +8,12 @@ writes ``needle_trace.npz`` into the run directory and reports completion itself
 
 Each estimate is judged against the truth at its own stamp: it waits until the truth up to
 that stamp has arrived (the topics come from different processes, and under a backlog the
-estimate can overtake the truth it is about).
+estimate can overtake the truth it is about). For the same reason the final tip error waits,
+after the controller's completion, until this node's own joint states show the stage at rest
+and its truth has come up to that time and to the newest estimate (at most ``settle_timeout_s``
+of wall time; then it judges with what it has and says so): with 100 Hz truth and joint states
+queued behind, a loaded run once judged a truth 0.6 s old — 2.96 mm "from the target" for a
+tip that had come to rest 0.35 mm from it.
 """
 
 from __future__ import annotations
@@ -23,6 +28,7 @@ from typing import Any
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PointStamped, PoseStamped, PoseWithCovarianceStamped
+from rclpy.clock import Clock, ClockType
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
@@ -38,6 +44,8 @@ from pliant_nodes.runtime import PliantNode, run
 
 NODE_PARAMS: dict[str, Param] = {
     "controller": Param("needle_controller", "name of the controller whose completion ends the run"),
+    "settle_timeout_s": Param(5.0, "after the completion, the longest wait (wall time) for the truth to catch up "
+                              "with the stage at rest, s", 0.0, 600.0),
 }
 
 
@@ -54,6 +62,13 @@ class NeedleMonitor(PliantNode):
         self.nees: list[float] = []
         self.waiting: deque[tuple[float, np.ndarray | None, np.ndarray | None]] = deque()  # (t, pose, q + P)
         self.done = False
+        self.completion: DiagnosticStatus | None = None  # the controller's, while the truth catches up
+        self.completion_wall = 0.0
+        self.newest_estimate = -math.inf
+        self.joint_t = -math.inf  # stamp of the newest joint state
+        self.at_rest_since: float | None = None  # joint-state stamp from which the stage is at rest
+        self.steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.settle_timer = self.create_timer(0.1, self.try_finish, clock=self.steady)
         self.subs = [subscription(self, "needle_tip_truth", self.on_truth),
                      subscription(self, "needle_estimate", self.on_estimate),
                      subscription(self, "needle_ekf_state", self.on_state),
@@ -76,6 +91,7 @@ class NeedleMonitor(PliantNode):
         except InputError:
             return
         self.judge()
+        self.try_finish()
 
     def judge(self, everything: bool = False) -> None:
         """Compare the waiting estimates with the truth at their stamps, once it is here."""
@@ -109,6 +125,20 @@ class NeedleMonitor(PliantNode):
         names = list(msg.name)
         if "insertion" in names and len(msg.position) == len(names):
             self.insertion = float(msg.position[names.index("insertion")])
+        t = cv.seconds_from_stamp(msg.header.stamp)
+        if t <= self.joint_t:
+            return
+        self.joint_t = t
+        try:
+            v, w = cv.parse_needle_velocity(msg)
+        except InputError:
+            return
+        if abs(v) < 1e-9 and abs(w) < 1e-9:
+            if self.at_rest_since is None:
+                self.at_rest_since = t
+        else:
+            self.at_rest_since = None
+        self.try_finish()
 
     def on_measurement(self, msg: PoseStamped) -> None:
         if self.trace is None or self.done:
@@ -123,7 +153,9 @@ class NeedleMonitor(PliantNode):
             g = cv.matrix_from_pose(msg.pose.pose)
         except InputError:
             return
-        self.waiting.append((cv.seconds_from_stamp(msg.header.stamp), g, None))
+        t = cv.seconds_from_stamp(msg.header.stamp)
+        self.newest_estimate = max(self.newest_estimate, t)
+        self.waiting.append((t, g, None))
         self.judge()
 
     def on_state(self, msg: Float64MultiArray) -> None:
@@ -133,8 +165,35 @@ class NeedleMonitor(PliantNode):
         self.judge()
 
     def on_status(self, msg: DiagnosticStatus) -> None:
-        if self.done or not msg.name.endswith(f"/{self.p['controller']}"):
+        if self.done or self.completion is not None or not msg.name.endswith(f"/{self.p['controller']}"):
             return
+        self.completion = msg
+        self.completion_wall = self.steady_s()
+        self.try_finish()
+
+    def steady_s(self) -> float:
+        return float(self.steady.now().nanoseconds) * 1e-9
+
+    def caught_up(self) -> bool:
+        """This node's data describe the end: the stage at rest and the truth up to then."""
+        if self.at_rest_since is None or not self.truth:
+            return False
+        return self.truth[-1][0] >= max(self.at_rest_since, self.newest_estimate) - 1e-9
+
+    def try_finish(self) -> None:
+        if self.done or self.completion is None:
+            return
+        waited = self.steady_s() - self.completion_wall
+        if not self.caught_up():
+            if waited < float(self.p["settle_timeout_s"]):
+                return
+            newest = self.truth[-1][0] if self.truth else math.nan
+            self.get_logger().warning(f"the truth did not catch up with the stage at rest within {waited:.1f} s "
+                                      f"(newest truth {newest:.3f} s, joint states {self.joint_t:.3f} s): judged "
+                                      "with what is here")
+        self.finish(self.completion)
+
+    def finish(self, msg: DiagnosticStatus) -> None:
         self.judge(everything=True)
         self.done = True
         g = self.truth[-1][1] if self.truth else None
