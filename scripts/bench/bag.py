@@ -4,7 +4,11 @@
    ``object/nodes``, 7.1 kB) it records without loss, 4 s per rate, publisher in this
    process (raw bytes, reliable), recorder as its own process; and the ratio of that rate to
    the default scenario's full rate (all its topics, measured from a recorded run).
-2. Player: timing error of 3,000 messages at 500 Hz (actual − intended publish time, as
+2. Recorder CPU per message, taking one message per executor wait (``take_batch`` 0, as
+   rclpy's executor does) vs what is queued (``take_batch`` 200, the default): the same
+   PoseArray stream at 2,000 Hz for 4 s, recorder process CPU time (user + system) per
+   message recorded, side by side.
+3. Player: timing error of 3,000 messages at 500 Hz (actual − intended publish time, as
    received by a subscriber in this process): median, p99, max.
 """
 
@@ -12,6 +16,7 @@ from __future__ import annotations
 
 import json
 import os
+import resource
 import signal
 import subprocess
 import sys
@@ -74,6 +79,35 @@ def recorder_rate(node: rclpy.node.Node, rate: int, out: Path) -> tuple[int, int
     return sent, got
 
 
+def recorder_cpu(node: rclpy.node.Node, take_batch: int, out: Path, rate: int = 2000) -> tuple[int, int, float]:
+    """(sent, recorded, recorder CPU s) for ``rate`` Hz of PoseArray over 4 s."""
+    data = serialize_message(PoseArray(poses=[Pose() for _ in range(127)]))
+    pub = node.create_publisher(PoseArray, "/bench/cpu", QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
+    env = {**os.environ, "ROS_DOMAIN_ID": DOMAIN, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    rec = subprocess.Popen([sys.executable, "-m", "pliant_orchestrator.entry", "pliant_bag.recorder:main", "--ros-args",
+                            "-p", "topics:=/bench/cpu", "-p", f"output:={out}", "-p", f"take_batch:={take_batch}"],
+                           cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    t0 = time.monotonic()
+    while node.count_subscribers("/bench/cpu") < 1 and time.monotonic() - t0 < 20:
+        time.sleep(0.05)
+    time.sleep(0.5)
+    sent, start, period = 0, time.perf_counter(), 1.0 / rate
+    while time.perf_counter() - start < 4.0:
+        due = start + sent * period
+        while time.perf_counter() < due:
+            pass
+        pub.publish(data)
+        sent += 1
+    time.sleep(1.0)
+    rec.send_signal(signal.SIGINT)
+    rec.wait(timeout=90)
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    node.destroy_publisher(pub)
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    return sent, sum(t.count for t in info(out).topics), cpu
+
+
 def player_timing(node: rclpy.node.Node, tmp: Path) -> np.ndarray:
     store = typestore()
     bag = tmp / "timing"
@@ -126,6 +160,15 @@ def main() -> None:
             print(f"  {r:5d} Hz: sent {sent}, recorded {got} ({100 * got / sent:.2f} %)")
             if got == sent:
                 best = r
+        # The same process at 1 Hz: its start-up, discovery and teardown, taken off the others.
+        _, _, idle = recorder_cpu(node, 200, tmp / "cpu_idle", rate=1)
+        cpu = {}
+        for batch in (0, 200):
+            sent, got, used = recorder_cpu(node, batch, tmp / f"cpu{batch}")
+            cpu[batch] = (used - idle) / max(got, 1)
+            print(f"recorder take_batch {batch:3d}: sent {sent}, recorded {got}, CPU {used:.2f} s "
+                  f"({idle:.2f} s of it idle at 1 Hz): {cpu[batch] * 1e6:.0f} µs per message")
+        print(f"recorder CPU per message, take_batch 0 / 200 = {cpu[0] / max(cpu[200], 1e-12):.2f}")
         run_dir = tmp / "run"
         res = subprocess.run([sys.executable, "-m", "pliant_orchestrator.cli", "run", "shape_ellipse", "--record",
                               "--quiet", "--domain-id", DOMAIN, "--run-dir", str(run_dir), "--set",
@@ -145,6 +188,7 @@ def main() -> None:
               f"p99 {np.percentile(base, 99):.3f} ms, max {base.max():.3f} ms; player p99 / baseline p99 = "
               f"{np.percentile(err, 99) / max(np.percentile(base, 99), 1e-6):.1f}")
         print(json.dumps({"recorder_lossless_hz": best, "scenario_full_rate_hz": round(full, 1),
+                          "recorder_cpu_ratio_batch0_vs_200": round(cpu[0] / max(cpu[200], 1e-12), 2),
                           "player_p99_ms": round(float(np.percentile(err, 99)), 3)}))
     finally:
         ex.shutdown(timeout_sec=1.0)

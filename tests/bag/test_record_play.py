@@ -87,6 +87,28 @@ def test_recorder_closes_a_valid_bag_on_sigint_and_picks_up_late_topics(graph: G
     assert independent == got
 
 
+def test_recorder_takes_what_is_queued_before_it_closes(graph: Graph, tmp_path: Path) -> None:
+    # A burst published just before the stop sits in the recorder's reader queue when SIGINT
+    # comes: it must reach the bag (a loaded recorder once lost the last 2.3 s of a needle run).
+    qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+    pub = graph.node.create_publisher(Header, "/burst/beat", qos)
+    # take_batch 0: one message per executor wait, so the burst is still queued at the stop.
+    rec = graph.start(recorder(tmp_path / "bag", topics="/burst/beat", take_batch=0))
+    assert wait_until(lambda: graph.node.count_subscribers("/burst/beat") >= 1, 20), "recorder subscribed"
+    frame = itertools.count()
+    for _ in range(100):  # 2 s of 50 Hz beats first: the match both ways, whatever the load
+        pub.publish(Header(frame_id=str(next(frame))))
+        wait_until(lambda: False, 0.02, poll_s=0.02)
+    first_burst = next(frame)
+    for k in range(first_burst, first_burst + 900):
+        pub.publish(Header(frame_id=str(k)))
+    rec.send(signal.SIGINT)
+    assert ended(rec, 15) == 0
+    got = beats(tmp_path / "bag", "/burst/beat")
+    assert got[-900:] == list(range(first_burst, first_burst + 900)), "the whole burst, in order"
+    assert got == list(range(got[0], first_burst + 900)), "nothing lost before it either"
+
+
 def committed(bag: Path) -> int:
     """Messages committed so far in a sqlite3 bag being written (read only, as another reader)."""
     total = 0

@@ -14,6 +14,11 @@ duration (``split_size_mb``, ``split_duration_s``: one file each, one metadata.y
 closed and valid; after SIGKILL ``scripts/pliant bag reindex`` recovers what reached the
 disk: every complete chunk (MCAP) or everything up to the last commit (sqlite3: every 1,000
 messages and every second).
+Throughput: each callback also takes what else is already queued on its topic (up to
+``take_batch`` messages: rclpy's executor takes one message per topic per wait, and under
+load that wait, not the writing, limited the recorder), and on a stop request it goes on
+taking queued messages until none has come for 0.15 s (at most ``stop_drain_s``), so a
+backlog at the end of a run reaches the bag.
 Messages the middleware reports lost are counted per topic — apart from those it reports
 before the topic's first message, which were published before the recorder matched the
 publisher (see :mod:`pliant_bag.losses`); final counts are logged, stored in the bag (custom
@@ -33,6 +38,7 @@ from pathlib import Path
 from typing import Any
 
 from rclpy.event_handler import SubscriptionEventCallbacks
+from rclpy.exceptions import InvalidHandle
 from rclpy.qos import QoSProfile
 
 from pliant_bag.bagfile import BagWriter
@@ -58,6 +64,8 @@ RECORDER_PARAMS: dict[str, Param] = {
     "depth": Param(1000, "subscription queue depth per topic", 1, 1000000),
     "split_size_mb": Param(0.0, "start a new file after this many MB (0 = one file)", 0.0, 1e6),
     "split_duration_s": Param(0.0, "start a new file after this much time, s (0 = one file)", 0.0, 1e7),
+    "take_batch": Param(200, "messages taken per callback beyond the executor's one, from what is already queued "
+                        "on that topic (0 = one per executor wait, as rclpy does)", 0, 100000),
 }
 
 
@@ -76,6 +84,8 @@ def contract_matcher() -> re.Pattern[str]:
 
 
 class Recorder(PliantNode):
+    stop_drain_s = 3.0
+
     def __init__(self, **node_options: Any) -> None:
         super().__init__("recorder", **node_options)
         p = declare_table(self, RECORDER_PARAMS)
@@ -92,6 +102,7 @@ class Recorder(PliantNode):
         self.all_topics = bool(p["all_topics"])
         self.contract = contract_matcher()
         self.depth = int(p["depth"])
+        self.take_batch = int(p["take_batch"])
         out = str(p["output"])
         if not out:
             run_dir = os.environ.get("PLIANT_RUN_DIR")
@@ -164,7 +175,30 @@ class Recorder(PliantNode):
             self.start_recording(name, types[0], offered, for_subscription(offered, self.depth))
 
     def message_callback(self, topic: str) -> Callable[..., None]:  # (bytes, message info)
-        return lambda data, info: self.on_message(topic, data, info)
+        def callback(data: bytes, info: dict[str, Any]) -> None:
+            self.on_message(topic, data, info)
+            self.take_queued(topic)
+
+        return callback
+
+    def take_queued(self, topic: str) -> None:
+        """Take and record what is already queued on ``topic`` (at most ``take_batch``)."""
+        sub = self.subs.get(topic)
+        if sub is None:
+            return
+        for _ in range(self.take_batch):
+            try:
+                with sub.handle:
+                    got = sub.handle.take_message(sub.msg_type, True)
+            except InvalidHandle:  # destroyed at teardown
+                return
+            if got is None:
+                return
+            self.on_message(topic, got[0], got[1])
+
+    @property
+    def drain_progress(self) -> int:
+        return self.losses.totals()[0]
 
     def lost_callback(self, topic: str) -> Callable[[Any], None]:
         return lambda info: self.on_lost(topic, info)

@@ -13,6 +13,7 @@ import os
 import signal
 import sys
 import threading
+import time
 from collections.abc import Callable, Sequence
 from typing import ClassVar, TypeVar
 
@@ -41,12 +42,20 @@ class PliantNode(Node):
     """
 
     executor_kind: ClassVar[str] = "single"
+    # On a stop request keep spinning while ``drain_progress`` still moves (up to this long, s): a
+    # recorder takes what is queued. 0 = stop at once.
+    stop_drain_s: ClassVar[float] = 0.0
 
     def __init__(self, name: str, **kwargs: object) -> None:
         super().__init__(name, **kwargs)  # type: ignore[arg-type]
         self.exit_code: int | None = None
         self._metrics_pub = publisher(self, "run_metrics")
         self._status_pub = publisher(self, "run_status")
+
+    @property
+    def drain_progress(self) -> int:
+        """A count that grows while the node still has work queued (see ``stop_drain_s``)."""
+        return 0
 
     def request_exit(self, code: int = 0) -> None:
         """End spinning after the current callback; ``main`` returns ``code``."""
@@ -173,6 +182,10 @@ def run_nodes(factories: Sequence[tuple[str, Callable[[], PliantNode]]], args: l
                 if len(nodes) > 1:
                     node.get_logger().info(f"finished (code {node.exit_code}); {len(live)} of "
                                            f"{len(nodes)} nodes of this process still running")
+        drain_s = max((n.stop_drain_s for n in live), default=0.0)
+        if drain_s > 0 and stop.requested.is_set() and context.ok():
+            stop.extend(drain_s)
+            _drain(executor, live, drain_s)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
@@ -197,6 +210,17 @@ def run_nodes(factories: Sequence[tuple[str, Callable[[], PliantNode]]], args: l
         faulthandler.cancel_dump_traceback_later()
         stop.restore()
     return next((c for c in codes if c), 0)
+
+
+def _drain(executor: Executor, nodes: Sequence[PliantNode], budget_s: float, idle_s: float = 0.15) -> None:
+    """Spin until the nodes' ``drain_progress`` has not moved for ``idle_s`` or ``budget_s`` is spent."""
+    deadline = time.monotonic() + budget_s
+    last, quiet_since = sum(n.drain_progress for n in nodes), time.monotonic()
+    while time.monotonic() < deadline and time.monotonic() - quiet_since < idle_s:
+        executor.spin_once(timeout_sec=0.05)
+        now = sum(n.drain_progress for n in nodes)
+        if now != last:
+            last, quiet_since = now, time.monotonic()
 
 
 class _StopRequest:
@@ -224,12 +248,17 @@ class _StopRequest:
 
     def _wait(self) -> None:
         signal.sigwait(self.SIGNALS)
+        t0 = time.monotonic()
         self.requested.set()
-        if self.finished.wait(self.grace_s):
-            return
-        print(f"[WARN] the executor did not return within {self.grace_s:g} s of the stop request: "
-              "exiting without DDS teardown", file=sys.stderr, flush=True)
-        os._exit(0)
+        while not self.finished.wait(0.05):
+            if time.monotonic() - t0 > self.grace_s:
+                print(f"[WARN] the executor did not return within {self.grace_s:g} s of the stop request: "
+                      "exiting without DDS teardown", file=sys.stderr, flush=True)
+                os._exit(0)
+
+    def extend(self, seconds: float) -> None:
+        """Allow the loop ``seconds`` more before the grace exit (a drain at the stop)."""
+        self.grace_s += seconds
 
     def restore(self) -> None:
         """The loop has ended. The signals stay blocked: the process is about to exit, and an
