@@ -241,3 +241,39 @@ def test_closed_loop_insertion_beats_open_loop_and_the_ekf_is_consistent() -> No
     assert np.median(errors) < 1e-3 and max(errors) < 2e-3
     assert np.median(open_loop) > 3 * np.median(errors), "feedback matters"
     assert 2.0 < np.mean(nees) < 12.0
+
+
+def test_a_filter_started_away_from_the_tip_reacquires_and_confirms_before_acting() -> None:
+    # A respawned EKF starts at the entry pose while the tip is 60 mm in: it must not track on
+    # inputs alone (every measurement gated out), but re-initialise on the measurements.
+    rng = np.random.default_rng(8)
+    cfg = EkfConfig(kappa=10.0, sigma=0.5e-3, reacquire_after=10, confirm_after=5)
+    ekf = NeedleEKF(np.zeros(6), np.diag([0.5e-3**2] * 3 + [0.02**2] * 3), cfg)
+    q_true = np.array([0.005, -0.007, 0.06, 0.12, 0.08, 1.3])
+    g_true = pose_from_q(q_true)
+    rotation = 1.3  # the stage has turned the bevel this far since the entry
+    for k in range(9):
+        z = g_true[:3, 3] + rng.normal(scale=0.5e-3, size=3)
+        upd = ekf.update(z, None)
+        assert not upd.accepted and not upd.reinitialized and not ekf.confirmed, f"measurement {k}: gated, waiting"
+    from pliant_core.needle.ekf import reacquire_hint
+
+    z = g_true[:3, 3] + rng.normal(scale=0.5e-3, size=3)
+    hint = reacquire_hint(np.eye(4), z, rotation)
+    upd = ekf.update(z, hint)
+    assert upd.reinitialized and ekf.reinitialized == 1 and not ekf.confirmed
+    assert np.linalg.norm(ekf.q[:3] - z) < 1e-12 and abs(ekf.q[5] - 1.3) < 1e-12, "on the measurement, γ from the stage"
+    # The heading of the chord from the entry is close to the true heading of a needle that keeps to its line of sight.
+    assert abs(hint[0] - math.atan2(0.007, 0.06)) < 0.02 and abs(hint[1] - math.asin(0.005 / np.linalg.norm(z))) < 0.02
+    for k in range(5):
+        assert not ekf.confirmed, f"not confirmed after {k} acceptances"
+        assert ekf.update(g_true[:3, 3] + rng.normal(scale=0.5e-3, size=3)).accepted
+    assert ekf.confirmed and np.linalg.norm(ekf.q[:3] - q_true[:3]) < 1e-3
+    assert not ekf.update(g_true[:3, 3] + 0.05).accepted and ekf.confirmed, "one outlier does not undo it"
+    for _ in range(9):
+        ekf.update(g_true[:3, 3] + 0.05)
+    assert ekf.reinitialized == 2 and not ekf.confirmed, "ten in a row: re-initialised, unconfirmed"
+    with pytest.raises(ConfigError, match="reacquire_after"):
+        EkfConfig(reacquire_after=0)
+    with pytest.raises(ConfigError, match="reacquire_angle_std"):
+        EkfConfig(reacquire_angle_std=math.nan)

@@ -1,13 +1,19 @@
 """The needle graph through real DDS (six processes) reaches the target as the experiment mode
-does, with a consistent EKF."""
+does, with a consistent EKF; an EKF killed mid-insertion and respawned never drives it blind."""
 
 from __future__ import annotations
 
+import json
+import os
+import signal
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
+import yaml
 
-from pliant_orchestrator.testing import run_cli
+from pliant_orchestrator.testing import run_cli, wait_until
 
 pytestmark = [pytest.mark.graph, pytest.mark.slow]
 ROOT = Path(__file__).resolve().parents[2]
@@ -38,3 +44,65 @@ def test_needle_insertion_graph_agrees_with_experiment_mode(tmp_path: Path, ros_
         assert {"needle_path.png", "needle_error.png", "needle_trace.npz"} <= set(run["artefacts"])
     assert exp["metrics"]["tip_error_open_loop_m"] > 2 * exp["metrics"]["tip_error_m"]
     assert abs(graph["metrics"]["insertion_length_m"] - exp["metrics"]["insertion_length_m"]) < 3e-3
+
+
+def node_pids(executable: str, domain: int) -> list[int]:
+    """Processes of a node executable on this ROS domain (by their environment)."""
+    pids = []
+    for d in Path("/proc").iterdir():
+        if not d.name.isdigit():
+            continue
+        try:
+            cmd = (d / "cmdline").read_bytes().split(b"\0")
+            env = (d / "environ").read_bytes().split(b"\0")
+        except OSError:
+            continue
+        if f"pliant_nodes.{executable}:main".encode() in cmd and f"ROS_DOMAIN_ID={domain}".encode() in env:
+            pids.append(int(d.name))
+    return pids
+
+
+def test_a_respawned_ekf_reacquires_the_tip_and_the_needle_waits_for_it(tmp_path: Path, ros_domain: int) -> None:
+    # The respawned filter starts at the entry pose, 30 mm behind the tip: it once gated out
+    # every later pose and the needle went on blind to 44.7 mm from the target, "OK".
+    scenario = yaml.safe_load((ROOT / "config" / "scenarios" / "needle_insertion.yaml").read_text())
+    for node in scenario["nodes"]:
+        node["params_files"] = [str(ROOT / "config" / f) for f in node.get("params_files", [])]
+        if node["name"] == "needle_ekf":
+            node.update(respawn=True, respawn_delay_s=0.2)
+    path = tmp_path / "needle_respawn.yaml"
+    path.write_text(yaml.safe_dump(scenario))
+    run_dir = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "pliant_orchestrator.cli", "run", str(path), "--domain-id",
+                             str(ros_domain), "--run-dir", str(run_dir)], cwd=ROOT, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
+    lines: list[str] = []
+    killed_at = None
+    try:
+        assert proc.stdout is not None
+        for line in proc.stdout:
+            lines.append(line)
+            if killed_at is None and "insertion_length_m=" in line:
+                depth = float(line.rsplit("insertion_length_m=", 1)[1].split()[0])
+                if depth >= 0.025:
+                    pids = node_pids("needle_ekf", ros_domain)
+                    assert len(pids) == 1, f"one needle_ekf on domain {ros_domain}: {pids}"
+                    os.kill(pids[0], signal.SIGKILL)
+                    killed_at = depth
+        assert proc.wait(timeout=600) == 0, "".join(lines)[-3000:]
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert killed_at is not None, "".join(lines)[-3000:]
+    summary = json.loads((run_dir / "summary.json").read_text())
+    ekf = summary["nodes"]["needle_ekf"]
+    assert ekf["restarts"] == 1 and ekf["exit_codes"][0] == -signal.SIGKILL
+    m = summary["metrics"]
+    assert m["ekf_reinitialized"] >= 1, "the new filter re-initialised on the measurements"
+    assert m["tip_error_m"] < 1e-3 and m["reached"] == 1.0
+    log = (run_dir / "logs" / "needle_ekf.log").read_text()
+    assert log.index("re-initialised on the measurement") < log.rindex("track confirmed")
+    # While the new filter was not confirmed there was no estimate: the controller held the needle.
+    assert "needle stopped" in (run_dir / "logs" / "needle_controller.log").read_text()
+    assert wait_until(lambda: not node_pids("needle_ekf", ros_domain), 10)
+

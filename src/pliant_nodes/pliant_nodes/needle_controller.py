@@ -11,7 +11,8 @@ estimate describes the tip at its capture time; the law acts on it carried forwa
 joint state over the stage's motion since (:class:`pliant_core.needle.control.StageHistory`).
 It stops when the target is reached (the tip within the braking distance at ``braking_accel``
 plus ``command_latency_s`` of travel before the target's plane, so that it comes to rest in
-it), unreachable (it would need more curvature than the needle has, or lies behind) or the
+it; plus the travel during the lag of its joint states behind the node clock, when a loaded
+process queues them), unreachable (it would need more curvature than the needle has, or lies behind) or the
 maximum insertion is reached; once the stage is at rest it reports completion (run_status: OK
 when reached) with its estimated final error.
 Commands carry the node clock's time when they were computed (not the estimate's capture
@@ -120,7 +121,10 @@ class NeedleController(PliantNode):
             self.last_insertion = self.insertion
         try:
             g_now = self.stage.propagate(self.g, self.t_est, float(self.p["curvature"]))
-            cmd = self.steer.update(g_now, self.target, ds)
+            # Joint states queued behind this tick (a loaded process; the node clock keeps only
+            # the newest /clock) mean the stage is already further on: stop that much earlier.
+            lag = max(0.0, self.now_s() - self.t_joint) if self.t_joint is not None else 0.0
+            cmd = self.steer.update(g_now, self.target, ds, lead=abs(self.speed) * min(lag, 1.0))
         except InputError as exc:
             self.command(0.0, 0.0)
             self.get_logger().error(f"no motion: {exc}", throttle_duration_sec=2.0)

@@ -10,7 +10,12 @@ node's executor, under a backlog — delivered first. Then the filter predicts f
 time to the capture time with the speeds applied in between, gates and updates
 (:class:`pliant_core.needle.ekf.NeedleEKF`), and publishes ``needle/estimate``
 (PoseWithCovarianceStamped) and ``needle/ekf_state`` (its stamp in s, q and the full
-covariance: 43 numbers). Nothing is published before the first measurement. When the joint
+covariance: 43 numbers). Nothing is published until the filter is confirmed: ``confirm_after``
+accepted measurements in a row since its start, or since it re-initialised on the
+measurements after ``reacquire_after`` rejections in a row (a respawned filter starts at the
+entry pose, wherever the needle is: it re-initialises there, with the heading along the chord
+from the entry and γ from the stage's rotation, and the controller holds still until it is
+confirmed). Only accepted measurements keep the estimate fresh. When the joint
 states run 1.5 sample periods past the last measurement (a drop-out) it publishes
 predictions at their time instead (the filter itself is not moved past data that may still
 arrive); past ``stale_timeout_s`` it withholds estimates (so the controller stops the
@@ -35,8 +40,8 @@ from std_msgs.msg import Float64MultiArray
 
 from pliant_core.deformable.config import Param
 from pliant_core.errors import InputError
-from pliant_core.needle.ekf import NeedleEKF
-from pliant_core.needle.task import EKF_PARAMS, make_ekf
+from pliant_core.needle.ekf import NeedleEKF, reacquire_hint
+from pliant_core.needle.task import EKF_PARAMS, entry_pose, make_ekf
 from pliant_nodes import conversions as cv
 from pliant_nodes.interfaces import publisher, subscription
 from pliant_nodes.params import declare_table
@@ -58,6 +63,8 @@ class NeedleEkfNode(PliantNode):
         self.p = declare_table(self, EKF_PARAMS)
         self.np = declare_table(self, NODE_PARAMS)
         self.ekf: NeedleEKF = make_ekf(self.p)
+        self.entry = entry_pose(self.p)
+        self.rotation: float | None = None  # the stage's rotation (rad) in the newest joint state
         self.t_filter: float | None = None
         self.t_meas: float | None = None
         self.inputs_t: list[float] = []
@@ -93,6 +100,8 @@ class NeedleEkfNode(PliantNode):
         if self.last_joint is not None and t <= self.last_joint[0]:
             return
         pos = cv.parse_needle_positions(msg)
+        if pos is not None:
+            self.rotation = pos[1]
         prev, self.last_joint = self.last_joint, (t, pos)
         if prev is not None and prev[1] is not None and pos is not None:
             # The motion between the two joint states, exactly as the encoders counted it.
@@ -168,18 +177,32 @@ class NeedleEkfNode(PliantNode):
             self.t_filter = t
         if t < self.t_filter:
             return
+        was_confirmed = self.ekf.confirmed
         try:
             self._advance(self.ekf, self.t_filter, t)
-            upd = self.ekf.update(z)
+            upd = self.ekf.update(z, reacquire_hint(self.entry, z, self.rotation))
         except InputError as exc:
             self.get_logger().error(f"EKF step failed: {exc}", throttle_duration_sec=2.0)
             return
-        if not upd.accepted:
+        self.t_filter = t
+        if upd.reinitialized:
+            self.get_logger().warning(f"{self.ekf.cfg.reacquire_after} measurements in a row gated out (NIS "
+                                      f"{upd.nis:.1f} > {self.ekf.gate:.1f}): filter re-initialised on the "
+                                      "measurement; no estimate until it is confirmed")
+        elif not upd.accepted:
             self.get_logger().warning(f"measurement gated out (NIS {upd.nis:.1f} > {self.ekf.gate:.1f})",
                                       throttle_duration_sec=2.0)
-        self.t_filter = self.t_meas = t
+        if upd.accepted:
+            self.t_meas = t
+        if not self.ekf.confirmed:
+            self.mode = "acquiring"
+            return
+        if not was_confirmed:
+            self.get_logger().info(f"track confirmed ({self.ekf.cfg.confirm_after} measurements in a row agree): "
+                                   "publishing estimates")
         self.mode = "tracking"
-        self.publish(self.ekf, t)
+        if upd.accepted:
+            self.publish(self.ekf, t)
 
     def tick(self) -> None:
         if self.t_filter is None:
@@ -190,8 +213,8 @@ class NeedleEkfNode(PliantNode):
         # by the data, with speeds known up to its time.
         now = self.inputs_t[-1] if flowing and self.inputs_t else self.now_s()
         self.drain(force=not flowing)
-        if self.t_meas is None:
-            # No estimate before the first measurement: nothing may move on the prior alone.
+        if self.t_meas is None or not self.ekf.confirmed:
+            # No estimate before a confirmed track: nothing may move on the prior alone.
             if now - self.t_filter > float(self.np["stale_timeout_s"]):
                 self.mode = "stale"
             return
@@ -224,12 +247,18 @@ class NeedleEkfNode(PliantNode):
         e = self.ekf
         level = DiagnosticStatus.WARN if self.mode == "stale" else DiagnosticStatus.OK
         message = {"stale": "tracker data stale: no estimate published", "predicting": "drop-out: predicting",
-                   "tracking": "tracking", "waiting": "waiting for data"}[self.mode]
-        values = {"nis": e.last_nis, "accepted": e.accepted, "rejected": e.rejected, "inputs_late": self.late}
+                   "tracking": "tracking", "waiting": "waiting for data",
+                   "acquiring": "acquiring: measurements do not yet confirm the filter, no estimate published",
+                   }[self.mode]
+        if self.mode == "acquiring":
+            level = DiagnosticStatus.WARN
+        values = {"nis": e.last_nis, "accepted": e.accepted, "rejected": e.rejected, "inputs_late": self.late,
+                  "reinitialized": e.reinitialized}
         self.pub_diag.publish(DiagnosticStatus(level=level, name=self.get_fully_qualified_name(), message=message,
                                                values=[KeyValue(key=k, value=repr(float(v)))
                                                        for k, v in values.items()]))
-        self.publish_metrics({"ekf_rejected": e.rejected, "ekf_accepted": e.accepted})
+        self.publish_metrics({"ekf_rejected": e.rejected, "ekf_accepted": e.accepted,
+                              "ekf_reinitialized": e.reinitialized})
 
 
 def main(args: list[str] | None = None) -> int:

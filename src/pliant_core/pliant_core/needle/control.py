@@ -187,9 +187,11 @@ class NeedleSteering:
         T[:3, 0], T[:3, 1], T[:3, 2], T[:3, 3] = x, y, z, p
         self.frame = T
 
-    def update(self, g: FloatArray, target: FloatArray, ds: float = 0.0) -> Command:
+    def update(self, g: FloatArray, target: FloatArray, ds: float = 0.0, lead: float = 0.0) -> Command:
         """Speeds for tip pose ``g`` (estimated) and ``target`` (m); ``ds`` = insertion since the
-        last call (m), for the depth limit."""
+        last call (m), for the depth limit; ``lead`` = insertion already made beyond ``g`` that
+        the caller knows of but ``g`` does not hold yet (m; e.g. its data's queueing lag times
+        the speed), added to the stop distance."""
         c = self.cfg
         target = np.asarray(target, dtype=float).reshape(-1)
         if target.shape != (3,) or not np.all(np.isfinite(target)):
@@ -204,9 +206,10 @@ class NeedleSteering:
         d = target - g[:3, 3]
         if self.frame is None and float(d @ g[:3, 2]) <= 0.0:
             return self._stop("unreachable", "the target is behind the needle tip")
-        if float(d @ g[:3, 2]) <= c.stop_distance:
+        early = c.stop_distance + max(lead, 0.0)
+        if float(d @ g[:3, 2]) <= early:
             return self._stop("reached", f"target plane reached at {np.linalg.norm(d) * 1e3:.2f} mm from the target"
-                              + (f" (stopping {c.stop_distance * 1e3:.2f} mm before it)" if c.stop_distance else ""))
+                              + (f" (stopping {early * 1e3:.2f} mm before it)" if early else ""))
         if self.frame is None:
             need = required_curvature(g, target)
             if need > c.reachable_margin * c.kappa:

@@ -9,6 +9,14 @@ form (filterpy's ExtendedKalmanFilter). A measurement whose squared Mahalanobis 
 filter only predicts. After every step the covariance is guarded: symmetrised, and when it is
 not positive definite or its diagonal leaves [``p_min``, ``p_max``] its eigenvalues are
 clipped to that range.
+
+Track: a filter started (or restarted) away from the tip gates out every measurement, and
+predicting on inputs alone it would steer blind. After ``reacquire_after`` consecutive
+rejections it re-initialises on the measurement (position = z, position std
+``reacquire_position_std``; angles from a hint — see :func:`reacquire_hint` — with std
+``reacquire_angle_std``). It is ``confirmed`` — its estimate fit to act on — only after
+``confirm_after`` consecutive accepted measurements since its start or last re-initialisation
+(and stays so until the next re-initialisation).
 """
 
 from __future__ import annotations
@@ -22,7 +30,7 @@ from numpy.typing import NDArray
 from scipy.stats import chi2
 
 from pliant_core.errors import ConfigError, InputError
-from pliant_core.needle.kinematics import jacobian, qdot
+from pliant_core.needle.kinematics import jacobian, q_from_pose, qdot
 
 FloatArray = NDArray[np.float64]
 H = np.hstack([np.eye(3), np.zeros((3, 3))])
@@ -38,6 +46,10 @@ class EkfConfig:
     max_substep: float = 0.025           # s, RK4 step of the prediction
     p_min: float = 1e-14                 # covariance eigenvalue floor
     p_max: float = 10.0                  # covariance eigenvalue cap (m², rad²)
+    reacquire_after: int = 10            # consecutive rejections → re-initialise on the measurement
+    confirm_after: int = 5               # consecutive acceptances before the estimate is confirmed
+    reacquire_position_std: float = 2e-3   # m, position std after a re-initialisation
+    reacquire_angle_std: float = 0.1     # rad, angle std after a re-initialisation
 
     def __post_init__(self) -> None:
         for name in ("sigma", "q_position", "q_angle", "max_substep", "p_min", "p_max"):
@@ -50,12 +62,40 @@ class EkfConfig:
             raise ConfigError(f"EKF gate_probability must be in (0.5, 1), got {self.gate_probability!r}")
         if self.p_min >= self.p_max:
             raise ConfigError("EKF p_min must be < p_max")
+        for name in ("reacquire_after", "confirm_after"):
+            v = getattr(self, name)
+            if not (isinstance(v, int) and v >= 1):
+                raise ConfigError(f"EKF {name} must be an integer >= 1, got {v!r}")
+        for name in ("reacquire_position_std", "reacquire_angle_std"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise ConfigError(f"EKF {name} must be > 0, got {v!r}")
 
 
 @dataclass(frozen=True)
 class Update:
     accepted: bool
     nis: float
+    reinitialized: bool = False
+
+
+def reacquire_hint(entry: FloatArray, z: FloatArray, rotation: float | None, min_chord: float = 5e-3) -> FloatArray:
+    """Angles (α, β, γ) for a filter re-initialised at measured tip position ``z``: the heading
+    along the chord from the entry pose's position to z (a needle steered to a target keeps
+    close to its line of sight; the entry heading for a chord shorter than ``min_chord``), and
+    γ = the entry's γ plus the stage's rotation since the start (``rotation``, rad; the
+    entry's γ when unknown)."""
+    q_entry = q_from_pose(np.asarray(entry, dtype=float))
+    d = np.asarray(z, dtype=float) - q_entry[:3]
+    alpha, beta = q_entry[3], q_entry[4]
+    n = float(np.linalg.norm(d))
+    if n >= min_chord:
+        d = d / n
+        beta = math.asin(max(-1.0, min(1.0, float(d[0]))))
+        alpha = math.atan2(-float(d[1]), float(d[2]))
+    gamma = q_entry[5] + (rotation if rotation is not None and math.isfinite(rotation) else 0.0)
+    gamma = (gamma + math.pi) % (2 * math.pi) - math.pi
+    return np.array([alpha, beta, gamma])
 
 
 class NeedleEKF:
@@ -75,6 +115,10 @@ class NeedleEKF:
         self.gate = float(chi2.ppf(self.cfg.gate_probability, 3))
         self.rejected = 0
         self.accepted = 0
+        self.reinitialized = 0
+        self.reject_streak = 0
+        self.accept_streak = 0
+        self._confirmed = False
         self.last_nis = math.nan
 
     @property
@@ -136,7 +180,15 @@ class NeedleEKF:
         S = H @ self.P @ H.T + self.kf.R
         return y, S, float(y @ np.linalg.solve(S, y))
 
-    def update(self, z: FloatArray) -> Update:
+    @property
+    def confirmed(self) -> bool:
+        """``confirm_after`` measurements in a row agreed with the filter since its (re)start
+        (an outlier later does not undo it; a re-initialisation does)."""
+        return self._confirmed
+
+    def update(self, z: FloatArray, angles_hint: FloatArray | None = None) -> Update:
+        """Gate and fuse a position measurement. The ``reacquire_after``-th rejection in a row
+        re-initialises the filter on ``z`` (angles from ``angles_hint``, else kept)."""
         z = np.asarray(z, dtype=float).reshape(-1)
         if z.shape != (3,) or not np.all(np.isfinite(z)):
             raise InputError(f"EKF update: a measurement is 3 finite positions (m), got {z!r}")
@@ -144,11 +196,32 @@ class NeedleEKF:
         self.last_nis = nis
         if nis > self.gate:
             self.rejected += 1
-            return Update(False, nis)
+            self.accept_streak = 0
+            self.reject_streak += 1
+            if self.reject_streak < self.cfg.reacquire_after:
+                return Update(False, nis)
+            self.reinitialize(z, angles_hint)
+            return Update(False, nis, reinitialized=True)
         self.kf.update(z.reshape(3, 1), lambda _x: H, lambda x: H @ x)
         self.kf.P = self._guard(np.asarray(self.kf.P))
         self.accepted += 1
+        self.reject_streak = 0
+        self.accept_streak += 1
+        self._confirmed = self._confirmed or self.accept_streak >= self.cfg.confirm_after
         return Update(True, nis)
+
+    def reinitialize(self, z: FloatArray, angles: FloatArray | None = None) -> None:
+        """Restart on measured position ``z`` with the re-acquisition uncertainty; unconfirmed."""
+        c = self.cfg
+        q = self.q.copy()
+        q[:3] = np.asarray(z, dtype=float).reshape(3)
+        if angles is not None:
+            q[3:] = np.asarray(angles, dtype=float).reshape(3)
+        self.kf.x = q.reshape(6, 1)
+        self.kf.P = self._guard(np.diag([c.reacquire_position_std**2] * 3 + [c.reacquire_angle_std**2] * 3))
+        self.reinitialized += 1
+        self.reject_streak = self.accept_streak = 0
+        self._confirmed = False
 
 
 def state_error(q_true: FloatArray, q_est: FloatArray) -> FloatArray:

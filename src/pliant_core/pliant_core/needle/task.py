@@ -18,7 +18,7 @@ from pliant_core.deformable.config import Param, resolve_table
 from pliant_core.errors import ConfigError
 from pliant_core.needle.control import NeedleSteering, StageHistory, SteeringConfig, required_curvature, stop_distance
 from pliant_core.needle.devices import Actuator, ActuatorLimits, TrackerConfig, TrackerSim
-from pliant_core.needle.ekf import EkfConfig, NeedleEKF, nees
+from pliant_core.needle.ekf import EkfConfig, NeedleEKF, nees, reacquire_hint
 from pliant_core.needle.kinematics import pose_from_q, q_from_pose, step_pose
 
 FloatArray = NDArray[np.float64]
@@ -75,6 +75,13 @@ EKF_PARAMS: dict[str, Param] = {
     "initial_position_std": Param(0.5e-3, "initial position uncertainty, m", 1e-7, 1.0),
     "initial_angle_std": Param(0.02, "initial orientation uncertainty, rad", 1e-7, 3.0),
     "max_substep": Param(0.025, "RK4 step of the prediction, s", 1e-5, 1.0),
+    "reacquire_after": Param(10, "this many gated-out measurements in a row → re-initialise on the measurement "
+                             "(a restarted or diverged filter)", 1, 100000),
+    "confirm_after": Param(5, "accepted measurements in a row before estimates are published after a start or "
+                           "re-initialisation (until then the controller holds still)", 1, 100000),
+    "reacquire_position_std": Param(2e-3, "position uncertainty after a re-initialisation, m", 1e-7, 1.0),
+    "reacquire_angle_std": Param(0.1, "angle uncertainty after a re-initialisation (heading along the chord from "
+                                 "the entry, γ from the stage's rotation), rad", 1e-7, 3.0),
 }
 CONTROLLER_PARAMS: dict[str, Param] = {
     "curvature": EKF_PARAMS["curvature"],
@@ -130,7 +137,9 @@ def make_tracker(p: Mapping[str, Any]) -> TrackerSim:
 
 def make_ekf(p: Mapping[str, Any]) -> NeedleEKF:
     cfg = EkfConfig(kappa=p["curvature"], sigma=p["measurement_sigma"], q_position=p["q_position"],
-                    q_angle=p["q_angle"], gate_probability=p["gate_probability"], max_substep=p["max_substep"])
+                    q_angle=p["q_angle"], gate_probability=p["gate_probability"], max_substep=p["max_substep"],
+                    reacquire_after=int(p["reacquire_after"]), confirm_after=int(p["confirm_after"]),
+                    reacquire_position_std=p["reacquire_position_std"], reacquire_angle_std=p["reacquire_angle_std"])
     P0 = np.diag([p["initial_position_std"] ** 2] * 3 + [p["initial_angle_std"] ** 2] * 3)
     return NeedleEKF(q_from_pose(entry_pose(p)), P0, cfg)
 
@@ -223,15 +232,18 @@ def run_needle_experiment(actuator: Mapping[str, Any], tracker: Mapping[str, Any
     # controller carries it forward over the stage's motion since (its joint positions).
     stage = StageHistory()
     stage.add(t, act.position, act.angle)
-    in_flight: deque[tuple[float, float, FloatArray]] = deque()  # (due, capture time, q)
-    seen_t, seen_q = 0.0, filt.q.copy()
+    in_flight: deque[tuple[float, float, FloatArray, bool]] = deque()  # (due, capture time, q, confirmed)
+    seen_t, seen_q, seen_ok = 0.0, filt.q.copy(), False
+    entry = entry_pose(ep)
     limit_t = 3.0 * cp["max_insertion"] / cp["insertion_speed"] + 10.0
     while t < limit_t:
         target_now = t0_target + drift * t
         while in_flight and in_flight[0][0] <= t + 1e-12:
-            _, seen_t, seen_q = in_flight.popleft()
+            _, seen_t, seen_q, seen_ok = in_flight.popleft()
         if k % n_ctrl == 0:
-            if feedback:
+            if feedback and not seen_ok:
+                u1 = u2 = 0.0  # no confirmed estimate: hold still, as the graph's controller does
+            elif feedback:
                 g_now = stage.propagate(pose_from_q(seen_q), seen_t, cp["curvature"])
                 cmd = steer.update(g_now, target_now, act.position - last_s)
                 last_s = act.position
@@ -261,12 +273,12 @@ def run_needle_experiment(actuator: Mapping[str, Any], tracker: Mapping[str, Any
             u_hist.clear()
             s = trk.sample(g)
             if s.visible:
-                upd = filt.update(s.position)
+                upd = filt.update(s.position, reacquire_hint(entry, s.position, act.angle))
                 nis_v.append(upd.nis)
                 trace.measured.append(s.position)
             else:
                 trace.measured.append(np.full(3, np.nan))
-            in_flight.append((t + tp["latency_s"], t, filt.q.copy()))
+            in_flight.append((t + tp["latency_s"], t, filt.q.copy(), filt.confirmed))
             q_true = q_from_pose(g)
             est = pose_from_q(filt.q)
             errs_pos.append(float(np.linalg.norm(est[:3, 3] - g[:3, 3])))
@@ -295,6 +307,7 @@ def run_needle_experiment(actuator: Mapping[str, Any], tracker: Mapping[str, Any
         "nees_mean": float(np.mean(nees_v)) if nees_v else math.nan,
         "nis_mean": float(np.mean(nis_v)) if nis_v else math.nan,
         "ekf_rejected": float(filt.rejected),
+        "ekf_reinitialized": float(filt.reinitialized),
         "rotation_saturations": float(steer.saturations),
         "reached": 1.0 if stop == "reached" else 0.0,
         "actuator_commands_clamped": float(act.clamped),
