@@ -131,8 +131,10 @@ class FingerControllerNode(PliantNode):
         self.ref: tuple[float, np.ndarray, np.ndarray] | None = None  # (stamp, x_d, v_d)
         self.pub_port = publisher(self, "target_port")
         self.sub_c = subscription(self, "target_contacts", self.on_contacts)
-        self.sub_x = subscription(self, "object_target", self.on_target)
-        self.sub_r = subscription(self, "target_desired", self.on_reference)
+        # Newest sample only: behind a stall the law answers the target as it is now, not a
+        # queue of old positions (each old one made a command the simulator applied late).
+        self.sub_x = subscription(self, "object_target", self.on_target, latest_only=True)
+        self.sub_r = subscription(self, "target_desired", self.on_reference, latest_only=True)
         self.gate = AnswerGate(1.0 / float(self.tp["control_rate_hz"]))
         self.writer = cv.FingerCommandWriter([self.k], "force", "world")
         self.get_logger().info(f"target task: finger {self.k}, {self.tp['target_control']} control at "
