@@ -24,6 +24,7 @@ import tempfile
 import threading
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import rclpy
@@ -46,26 +47,31 @@ def pliant(*args: str, **kw: object) -> subprocess.Popen[bytes]:
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, **kw)  # type: ignore[call-overload]
 
 
-def recorder_rate(node: rclpy.node.Node, rate: int, out: Path) -> tuple[int, int]:
-    msg = PoseArray(poses=[Pose() for _ in range(127)])
-    data = serialize_message(msg)
-    qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
-    pub = node.create_publisher(PoseArray, "/bench/nodes", qos)
-    rec = pliant("bag", "record", "/bench/nodes", "-o", str(out))
+def stream(node: rclpy.node.Node, pub: Any, topic: str, data: bytes, rate: int, seconds: float = 4.0) -> int:
+    """Once a subscriber is there (and 0.5 s more), publish ``data`` at ``rate`` Hz (busy-wait
+    pacing) for ``seconds``, then wait 1 s; returns the count sent."""
     t0 = time.monotonic()
-    while node.count_subscribers("/bench/nodes") < 1 and time.monotonic() - t0 < 20:
+    while node.count_subscribers(topic) < 1 and time.monotonic() - t0 < 20:
         time.sleep(0.05)
     time.sleep(0.5)
-    sent = 0
-    start = time.perf_counter()
-    period = 1.0 / rate
-    while time.perf_counter() - start < 4.0:
+    sent, start, period = 0, time.perf_counter(), 1.0 / rate
+    while time.perf_counter() - start < seconds:
         due = start + sent * period
         while time.perf_counter() < due:
             pass
         pub.publish(data)
         sent += 1
     time.sleep(1.0)
+    return sent
+
+
+def recorder_rate(node: rclpy.node.Node, rate: int, out: Path) -> tuple[int, int]:
+    msg = PoseArray(poses=[Pose() for _ in range(127)])
+    data = serialize_message(msg)
+    qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+    pub = node.create_publisher(PoseArray, "/bench/nodes", qos)
+    rec = pliant("bag", "record", "/bench/nodes", "-o", str(out))
+    sent = stream(node, pub, "/bench/nodes", data, rate)
     rec.send_signal(signal.SIGINT)
     try:
         rec.wait(timeout=90)
@@ -88,18 +94,7 @@ def recorder_cpu(node: rclpy.node.Node, take_batch: int, out: Path, rate: int = 
     rec = subprocess.Popen([sys.executable, "-m", "pliant_orchestrator.entry", "pliant_bag.recorder:main", "--ros-args",
                             "-p", "topics:=/bench/cpu", "-p", f"output:={out}", "-p", f"take_batch:={take_batch}"],
                            cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    t0 = time.monotonic()
-    while node.count_subscribers("/bench/cpu") < 1 and time.monotonic() - t0 < 20:
-        time.sleep(0.05)
-    time.sleep(0.5)
-    sent, start, period = 0, time.perf_counter(), 1.0 / rate
-    while time.perf_counter() - start < 4.0:
-        due = start + sent * period
-        while time.perf_counter() < due:
-            pass
-        pub.publish(data)
-        sent += 1
-    time.sleep(1.0)
+    sent = stream(node, pub, "/bench/cpu", data, rate)
     rec.send_signal(signal.SIGINT)
     rec.wait(timeout=90)
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
