@@ -116,7 +116,9 @@ def test_ekf_waits_for_the_joint_states_up_to_a_measurement(graph: Graph) -> Non
     (the encoders' increments, not the reported speed, give the motion in between); one whose
     joint states stop is filtered after input_wait_s (wall time) with the last known speeds."""
     estimates = graph.collect(PoseWithCovarianceStamped, "/needle/estimate", contract_qos("needle_estimate"))
-    graph.start(node("needle_ekf", input_wait_s=1.0, q_position=1e-6, q_angle=1e-4, initial_position_std=1e-4))
+    # confirm_after 1: this is about the input wait; the track confirmation has its own tests.
+    graph.start(node("needle_ekf", input_wait_s=1.0, q_position=1e-6, q_angle=1e-4, initial_position_std=1e-4,
+                     confirm_after=1))
     joints = graph.publisher(JointState, "/needle/joint_states", contract_qos("needle_joint_states"))
     poses = graph.publisher(PoseStamped, "/tracker/pose", contract_qos("tracker_pose"))
     graph.wait_for_subscribers(joints)
