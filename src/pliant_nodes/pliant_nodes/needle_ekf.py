@@ -34,7 +34,6 @@ from typing import Any
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped
-from rclpy.clock import Clock, ClockType
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
@@ -72,7 +71,6 @@ class NeedleEkfNode(PliantNode):
         self.last_joint: tuple[float, tuple[float, float] | None] | None = None  # (stamp, positions)
         self.pending: list[tuple[float, np.ndarray]] = []  # measurements waiting for their inputs, by stamp
         self.late = 0  # measurements filtered without the joint states up to their capture time
-        self.steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.joint_wall: float | None = None  # steady time of the last joint state: is that stream alive?
         self.mode = "waiting"
         self.pub_est = publisher(self, "needle_estimate")
@@ -148,9 +146,6 @@ class NeedleEkfNode(PliantNode):
             return
         insort(self.pending, (t, g[:3, 3]), key=lambda m: m[0])
         self.drain()
-
-    def steady_s(self) -> float:
-        return float(self.steady.now().nanoseconds) * 1e-9
 
     def joints_silent(self) -> bool:
         return self.joint_wall is None or self.steady_s() - self.joint_wall > float(self.np["input_wait_s"])

@@ -28,7 +28,6 @@ from typing import Any
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PointStamped, PoseStamped, PoseWithCovarianceStamped
-from rclpy.clock import Clock, ClockType
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
@@ -67,7 +66,6 @@ class NeedleMonitor(PliantNode):
         self.newest_estimate = -math.inf
         self.joint_t = -math.inf  # stamp of the newest joint state
         self.at_rest_since: float | None = None  # joint-state stamp from which the stage is at rest
-        self.steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.settle_timer = self.create_timer(0.1, self.try_finish, clock=self.steady)
         self.subs = [subscription(self, "needle_tip_truth", self.on_truth),
                      subscription(self, "needle_estimate", self.on_estimate),
@@ -122,9 +120,9 @@ class NeedleMonitor(PliantNode):
                 self.trace = NeedleTrace(label="needle", target=p)
 
     def on_joints(self, msg: JointState) -> None:
-        names = list(msg.name)
-        if "insertion" in names and len(msg.position) == len(names):
-            self.insertion = float(msg.position[names.index("insertion")])
+        pos = cv.parse_needle_positions(msg)
+        if pos is not None:
+            self.insertion = pos[0]
         t = cv.seconds_from_stamp(msg.header.stamp)
         if t <= self.joint_t:
             return
@@ -170,9 +168,6 @@ class NeedleMonitor(PliantNode):
         self.completion = msg
         self.completion_wall = self.steady_s()
         self.try_finish()
-
-    def steady_s(self) -> float:
-        return float(self.steady.now().nanoseconds) * 1e-9
 
     def caught_up(self) -> bool:
         """This node's data describe the end: the stage at rest and the truth up to then."""

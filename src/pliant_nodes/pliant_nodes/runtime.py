@@ -20,6 +20,7 @@ from typing import ClassVar, TypeVar
 import rclpy
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from rclpy._rclpy_pybind11 import RCLError
+from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException, ParameterException
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
@@ -51,6 +52,17 @@ class PliantNode(Node):
         self.exit_code: int | None = None
         self._metrics_pub = publisher(self, "run_metrics")
         self._status_pub = publisher(self, "run_status")
+
+    @property
+    def steady(self) -> Clock:
+        """A steady (wall, monotonic) clock, for timeouts that must not follow sim time."""
+        clock = getattr(self, "_steady", None)
+        if clock is None:
+            clock = self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+        return clock
+
+    def steady_s(self) -> float:
+        return float(self.steady.now().nanoseconds) * 1e-9
 
     @property
     def drain_progress(self) -> int:
