@@ -34,7 +34,10 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.serialization import serialize_message
 from std_msgs.msg import String
 
-from pliant_bag.bagfile import BagWriter, info, recover, typestore
+from pliant_bag.info import info
+from pliant_bag.reindex import reindex
+from pliant_bag.types import typestore
+from pliant_bag.writer import BagWriter
 
 ROOT = Path(__file__).resolve().parents[2]
 DOMAIN = "77"
@@ -80,7 +83,7 @@ def recorder_rate(node: rclpy.node.Node, rate: int, out: Path) -> tuple[int, int
         print(f"  (the recorder did not stop within 90 s of SIGINT at {rate} Hz)")
     node.destroy_publisher(pub)
     if not (out / "metadata.yaml").exists():
-        recover(out)
+        reindex(out)
     got = sum(t.count for t in info(out).topics)
     return sent, got
 

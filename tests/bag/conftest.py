@@ -25,3 +25,11 @@ def realbag() -> Callable[[str], Path]:
         return path
 
     return get
+
+
+@pytest.fixture
+def realbags() -> Path:
+    """The folder of the real rosbag2 bags (the test fails with the reason when absent)."""
+    if not REAL.is_dir():
+        pytest.fail(f"the real rosbag2 bags are missing at {REAL} (set PLIANT_REALBAGS)")
+    return REAL

@@ -15,7 +15,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pliant_bag.bagfile import BagError, BagWriter, decode, export, info, messages, recover, typestore
+from pliant_bag.errors import BagError
+from pliant_bag.export import export
+from pliant_bag.info import info
+from pliant_bag.reader import decode, messages
+from pliant_bag.reindex import reindex
+from pliant_bag.types import typestore
+from pliant_bag.writer import BagWriter
 
 STORE = typestore()
 
@@ -42,6 +48,9 @@ def test_missing_metadata_and_topics_have_clear_errors(tmp_path: Path, realbag: 
     with pytest.raises(BagError, match="no bag"):
         info(tmp_path / "nothing")
     (tmp_path / "half").mkdir()
+    with pytest.raises(BagError, match="not a bag"):
+        info(tmp_path / "half")
+    (tmp_path / "half" / "x_0.mcap").write_bytes(b"\x89MCAP0\r\n")
     with pytest.raises(BagError, match="reindex"):
         info(tmp_path / "half")
     with pytest.raises(BagError, match="no topic"):
@@ -123,9 +132,10 @@ def test_zstd_message_compression_round_trips(tmp_path: Path) -> None:
 WRITER = textwrap.dedent("""
     import sys
     from pathlib import Path
-    from pliant_bag.bagfile import BagWriter, typestore
+    from pliant_bag.types import typestore
+    from pliant_bag.writer import BagWriter
     s = typestore()
-    w = BagWriter(Path(sys.argv[1]), storage=sys.argv[2])
+    w = BagWriter(Path(sys.argv[1]), storage=sys.argv[2], custom={"pliant.scenario": "killed"})
     w.add("/n", "std_msgs/msg/UInt32")
     for k in range(60000):
         w.write("/n", 1000 * k, bytes(s.serialize_cdr(s.types["std_msgs/msg/UInt32"](data=k), "std_msgs/msg/UInt32")))
@@ -144,21 +154,25 @@ def test_a_killed_writer_leaves_a_bag_that_reindex_recovers(tmp_path: Path, stor
     p.wait(timeout=10)
     with pytest.raises(BagError, match="reindex"):
         info(path)
-    r = recover(path)
+    r = reindex(path)
     n = r.topics["/n"][1]
     assert n > 0
     values = [decode(c, d).data for c, _, d in messages(path)]
     assert values == list(range(n)), "every recovered message, in order, none invented"
-    assert (tmp_path / "bag.damaged").is_dir(), "the damaged files are kept"
     if storage == "mcap":
-        assert r.truncated and n < 60000, "the chunk being written is lost, the ones before are not"
+        assert r.action == "recovered" and r.lost and n < 60000, "the chunk being written is lost, not the others"
+        assert r.moved_aside == tmp_path / "bag.damaged" and (tmp_path / "bag.damaged" / "bag.mcap").is_file()
+    else:  # every 1,000 messages were committed: the files are whole, only metadata.yaml was missing
+        assert r.action == "metadata" and n == 60000 and not r.lost
+    assert reindex(path).action == "healthy", "a second reindex changes nothing"
+    assert info(path).custom["pliant.scenario"] == "killed", "the custom metadata survives the crash"
 
 
 def test_export_csv_and_npz(tmp_path: Path, realbag: Callable[[str], Path]) -> None:
     n = export(realbag("sqlite3_talker"), "/rosout", ["level", "stamp.sec"], tmp_path / "log.csv")
     assert n == 10
     rows = list(csv.reader((tmp_path / "log.csv").open()))
-    assert rows[0] == ["t_s", "level", "stamp.sec"] and len(rows) == 11
+    assert rows[0] == ["t_s", "t_ns", "level", "stamp.sec"] and len(rows) == 11
     path = tmp_path / "bag"
     w = BagWriter(path)
     w.add("/a", "std_msgs/msg/Float64MultiArray")

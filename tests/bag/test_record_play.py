@@ -20,7 +20,11 @@ from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, Qo
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Header, String
 
-from pliant_bag.bagfile import BagWriter, decode, info, messages, recover, typestore
+from pliant_bag.info import info
+from pliant_bag.reader import decode, messages
+from pliant_bag.reindex import reindex
+from pliant_bag.types import typestore
+from pliant_bag.writer import BagWriter
 from pliant_nodes import conversions as cv
 from pliant_orchestrator.launcher import ManagedProcess
 from pliant_orchestrator.scenario import NodeSpec
@@ -132,7 +136,7 @@ def test_recorder_killed_leaves_a_bag_that_reindex_recovers(graph: Graph, tmp_pa
     assert wait_until(lambda: committed(tmp_path / "bag") >= 50, 20), "the recorder committed heartbeats"
     rec.send(signal.SIGKILL)
     assert ended(rec, 10) == -signal.SIGKILL
-    r = recover(tmp_path / "bag")
+    r = reindex(tmp_path / "bag")
     got = beats(tmp_path / "bag", "/probe/heartbeat")
     assert r.topics["/probe/heartbeat"][1] == len(got) >= 50
     assert got == list(range(got[0], got[0] + len(got)))

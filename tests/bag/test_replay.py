@@ -14,7 +14,7 @@ import pytest
 from geometry_msgs.msg import PoseArray, PoseWithCovarianceStamped
 from std_msgs.msg import Float64
 
-from pliant_bag.bagfile import decode, messages
+from pliant_bag.reader import decode, messages
 from pliant_core.contract import load_contract
 from pliant_nodes import conversions as cv
 from pliant_nodes.interfaces import qos_profile

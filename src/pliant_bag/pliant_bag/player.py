@@ -6,8 +6,15 @@ Options: ``loop``, ``start_offset_s``, ``duration_s``, ``topics`` / ``include`` 
 ``exclude``, ``clock`` (publish /clock with bag time so that ``use_sim_time`` nodes follow
 the bag), ``start_paused``; services ``player/pause``, ``player/resume``, ``player/step``;
 progress logged every ``progress_period_s``. Plays bags written by the real ``ros2 bag``
-(sqlite3 and MCAP, split bags, older metadata versions); topics whose type is not
-installed are skipped with a warning naming them. Reports completion (run_status) and ends
+(sqlite3 and MCAP, split bags, older metadata versions, a bare .mcap / .db3 file); topics
+whose type is not installed are skipped with a warning naming them.
+
+Playing starts only once subscribers can receive the first message: by default
+(``match_existing``) every subscriber the graph already lists on a played topic (or
+/clock) must have matched its publisher, with matching steady for ``settle_s``; ``wait_for``
+names topics that must have a matched subscriber, ``wait_for_subscribers`` a count for
+every topic, ``delay_s`` a minimum wait; ``wait_timeout_s`` bounds it all (then a warning
+names what is missing, and playing starts). Reports completion (run_status) and ends
 when the bag is played (unless ``loop``).
 """
 
@@ -26,8 +33,9 @@ from rosbags.interfaces import Connection
 from rosgraph_msgs.msg import Clock
 from std_srvs.srv import Trigger
 
-from pliant_bag.bagfile import BagError, open_reader, read_messages
+from pliant_bag.errors import BagError
 from pliant_bag.qos import for_playback
+from pliant_bag.reader import Bag, read_messages
 from pliant_core.deformable.config import Param
 from pliant_core.errors import ConfigError
 from pliant_nodes import conversions as cv
@@ -48,9 +56,17 @@ PLAYER_PARAMS: dict[str, Param] = {
     "clock": Param(False, "publish /clock with the bag's time"),
     "clock_rate_hz": Param(100.0, "/clock rate, Hz", 1.0, 10000.0),
     "start_paused": Param(False, "wait for player/resume (or player/step) before publishing"),
-    "delay_s": Param(0.5, "wait this long after start-up (subscribers match) before playing, s", 0.0, 60.0),
-    "wait_for_subscribers": Param(0, "then also wait until every played topic has this many subscribers", 0, 1000),
-    "wait_timeout_s": Param(30.0, "give up waiting for subscribers after this long (and play), s", 0.0, 3600.0),
+    "delay_s": Param(0.5, "wait at least this long after start-up before playing, s", 0.0, 3600.0),
+    "match_existing": Param(True, "before the first message, wait until every subscriber the graph shows on a "
+                            "played topic (or /clock) has matched its publisher and matching has been "
+                            "steady for settle_s"),
+    "settle_s": Param(0.5, "matching must be unchanged this long before playing starts, s", 0.0, 60.0),
+    "wait_for": Param("", "comma-separated topics (as played, after remap) that must each have a matched "
+                      "subscriber before playing starts"),
+    "wait_for_subscribers": Param(0, "also wait until every played topic has this many matched subscribers",
+                                  0, 1000),
+    "wait_timeout_s": Param(30.0, "give up waiting for subscribers after this long (warn, then play), s",
+                            0.0, 3600.0),
     "progress_period_s": Param(1.0, "progress log period, s (0 = none)", 0.0, 3600.0),
 }
 
@@ -75,8 +91,10 @@ class Player(PliantNode):
         self.only = {t.strip() for t in str(p["topics"]).split(",") if t.strip()}
         self.p = p
         self.path = Path(p["bag"])
-        self.reader = open_reader(self.path)  # BagError (a ConfigError-like ValueError) → exit 2
+        self.bag = Bag(self.path)  # BagError (a ConfigError-like ValueError) → exit 2
+        self.reader = self.bag.reader
         self.pubs: dict[int, Any] = {}
+        self.pub_names: dict[str, Any] = {}
         skipped: list[str] = []
         for c in self.reader.connections:
             if not self.selected(c.topic):
@@ -87,7 +105,10 @@ class Player(PliantNode):
                 skipped.append(f"{c.topic} [{c.msgtype}]")
                 continue
             qos = for_playback(c.ext.offered_qos_profiles)  # type: ignore[union-attr]
-            self.pubs[c.id] = self.create_publisher(cls, self.remap.get(c.topic, c.topic), qos)
+            name = self.remap.get(c.topic, c.topic)
+            if name not in self.pub_names:
+                self.pub_names[name] = self.create_publisher(cls, name, qos)
+            self.pubs[c.id] = self.pub_names[name]
         if skipped:
             self.get_logger().warning(f"skipping topics whose type is not installed here: {', '.join(skipped)}")
         if not self.pubs:
@@ -115,6 +136,15 @@ class Player(PliantNode):
         self.bag_now = self.t0
         self.done = False
         self.pub_clock = publisher(self, "clock") if p["clock"] else None
+        if self.pub_clock is not None:
+            self.pub_names[self.pub_clock.topic_name] = self.pub_clock
+        self.wait_for = [t.strip() for t in str(p["wait_for"]).split(",") if t.strip()]
+        unknown = [t for t in self.wait_for if t not in self.pub_names]
+        if unknown:
+            raise ConfigError(f"player: wait_for names topic(s) {unknown} that are not played; played: "
+                              f"{sorted(self.pub_names)}")
+        self.match_seen: tuple[tuple[int, int], ...] | None = None
+        self.match_since = 0
         self.srv = [service(self, "player_pause", self.on_pause), service(self, "player_resume", self.on_resume),
                     service(self, "player_step", self.on_step)]
         self.lock = threading.RLock()
@@ -176,11 +206,12 @@ class Player(PliantNode):
         if now < self.start_after:
             return (self.start_after - now) * 1e-9
         if self.wall0 is None:
-            need = int(self.p["wait_for_subscribers"])
-            waited = (now - self.start_after) * 1e-9
-            if need and waited < float(self.p["wait_timeout_s"]) and any(
-                    pub.get_subscription_count() < need for pub in self.pubs.values()):
-                return 0.02
+            waiting = self.still_waiting(now)
+            if waiting:
+                if (now - self.start_after) * 1e-9 < float(self.p["wait_timeout_s"]):
+                    return 0.02
+                self.get_logger().warning(f"playing without: {'; '.join(waiting)} (wait_timeout_s "
+                                          f"{float(self.p['wait_timeout_s']):g} s passed)")
             self.wall0 = now
         bag_due = self.t0 + int((now - self.wall0) * self.rate)
         while (m := self.next_message()) is not None and m[1] <= bag_due:
@@ -195,6 +226,30 @@ class Player(PliantNode):
             self.finish()
             return None
         return (m[1] - bag_due) / self.rate * 1e-9
+
+    def still_waiting(self, now: int) -> list[str]:
+        """What playing still waits for (empty: start). Matching is publisher-side: a
+        subscriber counts once its reader has matched this node's writer, not when the graph
+        merely lists it."""
+        state = tuple((pub.get_subscription_count(), self.count_subscribers(name))
+                      for name, pub in sorted(self.pub_names.items()))
+        if state != self.match_seen:
+            self.match_seen, self.match_since = state, now
+        out = []
+        for name in self.wait_for:
+            if self.pub_names[name].get_subscription_count() < 1:
+                out.append(f"a subscriber on {name}")
+        need = int(self.p["wait_for_subscribers"])
+        for name, pub in sorted(self.pub_names.items()):
+            if need and pub.get_subscription_count() < need:
+                out.append(f"{need} subscribers on {name}")
+        if self.p["match_existing"]:
+            for (matched, listed), name in zip(state, sorted(self.pub_names), strict=True):
+                if matched < listed:
+                    out.append(f"{listed - matched} listed subscriber(s) of {name} to match")
+            if not out and (now - self.match_since) * 1e-9 < float(self.p["settle_s"]):
+                out.append("matching to settle")
+        return out
 
     def tick_clock(self) -> None:
         with self.lock:
@@ -219,7 +274,7 @@ class Player(PliantNode):
         self.done = True
         # Delivery is asynchronous: let reliable subscribers acknowledge everything before the
         # publishers go away with the node.
-        for pub in self.pubs.values():
+        for pub in self.pub_names.values():
             try:
                 pub.wait_for_all_acked(Duration(seconds=5))
             except Exception:  # best-effort publishers or an rmw without the call
@@ -284,7 +339,7 @@ class Player(PliantNode):
         self.wake.set()
         if self.thread.is_alive():
             self.thread.join(timeout=2.0)
-        self.reader.close()
+        self.bag.close()
         super().destroy_node()
 
 

@@ -41,9 +41,9 @@ from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.exceptions import InvalidHandle
 from rclpy.qos import QoSProfile
 
-from pliant_bag.bagfile import BagWriter
 from pliant_bag.losses import LossLedger
 from pliant_bag.qos import for_subscription, to_bag
+from pliant_bag.writer import BagWriter
 from pliant_core.contract import QosSpec, load_contract
 from pliant_core.deformable.config import Param
 from pliant_core.errors import ConfigError

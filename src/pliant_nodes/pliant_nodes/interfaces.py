@@ -25,8 +25,9 @@ def qos_profile(spec: QosSpec) -> QoSProfile:
 
 
 def message_class(type_name: str) -> Any:
-    """``geometry_msgs/msg/PoseArray`` → the generated Python class."""
-    pkg, kind, name = type_name.split("/")
+    """``geometry_msgs/msg/PoseArray`` (or ``geometry_msgs/PoseArray``) → the generated Python class."""
+    parts = type_name.split("/")
+    pkg, kind, name = (parts[0], "msg", parts[1]) if len(parts) == 2 else parts
     module = importlib.import_module(f"{pkg}.{kind}")
     return getattr(module, name)
 

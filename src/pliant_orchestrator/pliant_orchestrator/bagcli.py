@@ -1,4 +1,4 @@
-"""``scripts/pliant bag …``: record, play, info, export, plot, reindex (tools of pliant_bag)."""
+"""``scripts/pliant bag …``: record, play, info, export, plot, reindex, convert (tools of pliant_bag)."""
 
 from __future__ import annotations
 
@@ -44,22 +44,27 @@ def cmd_play(a: argparse.Namespace) -> int:
     params: dict[str, Any] = {"bag": str(a.bag), "rate": a.rate, "loop": a.loop, "start_offset_s": a.start,
                               "duration_s": a.duration, "topics": ",".join(a.topics), "include": a.include,
                               "exclude": a.exclude, "remap": ",".join(a.remap), "clock": a.clock,
-                              "start_paused": a.paused}
+                              "start_paused": a.paused, "wait_for": ",".join(a.wait_for),
+                              "wait_for_subscribers": a.wait_for_subscribers, "match_existing": not a.no_match_wait}
+    if a.delay is not None:
+        params["delay_s"] = a.delay
+    if a.wait_timeout is not None:
+        params["wait_timeout_s"] = a.wait_timeout
     return main(["player", *_ros_args(params)])
 
 
 def cmd_info(a: argparse.Namespace) -> int:
-    from pliant_bag.bagfile import info, summary_json
+    from pliant_bag.info import info
 
     i = info(Path(a.bag))
-    print(summary_json(i) if a.json else i.render())
+    print(i.to_json() if a.json else i.render())
     return 0
 
 
 def cmd_export(a: argparse.Namespace) -> int:
-    from pliant_bag.bagfile import export
+    from pliant_bag.export import export
 
-    n = export(Path(a.bag), a.topic, a.field, Path(a.out))
+    n = export(Path(a.bag), a.topic, a.field or [], Path(a.out))
     print(f"wrote {n} rows of {a.topic} to {a.out}")
     return 0
 
@@ -74,13 +79,21 @@ def cmd_plot(a: argparse.Namespace) -> int:
 
 
 def cmd_reindex(a: argparse.Namespace) -> int:
-    from pliant_bag.bagfile import recover
+    from pliant_bag.reindex import reindex
 
-    r = recover(Path(a.bag))
-    print(f"recovered {a.bag} ({r.storage}{', the last chunk was incomplete' if r.truncated else ''}); the damaged "
-          f"files are kept in {a.bag}.damaged")
-    for topic, (typ, n) in sorted(r.topics.items()):
-        print(f"  {topic} [{typ}]: {n} messages")
+    r = reindex(Path(a.bag))
+    print(r.render(Path(a.bag)))
+    return 1 if r.lost else 0
+
+
+def cmd_convert(a: argparse.Namespace) -> int:
+    from pliant_bag.convert import convert
+
+    counts = convert(Path(a.bag), Path(a.output), storage=a.storage, compression=a.compression,
+                     topics=a.topics, include=a.include, exclude=a.exclude, progress_every=100_000)
+    print(f"wrote {sum(counts.values())} messages of {len(counts)} topics to {a.output}")
+    for topic, n in sorted(counts.items()):
+        print(f"  {topic}: {n}")
     return 0
 
 
@@ -111,6 +124,16 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--remap", action="append", default=[], metavar="FROM:=TO")
     p.add_argument("--clock", action="store_true", help="publish /clock with the bag's time")
     p.add_argument("--paused", action="store_true", help="start paused (player/resume, player/step)")
+    p.add_argument("--delay", type=float, default=None, metavar="S", help="wait at least S s before playing "
+                   "(default 0.5)")
+    p.add_argument("--wait-for", action="append", default=[], metavar="TOPIC[,TOPIC]",
+                   help="wait until each topic has a matched subscriber")
+    p.add_argument("--wait-for-subscribers", type=int, default=0, metavar="N",
+                   help="wait until every played topic has N matched subscribers")
+    p.add_argument("--wait-timeout", type=float, default=None, metavar="S",
+                   help="play anyway (with a warning) after S s of waiting (default 30)")
+    p.add_argument("--no-match-wait", action="store_true",
+                   help="do not wait for the subscribers already in the graph to match")
     p.set_defaults(func=cmd_play)
     i = bs.add_parser("info", help="duration, topics, counts, rates, storage, size")
     i.add_argument("bag")
@@ -119,13 +142,23 @@ def add_parser(sub: Any) -> None:
     e = bs.add_parser("export", help="chosen fields of one topic to CSV or NumPy (.npz)")
     e.add_argument("bag")
     e.add_argument("topic")
-    e.add_argument("--field", action="append", required=True, help="dotted field, e.g. point.x (repeatable)")
+    e.add_argument("--field", action="append", help="dotted field, e.g. point.x or header (repeatable; "
+                   "default: every field)")
     e.add_argument("--out", required=True, help="file.csv or file.npz")
     e.set_defaults(func=cmd_export)
     g = bs.add_parser("plot", help="the scenario figures from a bag alone")
     g.add_argument("bag")
     g.add_argument("--out", help="directory for the figures (default: the bag's)")
     g.set_defaults(func=cmd_plot)
-    x = bs.add_parser("reindex", help="recover a bag whose writer was killed (rewrites metadata)")
-    x.add_argument("bag")
+    x = bs.add_parser("reindex", help="rebuild metadata.yaml, or recover a damaged bag (originals are kept)")
+    x.add_argument("bag", help="bag directory or bare .mcap / .db3 file")
     x.set_defaults(func=cmd_reindex)
+    c = bs.add_parser("convert", help="copy a bag: MCAP <-> sqlite3, compression, topic selection")
+    c.add_argument("bag")
+    c.add_argument("-o", "--output", required=True, help="new bag directory (never overwritten)")
+    c.add_argument("--storage", choices=("mcap", "sqlite3"), default=None, help="default: the source's")
+    c.add_argument("--compression", choices=("none", "zstd"), default="none")
+    c.add_argument("--topics", nargs="*", default=[])
+    c.add_argument("--include", default="", help="regular expression topics must match")
+    c.add_argument("--exclude", default="", help="regular expression of topics to leave out")
+    c.set_defaults(func=cmd_convert)

@@ -17,7 +17,8 @@ from typing import Any
 
 import numpy as np
 
-from pliant_bag.bagfile import decode, info, messages
+from pliant_bag.info import info
+from pliant_bag.reader import decode, messages
 from pliant_core.needle.task import NeedleTrace
 from pliant_core.shape.trace import ShapeTrace
 from pliant_core.target.task import TargetTrace
