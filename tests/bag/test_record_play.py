@@ -241,3 +241,40 @@ def test_player_remaps_offsets_and_loops(graph: Graph, realbag: Callable[[str], 
     first = got[:len(got)]
     assert first[0] == words[4], "2 s into a 2 Hz bag: the fifth message first"
     assert words[-1] in first and first[first.index(words[-1]) + 1] == words[4], "then again from the offset"
+
+
+def short_bag(path: Path, n: int = 20) -> list[str]:
+    """``n`` String messages on /replay, 10 ms apart (0.19 s of bag)."""
+    s = typestore()
+    w = BagWriter(path)
+    w.add("/replay", "std_msgs/msg/String")
+    for k in range(n):
+        data = bytes(s.serialize_cdr(s.types["std_msgs/msg/String"](data=f"m{k}"), "std_msgs/msg/String"))
+        w.write("/replay", 10**9 + k * 10_000_000, data)
+    w.close()
+    return [f"m{k}" for k in range(n)]
+
+
+@pytest.mark.parametrize("clock", [False, True])
+def test_a_running_subscriber_gets_all_of_a_short_replay_every_time(graph: Graph, tmp_path: Path,
+                                                                     clock: bool) -> None:
+    """20 fresh players, 10 at a time (a loaded start), each with the default wait only: the
+    subscribers that were already running receive every message from the first."""
+    sent = short_bag(tmp_path / "bag")
+    got: dict[int, list[str]] = {k: [] for k in range(20)}
+    for k in range(20):
+        graph.node.create_subscription(String, f"/replay_{k}", lambda m, k=k: got[k].append(m.data), 100)
+    ticks = graph.collect(Clock, "/clock", 100) if clock else []
+    for batch in range(2):
+        procs = [graph.start(NodeSpec(name=f"player_{k}", package="pliant_bag", executable="player",
+                                      parameters={"bag": str(tmp_path / "bag"), "remap": f"/replay:=/replay_{k}",
+                                                  "clock": clock}))
+                 for k in range(batch * 10, batch * 10 + 10)]
+        for p in procs:
+            assert ended(p, 60) == 0, p.log_path.read_text()[-2000:]
+    wait_until(lambda: all(len(v) == len(sent) for v in got.values()), 10)
+    # (the players' logs say when each started and what had matched)
+    short = {k: len(v) for k, v in got.items() if v != sent}
+    assert not short, f"replays that missed messages (received of {len(sent)}): {short}"
+    if clock:
+        assert ticks, "/clock reached its subscriber"

@@ -12,7 +12,8 @@ whose type is not installed are skipped with a warning naming them.
 Playing starts only once subscribers can receive the first message: by default
 (``match_existing``) every subscriber the graph already lists on a played topic (or
 /clock) must have matched its publisher, with matching steady for ``settle_s``; ``wait_for``
-names topics that must have a matched subscriber, ``wait_for_subscribers`` a count for
+names topics that must have a matched subscriber (a topic nobody lists yet gets
+``discovery_s`` from start-up for a subscriber to be discovered), ``wait_for_subscribers`` a count for
 every topic, ``delay_s`` a minimum wait; ``wait_timeout_s`` bounds it all (then a warning
 names what is missing, and playing starts). Reports completion (run_status) and ends
 when the bag is played (unless ``loop``).
@@ -61,6 +62,9 @@ PLAYER_PARAMS: dict[str, Param] = {
                             "played topic (or /clock) has matched its publisher and matching has been "
                             "steady for settle_s"),
     "settle_s": Param(0.5, "matching must be unchanged this long before playing starts, s", 0.0, 60.0),
+    "discovery_s": Param(4.0, "with match_existing, a played topic that no subscriber in the graph lists yet "
+                         "waits until this long after start-up for one to be discovered (Fast DDS repeats a "
+                         "participant announcement missed at start every 3 s), s", 0.0, 600.0),
     "wait_for": Param("", "comma-separated topics (as played, after remap) that must each have a matched "
                       "subscriber before playing starts"),
     "wait_for_subscribers": Param(0, "also wait until every played topic has this many matched subscribers",
@@ -130,7 +134,8 @@ class Player(PliantNode):
         self.paused = bool(p["start_paused"])
         self.wall0: int | None = None   # node time (ns) at which bag time t0 plays
         self.pause_at: int | None = None
-        self.start_after = self.now_ns() + int(float(p["delay_s"]) * 1e9)
+        self.created = self.now_ns()
+        self.start_after = self.created + int(float(p["delay_s"]) * 1e9)
         self.played = 0
         self.loops = 0
         self.bag_now = self.t0
@@ -212,6 +217,9 @@ class Player(PliantNode):
                     return 0.02
                 self.get_logger().warning(f"playing without: {'; '.join(waiting)} (wait_timeout_s "
                                           f"{float(self.p['wait_timeout_s']):g} s passed)")
+            matched = {n: p.get_subscription_count() for n, p in sorted(self.pub_names.items())}
+            self.get_logger().info(f"starting after {(now - self.created) * 1e-9:.2f} s; matched subscribers: "
+                                   + ", ".join(f"{n} {c}" for n, c in matched.items()))
             self.wall0 = now
         bag_due = self.t0 + int((now - self.wall0) * self.rate)
         while (m := self.next_message()) is not None and m[1] <= bag_due:
@@ -244,9 +252,12 @@ class Player(PliantNode):
             if need and pub.get_subscription_count() < need:
                 out.append(f"{need} subscribers on {name}")
         if self.p["match_existing"]:
+            young = (now - self.created) * 1e-9 < float(self.p["discovery_s"])
             for (matched, listed), name in zip(state, sorted(self.pub_names), strict=True):
                 if matched < listed:
                     out.append(f"{listed - matched} listed subscriber(s) of {name} to match")
+                elif listed == 0 and young:
+                    out.append(f"discovery of subscribers on {name}")
             if not out and (now - self.match_since) * 1e-9 < float(self.p["settle_s"]):
                 out.append("matching to settle")
         return out

@@ -133,7 +133,7 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--wait-timeout", type=float, default=None, metavar="S",
                    help="play anyway (with a warning) after S s of waiting (default 30)")
     p.add_argument("--no-match-wait", action="store_true",
-                   help="do not wait for the subscribers already in the graph to match")
+                   help="do not wait for the subscribers already in the graph to match (nor for discovery)")
     p.set_defaults(func=cmd_play)
     i = bs.add_parser("info", help="duration, topics, counts, rates, storage, size")
     i.add_argument("bag")
