@@ -14,6 +14,7 @@ import pytest
 from geometry_msgs.msg import PoseArray, PoseWithCovarianceStamped
 from std_msgs.msg import Float64
 
+from pliant_bag.info import info
 from pliant_bag.reader import decode, messages
 from pliant_core.contract import load_contract
 from pliant_nodes import conversions as cv
@@ -36,6 +37,8 @@ def test_replayed_tracker_and_actuator_data_reproduce_the_ekf(graph: Graph, tmp_
                          check=False)
     assert res.returncode == 0, (res.stdout + res.stderr)[-3000:]
     bag = run_dir / "bag"
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert summary["metrics"]["bag_messages"] == info(bag).messages, "the summary counts what the bag holds"
     figures = plot_bag(bag, tmp_path / "figures")
     assert {f.name for f in figures} == {"needle_path.png", "needle_error.png"}, "the figures from the bag alone"
     recorded = {}

@@ -11,7 +11,7 @@ import yaml
 from pliant_core.contract import load_contract
 from pliant_orchestrator.docs import render_readme
 from pliant_orchestrator.launcher import ros_args
-from pliant_orchestrator.run import resolved_parameters
+from pliant_orchestrator.run import resolved_parameters, with_recorder
 from pliant_orchestrator.scenario import (
     ScenarioError,
     apply_overrides,
@@ -170,3 +170,14 @@ def test_malformed_containers_are_rejected(mutate: Any, message: str) -> None:
 def test_readme_topics_table_is_current() -> None:
     text = (ROOT / "README.md").read_text()
     assert render_readme(text) == text, "README topics table is stale: run scripts/pliant docs"
+
+
+def test_a_requested_recording_is_required_and_never_overwrites(tmp_path: Path) -> None:
+    scenario = load_scenario("shape_ellipse")
+    rec = with_recorder(scenario, tmp_path)
+    spec = rec.nodes[0]
+    assert spec.executable == "recorder" and spec.required, "a recorder that fails fails the run"
+    assert spec.parameters["output"] == str((tmp_path / "bag").resolve())
+    (tmp_path / "bag").mkdir()
+    with pytest.raises(ScenarioError, match="exists already"):
+        with_recorder(scenario, tmp_path)

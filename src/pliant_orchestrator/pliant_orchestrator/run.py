@@ -107,10 +107,34 @@ def with_recorder(scenario: Scenario, run_dir: Path, *, storage: str = "mcap") -
     topics = rec.get("topics", [])
     if not isinstance(topics, list) or not all(isinstance(t, str) for t in topics):
         raise ScenarioError(f"scenario {scenario.name!r}: record.topics must be a list of topic names")
-    spec = NodeSpec(name="recorder", package="pliant_bag", executable="recorder", required=False,
+    if (run_dir / "bag").exists():
+        raise ScenarioError(f"{run_dir / 'bag'} exists already: a bag is never overwritten (choose another run "
+                            f"directory)")
+    # A requested recording is part of the run: a recorder that fails fails the run.
+    spec = NodeSpec(name="recorder", package="pliant_bag", executable="recorder", required=True,
                     parameters={"output": str((run_dir / "bag").resolve()), "storage": str(rec.get("storage", storage)),
                                 "topics": ",".join(topics), "custom_data": json.dumps(custom)})
     return dataclasses.replace(scenario, nodes=(spec, *scenario.nodes))
+
+
+def _final_bag_counts(procs: list[ManagedProcess]) -> dict[str, float]:
+    """The recorder's own final counts, from the closed bag (its last metrics message may
+    not reach the orchestrator before the recorder exits)."""
+    for p in procs:
+        spec = p.spec
+        if not (isinstance(spec, NodeSpec) and spec.package == "pliant_bag" and spec.executable == "recorder"):
+            continue
+        meta_path = Path(str(spec.parameters.get("output", ""))) / "metadata.yaml"
+        try:
+            meta = yaml.safe_load(meta_path.read_text(encoding="utf-8"))["rosbag2_bagfile_information"]
+            counts = json.loads((meta.get("custom_data") or {}).get("pliant.counts", "{}"))
+        except (OSError, KeyError, TypeError, ValueError, yaml.YAMLError):
+            return {}
+        if counts:
+            return {"bag_messages": float(sum(c["recorded"] for c in counts.values())),
+                    "bag_messages_lost": float(sum(c["lost"] for c in counts.values()))}
+        return {"bag_messages": float(meta.get("message_count", 0))}
+    return {}
 
 
 def _node_up(monitor: Any, proc: ManagedProcess) -> Callable[[], bool]:
@@ -209,6 +233,7 @@ def run_scenario(scenario: Scenario, opts: RunOptions) -> RunResult:
         say("stopping nodes")
         stop_all(procs, sigint_timeout_s=opts.sigint_timeout_s, sigterm_timeout_s=opts.sigterm_timeout_s, log=say)
         metrics = monitor.flat_metrics() if monitor is not None else {}
+        metrics.update(_final_bag_counts(procs))
         if monitor is not None and not monitor.close():
             clean_teardown = False
             say("the orchestrator's DDS participant did not close within 10 s: left to the process exit")
