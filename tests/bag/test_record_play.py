@@ -278,3 +278,29 @@ def test_a_running_subscriber_gets_all_of_a_short_replay_every_time(graph: Graph
     assert not short, f"replays that missed messages (received of {len(sent)}): {short}"
     if clock:
         assert ticks, "/clock reached its subscriber"
+
+
+# Per real bag: what the player can play here (installed types), or why it refuses.
+REAL_PLAYS = {"sqlite3_talker": 20, "mcap_talker": 20, "mcap_wbag": 6074, "sqlite3_empty": "hold no message",
+              "mcap_cdr_test": "no topic to play", "mcap_service_events": "no topic to play",
+              "sqlite3_service_events": "no topic to play",
+              "mcap_reindex_no_metadata/multiple_files_0.mcap": 1324}
+
+
+def test_every_real_bag_plays_or_is_refused_by_name(graph: Graph, realbags: Path) -> None:
+    procs = {name: graph.start(NodeSpec(name=f"player_{k}", package="pliant_bag", executable="player",
+                                        parameters={"bag": str(realbags / name), "rate": 20.0,
+                                                    "remap": ",".join(f"{t}:=/real_{k}{t}" for t in
+                                                                      ("/topic", "/rosout", "/chatter")),
+                                                    "discovery_s": 0.0}))
+             for k, name in enumerate(REAL_PLAYS)}
+    for name, proc in procs.items():
+        want = REAL_PLAYS[name]
+        code = ended(proc, 120)
+        log = proc.log_path.read_text()
+        if isinstance(want, int):
+            assert code == 0 and f"played {want} messages" in log, f"{name}: {log[-1500:]}"
+        else:
+            assert code == 2 and want in log, f"{name}: {log[-1500:]}"
+            if "service" in name or "cdr" in name:
+                assert "test_msgs/" in log, "the skipped types are named"
