@@ -241,3 +241,12 @@ def test_convert_refuses_an_existing_output_and_filters_topics(tmp_path: Path, r
         convert(realbag("mcap_talker"), out)
     with pytest.raises(BagError, match="ghost"):
         convert(realbag("mcap_talker"), tmp_path / "o2", topics=["/ghost"])
+
+
+def test_reindex_of_an_unreadable_database_leaves_it_alone(tmp_path: Path) -> None:
+    bag = tmp_path / "junk"
+    bag.mkdir()
+    (bag / "junk_0.db3").write_bytes(b"this is no database" * 300)
+    with pytest.raises(BagError, match=r"nothing could be read.*left as it was"):
+        reindex(bag)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["junk"] and (bag / "junk_0.db3").stat().st_size == 5700

@@ -208,6 +208,9 @@ def _recover(path: Path, directory: Path | None, files: list[Path], storage: str
                 notes.append(found.scan.problem)
     finally:
         writer.close()
+    if not kept and not refused and lost:  # nothing readable: leave the original exactly where it is
+        shutil.rmtree(work_root if work_root is not None else out, ignore_errors=True)
+        raise BagError(f"nothing could be read from {path} ({'; '.join(lost)}); it is left as it was")
     for topic, n in sorted(refused.items()):
         lost.append(f"{topic}: {n} messages (its type is not installed here and the bag stores no usable "
                     f"definition for it)")

@@ -343,14 +343,15 @@ def salvage(path: Path, into: Salvage) -> Iterator[tuple[str, int, bytes]]:
     try:
         db = _connect(path)
     except sqlite3.DatabaseError as exc:
-        into.scan.complete, into.scan.problem = False, f"{path.name}: {exc}"
+        into.scan.complete, into.scan.data_lost, into.scan.problem = False, True, f"{path.name}: {exc}"
         return
     con = db.con
     try:
         topics = _sqlite_topics(con)
     except sqlite3.DatabaseError as exc:
         db.close()
-        into.scan.complete, into.scan.problem = False, f"{path.name}: its topics table is unreadable ({exc})"
+        into.scan.complete, into.scan.data_lost = False, True
+        into.scan.problem = f"{path.name}: its topics table is unreadable ({exc})"
         return
     try:
         into.scan.topics = {t.name: t for t in topics.values()}
