@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -11,6 +12,7 @@ import yaml
 from pliant_core.contract import load_contract
 from pliant_orchestrator.docs import render_readme
 from pliant_orchestrator.launcher import ros_args
+from pliant_orchestrator.paramcheck import check_scenario
 from pliant_orchestrator.run import resolved_parameters, with_recorder
 from pliant_orchestrator.scenario import (
     ScenarioError,
@@ -37,6 +39,7 @@ def test_every_shipped_scenario_validates() -> None:
     for name in names:
         sc = load_scenario(name)
         assert sc.nodes
+        check_scenario(sc)  # every shipped value within its node's table
     hetero = load_scenario("shape_heterogeneous")  # two simulators, each in its namespace, both started
     assert hetero.ready_calls(load_contract()) == [("sim_resume", "/position_based/sim/resume"),
                                                    ("sim_resume", "/proposed/sim/resume")]
@@ -181,3 +184,26 @@ def test_a_requested_recording_is_required_and_never_overwrites(tmp_path: Path) 
     (tmp_path / "bag").mkdir()
     with pytest.raises(ScenarioError, match="exists already"):
         with_recorder(scenario, tmp_path)
+
+
+@pytest.mark.parametrize(("override", "message"), [
+    ("needle_actuator.max_speed=abc", r"needle_actuator.max_speed must be a finite number, got 'abc'"),
+    ("needle_actuator.max_speed=0,005", r"needle_actuator.max_speed must be a finite number"),
+    ("needle_actuator.max_speed=-1", r"needle_actuator.max_speed = -1.0 is outside its range"),
+    ("needle_actuator.max_speed=.nan", r"needle_actuator.max_speed must be a finite number"),
+    ("needle_ekf.confirm_after=2.5", r"needle_ekf.confirm_after must be an integer"),
+    ("magnetic_tracker.backend=7", r"magnetic_tracker.backend must be a string"),
+])
+def test_a_bad_value_is_refused_before_any_node_starts(override: str, message: str) -> None:
+    sc = apply_overrides(load_scenario("needle_insertion"), [override])
+    with pytest.raises(ScenarioError, match=message):
+        check_scenario(sc)
+
+
+def test_a_bad_value_in_a_later_params_file_is_refused(tmp_path: Path) -> None:
+    (tmp_path / "late.yaml").write_text("needle_actuator:\n  ros__parameters:\n    max_speed: fast\n")
+    sc = load_scenario("needle_insertion")
+    nodes = tuple(replace(n, params_files=(*n.params_files, tmp_path / "late.yaml")) if n.name == "needle_actuator"
+                  else n for n in sc.nodes)
+    with pytest.raises(ScenarioError, match=r"needle_actuator.max_speed must be a finite number, got 'fast'"):
+        check_scenario(replace(sc, nodes=nodes))

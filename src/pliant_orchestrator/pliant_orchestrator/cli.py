@@ -38,6 +38,7 @@ def _scenario(args: argparse.Namespace) -> Any:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
+    from pliant_orchestrator.paramcheck import check_scenario
     from pliant_orchestrator.run import RunOptions, default_run_dir, run_scenario, with_recorder
     from pliant_orchestrator.scenario import describe
 
@@ -50,6 +51,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     run_dir = Path(args.run_dir) if args.run_dir else default_run_dir(scenario)
     if args.record:
         scenario = with_recorder(scenario, run_dir, storage=args.record_storage)
+    check_scenario(scenario)  # every value against its node's table, before anything starts
     print(f"[pliant] scenario {scenario.name}: {describe(scenario)}", flush=True)
     result = run_scenario(
         scenario,

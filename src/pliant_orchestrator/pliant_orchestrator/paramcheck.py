@@ -1,0 +1,147 @@
+"""Every node's parameters checked before any node starts, from the same ``Param`` tables the
+nodes declare: a wrong type, a value out of range or a choice not offered is refused with
+the node, the parameter and the allowed range named (exit 2), instead of five nodes starting
+before the sixth refuses — or a node running at its default while the run records the bad
+value as applied."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from typing import Any
+
+from pliant_core.deformable.config import Param, check_value
+from pliant_core.errors import ConfigError
+from pliant_orchestrator.errors import ScenarioError
+
+
+def _backend(kind: str, name: Any) -> Mapping[str, Param]:
+    """A device backend's own PARAMS (the node declares them too); none when unknown here —
+    the node itself names the installed backends then."""
+    try:
+        from pliant_drivers.registry import backend_class
+
+        return dict(getattr(backend_class(kind, str(name)), "PARAMS", None) or {})
+    except Exception:  # an unknown backend is the node's error to report, with the list
+        return {}
+
+
+def _sim(p: Mapping[str, Any]) -> dict[str, Param]:
+    from pliant_core.deformable.config import SIM_PARAMS
+    from pliant_nodes.deformable_sim import NODE_PARAMS
+
+    return {**NODE_PARAMS, **SIM_PARAMS}
+
+
+def _shape_planner(p: Mapping[str, Any]) -> dict[str, Param]:
+    from pliant_core.deformable.config import SIM_PARAMS
+    from pliant_core.shape.task import PLANNER_PARAMS
+    from pliant_nodes.shape_planner import NODE_PARAMS
+
+    return {**PLANNER_PARAMS, **NODE_PARAMS, **SIM_PARAMS}
+
+
+def _finger_controller(p: Mapping[str, Any]) -> dict[str, Param]:
+    from pliant_nodes.finger_controller import TASK_PARAMS
+
+    if p.get("task", TASK_PARAMS["task"].default) == "target":
+        from pliant_core.target.task import CONTROL_PARAMS
+
+        return {**TASK_PARAMS, **CONTROL_PARAMS}
+    from pliant_core.deformable.config import SIM_PARAMS
+    from pliant_core.shape.task import CONTROLLER_PARAMS
+
+    return {**TASK_PARAMS, **CONTROLLER_PARAMS, **SIM_PARAMS}
+
+
+def _target_planner(p: Mapping[str, Any]) -> dict[str, Param]:
+    from pliant_core.target.task import PLANNER_PARAMS
+
+    return dict(PLANNER_PARAMS)
+
+
+def _finger_driver(p: Mapping[str, Any]) -> dict[str, Param]:
+    from pliant_nodes.finger_driver import DRIVER_PARAMS
+
+    return {**DRIVER_PARAMS, **_backend("finger", p.get("backend", DRIVER_PARAMS["backend"].default))}
+
+
+def _needle_actuator(p: Mapping[str, Any]) -> dict[str, Param]:
+    from pliant_core.needle.task import ACTUATOR_PARAMS
+    from pliant_core.pacing import PACING_PARAMS
+
+    own = {**ACTUATOR_PARAMS, **PACING_PARAMS}
+    return {**own, **_backend("needle_actuator", p.get("backend", own["backend"].default))}
+
+
+def _tracker(p: Mapping[str, Any]) -> dict[str, Param]:
+    from pliant_core.needle.task import TRACKER_PARAMS
+
+    return {**TRACKER_PARAMS, **_backend("tracker", p.get("backend", TRACKER_PARAMS["backend"].default))}
+
+
+def _needle_ekf(p: Mapping[str, Any]) -> dict[str, Param]:
+    from pliant_core.needle.task import EKF_PARAMS
+    from pliant_nodes.needle_ekf import NODE_PARAMS
+
+    return {**EKF_PARAMS, **NODE_PARAMS}
+
+
+def _needle_controller(p: Mapping[str, Any]) -> dict[str, Param]:
+    from pliant_core.needle.task import CONTROLLER_PARAMS
+
+    return dict(CONTROLLER_PARAMS)
+
+
+def _needle_target(p: Mapping[str, Any]) -> dict[str, Param]:
+    from pliant_core.needle.task import TARGET_PARAMS
+
+    return dict(TARGET_PARAMS)
+
+
+def _needle_monitor(p: Mapping[str, Any]) -> dict[str, Param]:
+    from pliant_nodes.needle_monitor import NODE_PARAMS
+
+    return dict(NODE_PARAMS)
+
+
+def _recorder(p: Mapping[str, Any]) -> dict[str, Param]:
+    from pliant_bag.recorder import RECORDER_PARAMS
+
+    return dict(RECORDER_PARAMS)
+
+
+def _player(p: Mapping[str, Any]) -> dict[str, Param]:
+    from pliant_bag.player import PLAYER_PARAMS
+
+    return dict(PLAYER_PARAMS)
+
+
+# executable → its parameter table, given the node's resolved parameters (task, backend)
+NODE_TABLES: dict[str, Callable[[Mapping[str, Any]], dict[str, Param]]] = {
+    "deformable_sim": _sim, "shape_planner": _shape_planner, "finger_controller": _finger_controller,
+    "target_planner": _target_planner, "finger_driver": _finger_driver, "needle_actuator": _needle_actuator,
+    "magnetic_tracker": _tracker, "needle_ekf": _needle_ekf, "needle_controller": _needle_controller,
+    "needle_target": _needle_target, "needle_monitor": _needle_monitor, "recorder": _recorder,
+    "player": _player,
+}
+
+
+def check_parameters(label: str, executable: str, resolved: Mapping[str, Any]) -> None:
+    """ScenarioError naming ``label.param`` for the first value its table refuses."""
+    table_of = NODE_TABLES.get(executable)
+    if table_of is None:  # a node this project does not ship: it checks its own
+        return
+    for name, param in table_of(resolved).items():
+        if name in resolved:
+            try:
+                check_value(name, param, resolved[name])
+            except ConfigError as exc:
+                raise ScenarioError(f"{label}.{exc}") from None
+
+
+def check_scenario(scenario: Any) -> None:
+    """Check every node of ``scenario`` (its params files in order, then its overrides)."""
+    from pliant_orchestrator.run import resolved_parameters
+
+    for spec in scenario.nodes:
+        check_parameters(spec.label, spec.executable, resolved_parameters(spec))
