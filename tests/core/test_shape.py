@@ -245,3 +245,23 @@ def test_position_based_control_leaves_an_error_on_a_heterogeneous_object() -> N
     rob = run_shape_experiment(sim, plan, {"control_mode": "robust"}).metrics
     assert rob["rms_error_final_rel"] < 0.01
     assert pos["rms_error_final_m"] > 5 * rob["rms_error_final_m"], (pos, rob)
+
+
+def test_contact_guard_refuses_plans_no_finger_can_reach() -> None:
+    from pliant_core.deformable.config import SIM_PARAMS
+    from pliant_core.shape.task import contact_guard
+
+    sim = {k: p.default for k, p in SIM_PARAMS.items()}
+    guard = contact_guard(sim)
+    rest = guard.rest
+    assert rest.shape == (36, 2) and np.allclose(np.linalg.norm(rest, axis=1), 0.05), "the disc's boundary"
+    near = rest * 1.2  # every contact 1 cm out: a plausible plan
+    assert np.array_equal(guard.check(near), near)
+    far = near.copy()
+    far[7] += [1.0, 0.0]  # one contact 1 m away (the hostile test's plan)
+    with pytest.raises(InputError, match=r"finger 7 is 1\.\d+ m from its rest point, beyond finger_reach 0\.1 m"):
+        guard.check(far)
+    with pytest.raises(InputError, match="not all finite"):
+        guard.check(np.where(np.arange(36)[:, None] == 3, 1e300 * np.inf, near))
+    with pytest.raises(InputError, match="35 points for 36 fingers"):
+        guard.check(near[:35])

@@ -40,7 +40,7 @@ from sensor_msgs.msg import JointState
 from pliant_core.deformable.config import SIM_PARAMS, Param
 from pliant_core.errors import InputError
 from pliant_core.pacing import AnswerGate
-from pliant_core.shape.task import CONTROLLER_PARAMS, make_controller, object_model
+from pliant_core.shape.task import CONTROLLER_PARAMS, contact_guard, make_controller, object_model
 from pliant_core.target.task import CONTROL_PARAMS as TARGET_PARAMS
 from pliant_core.target.task import TargetFinger
 from pliant_nodes import conversions as cv
@@ -74,6 +74,7 @@ class FingerControllerNode(PliantNode):
         self.ctrl, self.ids, self.p = make_controller(p, sim_params)
         self.ids_arr = np.asarray(self.ids)
         self.model = object_model(sim_params, self.p["model_stiffness_scale"]) if self.p["feedforward"] else None
+        self.guard = contact_guard(sim_params)
         self.desired: np.ndarray | None = None
         self.gate = AnswerGate(1.0 / float(self.p["control_rate_hz"]))
         self.writer = cv.FingerCommandWriter(self.ids, "position" if self.ctrl.mode == "position" else "force", "world")
@@ -110,10 +111,10 @@ class FingerControllerNode(PliantNode):
         self.pub.publish(self.writer.serialize(msg.header.stamp, u))  # stamped with the state it answers
 
     def on_desired(self, msg: PoseArray) -> None:
-        pts = cv.points_from_pose_array(msg)
-        if len(pts) <= int(self.ids_arr.max()) or not np.all(np.isfinite(pts)):
-            self.get_logger().warning("desired contacts malformed (too few or NaN): ignored",
-                                      throttle_duration_sec=2.0)
+        try:
+            pts = self.guard.check(cv.points_from_pose_array(msg))
+        except InputError as exc:
+            self.get_logger().warning(f"ignored: {exc}", throttle_duration_sec=2.0)
             return
         self.desired = pts
         self.desired_own = pts[self.ids_arr]

@@ -7,10 +7,12 @@ import json
 from collections.abc import Mapping
 from typing import Any
 
+import numpy as np
+
 from pliant_core.deformable.config import Param, build_mesh, finger_nodes, resolve_table
 from pliant_core.deformable.config import resolve as resolve_sim
 from pliant_core.deformable.statics import StaticModel
-from pliant_core.errors import ConfigError
+from pliant_core.errors import ConfigError, InputError
 from pliant_core.shape.control import MODES, FingerController, FingerGains
 from pliant_core.shape.curves import Curve, curve_from_config
 from pliant_core.shape.planners import (
@@ -86,6 +88,37 @@ def make_planner(planner_params: Mapping[str, Any], sim_params: Mapping[str, Any
     return EstimationPlanner(curve, object_model(sim_params, p["model_stiffness_scale"]),
                              gain=p["estimation_gain"], max_step=p["estimation_max_step"],
                              broyden=p["broyden"], max_displacement=reach)
+
+
+class ContactGuard:
+    """The desired contacts a finger controller may act on: a finite point per finger, each
+    within ``reach`` (the object's ``finger_reach``) of its finger's rest point. A plan that
+    asks for more is garbage or a bug: it is refused whole and the fingers keep the last
+    accepted plan (in force mode nothing else would stop them chasing it)."""
+
+    def __init__(self, rest: np.ndarray, reach: float) -> None:
+        self.rest = np.asarray(rest, dtype=float)
+        self.reach = float(reach)
+
+    def check(self, pts: np.ndarray) -> np.ndarray:
+        pts = np.asarray(pts, dtype=float)
+        n = len(self.rest)
+        if pts.ndim != 2 or pts.shape[1] != 2 or len(pts) < n:
+            raise InputError(f"desired contacts: {len(pts)} points for {n} fingers")
+        if not np.all(np.isfinite(pts[:n])):
+            raise InputError("desired contacts: not all finite")
+        far = np.linalg.norm(pts[:n] - self.rest, axis=1)
+        k = int(np.argmax(far))
+        if far[k] > self.reach:
+            raise InputError(f"desired contact of finger {k} is {far[k]:.4g} m from its rest point, beyond "
+                             f"finger_reach {self.reach:g} m: plan refused")
+        return pts
+
+
+def contact_guard(sim_params: Mapping[str, Any]) -> ContactGuard:
+    p = resolve_sim(sim_params)
+    mesh = build_mesh({**p, "regions": "[]"})
+    return ContactGuard(mesh.points[finger_nodes(p, mesh.n_boundary)], p["finger_reach"])
 
 
 def make_controller(controller_params: Mapping[str, Any], sim_params: Mapping[str, Any]
