@@ -196,7 +196,12 @@ def test_recovery_of_a_truncated_mcap_keeps_a_prefix_and_invents_nothing(realbag
         bag.mkdir()
         (bag / "orig.mcap").write_bytes(data[:off])
         shutil.copy(tmp_path / "orig" / "metadata.yaml", bag)  # a truncated file whose metadata survived
-        r = reindex(bag)
+        try:
+            r = reindex(bag)
+        except BagError as exc:  # not one complete chunk: nothing to recover, the file is left alone
+            assert "nothing could be read" in str(exc) and (bag / "orig.mcap").read_bytes() == data[:off]
+            recovered.append(0)
+            continue
         got = raw(bag)
         assert got == original[: len(got)], f"cut at {off}: the recovered messages are the first {len(got)}"
         assert r.topics.get("/basic", ("", 0))[1] == sum(1 for t, _, _ in got if t == "/basic")
