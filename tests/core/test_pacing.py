@@ -147,3 +147,14 @@ def test_loop_latency_percentiles_are_nearest_rank() -> None:
 
     p = LoopLatency.percentiles([float(i) for i in range(1, 101)])
     assert (p["p50_s"], p["p99_s"], p["max_s"], p["n"]) == (50.0, 99.0, 100.0, 100.0)
+
+
+def test_stamps_from_the_far_future_or_before_time_are_refused() -> None:
+    from pliant_core.stamps import stamp_problem
+
+    assert stamp_problem(100.0, 100.0) is None
+    assert stamp_problem(104.9, 100.0) is None, "a lagging sim clock is tolerated"
+    assert "ahead of this node's clock" in (stamp_problem(2147483061.77, 100.0) or "")
+    assert "negative" in (stamp_problem(-1.0, 100.0) or "")
+    assert "not a time" in (stamp_problem(float("nan"), 100.0) or "")
+    assert stamp_problem(3.0, 0.0) is None, "before the first /clock only the sign is checked"

@@ -177,3 +177,28 @@ def test_controller_judges_an_estimate_by_the_actuator_time_and_stops_when_estim
     assert wait_until(lambda: (feed(estimate=False), len(commands) > n + 10)[1], 5)
     assert all(c.velocity[0] == 0.0 and c.velocity[1] == 0.0 for c in commands[n:]), "and stays stopped"
     assert proc.poll() is None
+
+
+def test_a_negative_clock_and_a_far_future_stamp_are_ignored(graph: Graph) -> None:
+    """A /clock that is no time used to end every sim-time node (rclpy raises in its time
+    source); a joint state stamped 2^31 s ahead made the controller wait it out, stopped."""
+    from rosgraph_msgs.msg import Clock
+
+    proc = graph.start(node("needle_controller", use_sim_time=True))
+    graph.wait_for_nodes(["/needle_controller"], timeout_s=20)
+    clock = graph.publisher(Clock, "/clock", 10)
+    joints = graph.publisher(JointState, "/needle/joint_states", contract_qos("needle_joint_states"))
+    graph.wait_for_subscribers(clock)
+    graph.wait_for_subscribers(joints)
+    bad = Clock()
+    bad.clock.sec = -5
+    for k in range(20):
+        clock.publish(Clock(clock=cv.stamp_from_seconds(10.0 + 0.01 * k)))
+        clock.publish(bad)
+        joints.publish(cv.needle_joints(cv.header(cv.stamp_from_seconds(2147483061.77), ""), [0.003, 0.0],
+                                        [0.01, 0.0]))
+        wait_until(lambda: False, 0.02)
+    assert wait_until(lambda: "ignored joint state: stamp 2.147" in proc.log_path.read_text(), 10)
+    assert wait_until(lambda: "ignored /clock -5 s" in proc.log_path.read_text(), 10)
+    assert proc.poll() is None, "still running"
+    assert "Traceback" not in proc.log_path.read_text()

@@ -66,6 +66,8 @@ class NeedleController(PliantNode):
         return float(self.get_clock().now().nanoseconds) * 1e-9
 
     def on_estimate(self, msg: PoseWithCovarianceStamped) -> None:
+        if self.stamp_refused(msg.header.stamp, "estimate"):
+            return
         try:
             self.g = cv.matrix_from_pose(msg.pose.pose)
             self.t_est = cv.seconds_from_stamp(msg.header.stamp)
@@ -81,6 +83,8 @@ class NeedleController(PliantNode):
         self.target = p
 
     def on_joints(self, msg: JointState) -> None:
+        if self.stamp_refused(msg.header.stamp, "joint state"):
+            return
         try:
             self.speed, _ = cv.parse_needle_velocity(msg)
         except InputError:

@@ -92,6 +92,8 @@ class NeedleEkfNode(PliantNode):
         except InputError as exc:
             self.get_logger().warning(f"ignored joint state: {exc}", throttle_duration_sec=2.0)
             return
+        if self.stamp_refused(msg.header.stamp, "joint state"):
+            return
         t = cv.seconds_from_stamp(msg.header.stamp)
         if not (math.isfinite(u[0]) and math.isfinite(u[1])):
             return
@@ -139,6 +141,8 @@ class NeedleEkfNode(PliantNode):
             g = cv.matrix_from_pose(msg.pose)
         except InputError as exc:
             self.get_logger().warning(f"ignored tracker pose: {exc}", throttle_duration_sec=2.0)
+            return
+        if self.stamp_refused(msg.header.stamp, "tracker pose"):
             return
         t = cv.seconds_from_stamp(msg.header.stamp)
         if self.t_filter is not None and t < self.t_filter:

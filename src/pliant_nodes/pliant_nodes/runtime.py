@@ -15,7 +15,7 @@ import sys
 import threading
 import time
 from collections.abc import Callable, Sequence
-from typing import ClassVar, TypeVar
+from typing import Any, ClassVar, TypeVar
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
@@ -26,6 +26,7 @@ from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedE
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
+from pliant_core.stamps import stamp_problem
 from pliant_nodes.interfaces import publisher
 
 N = TypeVar("N", bound="PliantNode")
@@ -52,6 +53,37 @@ class PliantNode(Node):
         self.exit_code: int | None = None
         self._metrics_pub = publisher(self, "run_metrics")
         self._status_pub = publisher(self, "run_status")
+        self._guard_clock()
+
+    def _guard_clock(self) -> None:
+        """A /clock message that is no time (negative seconds, nanoseconds ≥ 1e9) is dropped
+        with a warning: rclpy's time source raises on it inside the executor, which ends the
+        node (a negative /clock used to stop every sim-time node of a run)."""
+        sub = getattr(getattr(self, "_time_source", None), "_clock_sub", None)
+        if sub is None or getattr(sub, "_pliant_guarded", False):
+            return
+        inner = sub.callback
+
+        def guarded(msg: Any) -> None:
+            c = msg.clock
+            if c.sec < 0 or not 0 <= c.nanosec < 1_000_000_000:
+                self.get_logger().warning(f"ignored /clock {c.sec} s {c.nanosec} ns: not a time",
+                                          throttle_duration_sec=2.0)
+                return
+            inner(msg)
+
+        sub.callback = guarded
+        sub._pliant_guarded = True
+
+    def stamp_refused(self, stamp: Any, what: str) -> bool:
+        """True (and a throttled warning) when ``stamp`` may not be used: not a time, negative,
+        or beyond the tolerance ahead of this node's clock (:mod:`pliant_core.stamps`)."""
+        t = float(stamp.sec) + float(stamp.nanosec) * 1e-9
+        problem = stamp_problem(t, float(self.get_clock().now().nanoseconds) * 1e-9)
+        if problem is None:
+            return False
+        self.get_logger().warning(f"ignored {what}: {problem}", throttle_duration_sec=2.0)
+        return True
 
     @property
     def steady(self) -> Clock:
