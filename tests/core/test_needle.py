@@ -277,3 +277,13 @@ def test_a_filter_started_away_from_the_tip_reacquires_and_confirms_before_actin
         EkfConfig(reacquire_after=0)
     with pytest.raises(ConfigError, match="reacquire_angle_std"):
         EkfConfig(reacquire_angle_std=math.nan)
+
+
+def test_targets_that_are_no_points_or_absurdly_far_are_refused() -> None:
+    from pliant_core.needle.control import target_problem
+
+    assert target_problem(np.array([0.0, 0.01, 0.08])) is None
+    assert "not a finite point" in (target_problem(np.array([np.nan, 0.0, 0.08])) or "")
+    assert "farther than 1 m" in (target_problem(np.array([0.0, 0.0, 1e300])) or "")
+    assert "farther than 1 m" in (target_problem(np.array([0.8, 0.0, 0.8])) or "")
+    assert "not a finite point" in (target_problem(np.array([0.0, 0.08])) or "")

@@ -76,6 +76,12 @@ def test_controller_does_not_move_on_nan_or_unreachable_targets(graph: Graph) ->
     n0 = len(commands)
     assert wait_until(lambda: (feed([float("nan"), 0.0, 0.08]), len(commands) > n0 + 20)[1], 10)
     assert all(c.velocity[0] == 0.0 and c.velocity[1] == 0.0 for c in commands), "NaN target: no motion"
+    n0 = len(commands)
+    assert wait_until(lambda: (feed([0.0, 0.0, 1e300]), len(commands) > n0 + 20)[1], 10)
+    assert all(c.velocity[0] == 0.0 and c.velocity[1] == 0.0 for c in commands), "1e300 target: no motion"
+    # (the NaN target's error line throttles the same call site for 2 s)
+    assert wait_until(lambda: (feed([0.0, 0.0, 1e300]), "farther than 1 m" in proc.log_path.read_text())[1], 10)
+    assert proc.poll() is None
     # 50 mm to the side at 20 mm depth needs far more curvature than the needle has.
     assert wait_until(lambda: (feed([0.05, 0.0, 0.02]), bool(status))[1], 10)
     assert status[-1].level == DiagnosticStatus.ERROR and "unreachable" in status[-1].message

@@ -30,7 +30,7 @@ from geometry_msgs.msg import PointStamped, PoseWithCovarianceStamped
 from sensor_msgs.msg import JointState
 
 from pliant_core.errors import InputError
-from pliant_core.needle.control import StageHistory
+from pliant_core.needle.control import StageHistory, target_problem
 from pliant_core.needle.task import CONTROLLER_PARAMS, make_steering
 from pliant_nodes import conversions as cv
 from pliant_nodes.interfaces import publisher, subscription
@@ -76,9 +76,9 @@ class NeedleController(PliantNode):
 
     def on_target(self, msg: PointStamped) -> None:
         p = np.array([msg.point.x, msg.point.y, msg.point.z], dtype=float)
-        if not np.all(np.isfinite(p)):
-            self.get_logger().error(f"target {p.tolist()} is not finite: ignored, the needle does not move",
-                                    throttle_duration_sec=2.0)
+        problem = target_problem(p)
+        if problem is not None:
+            self.get_logger().error(f"{problem}: ignored, the needle does not move on it", throttle_duration_sec=2.0)
             return
         self.target = p
 

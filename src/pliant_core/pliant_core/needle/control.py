@@ -71,6 +71,20 @@ class SteeringConfig:
             raise ConfigError(f"steering stop_distance must be >= 0 m, got {self.stop_distance!r}")
 
 
+TARGET_SANITY_M = 1.0  # no needle here reaches a target this far from the entry point: garbage or a bug
+
+
+def target_problem(p: FloatArray, bound_m: float = TARGET_SANITY_M) -> str | None:
+    """Why a target point may not be steered to (not finite, or beyond the sanity bound, far
+    above any insertion depth: 1e300 used to end the controller in a singular solve)."""
+    p = np.asarray(p, dtype=float)
+    if p.shape != (3,) or not np.all(np.isfinite(p)):
+        return f"target {p.tolist()} is not a finite point"
+    if float(np.max(np.abs(p))) > bound_m or float(np.linalg.norm(p)) > bound_m:  # (no overflow for 1e300)
+        return f"target {p.tolist()} is farther than {bound_m:g} m from the origin"
+    return None
+
+
 def stop_distance(speed: float, braking_accel: float, command_latency_s: float) -> float:
     """Insertion between the decision to stop and rest (m): what the stage travels while the
     command is on its way (speed × latency) and while it brakes (speed² / (2 × deceleration))."""
