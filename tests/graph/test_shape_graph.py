@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from pliant_orchestrator.testing import run_cli
+from pliant_orchestrator.testing import Graph, run_cli
 
 pytestmark = [pytest.mark.graph, pytest.mark.slow]
 ROOT = Path(__file__).resolve().parents[2]
@@ -88,3 +88,30 @@ def test_36_finger_controller_nodes_composed_into_four_containers(tmp_path: Path
     assert summary["metrics"]["sim_commands_rejected"] == 0
     log = (tmp_path / "run" / "logs" / "fingers_1.log").read_text()
     assert "container: 9 nodes" in log and "robust control of fingers 17..17 (1 fingers)" in log
+
+
+def test_shape_planner_ignores_an_empty_finger_state_and_a_bad_boundary(graph: Graph) -> None:
+    from geometry_msgs.msg import Point32, PolygonStamped
+    from sensor_msgs.msg import JointState
+
+    from pliant_orchestrator.scenario import NodeSpec
+    from pliant_orchestrator.testing import contract_qos, wait_until
+
+    params = ROOT / "config" / "params"
+    proc = graph.start(NodeSpec(name="shape_planner", package="pliant_nodes", executable="shape_planner",
+                                params_files=(params / "shape_object.yaml", params / "shape_control.yaml")))
+    graph.wait_for_nodes(["/shape_planner"], timeout_s=30)
+    fingers = graph.publisher(JointState, "/fingers/state", contract_qos("finger_state"))
+    boundary = graph.publisher(PolygonStamped, "/object/boundary", contract_qos("object_boundary"))
+    graph.wait_for_subscribers(fingers)
+    graph.wait_for_subscribers(boundary)
+    bad = PolygonStamped()
+    bad.polygon.points = [Point32(x=float("nan"), y=0.0, z=0.0)] * 36
+
+    def log() -> str:
+        return proc.log_path.read_text()
+
+    assert wait_until(lambda: (fingers.publish(JointState()), boundary.publish(bad),
+                               "ignored finger state: 0 fingers" in log() and "ignored object boundary" in log())[2],
+                      15), log()[-2000:]
+    assert proc.poll() is None and "Traceback" not in log()

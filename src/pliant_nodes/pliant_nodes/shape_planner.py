@@ -22,7 +22,7 @@ from std_msgs.msg import Float64, Float64MultiArray
 from pliant_core.deformable.config import SIM_PARAMS, Param
 from pliant_core.errors import InputError, PlanningError
 from pliant_core.shape.metrics import ShapeMetrics
-from pliant_core.shape.task import PLANNER_PARAMS, make_planner
+from pliant_core.shape.task import PLANNER_PARAMS, contact_guard, make_planner
 from pliant_core.shape.trace import ShapeTrace
 from pliant_nodes import conversions as cv
 from pliant_nodes.interfaces import publisher, subscription
@@ -48,6 +48,7 @@ class ShapePlanner(PliantNode):
         # The object's description (the same parameter file as deformable_sim).
         self.sim_params = declare_table(self, SIM_PARAMS)
         self.planner = make_planner(self.p, self.sim_params)  # ConfigError → exit 2 with the reason
+        self.n_expected = len(contact_guard(self.sim_params).rest)  # the object's fingers
         self.boundary: np.ndarray | None = None
         self.contacts: np.ndarray | None = None
         self.n_fingers = 0
@@ -66,11 +67,21 @@ class ShapePlanner(PliantNode):
         self.get_logger().info(f"{self.planner.name} planner for {self.planner.curve.description}")
 
     def on_boundary(self, msg: PolygonStamped) -> None:
-        self.boundary = cv.points_from_polygon(msg)
+        pts = cv.points_from_polygon(msg)
+        if len(pts) < 3 or not np.all(np.isfinite(pts)):
+            self.get_logger().warning(f"ignored object boundary: {len(pts)} points, finite: "
+                                      f"{bool(np.all(np.isfinite(pts)))} (needs ≥ 3, all finite)",
+                                      throttle_duration_sec=2.0)
+            return
+        self.boundary = pts
 
     def on_fingers(self, msg: JointState) -> None:
         try:
             pos, _, force = cv.parse_finger_state(msg)
+            if len(pos) != self.n_expected:
+                raise InputError(f"{len(pos)} fingers, the object has {self.n_expected}")
+            if not (np.all(np.isfinite(pos)) and np.all(np.isfinite(force))):
+                raise InputError("positions or forces not finite")
         except InputError as exc:
             self.get_logger().warning(f"ignored finger state: {exc}", throttle_duration_sec=2.0)
             return
