@@ -14,7 +14,7 @@ from typing import Any
 import pytest
 import yaml
 
-from pliant_orchestrator.testing import pids_alive, processes_with_env, wait_until
+from pliant_orchestrator.testing import Graph, pids_alive, processes_with_env, wait_until
 
 pytestmark = pytest.mark.graph
 ROOT = Path(__file__).resolve().parents[2]
@@ -299,3 +299,18 @@ def test_monitor_teardown_is_bounded_when_dds_hangs(ros_domain: int) -> None:
     release.set()
     monitor = GraphMonitor(ros_domain, load_contract())
     assert monitor.close() is True
+
+
+def test_a_run_refuses_a_domain_where_its_nodes_already_run(graph: Graph, tmp_path: Path) -> None:
+    """Two runs on one domain used to drive each other silently (readiness, commands and
+    results mixed): the second is refused before it starts anything, naming the node."""
+    from pliant_orchestrator.scenario import NodeSpec
+    from pliant_orchestrator.testing import run_cli
+
+    graph.start(NodeSpec(name="probe_a", package="pliant_nodes", executable="pliant_probe", namespace="a"))
+    graph.wait_for_nodes(["/a/probe_a"], timeout_s=20)
+    code, summary, out = run_cli("run", "sim_smoke", "--domain-id", str(graph.domain_id), "--quiet",
+                                 "--run-dir", str(tmp_path / "run"))
+    assert code == 2, out[-2000:]
+    assert "already runs node(s) of this scenario: /a/probe_a" in summary["reason"]
+    assert not (tmp_path / "run" / "logs" / "probe_b.log").exists(), "nothing was started"

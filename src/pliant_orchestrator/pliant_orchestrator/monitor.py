@@ -127,6 +127,15 @@ class GraphMonitor:
             names.add(f"{ns.rstrip('/')}/{name}")
         return names
 
+    def node_name_counts(self) -> dict[str, int]:
+        """How many nodes of each fully qualified name discovery sees (two runs on one domain
+        show their shared names twice)."""
+        counts: dict[str, int] = {}
+        for name, ns in self.node.get_node_names_and_namespaces():
+            fqn = f"{ns.rstrip('/')}/{name}"
+            counts[fqn] = counts.get(fqn, 0) + 1
+        return counts
+
     def endpoints(self, nodes: Mapping[str, tuple[str, ...]]) -> set[Endpoint]:
         """The publishers, subscriptions and service servers of the nodes ``nodes`` names
         (fully qualified name → the names the contract may list it under), as discovery

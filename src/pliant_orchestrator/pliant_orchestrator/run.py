@@ -44,6 +44,7 @@ class RunOptions:
     echo_nodes: bool = True
     progress_interval_s: float = 2.0
     out: Callable[[str], None] | None = None
+    domain_check_s: float = 1.0  # look this long for another graph's nodes of the same names before starting
 
 
 @dataclass
@@ -137,6 +138,17 @@ def _final_bag_counts(procs: list[ManagedProcess]) -> dict[str, float]:
     return {}
 
 
+def _clashes(monitor: Any, procs: list[ManagedProcess]) -> list[str]:
+    """This run's node names that discovery sees more often than this run started them."""
+    counts = monitor.node_name_counts()
+    mine: dict[str, int] = {}
+    for p in procs:
+        if p.proc is not None:
+            for fqn in p.spec.fqns:
+                mine[fqn] = mine.get(fqn, 0) + 1
+    return sorted(fqn for p in procs for fqn in p.spec.fqns if counts.get(fqn, 0) > mine.get(fqn, 0))
+
+
 def _node_up(monitor: Any, proc: ManagedProcess) -> Callable[[], bool]:
     return lambda: set(proc.spec.fqns) <= monitor.node_names() or not proc.running
 
@@ -188,6 +200,7 @@ def run_scenario(scenario: Scenario, opts: RunOptions) -> RunResult:
     seen: set[Endpoint] = set()
     cpu_start: dict[str, tuple[int, float] | None] = {}
     clean_teardown = True
+    domain_busy = False
     reason = "not started"
     ok = False
     started_at = datetime.now(UTC).astimezone()
@@ -198,6 +211,14 @@ def run_scenario(scenario: Scenario, opts: RunOptions) -> RunResult:
         monitor = GraphMonitor(opts.domain_id, contract, scenario.ready_topics(contract),
                                watch_clock=scenario.end.clock == "sim")
         say(f"run {scenario.name} on ROS_DOMAIN_ID={opts.domain_id} → {run_dir}")
+        # Another graph on this domain would mix its commands, readiness and results with
+        # this run's: look for its nodes first (domain_check_s; discovery of a running graph
+        # takes about a second here, so a graph found later than that is not caught).
+        _wait(lambda: bool(_clashes(monitor, procs)), opts.domain_check_s)
+        if clash := _clashes(monitor, procs):
+            domain_busy = True
+            raise LaunchError(f"ROS_DOMAIN_ID={opts.domain_id} already runs node(s) of this scenario: "
+                              f"{', '.join(clash)} (another run?): choose another --domain-id")
         for p in procs:
             p.start()
             if isinstance(p.spec, NodeSpec) and p.spec.package == "pliant_bag" and p.spec.executable == "recorder":
@@ -262,6 +283,8 @@ def run_scenario(scenario: Scenario, opts: RunOptions) -> RunResult:
         reason += f"; {unmet}"
     if stop_signal:
         exit_code = EXIT_SIGNAL.get(signal.Signals(stop_signal[0]), EXIT_FAILED)
+    elif domain_busy:
+        exit_code = EXIT_CONFIG
     else:
         exit_code = EXIT_OK if ok else EXIT_FAILED
     summary = {
