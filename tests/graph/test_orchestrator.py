@@ -314,3 +314,13 @@ def test_a_run_refuses_a_domain_where_its_nodes_already_run(graph: Graph, tmp_pa
     assert code == 2, out[-2000:]
     assert "already runs node(s) of this scenario: /a/probe_a" in summary["reason"]
     assert not (tmp_path / "run" / "logs" / "probe_b.log").exists(), "nothing was started"
+
+
+def test_domain_auto_skips_a_domain_with_nodes(graph: Graph) -> None:
+    from pliant_orchestrator.cli import free_domain
+    from pliant_orchestrator.scenario import NodeSpec
+
+    graph.start(NodeSpec(name="probe_a", package="pliant_nodes", executable="pliant_probe"))
+    graph.wait_for_nodes(["/probe_a"], timeout_s=20)
+    other = 1 + (graph.domain_id + 50) % 101
+    assert free_domain(candidates=[graph.domain_id, other]) == other

@@ -17,8 +17,40 @@ from pliant_core.errors import PliantError
 DEFAULT_SCENARIO = "shape_ellipse"
 
 
+def free_domain(look_s: float = 1.0, tries: int = 20, candidates: list[int] | None = None) -> int:
+    """A domain id in 1–101 on which discovery shows no node for ``look_s`` (candidates drawn
+    from this process's id, so that runs started together try different ones first)."""
+    import random
+
+    import rclpy
+    from rclpy.context import Context
+
+    if candidates is None:
+        candidates = random.Random(os.getpid()).sample(range(1, 102), tries)
+    for domain in candidates:
+        ctx = Context()
+        rclpy.init(context=ctx, domain_id=domain)
+        try:
+            node = rclpy.create_node("pliant_domain_probe", context=ctx)
+            deadline = time.monotonic() + look_s
+            busy = False
+            while time.monotonic() < deadline and not busy:
+                busy = any(n != "pliant_domain_probe" for n, _ in node.get_node_names_and_namespaces())
+                time.sleep(0.05)
+            node.destroy_node()
+        finally:
+            rclpy.shutdown(context=ctx)
+        if not busy:
+            return domain
+    raise PliantError(f"--domain-id auto: every one of the {len(candidates)} domains tried had nodes running")
+
+
 def _domain(value: str | None) -> int:
     raw = value if value is not None else os.environ.get("ROS_DOMAIN_ID", "0")
+    if raw == "auto":
+        domain = free_domain()
+        print(f"[pliant] --domain-id auto: ROS_DOMAIN_ID={domain} (no node seen there for 1 s)", flush=True)
+        return domain
     try:
         domain = int(raw)
     except ValueError:
@@ -158,7 +190,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("scenario", nargs="?", default=DEFAULT_SCENARIO, help="scenario name or YAML path")
     r.add_argument("--set", action="append", metavar="NODE.PARAM=VALUE", help="override a node parameter")
     r.add_argument("--duration", type=float, help="override the run's duration, s")
-    r.add_argument("--domain-id", help="ROS_DOMAIN_ID (default: from the environment, else 0)")
+    r.add_argument("--domain-id", help="ROS_DOMAIN_ID, or auto: one where no node runs (default: from the "
+                   "environment, else 0)")
     r.add_argument("--run-dir", help="run directory (default runs/<timestamp>-<scenario>/)")
     r.add_argument("--stop-timeout", type=float, default=5.0, help="s to wait after SIGINT and after SIGTERM")
     r.add_argument("--network-discovery", action="store_true", help="discover beyond localhost")
