@@ -208,3 +208,20 @@ def test_a_negative_clock_and_a_far_future_stamp_are_ignored(graph: Graph) -> No
     assert wait_until(lambda: "ignored /clock -5 s" in proc.log_path.read_text(), 10)
     assert proc.poll() is None, "still running"
     assert "Traceback" not in proc.log_path.read_text()
+
+
+def test_ekf_fuses_only_poses_in_the_contract_frame(graph: Graph) -> None:
+    estimates = graph.collect(PoseWithCovarianceStamped, "/needle/estimate", contract_qos("needle_estimate"))
+    proc = graph.start(node("needle_ekf", confirm_after=1, input_wait_s=0.2))
+    joints = graph.publisher(JointState, "/needle/joint_states", contract_qos("needle_joint_states"))
+    poses = graph.publisher(PoseStamped, "/tracker/pose", contract_qos("tracker_pose"))
+    graph.wait_for_subscribers(joints)
+    graph.wait_for_subscribers(poses)
+    t0 = graph.node.get_clock().now().nanoseconds * 1e-9
+    joints.publish(cv.needle_joints(cv.header(cv.stamp_from_seconds(t0), ""), [0.0, 0.0], [0.0, 0.0]))
+    for k in range(10):
+        poses.publish(cv.pose_stamped(np.eye(4), cv.header(cv.stamp_from_seconds(t0 + 0.01 * k), "map")))
+    assert wait_until(lambda: "frame 'map', the contract says 'world'" in proc.log_path.read_text(), 10)
+    assert not estimates, "a pose in another frame is never fused"
+    poses.publish(cv.pose_stamped(np.eye(4), cv.header(cv.stamp_from_seconds(t0 + 0.2), "world")))
+    graph.wait_for(estimates, 1, timeout_s=10)

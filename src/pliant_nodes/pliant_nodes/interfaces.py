@@ -40,6 +40,13 @@ def topic(topic_id: str) -> TopicSpec:
     return load_contract().topic(topic_id)
 
 
+def contract_frame(topic_id: str) -> str | None:
+    """The frame the contract fixes for a topic's ``header.frame_id`` (``world``), or None
+    where it fixes none (empty, or set by a parameter)."""
+    frame = topic(topic_id).frame.strip()
+    return frame if frame.isidentifier() else None
+
+
 def publisher(node: Node, topic_id: str) -> Any:
     spec = topic(topic_id)
     return node.create_publisher(message_class(spec.type), spec.name, qos_profile(spec.qos))

@@ -66,7 +66,8 @@ class NeedleController(PliantNode):
         return float(self.get_clock().now().nanoseconds) * 1e-9
 
     def on_estimate(self, msg: PoseWithCovarianceStamped) -> None:
-        if self.stamp_refused(msg.header.stamp, "estimate"):
+        if self.stamp_refused(msg.header.stamp, "estimate") or self.frame_refused(msg.header, "needle_estimate",
+                                                                                    "estimate"):
             return
         try:
             self.g = cv.matrix_from_pose(msg.pose.pose)
@@ -75,6 +76,8 @@ class NeedleController(PliantNode):
             self.get_logger().warning(f"ignored estimate: {exc}", throttle_duration_sec=2.0)
 
     def on_target(self, msg: PointStamped) -> None:
+        if self.frame_refused(msg.header, "needle_target", "target"):
+            return
         p = np.array([msg.point.x, msg.point.y, msg.point.z], dtype=float)
         problem = target_problem(p)
         if problem is not None:

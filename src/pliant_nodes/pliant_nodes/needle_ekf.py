@@ -142,7 +142,8 @@ class NeedleEkfNode(PliantNode):
         except InputError as exc:
             self.get_logger().warning(f"ignored tracker pose: {exc}", throttle_duration_sec=2.0)
             return
-        if self.stamp_refused(msg.header.stamp, "tracker pose"):
+        if self.stamp_refused(msg.header.stamp, "tracker pose") or self.frame_refused(msg.header, "tracker_pose",
+                                                                                        "tracker pose"):
             return
         t = cv.seconds_from_stamp(msg.header.stamp)
         if self.t_filter is not None and t < self.t_filter:

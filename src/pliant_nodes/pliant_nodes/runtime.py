@@ -27,7 +27,7 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
 from pliant_core.stamps import stamp_problem
-from pliant_nodes.interfaces import publisher
+from pliant_nodes.interfaces import contract_frame, publisher
 
 N = TypeVar("N", bound="PliantNode")
 # Set when any node of this process asks to exit: the spin loop then looks at which (looking at
@@ -74,6 +74,17 @@ class PliantNode(Node):
 
         sub.callback = guarded
         sub._pliant_guarded = True
+
+    def frame_refused(self, header: Any, topic_id: str, what: str) -> bool:
+        """True (and a throttled warning) when ``header.frame_id`` is not the frame the
+        contract fixes for the topic: a pose in another frame must not be fused as if it
+        were in this one (poses in ``map``, 1.5 mm off, were)."""
+        want = contract_frame(topic_id)
+        if want is None or header.frame_id == want:
+            return False
+        self.get_logger().warning(f"ignored {what}: frame {header.frame_id!r}, the contract says {want!r}",
+                                  throttle_duration_sec=2.0)
+        return True
 
     def stamp_refused(self, stamp: Any, what: str) -> bool:
         """True (and a throttled warning) when ``stamp`` may not be used: not a time, negative,
