@@ -27,6 +27,7 @@
 needle_actuator:
   ros__parameters:
     true_curvature: 10.0          # 1/m (radius 100 mm): the needle in this tissue
+    commanders: /needle_controller  # the only node that may publish needle/command
     travel: 0.2                   # m
     max_speed: 0.01               # m/s
     max_accel: 0.05               # m/s²

@@ -225,3 +225,20 @@ def test_ekf_fuses_only_poses_in_the_contract_frame(graph: Graph) -> None:
     assert not estimates, "a pose in another frame is never fused"
     poses.publish(cv.pose_stamped(np.eye(4), cv.header(cv.stamp_from_seconds(t0 + 0.2), "world")))
     graph.wait_for(estimates, 1, timeout_s=10)
+
+
+def test_actuator_holds_still_while_a_foreign_node_publishes_commands(graph: Graph) -> None:
+    joints = graph.collect(JointState, "/needle/joint_states", contract_qos("needle_joint_states"))
+    status = graph.collect(DiagnosticStatus, "/needle/actuator_status", contract_qos("needle_actuator_status"))
+    proc = graph.start(node("needle_actuator", publish_clock=False, commanders="/needle_controller"))
+    graph.wait_for(joints, 1, timeout_s=20)
+    cmd = graph.publisher(JointState, "/needle/command", contract_qos("needle_command"))
+    graph.wait_for_subscribers(cmd)
+    me = graph.node.get_fully_qualified_name()
+    for _ in range(40):
+        cmd.publish(cv.needle_joints(Header(), [0.005, 0.0]))
+        wait_until(lambda: False, 0.025)
+    assert all(float(j.velocity[0]) == 0.0 for j in joints), "a command from a node not named commander never moves it"
+    assert wait_until(lambda: f"{me} also publish(es) on /needle/command" in proc.log_path.read_text(), 5)
+    assert wait_until(lambda: bool(status) and me in status[-1].message and status[-1].level == DiagnosticStatus.ERROR,
+                      5)

@@ -63,6 +63,10 @@ class NeedleActuator(PliantNode):
         self.pub_truth = publisher(self, "needle_tip_truth")
         self.pub_clock = publisher(self, "clock") if self.p["publish_clock"] else None
         self.sub = subscription(self, "needle_command", self.on_command)
+        self.commanders = [c.strip() for c in str(self.p["commanders"]).split(",") if c.strip()]
+        self.foreign: list[str] = []
+        self.publishers_seen = -1
+        self.refused_foreign = 0
         self.srv = [service(self, "needle_estop", self.on_estop), service(self, "needle_reset_estop", self.on_reset)]
         self.timer = self.create_timer(self.publish_every * self.dt / self.rtf, self.tick)
         self.status_timer = self.create_timer(0.5, self.publish_status)
@@ -79,7 +83,32 @@ class NeedleActuator(PliantNode):
             return self.sim_t
         return float(self.get_clock().now().nanoseconds) * 1e-9
 
+    def check_commanders(self) -> None:
+        """With ``commanders`` set, any other publisher on needle/command stops the axes: its
+        commands cannot be told from the commander's (rclpy gives no publisher identity per
+        message). Rechecked whenever the number of publishers changes."""
+        if not self.commanders:
+            return
+        n = self.count_publishers(self.sub.topic_name)
+        if n == self.publishers_seen:
+            return
+        self.publishers_seen = n
+        foreign = self.foreign_publishers(self.sub.topic_name, self.commanders)
+        if foreign and not self.foreign:
+            self.act.set_command(0.0, 0.0, self.now_s())
+            self.get_logger().error(f"{', '.join(foreign)} also publish(es) on {self.sub.topic_name} (commanders: "
+                                    f"{', '.join(self.commanders)}): axes held still, every command refused")
+        elif self.foreign and not foreign:
+            self.get_logger().warning(f"only {', '.join(self.commanders)} command(s) again: commands accepted")
+        self.foreign = foreign
+
     def on_command(self, msg: JointState) -> None:
+        self.check_commanders()
+        if self.foreign:
+            self.refused_foreign += 1
+            self.get_logger().warning(f"refused needle command: foreign publisher(s) {', '.join(self.foreign)}",
+                                      throttle_duration_sec=1.0)
+            return
         try:
             u1, u2 = cv.parse_needle_velocity(msg)
             self.act.set_command(u1, u2, self.now_s())
@@ -143,9 +172,13 @@ class NeedleActuator(PliantNode):
             self.pub_truth.publish(cv.pose_stamped(g, h))
 
     def publish_status(self) -> None:
+        self.publishers_seen = -1  # a full look twice a second (a publisher may replace another)
+        self.check_commanders()
         a = self.act
-        level = DiagnosticStatus.ERROR if a.estopped else DiagnosticStatus.OK
+        level = DiagnosticStatus.ERROR if a.estopped or self.foreign else DiagnosticStatus.OK
         message = f"device fault: {self.fault}" if self.fault is not None else a.status
+        if self.foreign:
+            message = f"foreign publisher(s) on needle/command: {', '.join(self.foreign)}; axes held still"
         values: dict[str, Any] = {"insertion_m": a.position, "rotation_rad": a.angle, "clamped": a.clamped,
                                   "rejected": a.rejected, "estopped": int(a.estopped)}
         self.pub_status.publish(DiagnosticStatus(level=level, name=self.get_fully_qualified_name(), message=message,
@@ -153,7 +186,8 @@ class NeedleActuator(PliantNode):
                                                          for k, v in values.items()]))
         if math.isfinite(a.position):
             self.publish_metrics({"insertion_length_m": a.position, "actuator_commands_clamped": a.clamped,
-                                  "actuator_commands_refused": a.rejected})
+                                  "actuator_commands_refused": a.rejected,
+                                  "actuator_commands_refused_foreign": self.refused_foreign})
 
     def destroy_node(self) -> None:
         # Safe by default: zero speed on shutdown.

@@ -75,6 +75,16 @@ class PliantNode(Node):
         sub.callback = guarded
         sub._pliant_guarded = True
 
+    def foreign_publishers(self, topic_name: str, allowed: Sequence[str]) -> list[str]:
+        """The nodes publishing on ``topic_name`` that are not in ``allowed`` (fully qualified
+        names), as discovery sees them."""
+        out = []
+        for info in self.get_publishers_info_by_topic(topic_name):
+            fqn = f"{info.node_namespace.rstrip('/')}/{info.node_name}"
+            if fqn not in allowed:
+                out.append(fqn)
+        return sorted(set(out))
+
     def frame_refused(self, header: Any, topic_id: str, what: str) -> bool:
         """True (and a throttled warning) when ``header.frame_id`` is not the frame the
         contract fixes for the topic: a pose in another frame must not be fused as if it

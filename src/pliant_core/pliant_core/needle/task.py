@@ -45,6 +45,9 @@ ACTUATOR_PARAMS: dict[str, Param] = {
     "publish_rate_hz": Param(100.0, "joint states, ground truth and /clock rate, Hz", 1.0, 10000.0),
     "real_time_factor": Param(1.0, "sim seconds per wall second", 0.01, 100.0),
     "publish_clock": Param(True, "publish /clock (sim time) and stamp with it"),
+    "commanders": Param("", "comma-separated fully qualified names of the nodes allowed to command the axes "
+                        "(\"\" = any); while another node publishes on needle/command the axes hold still and "
+                        "every command is refused (its messages cannot be told from the commander's)"),
 }
 TRACKER_PARAMS: dict[str, Param] = {
     "backend": Param("sim", "device backend by entry-point name (group pliant.drivers.tracker): sim (noisy "
