@@ -64,3 +64,34 @@ def test_a_bad_node_configuration_names_the_node(ros_domain: int) -> None:
     assert "Traceback" not in done.stdout + done.stderr
     bad = _container("{}", ros_domain)
     assert bad.returncode == 2 and "--spec must be a non-empty JSON list" in bad.stderr
+
+
+HANGING_TEARDOWN = """
+import sys, time
+import rclpy.node
+rclpy.node.Node.destroy_node = lambda self: time.sleep(60)  # rclpy/DDS teardown that never returns
+from pliant_nodes.probe import main
+sys.exit(main(["probe", "--ros-args", "-p", "rate_hz:=20.0", "-p", "exit_after_s:=0.3"]))
+"""
+
+
+def test_a_teardown_that_hangs_in_rclpy_is_ended_by_its_watchdog(ros_domain: int) -> None:
+    from pliant_nodes.runtime import TEARDOWN_WATCHDOG_S
+
+    env = {**os.environ, "ROS_DOMAIN_ID": str(ros_domain), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+    done = subprocess.run([sys.executable, "-u", "-c", HANGING_TEARDOWN], capture_output=True, text=True,
+                          timeout=60, env=env, cwd=ROOT)
+    assert done.returncode == -14, done.stdout + done.stderr  # SIGALRM at its default action
+    assert "Timeout (0:00:03)!" in done.stderr, "the stacks were dumped first, as evidence"
+    assert TEARDOWN_WATCHDOG_S <= 5, "before the orchestrator's SIGTERM (5 s after its SIGINT)"
+
+
+def test_the_orchestrator_counts_a_watchdog_exit_as_clean(tmp_path: Path) -> None:
+    from pliant_orchestrator.launcher import ManagedProcess
+    from pliant_orchestrator.scenario import NodeSpec
+
+    p = ManagedProcess(spec=NodeSpec(name="x", package="pliant_nodes", executable="pliant_probe"),
+                       log_path=tmp_path / "x.log", env=dict(os.environ))
+    p.proc = subprocess.Popen([sys.executable, "-c", "import os, signal; os.kill(os.getpid(), signal.SIGALRM)"])
+    p.proc.wait(timeout=30)
+    assert p.poll() == 0 and p.last_exit_code == 0 and p.teardown_watchdog == 1

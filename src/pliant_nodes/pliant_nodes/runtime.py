@@ -34,6 +34,12 @@ N = TypeVar("N", bound="PliantNode")
 # every node after each callback cost a 36-node container 3 % of its time).
 _EXIT_REQUESTED = threading.Event()
 TEARDOWN_DUMP_S = 3.0  # a teardown longer than this writes every thread's stack to stderr
+# rclpy/DDS teardown (after the node's own: traces, bags, final metrics) longer than this ends
+# the process by SIGALRM at its default action — the kernel's, so it works while a C++ call
+# holds the GIL, as one rcl_node_fini did under load until the orchestrator's SIGKILL. The
+# orchestrator counts that exit as clean (summary: teardown_watchdog).
+TEARDOWN_WATCHDOG_S = 4
+_TEARDOWN = threading.Event()  # set while run_nodes tears its nodes down
 
 
 class PliantNode(Node):
@@ -121,6 +127,14 @@ class PliantNode(Node):
     def drain_progress(self) -> int:
         """A count that grows while the node still has work queued (see ``stop_drain_s``)."""
         return 0
+
+    def destroy_node(self) -> None:
+        """The node's own teardown is done (subclasses call this last): from here on only
+        rclpy/DDS work remains, bounded by the teardown watchdog."""
+        if _TEARDOWN.is_set() and threading.current_thread() is threading.main_thread():
+            signal.signal(signal.SIGALRM, signal.SIG_DFL)
+            signal.alarm(TEARDOWN_WATCHDOG_S)
+        super().destroy_node()
 
     def request_exit(self, code: int = 0) -> None:
         """End spinning after the current callback; ``main`` returns ``code``."""
@@ -259,6 +273,7 @@ def run_nodes(factories: Sequence[tuple[str, Callable[[], PliantNode]]], args: l
         # node's log before the orchestrator escalates (SIGTERM after 5 s): the evidence. One
         # needle_ekf on the EventsExecutor was SIGKILLed at a stop on a heavily loaded machine.
         faulthandler.dump_traceback_later(TEARDOWN_DUMP_S, exit=False)
+        _TEARDOWN.set()  # node processes only: the nodes' destroy_node arms the teardown watchdog
         if executor is not None:
             try:
                 # The executor lets go of the nodes' handles before they are destroyed (the
@@ -268,10 +283,13 @@ def run_nodes(factories: Sequence[tuple[str, Callable[[], PliantNode]]], args: l
                 print(f"[WARN] executor shutdown: {exc}", file=sys.stderr, flush=True)
         for node in nodes:
             try:
+                signal.alarm(0)  # the node's own teardown (a bag's close) is not bounded, only rclpy's after it
                 node.destroy_node()
             except Exception as exc:  # a race with the signal handler's shutdown: not worth a traceback
                 print(f"[WARN] {node.get_name()}: teardown after shutdown: {exc}", file=sys.stderr, flush=True)
         shutdown_quietly()
+        signal.alarm(0)  # teardown done: the watchdog is not needed
+        _TEARDOWN.clear()
         faulthandler.cancel_dump_traceback_later()
         stop.restore()
     return next((c for c in codes if c), 0)

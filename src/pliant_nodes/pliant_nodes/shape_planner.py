@@ -131,14 +131,31 @@ class ShapePlanner(PliantNode):
         self.trace.desired_contacts = self.planner.reference(self.contacts) if self.contacts is not None else None
         summary = self.metrics.summary()
         self.publish_metrics({f"{self.prefix}{k}": v for k, v in summary.items() if np.isfinite(v)})
-        run_dir = os.environ.get("PLIANT_RUN_DIR")
-        if run_dir:
-            name = f"shape_trace{'_' + self.prefix.rstrip('.') if self.prefix else ''}.npz"
-            self.trace.save(Path(run_dir) / name)
+        self.save_trace()
         self.get_logger().info(
             f"task complete: RMS shape error {summary['rms_error_final_m'] * 1e3:.3f} mm "
             f"({summary['rms_error_final_rel'] * 100:.2f} % of the radius)")
         self.report_status(True, f"rms_error_final_m={summary['rms_error_final_m']:.3e}")
+
+
+    def save_trace(self) -> None:
+        run_dir = os.environ.get("PLIANT_RUN_DIR")
+        trace: ShapeTrace | None = getattr(self, "trace", None)
+        if run_dir and trace is not None and trace.t:
+            name = f"shape_trace{'_' + self.prefix.rstrip('.') if self.prefix else ''}.npz"
+            trace.save(Path(run_dir) / name)
+
+    def destroy_node(self) -> None:
+        if not getattr(self, "done", True):  # stopped or failed before the task ended: keep what it saw
+            self.trace_partial()
+        super().destroy_node()
+
+    def trace_partial(self) -> None:
+        trace: ShapeTrace | None = getattr(self, "trace", None)
+        if trace is not None:
+            trace.boundary_final = self.boundary
+            trace.contacts_final = self.contacts
+            self.save_trace()
 
 
 def main(args: list[str] | None = None) -> int:

@@ -172,9 +172,7 @@ class TargetPlanner(PliantNode):
         self.done = True
         summary = self.metrics.summary()
         self.publish_metrics({k: v for k, v in summary.items() if np.isfinite(v)})
-        run_dir = os.environ.get("PLIANT_RUN_DIR")
-        if run_dir:
-            self.trace.save(Path(run_dir) / "target_trace.npz")
+        self.save_trace()
         self.get_logger().info(
             f"task complete: target error {summary['target_error_final_m'] * 1e3:.3f} mm, within 1 mm after "
             f"{summary['time_to_1mm_s']:.2f} s, least observer energy {summary['min_observer_energy_j']:.3g} J, "
@@ -185,6 +183,18 @@ class TargetPlanner(PliantNode):
         self.done = True
         self.get_logger().error(why)
         self.report_status(False, why)
+
+
+    def save_trace(self) -> None:
+        run_dir = os.environ.get("PLIANT_RUN_DIR")
+        trace = getattr(self, "trace", None)
+        if run_dir and trace is not None and len(trace.t):
+            trace.save(Path(run_dir) / "target_trace.npz")
+
+    def destroy_node(self) -> None:
+        if not getattr(self, "done", True):  # stopped or failed before the task ended: keep what it saw
+            self.save_trace()
+        super().destroy_node()
 
 
 def main(args: list[str] | None = None) -> int:

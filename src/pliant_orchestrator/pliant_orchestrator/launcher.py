@@ -101,6 +101,7 @@ class ManagedProcess:
     pids: list[int] = field(default_factory=list)
     next_start: float | None = None
     stopping: bool = False
+    teardown_watchdog: int = 0  # exits by the node's teardown watchdog (work done, DDS teardown overran)
     _reader: threading.Thread | None = None
     _log: IO[str] | None = None
 
@@ -159,6 +160,11 @@ class ManagedProcess:
         if self.proc is None:
             return None
         code = self.proc.poll()
+        if code == -signal.SIGALRM:
+            # The node's own teardown watchdog (pliant_nodes.runtime): its work was done and
+            # published, only rclpy/DDS teardown overran. Counted, not a failure.
+            self.teardown_watchdog += 1
+            code = 0
         if code is not None:
             self.exit_codes.append(code)
             self._join_reader()

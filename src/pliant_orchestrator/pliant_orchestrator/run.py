@@ -411,6 +411,7 @@ def _labels(p: ManagedProcess) -> list[str]:
 
 def _process_entry(p: ManagedProcess, run_dir: Path, cpu: dict[str, float]) -> dict[str, Any]:
     return {"exit_code": p.last_exit_code, "exit_codes": p.exit_codes, "restarts": p.restarts, "pids": p.pids,
+            "teardown_watchdog": p.teardown_watchdog,
             "required": p.spec.required, "log": str(p.log_path.relative_to(run_dir)),
             "cpu_core_fraction": cpu.get(p.name)}
 
