@@ -125,15 +125,26 @@ def test_a_node_stopped_while_it_starts_exits_cleanly(tmp_path: Path, ros_domain
     import time
 
     env = {**os.environ, "ROS_DOMAIN_ID": str(ros_domain), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
-    # From 0.15 s: a signal within the interpreter's own start (before any Python code of ours
-    # runs, ~0.05 s here) still takes the default action — the process ends by the signal (-2),
-    # nothing started, no traceback; a CI run hit that window at 0.05 s.
-    for k, delay in enumerate((0.15, 0.25, 0.35, 0.45, 0.6, 0.9)):
+
+    def blocked(pid: int) -> bool:
+        """The entry has blocked SIGINT and SIGTERM (bits 2 and 15 of SigBlk): our code runs."""
+        try:
+            status = Path(f"/proc/{pid}/status").read_text()
+        except OSError:
+            return False
+        mask = int(next(line.split()[1] for line in status.splitlines() if line.startswith("SigBlk:")), 16)
+        return bool(mask & (1 << 1)) and bool(mask & (1 << 14))
+
+    # Each delay counts from the moment the entry blocked the signals: before that the
+    # interpreter itself is starting (site imports, .pth files), outside any code of ours — a
+    # signal there takes Python's default action; under load that window lasted over 0.15 s.
+    for k, delay in enumerate((0.0, 0.1, 0.2, 0.3, 0.45, 0.75)):
         log = tmp_path / f"probe{k}.log"
         with log.open("w") as out:
             proc = subprocess.Popen([sys.executable, "-m", "pliant_orchestrator.entry", "pliant_nodes.probe:main",
                                      "--ros-args", "-r", f"__node:=early{k}"], stdout=out, stderr=subprocess.STDOUT,
                                     env=env, cwd=ROOT)
+            assert wait_until(lambda p=proc: blocked(p.pid) or p.poll() is not None, 30), "the entry started"
             time.sleep(delay)
             proc.send_signal(signal.SIGINT if k % 2 == 0 else signal.SIGTERM)
             try:
@@ -303,17 +314,19 @@ def test_monitor_teardown_is_bounded_when_dds_hangs(ros_domain: int) -> None:
 
 def test_a_run_refuses_a_domain_where_its_nodes_already_run(graph: Graph, tmp_path: Path) -> None:
     """Two runs on one domain used to drive each other silently (readiness, commands and
-    results mixed): the second is refused before it starts anything, naming the node."""
+    results mixed): the second is refused, naming the node — before it starts anything when
+    discovery shows the other graph within 1 s, else as soon as both graphs' nodes show (under
+    load the orchestrator's discovery of the other graph took longer than 1 s)."""
     from pliant_orchestrator.scenario import NodeSpec
     from pliant_orchestrator.testing import run_cli
 
     graph.start(NodeSpec(name="probe_a", package="pliant_nodes", executable="pliant_probe", namespace="a"))
     graph.wait_for_nodes(["/a/probe_a"], timeout_s=20)
     code, summary, out = run_cli("run", "sim_smoke", "--domain-id", str(graph.domain_id), "--quiet",
-                                 "--run-dir", str(tmp_path / "run"))
+                                 "--set", "probe_a.complete_after_s=25.0", "--run-dir", str(tmp_path / "run"))
     assert code == 2, out[-2000:]
     assert "already runs node(s) of this scenario: /a/probe_a" in summary["reason"]
-    assert not (tmp_path / "run" / "logs" / "probe_b.log").exists(), "nothing was started"
+    assert all(n["exit_code"] is not None or not n["pids"] for n in summary["nodes"].values()), "all stopped"
 
 
 def test_domain_auto_skips_a_domain_with_nodes(graph: Graph) -> None:

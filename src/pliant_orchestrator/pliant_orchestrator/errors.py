@@ -11,3 +11,7 @@ class ScenarioError(ConfigError):
 
 class LaunchError(PliantError, RuntimeError):
     """The graph could not be brought up (a node did not start or never became ready)."""
+
+
+class DomainBusyError(LaunchError):
+    """Nodes of the scenario's names already run on its domain (another run): exit 2."""

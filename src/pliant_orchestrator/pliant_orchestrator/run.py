@@ -25,7 +25,7 @@ import yaml
 
 from pliant_core.contract import load_contract
 from pliant_core.graph_audit import Endpoint, audit
-from pliant_orchestrator.errors import LaunchError, ScenarioError
+from pliant_orchestrator.errors import DomainBusyError, LaunchError, ScenarioError
 from pliant_orchestrator.expectations import format_results, judge
 from pliant_orchestrator.launcher import ManagedProcess, child_env, stop_all
 from pliant_orchestrator.scenario import ContainerSpec, NodeSpec, Scenario
@@ -139,14 +139,21 @@ def _final_bag_counts(procs: list[ManagedProcess]) -> dict[str, float]:
 
 
 def _clashes(monitor: Any, procs: list[ManagedProcess]) -> list[str]:
-    """This run's node names that discovery sees more often than this run started them."""
+    """This run's node names that discovery sees more often than this run started them (every
+    incarnation counts: a respawned node's killed predecessor stays in the graph until its
+    lease ends)."""
     counts = monitor.node_name_counts()
     mine: dict[str, int] = {}
     for p in procs:
-        if p.proc is not None:
-            for fqn in p.spec.fqns:
-                mine[fqn] = mine.get(fqn, 0) + 1
+        for fqn in p.spec.fqns:
+            mine[fqn] = mine.get(fqn, 0) + len(p.pids)
     return sorted(fqn for p in procs for fqn in p.spec.fqns if counts.get(fqn, 0) > mine.get(fqn, 0))
+
+
+def _refuse_clashes(monitor: Any, procs: list[ManagedProcess], domain_id: int) -> None:
+    if clash := _clashes(monitor, procs):
+        raise DomainBusyError(f"ROS_DOMAIN_ID={domain_id} already runs node(s) of this scenario: "
+                              f"{', '.join(clash)} (another run?): choose another --domain-id")
 
 
 def _node_up(monitor: Any, proc: ManagedProcess) -> Callable[[], bool]:
@@ -212,13 +219,11 @@ def run_scenario(scenario: Scenario, opts: RunOptions) -> RunResult:
                                watch_clock=scenario.end.clock == "sim")
         say(f"run {scenario.name} on ROS_DOMAIN_ID={opts.domain_id} → {run_dir}")
         # Another graph on this domain would mix its commands, readiness and results with
-        # this run's: look for its nodes first (domain_check_s; discovery of a running graph
-        # takes about a second here, so a graph found later than that is not caught).
+        # this run's: look for its nodes before starting anything (domain_check_s), and again
+        # when the graph is ready — discovery of a running graph took up to ~3 s under load,
+        # and by then every node name shows twice.
         _wait(lambda: bool(_clashes(monitor, procs)), opts.domain_check_s)
-        if clash := _clashes(monitor, procs):
-            domain_busy = True
-            raise LaunchError(f"ROS_DOMAIN_ID={opts.domain_id} already runs node(s) of this scenario: "
-                              f"{', '.join(clash)} (another run?): choose another --domain-id")
+        _refuse_clashes(monitor, procs, opts.domain_id)
         for p in procs:
             p.start()
             if isinstance(p.spec, NodeSpec) and p.spec.package == "pliant_bag" and p.spec.executable == "recorder":
@@ -229,6 +234,7 @@ def run_scenario(scenario: Scenario, opts: RunOptions) -> RunResult:
         t_start = time.monotonic()
 
         def on_ready() -> None:
+            _refuse_clashes(monitor, procs, opts.domain_id)
             cpu_start.update({p.name: p.cpu_sample() for p in procs})
             cpu_start["(wall)"] = (0, time.monotonic())
             cpu_start["(orchestrator)"] = (0, time.process_time())
@@ -246,6 +252,7 @@ def run_scenario(scenario: Scenario, opts: RunOptions) -> RunResult:
     except LaunchError as exc:
         reason = str(exc)
         ok = False
+        domain_busy = isinstance(exc, DomainBusyError)
     except OSError as exc:  # e.g. an executable that cannot be started
         reason = f"cannot start: {exc}"
         ok = False
@@ -337,8 +344,18 @@ def _supervise(scenario: Scenario, procs: list[ManagedProcess], monitor: Any, op
         # A run that never became ready has no ready time (not 0 s).
         return ok, reason, None if ready_at is None else ready_at - t_start, _rel(time.monotonic(), run_start)
 
+    next_clash_check = 0.0
+    clash_since: float | None = None
     while True:
         now = time.monotonic()
+        if now >= next_clash_check:  # another graph of the same names, discovered late
+            next_clash_check = now + 0.5
+            if not _clashes(monitor, procs):
+                clash_since = None
+            elif clash_since is None:
+                clash_since = now
+            elif now - clash_since >= 1.0:
+                _refuse_clashes(monitor, procs, opts.domain_id)
         if stop_signal:
             return done(False, f"interrupted by {signal.Signals(stop_signal[0]).name}")
         # Process exits: respawn with backoff, or end the run for a required node.
