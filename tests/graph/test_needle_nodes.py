@@ -196,16 +196,22 @@ def test_a_negative_clock_and_a_far_future_stamp_are_ignored(graph: Graph) -> No
     joints = graph.publisher(JointState, "/needle/joint_states", contract_qos("needle_joint_states"))
     graph.wait_for_subscribers(clock)
     graph.wait_for_subscribers(joints)
+    commands = graph.collect(JointState, "/needle/command", contract_qos("needle_command"))
+    t = {"s": 10.0}
+
+    def tick() -> bool:  # the controller's commands carry its clock: see that it follows /clock
+        t["s"] += 0.01
+        clock.publish(Clock(clock=cv.stamp_from_seconds(t["s"])))
+        return bool(commands) and cv.seconds_from_stamp(commands[-1].header.stamp) >= 10.0
+
+    assert wait_until(tick, 20), "the controller's clock follows /clock"
     bad = Clock()
     bad.clock.sec = -5
-    for k in range(20):
-        clock.publish(Clock(clock=cv.stamp_from_seconds(10.0 + 0.01 * k)))
-        clock.publish(bad)
-        joints.publish(cv.needle_joints(cv.header(cv.stamp_from_seconds(2147483061.77), ""), [0.003, 0.0],
-                                        [0.01, 0.0]))
-        wait_until(lambda: False, 0.02)
-    assert wait_until(lambda: "ignored joint state: stamp 2.147" in proc.log_path.read_text(), 10)
-    assert wait_until(lambda: "ignored /clock -5 s" in proc.log_path.read_text(), 10)
+    # /clock is best effort with depth 1: the bad one alone, so it is the one taken
+    assert wait_until(lambda: (clock.publish(bad), "ignored /clock -5 s" in proc.log_path.read_text())[1], 15)
+    far = cv.header(cv.stamp_from_seconds(2147483061.77), "")
+    assert wait_until(lambda: (joints.publish(cv.needle_joints(far, [0.003, 0.0], [0.01, 0.0])),
+                               "ignored joint state: stamp 2.147" in proc.log_path.read_text())[1], 15)
     assert proc.poll() is None, "still running"
     assert "Traceback" not in proc.log_path.read_text()
 
