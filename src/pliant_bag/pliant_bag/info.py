@@ -156,7 +156,3 @@ def _from_metadata(path: Path, why: str) -> BagInfo:
                    end_ns=start + dur, messages=int(meta.get("message_count", 0)), topics=sorted(
                        topics, key=lambda t: t.name), files=files, custom=custom,
                    note=f"from metadata.yaml only ({why.split(': ', 1)[-1]})")
-
-
-def summary_json(i: BagInfo) -> str:
-    return i.to_json()
