@@ -203,6 +203,11 @@ class _Sqlite:
                     shutil.copyfile(src, self.tmp / src.name)
             self.con = sqlite3.connect(str(self.tmp / path.name))
             return
+        if _wal_mode(path):
+            # A WAL database with no log to replay: read-only SQLite would still create
+            # -shm/-wal beside it (and leave them); nothing can change it, so immutable.
+            self.con = sqlite3.connect(f"file:{path}?immutable=1", uri=True)
+            return
         try:
             self.con = sqlite3.connect(f"file:{path}?mode=ro", uri=True)
             self.con.execute("SELECT count(*) FROM sqlite_master").fetchone()
@@ -213,6 +218,13 @@ class _Sqlite:
         self.con.close()
         if self.tmp is not None:
             shutil.rmtree(self.tmp, ignore_errors=True)
+
+
+def _wal_mode(path: Path) -> bool:
+    """Whether the database header says write-ahead logging (read/write versions 2)."""
+    with open(path, "rb") as fh:
+        head = fh.read(20)
+    return len(head) == 20 and head.startswith(b"SQLite format 3\0") and head[18:20] == b"\x02\x02"
 
 
 def _connect(path: Path) -> _Sqlite:
