@@ -126,13 +126,22 @@ class ManagedProcess:
         if self._log is None:
             self._log = self.log_path.open("a", encoding="utf-8", buffering=1)
         cmd = self.command()
-        self._log.write(f"# start {time.strftime('%H:%M:%S')} (restart {self.restarts}): {' '.join(cmd)}\n")
+        env = self.env
+        crashed = bool(self.exit_codes) and self.exit_codes[-1] < 0
+        if crashed and "FASTDDS_BUILTIN_TRANSPORTS" not in env:
+            # A process killed by a signal leaves its Fast DDS shared-memory port behind; its
+            # successor may open the same port, which the survivors still write to as the dead
+            # one's: a respawned needle_ekf once got no message in 580 s (Fast-DDS issues 2811, 5053). The successor
+            # talks over UDP loopback only (Fast DDS >= 2.13 reads this variable).
+            env = {**env, "FASTDDS_BUILTIN_TRANSPORTS": "UDPv4"}
+        self._log.write(f"# start {time.strftime('%H:%M:%S')} (restart {self.restarts}"
+                        f"{', UDPv4 only after a crash' if env is not self.env else ''}): {' '.join(cmd)}\n")
         self.proc = subprocess.Popen(
             cmd,
             stdin=subprocess.DEVNULL,
             stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT,
-            env=self.env,
+            env=env,
             start_new_session=True,
             preexec_fn=_die_with_parent if sys.platform.startswith("linux") else None,
         )
