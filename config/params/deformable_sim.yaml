@@ -8,6 +8,9 @@
     real_time_factor: 1.0        # sim seconds per wall second (0.01–1000)
     publish_clock: true          # publish /clock and stamp with sim time
     frame_id: world
+    # only the finger controllers may command the fingers (fnmatch patterns); while another node
+    # publishes on fingers/command every command is refused and the fingers hold still
+    commanders: "/finger_controller,/finger_*/finger_controller"
     # lockstep (opt-in): sim time waits while it runs more than this ahead of a finger's newest
     # command (its stamp is the measurement it answers), so a slow machine slows the run instead
     # of delaying the control loop; 0 = free running at real_time_factor, as hardware is

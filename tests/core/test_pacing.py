@@ -158,3 +158,8 @@ def test_stamps_from_the_far_future_or_before_time_are_refused() -> None:
     assert "negative" in (stamp_problem(-1.0, 100.0) or "")
     assert "not a time" in (stamp_problem(float("nan"), 100.0) or "")
     assert stamp_problem(3.0, 0.0) is None, "before the first /clock only the sign is checked"
+    from pliant_core.stamps import time_problem
+
+    assert time_problem(100, 999_999_999, 100.0) is None
+    assert "nanoseconds must be below 1e9" in (time_problem(100, 1_500_000_000, 100.0) or "")
+    assert "negative" in (time_problem(-5, 0, 100.0) or "")

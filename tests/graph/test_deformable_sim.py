@@ -124,3 +124,21 @@ def test_unstable_dt_stops_the_node_with_the_limit_named(graph: Graph) -> None:
     assert proc.last_exit_code == 2
     log = proc.log_path.read_text()
     assert "is not stable for semi-implicit Euler: it must be <" in log and "Traceback" not in log
+
+
+def test_fingers_hold_still_while_a_node_not_named_commander_publishes(graph: Graph) -> None:
+    boundary = graph.collect(PolygonStamped, "/object/boundary", contract_qos("object_boundary"))
+    start_sim(graph, commanders="/finger_controller,/finger_*/finger_controller")
+    graph.wait_for(boundary, 3)
+    cmd = graph.publisher(JointState, "/fingers/command", contract_qos("finger_command"))
+    graph.wait_for_subscribers(cmd)
+    me = graph.node.get_fully_qualified_name()
+    log = graph.procs[-1].log_path
+    for _ in range(20):
+        cmd.publish(cv.finger_command(Header(), [0], np.asarray(TARGET), mode="position"))
+        wait_until(lambda: False, 0.05)
+    assert wait_until(lambda: f"{me} also publish(es) on /fingers/command" in log.read_text(), 5)
+    n = len(boundary)
+    assert wait_until(lambda: len(boundary) > n + 20, 10)
+    rest = build_simulator({"n_fingers": 4}).mesh.boundary
+    assert np.abs(cv.points_from_polygon(boundary[-1]) - rest).max() < 1e-6, "a stranger's command never moves it"

@@ -212,6 +212,13 @@ def test_a_negative_clock_and_a_far_future_stamp_are_ignored(graph: Graph) -> No
     far = cv.header(cv.stamp_from_seconds(2147483061.77), "")
     assert wait_until(lambda: (joints.publish(cv.needle_joints(far, [0.003, 0.0], [0.01, 0.0])),
                                "ignored joint state: stamp 2.147" in proc.log_path.read_text())[1], 15)
+    # One /clock 1e6 s ahead once moved the node's clock there (every estimate then looked stale):
+    # a jump is ignored, and the clock goes on from where it was.
+    jump = Clock(clock=cv.stamp_from_seconds(t["s"] + 1e6))
+    assert wait_until(lambda: (clock.publish(jump), "ignored /clock 1000" in proc.log_path.read_text())[1], 15)
+    n = len(commands)
+    assert wait_until(lambda: tick() and len(commands) > n + 3, 10)
+    assert cv.seconds_from_stamp(commands[-1].header.stamp) < t["s"] + 1.0, "the jump was not taken"
     assert proc.poll() is None, "still running"
     assert "Traceback" not in proc.log_path.read_text()
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 from rclpy.serialization import deserialize_message, serialize_message
@@ -136,8 +138,20 @@ def test_needle_pose_and_estimate_round_trips() -> None:
     bad.pose.orientation.w = 2.0
     with pytest.raises(InputError, match="norm"):
         cv.matrix_from_pose(bad.pose)
+    for far in (1e300, -11.0):  # a 1e300 estimate once made the controller stop "at inf mm from the target"
+        bad = cv.pose_stamped(np.eye(4), h)
+        bad.pose.position.y = far
+        with pytest.raises(InputError, match="beyond the 10 m sanity bound"):
+            cv.matrix_from_pose(bad.pose)
     cmd = cv.needle_joints(h, [0.005, -1.0])
     assert cv.parse_needle_velocity(cmd) == (0.005, -1.0)
+    state = cv.needle_joints(h, [0.005, -1.0], [0.02, 3.0])
+    assert cv.parse_needle_state(state) == (0.005, -1.0, (0.02, 3.0))
+    for velocities, positions, what in (([0.005, 0.0], [1e300, 0.0], "insertion 1e+300 m"),
+                                        ([0.005, 0.0], [0.0, float("nan")], "rotation nan rad"),
+                                        ([-1e300, 0.0], [0.0, 0.0], "insertion speed -1e+300 m/s")):
+        with pytest.raises(InputError, match=re.escape(f"needle joint state: {what} is not finite or beyond")):
+            cv.parse_needle_state(cv.needle_joints(h, velocities, positions))
     cmd.name = ["insertion"]
     with pytest.raises(InputError, match="needle joints"):
         cv.parse_needle_velocity(cmd)
@@ -199,3 +213,31 @@ def test_raw_joint_state_reader_switches_off_when_it_disagrees(monkeypatch: pyte
     got = reader.read(serialize_message(msg))
     assert isinstance(got, JointState) and got.header.stamp.sec == msg.header.stamp.sec
     assert not reader.enabled and reader.fallbacks == 1
+
+
+def test_plain_data_round_trips_every_contract_type() -> None:
+    from pliant_core.contract import load_contract
+    from pliant_nodes.interfaces import message_class
+
+    for spec in load_contract().topics.values():
+        cls = message_class(spec.type)
+        msg = cls()
+        plain = cv.to_plain(msg)
+        assert isinstance(plain, dict)
+        back = cv.from_plain(cls, plain)
+        assert serialize_message(back) == serialize_message(msg), spec.type
+
+
+def test_plain_data_keeps_values_and_refuses_a_fixed_array_of_another_length() -> None:
+    from geometry_msgs.msg import PoseArray, PoseWithCovarianceStamped
+
+    js = JointState(name=["a", "b"], position=[1.0, float("nan")], velocity=[0.5, 2.0])
+    js.header.stamp.sec, js.header.frame_id = -5, "world"
+    back = cv.from_plain(JointState, cv.to_plain(js))
+    assert serialize_message(back) == serialize_message(js)
+    poses = cv.pose_array(RNG.normal(size=(3, 2)), cv.header(cv.stamp_from_seconds(1.0), "world"))
+    assert serialize_message(cv.from_plain(PoseArray, cv.to_plain(poses))) == serialize_message(poses)
+    plain = cv.to_plain(PoseWithCovarianceStamped())
+    plain["pose"]["covariance"] = [0.0] * 35
+    with pytest.raises(ValueError, match="covariance holds exactly 36 values, got 35"):
+        cv.from_plain(PoseWithCovarianceStamped, plain)

@@ -25,6 +25,11 @@ from pliant_core.errors import ContractError
 RELIABILITIES = ("reliable", "best_effort")
 DURABILITIES = ("volatile", "transient_local")
 ANY_NODE = "*"
+# The parameter text of every device node's ``commanders`` (who may command it).
+COMMANDERS_TEXT = ("comma-separated fully qualified names (fnmatch patterns allowed, e.g. /finger_*/finger_controller) "
+                   "of the nodes allowed to command (\"\" = any); while another node publishes on the command "
+                   "topic every command is refused and the device holds still (its messages cannot be told from "
+                   "the commander's)")
 
 _TYPE_RE = re.compile(r"^[a-z][a-z0-9_]*/(msg|srv)/[A-Z][A-Za-z0-9]*$")
 _NAME_RE = re.compile(r"^/?[A-Za-z_~][A-Za-z0-9_]*(/[A-Za-z_][A-Za-z0-9_]*)*$")

@@ -20,3 +20,12 @@ def stamp_problem(t: float, now: float, future_tolerance_s: float = FUTURE_TOLER
     if now > 0.0 and t > now + future_tolerance_s:
         return f"stamp {t:.9g} s is {t - now:.3g} s ahead of this node's clock (tolerance {future_tolerance_s:g} s)"
     return None
+
+
+def time_problem(sec: int, nanosec: int, now: float, future_tolerance_s: float = FUTURE_TOLERANCE_S) -> str | None:
+    """:func:`stamp_problem` of a ``builtin_interfaces/Time`` (``sec``, ``nanosec``): a
+    nanosecond field of 1e9 or more is no time either (read as seconds it would put the
+    message up to 4.3 s ahead, where it passed as the newest and pushed genuine ones out)."""
+    if not 0 <= nanosec < 1_000_000_000:
+        return f"stamp {sec} s {nanosec} ns is not a time (nanoseconds must be below 1e9)"
+    return stamp_problem(float(sec) + float(nanosec) * 1e-9, now, future_tolerance_s)

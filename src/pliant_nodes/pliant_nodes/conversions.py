@@ -38,6 +38,7 @@ from pliant_core.errors import InputError
 from pliant_core.needle.kinematics import pose_from_q, rotation
 
 FloatArray = NDArray[np.float64]
+POSE_SANITY_M = 10.0  # no tracked pose of this project is this far from its frame's origin: garbage
 
 
 def stamp_from_seconds(t: float) -> Time:
@@ -426,15 +427,37 @@ def parse_needle_velocity(msg: JointState) -> tuple[float, float]:
     return v["insertion"], v["rotation"]
 
 
+# No needle stage of this project comes near these: a joint state beyond them is garbage.
+NEEDLE_STATE_SANITY = {"insertion m": 10.0, "rotation rad": 1e7, "insertion speed m/s": 10.0,
+                       "rotation speed rad/s": 1e4}
+
+
 def parse_needle_positions(msg: JointState) -> tuple[float, float] | None:
-    """(insertion m, rotation rad) when the message carries finite positions, else None."""
+    """(insertion m, rotation rad) when the message carries positions, else None; InputError
+    when they are not finite or beyond ``NEEDLE_STATE_SANITY``."""
     names = list(msg.name)
     if sorted(names) != sorted(NEEDLE_JOINTS) or len(msg.position) != len(names):
         return None
     v = dict(zip(names, (float(x) for x in msg.position), strict=True))
-    if not (math.isfinite(v["insertion"]) and math.isfinite(v["rotation"])):
-        return None
+    _sane(v["insertion"], "insertion m")
+    _sane(v["rotation"], "rotation rad")
     return v["insertion"], v["rotation"]
+
+
+def _sane(value: float, what: str) -> None:
+    bound = NEEDLE_STATE_SANITY[what]
+    if not (math.isfinite(value) and abs(value) <= bound):
+        raise InputError(f"needle joint state: {what.rsplit(' ', 1)[0]} {value!r} {what.rsplit(' ', 1)[1]} is not "
+                         f"finite or beyond the sanity bound {bound:g}")
+
+
+def parse_needle_state(msg: JointState) -> tuple[float, float, tuple[float, float] | None]:
+    """A measured needle joint state: (insertion speed m/s, rotation speed rad/s, positions or
+    None); InputError for wrong joints or any value not finite or beyond the sanity bounds."""
+    u1, u2 = parse_needle_velocity(msg)
+    _sane(u1, "insertion speed m/s")
+    _sane(u2, "rotation speed rad/s")
+    return u1, u2, parse_needle_positions(msg)
 
 
 def quaternion_from_matrix(R: FloatArray) -> tuple[float, float, float, float]:
@@ -476,11 +499,16 @@ def pose_stamped(g: FloatArray, h: Header) -> PoseStamped:
 
 
 def matrix_from_pose(pose: Pose) -> FloatArray:
-    """4 × 4 pose; InputError for NaN or a quaternion that is not unit length."""
+    """4 × 4 pose; InputError for NaN, a position beyond ``POSE_SANITY_M`` or a quaternion that is
+    not unit length."""
     p, o = pose.position, pose.orientation
     vals = np.array([p.x, p.y, p.z, o.x, o.y, o.z, o.w], dtype=float)
     if not np.all(np.isfinite(vals)):
         raise InputError("pose: NaN or infinite values")
+    dist = float(np.max(np.abs(vals[:3])))  # (no overflow for 1e300, as the norm would)
+    dist = dist if dist > POSE_SANITY_M else float(np.linalg.norm(vals[:3]))
+    if dist > POSE_SANITY_M:
+        raise InputError(f"pose: position {dist:.4g} m from the origin, beyond the {POSE_SANITY_M:g} m sanity bound")
     qn = float(np.linalg.norm(vals[3:]))
     if abs(qn - 1.0) > 1e-3:
         raise InputError(f"pose: orientation quaternion has norm {qn:.4g}, must be 1")
@@ -504,4 +532,53 @@ def estimate_msg(q: FloatArray, P: FloatArray, h: Header) -> PoseWithCovarianceS
     msg = PoseWithCovarianceStamped(header=h)
     msg.pose.pose = pose_msg(g)
     msg.pose.covariance = [float(v) for v in cov.reshape(-1)]
+    return msg
+
+
+def to_plain(msg: object) -> object:
+    """A message as plain data — dicts of fields, lists, floats, ints, strings — for tools
+    that handle any type (the fuzzer); :func:`from_plain` is its inverse."""
+    fields = getattr(msg, "get_fields_and_field_types", None)
+    if fields is not None:
+        return {name: to_plain(getattr(msg, name)) for name in fields()}
+    if isinstance(msg, (list, tuple, array.array, np.ndarray)):
+        return [to_plain(v) for v in msg]
+    if isinstance(msg, np.generic):
+        return msg.item()
+    return msg  # a scalar (a ``byte`` field's bytes included)
+
+
+def _element_class(type_text: str) -> type | None:
+    """The message class of a sequence's or array's elements (``sequence<geometry_msgs/Pose>``,
+    ``geometry_msgs/Point[3]``), or None for primitive elements."""
+    import importlib
+
+    inner = type_text.split("<", 1)[1].split(",")[0].rstrip(">") if "<" in type_text else type_text.split("[")[0]
+    if "/" not in inner:
+        return None
+    pkg, name = inner.split("/")[0], inner.split("/")[-1]
+    cls: type = getattr(importlib.import_module(f"{pkg}.msg"), name)
+    return cls
+
+
+def from_plain(cls: type, data: object) -> object:
+    """The message of class ``cls`` that ``data`` (as :func:`to_plain` gives) describes.
+    Raises TypeError/ValueError/AssertionError where the type cannot hold a value (a fixed
+    array of another length)."""
+    msg = cls()
+    if not isinstance(data, dict):
+        raise TypeError(f"{cls.__name__}: expected a mapping of fields, got {type(data).__name__}")
+    types = msg.get_fields_and_field_types()
+    for name, value in data.items():
+        current = getattr(msg, name)
+        if hasattr(current, "get_fields_and_field_types"):
+            value = from_plain(type(current), value)
+        elif isinstance(value, list):
+            size = types[name].rsplit("[", 1)[1].rstrip("]") if types[name].endswith("]") else ""
+            if size.isdigit() and len(value) != int(size):  # rclpy checks this only when told to
+                raise ValueError(f"{cls.__name__}.{name} holds exactly {size} values, got {len(value)}")
+            element = _element_class(types[name])
+            if element is not None:
+                value = [from_plain(element, v) for v in value]
+        setattr(msg, name, value)
     return msg

@@ -28,13 +28,14 @@ from std_msgs.msg import Int32MultiArray
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import Marker, MarkerArray
 
+from pliant_core.contract import COMMANDERS_TEXT
 from pliant_core.deformable.config import SIM_PARAMS, Param, build_simulator, replace_fingers
 from pliant_core.errors import ConfigError, InputError
 from pliant_core.pacing import PACING_PARAMS, LoopLatency, Pacer
 from pliant_nodes import conversions as cv
 from pliant_nodes.interfaces import publisher, service, subscription
 from pliant_nodes.params import declare_table
-from pliant_nodes.runtime import PliantNode, run
+from pliant_nodes.runtime import CommanderGuard, PliantNode, run
 
 NODE_PARAMS: dict[str, Param] = {
     "publish_rate_hz": Param(50.0, "object and finger state publishing rate, Hz", 1.0, 1000.0),
@@ -44,6 +45,7 @@ NODE_PARAMS: dict[str, Param] = {
     "start_paused": Param(False, "hold sim time at 0 (state still published) until sim/resume: a scenario's "
                           "ready.call starts it once every node is up"),
     "frame_id": Param("world", "frame of every published position"),
+    "commanders": Param("", COMMANDERS_TEXT + "; checked at most every 50 ms"),
     "max_steps_per_tick": Param(0, "cap on integration steps per timer tick; beyond it sim time slows down "
                                 "rather than racing to catch up (0 = two nominal ticks)", 0, 10**7),
     **PACING_PARAMS,
@@ -97,6 +99,9 @@ class DeformableSim(PliantNode):
         # Raw: read by a JointStateReader (the decentralized graph sends 3,600 commands/s).
         self.reader = cv.JointStateReader()
         self.sub_cmd = subscription(self, "finger_command", self.on_command_raw, raw=True)
+        self.guard = CommanderGuard(self, self.sub_cmd.topic_name, str(self.p["commanders"]), "fingers",
+                                    recheck_s=0.05)
+        self.holding_for_stranger = False
         self.sub_place = subscription(self, "finger_placement", self.on_placement)
         self.srv = [service(self, "sim_reset", self.on_reset), service(self, "sim_pause", self.on_pause),
                     service(self, "sim_resume", self.on_resume)]
@@ -214,6 +219,7 @@ class DeformableSim(PliantNode):
             message="paused" if self.paused else "running",
             values=[KeyValue(key=k, value=repr(float(v))) for k, v in values.items()]))
         metrics = {"sim_time_s": self.sim.t, "sim_commands_rejected": self.rejected,
+                   "sim_commands_refused_foreign": self.guard.refused,
                    "sim_elastic_energy_j": e["elastic_j"], "sim_real_time_factor": self._achieved_rtf()}
         run = self.latency.percentiles(self.latency.total)
         if run["n"]:
@@ -232,6 +238,12 @@ class DeformableSim(PliantNode):
         self.on_command(msg)
 
     def on_command(self, msg: JointState | cv.RawJointState) -> None:
+        if self.guard.refuses():
+            if not self.holding_for_stranger:  # hold still: the fingers stay where they are now
+                self.sim.hold(range(self.sim.nf))
+                self.holding_for_stranger = True
+            return
+        self.holding_for_stranger = False
         try:
             ids, values, mode = cv.parse_finger_joints(msg, self.sim.nf)
             if mode == "position":

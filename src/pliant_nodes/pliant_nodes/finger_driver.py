@@ -17,13 +17,14 @@ from typing import Any
 import numpy as np
 from sensor_msgs.msg import JointState
 
+from pliant_core.contract import COMMANDERS_TEXT
 from pliant_core.deformable.config import Param
 from pliant_core.errors import InputError
 from pliant_drivers.interfaces import FingerBackend, FingerReading
 from pliant_nodes import conversions as cv
 from pliant_nodes.interfaces import publisher, subscription
 from pliant_nodes.params import declare_table, load_device
-from pliant_nodes.runtime import PliantNode, run
+from pliant_nodes.runtime import CommanderGuard, PliantNode, run
 
 DRIVER_PARAMS: dict[str, Param] = {
     "backend": Param("sim", "device backend by entry-point name (group pliant.drivers.finger)"),
@@ -33,6 +34,7 @@ DRIVER_PARAMS: dict[str, Param] = {
     "finger_force_limit": Param(10.0, "largest force command, N", 1e-6, 1e5),
     "finger_reach": Param(0.1, "farthest position target from a finger's start, m", 1e-6, 100.0),
     "frame_id": Param("world", "frame of the published positions"),
+    "commanders": Param("", COMMANDERS_TEXT),
 }
 
 
@@ -51,6 +53,7 @@ class FingerDriver(PliantNode):
         self.rejected = 0
         self.pub = publisher(self, "finger_state")
         self.sub = subscription(self, "finger_command", self.on_command)
+        self.guard = CommanderGuard(self, self.sub.topic_name, str(self.p["commanders"]), "fingers")
         self.timer = self.create_timer(self.dt, self.tick)
         self.get_logger().info(f"finger driver ({self.p['backend']}): {self.n} fingers, holding until commanded")
 
@@ -58,6 +61,11 @@ class FingerDriver(PliantNode):
         return float(self.get_clock().now().nanoseconds) * 1e-9
 
     def on_command(self, msg: JointState) -> None:
+        if self.guard.refuses():
+            if not self.holding:
+                self.device.hold()
+                self.holding = True
+            return
         try:
             ids, values, mode = cv.parse_finger_joints(msg, self.n)
             if mode == "position":

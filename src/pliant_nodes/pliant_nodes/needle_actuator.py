@@ -33,7 +33,7 @@ from pliant_drivers.interfaces import ActuatorReading, NeedleActuatorBackend
 from pliant_nodes import conversions as cv
 from pliant_nodes.interfaces import publisher, service, subscription
 from pliant_nodes.params import declare_table, load_device
-from pliant_nodes.runtime import PliantNode, run
+from pliant_nodes.runtime import CommanderGuard, PliantNode, run
 
 
 class NeedleActuator(PliantNode):
@@ -63,10 +63,7 @@ class NeedleActuator(PliantNode):
         self.pub_truth = publisher(self, "needle_tip_truth")
         self.pub_clock = publisher(self, "clock") if self.p["publish_clock"] else None
         self.sub = subscription(self, "needle_command", self.on_command)
-        self.commanders = [c.strip() for c in str(self.p["commanders"]).split(",") if c.strip()]
-        self.foreign: list[str] = []
-        self.publishers_seen = -1
-        self.refused_foreign = 0
+        self.guard = CommanderGuard(self, self.sub.topic_name, str(self.p["commanders"]), "axes")
         self.srv = [service(self, "needle_estop", self.on_estop), service(self, "needle_reset_estop", self.on_reset)]
         self.timer = self.create_timer(self.publish_every * self.dt / self.rtf, self.tick)
         self.status_timer = self.create_timer(0.5, self.publish_status)
@@ -84,30 +81,14 @@ class NeedleActuator(PliantNode):
         return float(self.get_clock().now().nanoseconds) * 1e-9
 
     def check_commanders(self) -> None:
-        """With ``commanders`` set, any other publisher on needle/command stops the axes: its
-        commands cannot be told from the commander's (rclpy gives no publisher identity per
-        message). Rechecked whenever the number of publishers changes."""
-        if not self.commanders:
-            return
-        n = self.count_publishers(self.sub.topic_name)
-        if n == self.publishers_seen:
-            return
-        self.publishers_seen = n
-        foreign = self.foreign_publishers(self.sub.topic_name, self.commanders)
-        if foreign and not self.foreign:
+        """A stranger on needle/command stops the axes at once (not only at its first message)."""
+        was = bool(self.guard.foreign)
+        if self.guard.check() and not was:
             self.act.set_command(0.0, 0.0, self.now_s())
-            self.get_logger().error(f"{', '.join(foreign)} also publish(es) on {self.sub.topic_name} (commanders: "
-                                    f"{', '.join(self.commanders)}): axes held still, every command refused")
-        elif self.foreign and not foreign:
-            self.get_logger().warning(f"only {', '.join(self.commanders)} command(s) again: commands accepted")
-        self.foreign = foreign
 
     def on_command(self, msg: JointState) -> None:
         self.check_commanders()
-        if self.foreign:
-            self.refused_foreign += 1
-            self.get_logger().warning(f"refused needle command: foreign publisher(s) {', '.join(self.foreign)}",
-                                      throttle_duration_sec=1.0)
+        if self.guard.refuses():
             return
         try:
             u1, u2 = cv.parse_needle_velocity(msg)
@@ -175,10 +156,10 @@ class NeedleActuator(PliantNode):
         self.publishers_seen = -1  # a full look twice a second (a publisher may replace another)
         self.check_commanders()
         a = self.act
-        level = DiagnosticStatus.ERROR if a.estopped or self.foreign else DiagnosticStatus.OK
+        level = DiagnosticStatus.ERROR if a.estopped or self.guard.foreign else DiagnosticStatus.OK
         message = f"device fault: {self.fault}" if self.fault is not None else a.status
-        if self.foreign:
-            message = f"foreign publisher(s) on needle/command: {', '.join(self.foreign)}; axes held still"
+        if self.guard.foreign:
+            message = f"foreign publisher(s) on needle/command: {', '.join(self.guard.foreign)}; axes held still"
         values: dict[str, Any] = {"insertion_m": a.position, "rotation_rad": a.angle, "clamped": a.clamped,
                                   "rejected": a.rejected, "estopped": int(a.estopped)}
         self.pub_status.publish(DiagnosticStatus(level=level, name=self.get_fully_qualified_name(), message=message,
@@ -187,7 +168,7 @@ class NeedleActuator(PliantNode):
         if math.isfinite(a.position):
             self.publish_metrics({"insertion_length_m": a.position, "actuator_commands_clamped": a.clamped,
                                   "actuator_commands_refused": a.rejected,
-                                  "actuator_commands_refused_foreign": self.refused_foreign})
+                                  "actuator_commands_refused_foreign": self.guard.refused})
 
     def destroy_node(self) -> None:
         # Safe by default: zero speed on shutdown.

@@ -69,9 +69,14 @@ class NeedleController(PliantNode):
         if self.stamp_refused(msg.header.stamp, "estimate") or self.frame_refused(msg.header, "needle_estimate",
                                                                                     "estimate"):
             return
+        t = cv.seconds_from_stamp(msg.header.stamp)
+        if t < self.t_est:
+            self.get_logger().warning(f"ignored estimate stamped {t:.3f} s: older than the newest one "
+                                      f"({self.t_est:.3f} s)", throttle_duration_sec=2.0)
+            return
         try:
             self.g = cv.matrix_from_pose(msg.pose.pose)
-            self.t_est = cv.seconds_from_stamp(msg.header.stamp)
+            self.t_est = t
         except InputError as exc:
             self.get_logger().warning(f"ignored estimate: {exc}", throttle_duration_sec=2.0)
 
@@ -89,13 +94,16 @@ class NeedleController(PliantNode):
         if self.stamp_refused(msg.header.stamp, "joint state"):
             return
         try:
-            self.speed, _ = cv.parse_needle_velocity(msg)
-        except InputError:
+            speed, _, pos = cv.parse_needle_state(msg)
+        except InputError as exc:
+            self.get_logger().warning(f"ignored joint state: {exc}", throttle_duration_sec=2.0)
             return
         t = cv.seconds_from_stamp(msg.header.stamp)
-        if t > 0 and (self.t_joint is None or t > self.t_joint):
+        if self.t_joint is not None and t <= self.t_joint:
+            return  # out of order: the stage's newest state is what the controller acts on
+        self.speed = speed
+        if t > 0:
             self.t_joint = t
-        pos = cv.parse_needle_positions(msg)
         if pos is not None:
             self.insertion = pos[0]
             self.stage.add(t, *pos)

@@ -26,7 +26,6 @@ carry the NIS, the accepted / rejected counts and the poses filtered without the
 from __future__ import annotations
 
 import copy
-import math
 import sys
 from bisect import bisect_right, insort
 from typing import Any
@@ -88,18 +87,25 @@ class NeedleEkfNode(PliantNode):
 
     def on_joints(self, msg: JointState) -> None:
         try:
-            u = cv.parse_needle_velocity(msg)
+            u1, u2, pos = cv.parse_needle_state(msg)
         except InputError as exc:
             self.get_logger().warning(f"ignored joint state: {exc}", throttle_duration_sec=2.0)
             return
+        u = (u1, u2)
         if self.stamp_refused(msg.header.stamp, "joint state"):
             return
         t = cv.seconds_from_stamp(msg.header.stamp)
-        if not (math.isfinite(u[0]) and math.isfinite(u[1])):
-            return
         if self.last_joint is not None and t <= self.last_joint[0]:
             return
-        pos = cv.parse_needle_positions(msg)
+        last = self.last_joint
+        if pos is not None and last is not None and last[1] is not None:
+            dt = t - last[0]
+            v = (abs(pos[0] - last[1][0]) / dt, abs(pos[1] - last[1][1]) / dt)
+            if v[0] > cv.NEEDLE_STATE_SANITY["insertion speed m/s"] or \
+                    v[1] > cv.NEEDLE_STATE_SANITY["rotation speed rad/s"]:
+                self.get_logger().warning(f"ignored joint state: its positions mean {v[0]:.4g} m/s, {v[1]:.4g} rad/s "
+                                          "since the last one, beyond the sanity bounds", throttle_duration_sec=2.0)
+                return
         if pos is not None:
             self.rotation = pos[1]
         prev, self.last_joint = self.last_joint, (t, pos)

@@ -83,7 +83,19 @@ class NeedleMonitor(PliantNode):
             best = g
         return best
 
+    def refused(self, msg: Any, topic_id: str, what: str, newest: float) -> bool:
+        """A message the judge must not use: another frame, a stamp that is no time or far
+        ahead, or one older than the newest of its kind (out of order)."""
+        if self.frame_refused(msg.header, topic_id, what) or self.stamp_refused(msg.header.stamp, what):
+            return True
+        if cv.seconds_from_stamp(msg.header.stamp) < newest - 1e-9:
+            self.get_logger().warning(f"ignored {what}: older than the newest one", throttle_duration_sec=2.0)
+            return True
+        return False
+
     def on_truth(self, msg: PoseStamped) -> None:
+        if self.refused(msg, "needle_tip_truth", "true tip pose", self.truth[-1][0] if self.truth else -math.inf):
+            return
         try:
             self.truth.append((cv.seconds_from_stamp(msg.header.stamp), cv.matrix_from_pose(msg.pose)))
         except InputError:
@@ -120,17 +132,18 @@ class NeedleMonitor(PliantNode):
                 self.trace = NeedleTrace(label="needle", target=p)
 
     def on_joints(self, msg: JointState) -> None:
-        pos = cv.parse_needle_positions(msg)
-        if pos is not None:
-            self.insertion = pos[0]
+        if self.stamp_refused(msg.header.stamp, "joint state"):
+            return
         t = cv.seconds_from_stamp(msg.header.stamp)
         if t <= self.joint_t:
             return
-        self.joint_t = t
         try:
-            v, w = cv.parse_needle_velocity(msg)
+            v, w, pos = cv.parse_needle_state(msg)
         except InputError:
             return
+        if pos is not None:
+            self.insertion = pos[0]
+        self.joint_t = t
         if abs(v) < 1e-9 and abs(w) < 1e-9:
             if self.at_rest_since is None:
                 self.at_rest_since = t
@@ -141,11 +154,12 @@ class NeedleMonitor(PliantNode):
     def on_measurement(self, msg: PoseStamped) -> None:
         if self.trace is None or self.done:
             return
-        p = msg.pose.position
-        self.trace.measured.append(np.array([p.x, p.y, p.z]))
+        p = np.array([msg.pose.position.x, msg.pose.position.y, msg.pose.position.z])
+        if np.all(np.isfinite(p)) and not self.frame_refused(msg.header, "tracker_pose", "tracker pose"):
+            self.trace.measured.append(p)
 
     def on_estimate(self, msg: PoseWithCovarianceStamped) -> None:
-        if self.trace is None or self.done:
+        if self.trace is None or self.done or self.refused(msg, "needle_estimate", "estimate", self.newest_estimate):
             return
         try:
             g = cv.matrix_from_pose(msg.pose.pose)
@@ -159,11 +173,17 @@ class NeedleMonitor(PliantNode):
     def on_state(self, msg: Float64MultiArray) -> None:
         if self.done or len(msg.data) != 43:  # [stamp s, q (6), P (36)]
             return
+        if not np.all(np.isfinite(msg.data)) or abs(float(msg.data[0]) - self.newest_estimate) > 1.0:
+            return  # not a state of an estimate this node has seen
         self.waiting.append((float(msg.data[0]), None, np.asarray(msg.data[1:], dtype=float)))
         self.judge()
 
     def on_status(self, msg: DiagnosticStatus) -> None:
         if self.done or self.completion is not None or not msg.name.endswith(f"/{self.p['controller']}"):
+            return
+        if not self.own_run(msg):
+            self.get_logger().warning(f"ignored a completion from run {msg.hardware_id!r} (this run is "
+                                      f"{self.run_id!r}): another graph on this domain", throttle_duration_sec=5.0)
             return
         self.completion = msg
         self.completion_wall = self.steady_s()

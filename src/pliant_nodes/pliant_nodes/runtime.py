@@ -9,6 +9,7 @@ signal raises ``KeyboardInterrupt``, which ends the node quietly too.
 from __future__ import annotations
 
 import faulthandler
+import math
 import os
 import signal
 import sys
@@ -26,7 +27,7 @@ from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedE
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
-from pliant_core.stamps import stamp_problem
+from pliant_core.stamps import time_problem
 from pliant_nodes.interfaces import contract_frame, publisher
 
 N = TypeVar("N", bound="PliantNode")
@@ -40,6 +41,9 @@ TEARDOWN_DUMP_S = 3.0  # a teardown longer than this writes every thread's stack
 # orchestrator counts that exit as clean (summary: teardown_watchdog).
 TEARDOWN_WATCHDOG_S = 4
 _TEARDOWN = threading.Event()  # set while run_nodes tears its nodes down
+UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"  # rmw's node name for an endpoint whose participant is not yet known
+CLOCK_JUMP_S = 5.0  # a /clock this far ahead of the last one taken (or any behind it) is a jump
+CLOCK_SETTLE_S = 1.0  # wall time a jumped /clock must keep to its new timeline to be followed
 
 
 class PliantNode(Node):
@@ -57,6 +61,9 @@ class PliantNode(Node):
     def __init__(self, name: str, **kwargs: object) -> None:
         super().__init__(name, **kwargs)  # type: ignore[arg-type]
         self.exit_code: int | None = None
+        # The run this node belongs to (the orchestrator sets it): stamped on every metrics and
+        # status message (``hardware_id``), so that another run on the domain is not counted.
+        self.run_id = os.environ.get("PLIANT_RUN_ID", "")
         self._metrics_pub = publisher(self, "run_metrics")
         self._status_pub = publisher(self, "run_status")
         self._guard_clock()
@@ -64,11 +71,16 @@ class PliantNode(Node):
     def _guard_clock(self) -> None:
         """A /clock message that is no time (negative seconds, nanoseconds ≥ 1e9) is dropped
         with a warning: rclpy's time source raises on it inside the executor, which ends the
-        node (a negative /clock used to stop every sim-time node of a run)."""
+        node (a negative /clock used to stop every sim-time node of a run). So is one that jumps
+        backwards or more than ``CLOCK_JUMP_S`` ahead of the last one taken: a single far-future
+        /clock moved every sim-time node's clock 1e6 s ahead (each estimate then looked stale).
+        A jump that stays — a new timeline for ``CLOCK_SETTLE_S`` of wall time, as after a
+        simulator reset — is followed, with a warning."""
         sub = getattr(getattr(self, "_time_source", None), "_clock_sub", None)
         if sub is None or getattr(sub, "_pliant_guarded", False):
             return
         inner = sub.callback
+        state: dict[str, Any] = {"last": None, "pending": None}
 
         def guarded(msg: Any) -> None:
             c = msg.clock
@@ -76,20 +88,30 @@ class PliantNode(Node):
                 self.get_logger().warning(f"ignored /clock {c.sec} s {c.nanosec} ns: not a time",
                                           throttle_duration_sec=2.0)
                 return
+            t = c.sec * 1_000_000_000 + c.nanosec
+            last = state["last"]
+            jump = int(CLOCK_JUMP_S * 1e9)
+            if last is None or last <= t <= last + jump:
+                state["last"], state["pending"] = t, None
+                inner(msg)
+                return
+            now = self.steady_s()
+            pending = state["pending"]
+            if pending is None or not pending[1] <= t <= pending[1] + jump:
+                state["pending"] = (now, t)
+                self.get_logger().warning(f"ignored /clock {t * 1e-9:.3f} s: a jump from {last * 1e-9:.3f} s",
+                                          throttle_duration_sec=2.0)
+                return
+            state["pending"] = (pending[0], t)
+            if now - pending[0] < CLOCK_SETTLE_S:
+                return
+            self.get_logger().warning(f"/clock jumped from {last * 1e-9:.3f} s to {t * 1e-9:.3f} s and stayed "
+                                      f"there for {CLOCK_SETTLE_S:g} s: following it")
+            state["last"], state["pending"] = t, None
             inner(msg)
 
         sub.callback = guarded
         sub._pliant_guarded = True
-
-    def foreign_publishers(self, topic_name: str, allowed: Sequence[str]) -> list[str]:
-        """The nodes publishing on ``topic_name`` that are not in ``allowed`` (fully qualified
-        names), as discovery sees them."""
-        out = []
-        for info in self.get_publishers_info_by_topic(topic_name):
-            fqn = f"{info.node_namespace.rstrip('/')}/{info.node_name}"
-            if fqn not in allowed:
-                out.append(fqn)
-        return sorted(set(out))
 
     def frame_refused(self, header: Any, topic_id: str, what: str) -> bool:
         """True (and a throttled warning) when ``header.frame_id`` is not the frame the
@@ -105,8 +127,7 @@ class PliantNode(Node):
     def stamp_refused(self, stamp: Any, what: str) -> bool:
         """True (and a throttled warning) when ``stamp`` may not be used: not a time, negative,
         or beyond the tolerance ahead of this node's clock (:mod:`pliant_core.stamps`)."""
-        t = float(stamp.sec) + float(stamp.nanosec) * 1e-9
-        problem = stamp_problem(t, float(self.get_clock().now().nanoseconds) * 1e-9)
+        problem = time_problem(int(stamp.sec), int(stamp.nanosec), float(self.get_clock().now().nanoseconds) * 1e-9)
         if problem is None:
             return False
         self.get_logger().warning(f"ignored {what}: {problem}", throttle_duration_sec=2.0)
@@ -143,7 +164,8 @@ class PliantNode(Node):
 
     def publish_metrics(self, metrics: dict[str, float]) -> None:
         """Publish a flat name → number map (SI units in the names) for summary.json."""
-        msg = DiagnosticStatus(level=DiagnosticStatus.OK, name=self.get_fully_qualified_name())
+        msg = DiagnosticStatus(level=DiagnosticStatus.OK, name=self.get_fully_qualified_name(),
+                               hardware_id=self.run_id)
         msg.values = [KeyValue(key=k, value=repr(float(v))) for k, v in metrics.items()]
         self._metrics_pub.publish(msg)
 
@@ -151,8 +173,80 @@ class PliantNode(Node):
         """Signal that this node's task is complete (ok) or failed; a scenario may end on it."""
         level = DiagnosticStatus.OK if ok else DiagnosticStatus.ERROR
         self._status_pub.publish(
-            DiagnosticStatus(level=level, name=self.get_fully_qualified_name(), message=message)
+            DiagnosticStatus(level=level, name=self.get_fully_qualified_name(), message=message,
+                             hardware_id=self.run_id)
         )
+
+    def own_run(self, msg: DiagnosticStatus) -> bool:
+        """Whether a metrics or status message comes from this node's run (or from a node
+        that stamps no run id, e.g. a lab's own driver); another run's is ignored."""
+        return not msg.hardware_id or not self.run_id or msg.hardware_id == self.run_id
+
+
+class CommanderGuard:
+    """Only the nodes named in ``commanders`` may command on ``topic_name``: while discovery
+    shows another publisher there, :meth:`refuses` is True (rclpy gives no publisher identity
+    per message, so a stranger's commands cannot be told from the commander's). The publisher
+    list is looked at only when the number of publishers changes (one count per command, about
+    25 µs; with ``recheck_s`` > 0 at most one per that many seconds, for a command stream of
+    thousands a second); each change of verdict is logged once."""
+
+    def __init__(self, node: PliantNode, topic_name: str, commanders: str, what: str, recheck_s: float = 0.0) -> None:
+        self.node, self.topic_name, self.what = node, topic_name, what
+        self.patterns = [c.strip() for c in commanders.split(",") if c.strip()]
+        self.foreign: list[str] = []
+        self.refused = 0
+        self.recheck_s = recheck_s
+        self._count = -1
+        self._checked_s = -math.inf
+        self._named: list[str] = []
+
+    def check(self) -> list[str]:
+        """The foreign publishers now (rechecked when their number changed)."""
+        import fnmatch
+
+        if not self.patterns:
+            return []
+        if self.recheck_s > 0:
+            now = self.node.steady_s()
+            if now - self._checked_s < self.recheck_s:
+                return self.foreign
+            self._checked_s = now
+        n = self.node.count_publishers(self.topic_name)
+        if n == self._count:
+            return self.foreign
+        self._count = n
+        me = self.node.get_fully_qualified_name()
+        found = []
+        for info in self.node.get_publishers_info_by_topic(self.topic_name):
+            if info.node_name == UNKNOWN_NODE:
+                # Discovery knows the endpoint but not yet its node (it names it a moment later,
+                # without the count changing): refused until named, and looked at again.
+                self._count = -1
+                found.append("(a publisher discovery has not named yet)")
+                continue
+            fqn = f"{info.node_namespace.rstrip('/')}/{info.node_name}"
+            if fqn != me and not any(fnmatch.fnmatchcase(fqn, p) for p in self.patterns):
+                found.append(fqn)
+        found = sorted(set(found))
+        log = self.node.get_logger()
+        named = [f for f in found if not f.startswith("(")]
+        if named and named != self._named:  # an unnamed endpoint alone is the normal moment of discovery
+            log.error(f"{', '.join(named)} also publish(es) on {self.topic_name} (commanders: "
+                      f"{', '.join(self.patterns)}): {self.what} held still, every command refused")
+        elif self._named and not found:
+            log.warning(f"only {', '.join(self.patterns)} command(s) {self.topic_name} again: commands accepted")
+        self.foreign, self._named = found, named
+        return found
+
+    def refuses(self) -> bool:
+        """Check, and count and log (throttled) a refused command when a stranger publishes."""
+        if not self.check():
+            return False
+        self.refused += 1
+        self.node.get_logger().warning(f"refused command on {self.topic_name}: foreign publisher(s) "
+                                       f"{', '.join(self.foreign)}", throttle_duration_sec=1.0)
+        return True
 
 
 EXECUTORS = ("events", "single")

@@ -32,7 +32,7 @@ _DURABILITY = {DurabilityPolicy.VOLATILE: "volatile", DurabilityPolicy.TRANSIENT
 
 class GraphMonitor:
     def __init__(self, domain_id: int, contract: Contract, watch_topics: Iterable[tuple[str, str]] = (),
-                 *, watch_clock: bool = False) -> None:
+                 *, watch_clock: bool = False, run_id: str = "") -> None:
         self.context = Context()
         rclpy.init(context=self.context, domain_id=domain_id, args=[])
         self.node = Node("pliant_orchestrator", context=self.context,
@@ -45,6 +45,8 @@ class GraphMonitor:
         self.status: dict[str, tuple[bool, str]] = {}
         self.sim_time_s: float | None = None
         self.new_data = threading.Event()
+        self.run_id = run_id  # metrics and status stamped with another run's id are not counted
+        self.foreign: dict[str, int] = {}  # run id → messages ignored
         self._subs: list[Any] = []
         self._retire: list[Any] = []  # readiness watchers that have seen their first message
         self._clients: dict[str, Any] = {}
@@ -103,7 +105,16 @@ class GraphMonitor:
 
         self._subs.append(self.node.create_subscription(cls, spec.name, on_raw, qos_profile(spec.qos), raw=True))
 
+    def _own(self, msg: Any) -> bool:
+        if not msg.hardware_id or not self.run_id or msg.hardware_id == self.run_id:
+            return True
+        with self.lock:
+            self.foreign[msg.hardware_id] = self.foreign.get(msg.hardware_id, 0) + 1
+        return False
+
     def _on_metrics(self, msg: Any) -> None:
+        if not self._own(msg):
+            return
         values: dict[str, float] = {}
         for kv in msg.values:
             try:
@@ -114,6 +125,8 @@ class GraphMonitor:
             self.metrics.setdefault(msg.name, {}).update(values)
 
     def _on_status(self, msg: Any) -> None:
+        if not self._own(msg):
+            return
         with self.lock:
             # DiagnosticStatus.level is a ROS ``byte``: bytes in Python, compare with the constant.
             self.status[msg.name] = (msg.level == DiagnosticStatus.OK, msg.message)

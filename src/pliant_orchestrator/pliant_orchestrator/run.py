@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import secrets
 import signal
 import sys
 import threading
@@ -191,8 +192,10 @@ def run_scenario(scenario: Scenario, opts: RunOptions) -> RunResult:
             stop_signal.append(signum)
 
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    # Every node stamps this on its metrics and status: another run's are not counted.
+    run_id = f"{time.strftime('%Y%m%dT%H%M%S')}-{secrets.token_hex(4)}"
     env = child_env(opts.domain_id, localhost_only=opts.localhost_only,
-                    extra={"PLIANT_RUN_DIR": str(run_dir.resolve())})
+                    extra={"PLIANT_RUN_DIR": str(run_dir.resolve()), "PLIANT_RUN_ID": run_id})
     if opts.localhost_only:
         os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     contract = load_contract()
@@ -202,8 +205,9 @@ def run_scenario(scenario: Scenario, opts: RunOptions) -> RunResult:
         for s in scenario.processes()
     ]
     monitor = None
-    # The recorder subscribes to every topic by design: it is not audited.
-    audited = {s.fqn: s.contract_names for s in scenario.nodes if s.package != "pliant_bag"}
+    # The recorder subscribes to every topic by design, the fuzzer publishes on every one: neither is audited.
+    audited = {s.fqn: s.contract_names for s in scenario.nodes
+               if s.package != "pliant_bag" and s.executable != "fuzzer"}
     seen: set[Endpoint] = set()
     cpu_start: dict[str, tuple[int, float] | None] = {}
     clean_teardown = True
@@ -216,7 +220,7 @@ def run_scenario(scenario: Scenario, opts: RunOptions) -> RunResult:
     elapsed = 0.0
     try:
         monitor = GraphMonitor(opts.domain_id, contract, scenario.ready_topics(contract),
-                               watch_clock=scenario.end.clock == "sim")
+                               watch_clock=scenario.end.clock == "sim", run_id=run_id)
         say(f"run {scenario.name} on ROS_DOMAIN_ID={opts.domain_id} → {run_dir}")
         # Another graph on this domain would mix its commands, readiness and results with
         # this run's: look for its nodes before starting anything (domain_check_s), and again
@@ -283,6 +287,10 @@ def run_scenario(scenario: Scenario, opts: RunOptions) -> RunResult:
     if ok and failed_exit:
         ok = False
         reason += f"; required node(s) ended with a non-zero exit code: {', '.join(failed_exit)}"
+    foreign = dict(monitor.foreign) if monitor is not None else {}
+    if foreign:
+        say(f"ignored metrics/status of another run on this domain: "
+            f"{', '.join(f'{k} ({n} messages)' for k, n in sorted(foreign.items()))}")
     final_metrics = {k: v for k, v in sorted(metrics.items()) if math.isfinite(v)}
     expectations, unmet = judge(scenario.expect, final_metrics)
     if ok and unmet:
@@ -296,6 +304,7 @@ def run_scenario(scenario: Scenario, opts: RunOptions) -> RunResult:
         exit_code = EXIT_OK if ok else EXIT_FAILED
     summary = {
         "scenario": scenario.name,
+        "run_id": run_id,
         "ok": ok,
         "reason": reason,
         "exit_code": exit_code,
@@ -315,6 +324,7 @@ def run_scenario(scenario: Scenario, opts: RunOptions) -> RunResult:
         "metrics": final_metrics,
         "expectations": expectations,
         "contract": {"endpoints_checked": len(seen), "violations": violations},
+        "foreign_run_messages": foreign,
         "artefacts": sorted(
             str(f.relative_to(run_dir)) for f in run_dir.rglob("*")
             if f.is_file() and f.parts[len(run_dir.parts)] not in ("logs", "params")

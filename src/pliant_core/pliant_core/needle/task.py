@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from pliant_core.contract import COMMANDERS_TEXT
 from pliant_core.deformable.config import Param, resolve_table
 from pliant_core.errors import ConfigError
 from pliant_core.needle.control import NeedleSteering, StageHistory, SteeringConfig, required_curvature, stop_distance
@@ -45,9 +46,7 @@ ACTUATOR_PARAMS: dict[str, Param] = {
     "publish_rate_hz": Param(100.0, "joint states, ground truth and /clock rate, Hz", 1.0, 10000.0),
     "real_time_factor": Param(1.0, "sim seconds per wall second", 0.01, 100.0),
     "publish_clock": Param(True, "publish /clock (sim time) and stamp with it"),
-    "commanders": Param("", "comma-separated fully qualified names of the nodes allowed to command the axes "
-                        "(\"\" = any); while another node publishes on needle/command the axes hold still and "
-                        "every command is refused (its messages cannot be told from the commander's)"),
+    "commanders": Param("", COMMANDERS_TEXT),
 }
 TRACKER_PARAMS: dict[str, Param] = {
     "backend": Param("sim", "device backend by entry-point name (group pliant.drivers.tracker): sim (noisy "
