@@ -20,6 +20,7 @@ NODES = {
     "needle_monitor": "pliant_nodes.needle_monitor:main",
     "finger_driver": "pliant_nodes.finger_driver:main",
     "pliant_container": "pliant_nodes.container:main",
+    "fuzzer": "pliant_nodes.fuzzer:main",
 }
 
 # The node classes, for composition: a pliant_container process creates them by these names

@@ -103,6 +103,38 @@ def cmd_run(args: argparse.Namespace) -> int:
     return result.exit_code
 
 
+def cmd_fuzz(args: argparse.Namespace) -> int:
+    from pliant_orchestrator.fuzz import fuzz_scenario
+    from pliant_orchestrator.paramcheck import check_scenario
+    from pliant_orchestrator.run import RunOptions, default_run_dir, run_scenario
+
+    scenario = _scenario(args)
+    if args.end_timeout is not None:
+        if not (math.isfinite(args.end_timeout) and 0 < args.end_timeout <= 3600):
+            raise PliantError(f"--end-timeout must be a number of seconds in (0, 3600], got {args.end_timeout!r}")
+        scenario = dataclasses.replace(scenario, end=dataclasses.replace(scenario.end, timeout_s=args.end_timeout))
+    check_scenario(scenario)
+    if not 0 <= args.seed < 2**31:
+        raise PliantError(f"--seed must be an integer in 0–{2**31 - 1}, got {args.seed}")
+    run_dir = Path(args.run_dir) if args.run_dir else default_run_dir(scenario).with_name(
+        default_run_dir(scenario).name + "-fuzz")
+    domain = _domain(args.domain_id)
+
+    def one(s: Any, d: Path) -> Any:
+        return run_scenario(s, RunOptions(domain_id=domain, run_dir=d, echo_nodes=not args.quiet))
+
+    def say(line: str) -> None:
+        print(f"[pliant fuzz] {line}", flush=True)
+
+    params: dict[str, Any] = {"seed": args.seed}
+    if args.per_topic:
+        params["per_topic"] = args.per_topic
+    topics = [t.strip() for t in args.topics.split(",") if t.strip()] if args.topics else None
+    code, _ = fuzz_scenario(scenario, run_dir, one, say=say, params=params, topics=topics,
+                            baseline=args.baseline, clean_run=not args.no_baseline)
+    return code
+
+
 def cmd_experiment(args: argparse.Namespace) -> int:
     from pliant_orchestrator.experiment import run_experiment
     from pliant_orchestrator.run import default_run_dir
@@ -213,6 +245,25 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--seeds", type=int, default=0, metavar="N",
                    help="needle scenarios: N seeded feasible targets (curvature error alternating +/-20 %%)")
     e.set_defaults(func=cmd_experiment)
+
+    f = sub.add_parser("fuzz", help="run a scenario clean, then with bad messages on every topic its nodes "
+                       "subscribe to; judge that nothing died, moved or hung")
+    f.add_argument("scenario", nargs="?", default=DEFAULT_SCENARIO, help="scenario name or YAML path")
+    f.add_argument("--set", action="append", metavar="NODE.PARAM=VALUE", help="override a node parameter")
+    f.add_argument("--seed", type=int, default=0, help="seed of the fuzzer's random choices (default 0)")
+    f.add_argument("--per-topic", type=int, default=0, metavar="N", help="at most N bad messages per topic "
+                   "(a seeded choice; default: every variant)")
+    f.add_argument("--topics", metavar="NAME[,NAME]", help="fuzz only these of the scenario's input topics "
+                   "(resolved names, e.g. /needle/joint_states)")
+    f.add_argument("--baseline", metavar="RUN_DIR|experiment", help="take the clean run from this earlier run "
+                   "directory, or from the scenario in experiment mode (about a second)")
+    f.add_argument("--no-baseline", action="store_true", help="no clean run (the motion check is left out)")
+    f.add_argument("--end-timeout", type=float, help="override the scenario's end timeout, s (wall)")
+    f.add_argument("--domain-id", help="ROS_DOMAIN_ID, or auto (default: from the environment, else 0)")
+    f.add_argument("--run-dir", help="directory for both runs and fuzz_report.json "
+                   "(default runs/<timestamp>-<scenario>-fuzz/)")
+    f.add_argument("--quiet", action="store_true", help="do not echo node output (it is still logged)")
+    f.set_defaults(func=cmd_fuzz, shape=None)
 
     s = sub.add_parser("scenarios", help="list the scenarios, one line each")
     s.set_defaults(func=cmd_scenarios)

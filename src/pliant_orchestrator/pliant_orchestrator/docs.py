@@ -23,6 +23,7 @@ def parameters_markdown() -> str:
     from pliant_bag.player import PLAYER_PARAMS
     from pliant_bag.recorder import RECORDER_PARAMS
     from pliant_core.deformable.config import SIM_PARAMS
+    from pliant_core.fuzz import FUZZ_PARAMS
     from pliant_core.needle import task as needle
     from pliant_core.pacing import PACING_PARAMS
     from pliant_core.shape.task import CONTROLLER_PARAMS, PLANNER_PARAMS
@@ -55,6 +56,7 @@ def parameters_markdown() -> str:
          {**FINGER_DRIVER, **SimFingers.PARAMS}),
         ("recorder", "pliant_bag/recorder.py", RECORDER_PARAMS),
         ("player", "pliant_bag/player.py", PLAYER_PARAMS),
+        ("fuzzer", "pliant_nodes/fuzzer.py; `pliant fuzz` adds it to a run", FUZZ_PARAMS),
     ]
     out = []
     for node, where, table in sections:

@@ -110,6 +110,12 @@ def _recorder(p: Mapping[str, Any]) -> dict[str, Param]:
     return dict(RECORDER_PARAMS)
 
 
+def _fuzzer(p: Mapping[str, Any]) -> dict[str, Param]:
+    from pliant_core.fuzz import FUZZ_PARAMS
+
+    return dict(FUZZ_PARAMS)
+
+
 def _player(p: Mapping[str, Any]) -> dict[str, Param]:
     from pliant_bag.player import PLAYER_PARAMS
 
@@ -122,7 +128,7 @@ NODE_TABLES: dict[str, Callable[[Mapping[str, Any]], dict[str, Param]]] = {
     "target_planner": _target_planner, "finger_driver": _finger_driver, "needle_actuator": _needle_actuator,
     "magnetic_tracker": _tracker, "needle_ekf": _needle_ekf, "needle_controller": _needle_controller,
     "needle_target": _needle_target, "needle_monitor": _needle_monitor, "recorder": _recorder,
-    "player": _player,
+    "player": _player, "fuzzer": _fuzzer,
 }
 
 
