@@ -218,7 +218,7 @@ topics:
     rate_hz: 100
     publishers: [finger_controller]
     subscribers: [target_planner, recorder]
-    description: "One finger's passivity port, in its controller's namespace (e.g. /finger_0/target/port)."
+    description: "One finger's passivity port, in its controller's namespace (e.g. /finger_0/target/port). Before target/desired arrives the controller publishes it with z = 0 on each measurement: it holds the plan and a measurement (armed); the planner starts the reference once all three are."
 
   - id: needle_command
     name: needle/command

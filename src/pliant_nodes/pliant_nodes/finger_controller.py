@@ -174,7 +174,16 @@ class FingerControllerNode(PliantNode):
         self.ref = (t, x_d, v_d)
 
     def control_target(self) -> None:
-        if self.finger is None or self.u is None or self.x is None or self.ref is None:
+        if self.finger is None or self.u is None or self.x is None:
+            return
+        if self.ref is None:
+            # Armed: the plan and a measurement are here, no reference yet. Say so on the port
+            # (no force); the planner starts the reference once all three fingers have — one
+            # finger that matched the plan 2.2 s late had let the other two shove the target
+            # 82 mm off before it joined.
+            self.pub_port.publish(Vector3Stamped(header=cv.header(cv.stamp_from_seconds(self.x[0]), ""),
+                                                 vector=Vector3(x=self.finger.port.energy, y=self.finger.port.alpha,
+                                                                z=0.0)))
             return
         t_x, x = self.x
         now = self.get_clock().now()

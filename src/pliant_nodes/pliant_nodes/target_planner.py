@@ -5,7 +5,9 @@
    normals of the measured boundary) and publishes them, latched: ``fingers/placement``
    (where the finger driver — or the simulator — puts its fingers) and ``target/contacts``
    (points and push directions, for the finger controllers).
-2. When ``fingers/state`` shows three fingers at the planned points it waits ``settle_s``,
+2. When ``fingers/state`` shows three fingers at the planned points and every finger's
+   controller is armed (a first ``target/port``: it holds the plan and a measurement; after
+   ``arm_timeout_s`` without, the task fails naming the missing ones) it waits ``settle_s``,
    then publishes the reference ``target/desired`` at ``reference_rate_hz``: a straight line
    from the start to the goal at ``speed`` (before that: the start point).
 3. It follows the target, the contact forces (a pull is counted) and every finger's
@@ -59,6 +61,8 @@ class TargetPlanner(PliantNode):
         self.trace: TargetTrace | None = None
         self.done = False
         self.ticks = 0
+        self.armed: set[int] = set()  # fingers whose controller has the plan and a measurement
+        self.placed_wall: float | None = None
         self.pub_place = publisher(self, "finger_placement")
         self.pub_contacts = publisher(self, "target_contacts")
         self.pub_desired = publisher(self, "target_desired")
@@ -103,7 +107,7 @@ class TargetPlanner(PliantNode):
             return
         if self.traj is None:
             if len(pos) == 3 and np.max(np.linalg.norm(pos - self.plan.points, axis=1)) < PLACED_TOLERANCE_M:
-                self.start_motion()
+                self.try_start()
             return
         if self.metrics is not None and len(force) == 3:
             self.metrics.observe_contacts(np.einsum("ij,ij->i", force, self.plan.directions))
@@ -112,6 +116,9 @@ class TargetPlanner(PliantNode):
         return lambda msg: self.on_port(k, msg)
 
     def on_port(self, k: int, msg: Vector3Stamped) -> None:
+        if self.plan is not None and k not in self.armed:
+            self.armed.add(k)
+            self.get_logger().info(f"finger {k} controller armed ({len(self.armed)} of 3)")
         if self.metrics is None or self.trace is None or self.done:
             return
         e, alpha, f = float(msg.vector.x), float(msg.vector.y), float(msg.vector.z)
@@ -135,6 +142,20 @@ class TargetPlanner(PliantNode):
         self.pub_contacts.publish(cv.contacts_pose_array(self.plan.points, self.plan.directions, h))
         self.get_logger().info(f"contacts at boundary points {list(self.plan.indices)}, force shares "
                                f"{np.round(self.plan.shares, 3).tolist()} per N; placing the fingers")
+
+    def try_start(self) -> None:
+        """Start the reference once the fingers are placed and every finger's controller is
+        armed (its port says it holds the plan and a measurement); fail after arm_timeout_s."""
+        if self.placed_wall is None:
+            self.placed_wall = self.steady_s()
+        if len(self.armed) == 3:
+            self.start_motion()
+            return
+        waited = self.steady_s() - self.placed_wall
+        if waited > float(self.p["arm_timeout_s"]):
+            missing = sorted({0, 1, 2} - self.armed)
+            self.fail(f"finger controller(s) {missing} never reported the plan and a measurement within "
+                      f"{waited:.1f} s (no target/port in {self.p['finger_namespace']})")
 
     def start_motion(self) -> None:
         assert self.plan is not None and self.target is not None and self.boundary is not None

@@ -38,6 +38,9 @@ PLANNER_PARAMS: dict[str, Param] = {
     "finger_namespace": Param("/finger_{k}", "namespace of finger k's controller, whose target/port this node "
                               "reads for the metrics ({k} = 0, 1, 2)"),
     "settle_s": Param(0.3, "wait this long after the fingers are placed before the motion starts, s", 0.0, 100.0),
+    "arm_timeout_s": Param(30.0, "wall time to wait, once the fingers are placed, for every finger controller to "
+                           "report it holds the plan and a measurement (its first target/port); then the task "
+                           "fails naming the missing ones, s", 0.1, 3600.0),
 }
 
 CONTROL_PARAMS: dict[str, Param] = {
