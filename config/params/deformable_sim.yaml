@@ -11,6 +11,8 @@
     # only the finger controllers may command the fingers (fnmatch patterns); while another node
     # publishes on fingers/command every command is refused and the fingers hold still
     commanders: "/finger_controller,/finger_*/finger_controller"
+    # only the orchestrator may reset, pause or resume the simulation (ready.call: sim_resume)
+    service_clients: /pliant_orchestrator
     # lockstep (opt-in): sim time waits while it runs more than this ahead of a finger's newest
     # command (its stamp is the measurement it answers), so a slow machine slows the run instead
     # of delaying the control loop; 0 = free running at real_time_factor, as hardware is

@@ -142,3 +142,12 @@ def test_fingers_hold_still_while_a_node_not_named_commander_publishes(graph: Gr
     assert wait_until(lambda: len(boundary) > n + 20, 10)
     rest = build_simulator({"n_fingers": 4}).mesh.boundary
     assert np.abs(cv.points_from_polygon(boundary[-1]) - rest).max() < 1e-6, "a stranger's command never moves it"
+
+
+def test_sim_services_refuse_every_call_while_a_stranger_has_a_client(graph: Graph) -> None:
+    start_sim(graph, service_clients="/pliant_orchestrator", start_paused=True)
+    res = call_trigger(graph, "/sim/resume")
+    assert not res.success and f"{graph.node.get_fully_qualified_name()} also call(s) /sim/resume" in res.message
+    assert "nothing changed" in res.message
+    log = graph.procs[-1].log_path
+    assert "refused:" in log.read_text()

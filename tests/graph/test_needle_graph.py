@@ -1,5 +1,6 @@
 """The needle graph through real DDS (six processes) reaches the target as the experiment mode
-does, with a consistent EKF; an EKF killed mid-insertion and respawned never drives it blind."""
+does, with a consistent EKF; an EKF, controller or tracker killed mid-insertion and respawned
+never drives it blind (the fault suite)."""
 
 from __future__ import annotations
 
@@ -62,13 +63,13 @@ def node_pids(executable: str, domain: int) -> list[int]:
     return pids
 
 
-def test_a_respawned_ekf_reacquires_the_tip_and_the_needle_waits_for_it(tmp_path: Path, ros_domain: int) -> None:
-    # The respawned filter starts at the entry pose, 30 mm behind the tip: it once gated out
-    # every later pose and the needle went on blind to 44.7 mm from the target, "OK".
+def run_killing(tmp_path: Path, ros_domain: int, executable: str, at_depth: float) -> tuple[dict, float, str]:
+    """needle_insertion with ``executable`` respawned after a SIGKILL once the needle is
+    ``at_depth`` m in: (summary, depth at the kill, console output)."""
     scenario = yaml.safe_load((ROOT / "config" / "scenarios" / "needle_insertion.yaml").read_text())
     for node in scenario["nodes"]:
         node["params_files"] = [str(ROOT / "config" / f) for f in node.get("params_files", [])]
-        if node["name"] == "needle_ekf":
+        if node["executable"] == executable:
             node.update(respawn=True, respawn_delay_s=0.2)
     path = tmp_path / "needle_respawn.yaml"
     path.write_text(yaml.safe_dump(scenario))
@@ -84,9 +85,9 @@ def test_a_respawned_ekf_reacquires_the_tip_and_the_needle_waits_for_it(tmp_path
             lines.append(line)
             if killed_at is None and "insertion_length_m=" in line:
                 depth = float(line.rsplit("insertion_length_m=", 1)[1].split()[0])
-                if depth >= 0.025:
-                    pids = node_pids("needle_ekf", ros_domain)
-                    assert len(pids) == 1, f"one needle_ekf on domain {ros_domain}: {pids}"
+                if depth >= at_depth:
+                    pids = node_pids(executable, ros_domain)
+                    assert len(pids) == 1, f"one {executable} on domain {ros_domain}: {pids}"
                     os.kill(pids[0], signal.SIGKILL)
                     killed_at = depth
         assert proc.wait(timeout=600) == 0, "".join(lines)[-3000:]
@@ -95,14 +96,32 @@ def test_a_respawned_ekf_reacquires_the_tip_and_the_needle_waits_for_it(tmp_path
             proc.kill()
     assert killed_at is not None, "".join(lines)[-3000:]
     summary = json.loads((run_dir / "summary.json").read_text())
-    ekf = summary["nodes"]["needle_ekf"]
-    assert ekf["restarts"] == 1 and ekf["exit_codes"][0] == -signal.SIGKILL
-    m = summary["metrics"]
-    assert m["ekf_reinitialized"] >= 1, "the new filter re-initialised on the measurements"
-    assert m["tip_error_m"] < 1e-3 and m["reached"] == 1.0
-    log = (run_dir / "logs" / "needle_ekf.log").read_text()
+    killed = summary["nodes"][executable]
+    assert killed["restarts"] == 1 and killed["exit_codes"][0] == -signal.SIGKILL
+    assert all(n["exit_code"] == 0 for n in summary["nodes"].values()), summary["nodes"]
+    assert summary["metrics"]["tip_error_m"] < 1e-3 and summary["metrics"]["reached"] == 1.0
+    assert "UDPv4 only after a crash" in (run_dir / "logs" / f"{executable}.log").read_text()
+    assert wait_until(lambda: not node_pids(executable, ros_domain), 10)
+    return summary, killed_at, "".join(lines)
+
+
+def test_a_respawned_ekf_reacquires_the_tip_and_the_needle_waits_for_it(tmp_path: Path, ros_domain: int) -> None:
+    # The respawned filter starts at the entry pose, 30 mm behind the tip: it once gated out
+    # every later pose and the needle went on blind to 44.7 mm from the target, "OK".
+    summary, _, _ = run_killing(tmp_path, ros_domain, "needle_ekf", 0.025)
+    assert summary["metrics"]["ekf_reinitialized"] >= 1, "the new filter re-initialised on the measurements"
+    log = (tmp_path / "run" / "logs" / "needle_ekf.log").read_text()
     assert log.index("re-initialised on the measurement") < log.rindex("track confirmed")
     # While the new filter was not confirmed there was no estimate: the controller held the needle.
-    assert "needle stopped" in (run_dir / "logs" / "needle_controller.log").read_text()
-    assert wait_until(lambda: not node_pids("needle_ekf", ros_domain), 10)
+    assert "needle stopped" in (tmp_path / "run" / "logs" / "needle_controller.log").read_text()
+
+
+@pytest.mark.parametrize("executable", ["needle_controller", "magnetic_tracker"])
+def test_a_respawned_controller_or_tracker_still_reaches_the_target(executable: str, tmp_path: Path,
+                                                                     ros_domain: int) -> None:
+    """Fault suite: the stage stops on the lost commands (command timeout) or on the stale
+    estimate (no tracker data), and the run goes on once the node is back."""
+    summary, killed_at, _ = run_killing(tmp_path, ros_domain, executable, 0.03)
+    assert killed_at >= 0.03
+    assert 0.07 < summary["metrics"]["insertion_length_m"] < 0.09, "never driven on blind past the target"
 

@@ -35,7 +35,7 @@ from pliant_core.pacing import PACING_PARAMS, LoopLatency, Pacer
 from pliant_nodes import conversions as cv
 from pliant_nodes.interfaces import publisher, service, subscription
 from pliant_nodes.params import declare_table
-from pliant_nodes.runtime import CommanderGuard, PliantNode, run
+from pliant_nodes.runtime import CommanderGuard, PliantNode, foreign_clients, run
 
 NODE_PARAMS: dict[str, Param] = {
     "publish_rate_hz": Param(50.0, "object and finger state publishing rate, Hz", 1.0, 1000.0),
@@ -46,6 +46,9 @@ NODE_PARAMS: dict[str, Param] = {
                           "ready.call starts it once every node is up"),
     "frame_id": Param("world", "frame of every published position"),
     "commanders": Param("", COMMANDERS_TEXT + "; checked at most every 50 ms"),
+    "service_clients": Param("", "comma-separated fully qualified names (fnmatch patterns) of the nodes allowed "
+                             "to call sim/reset, sim/pause and sim/resume (\"\" = any); while another node has a "
+                             "client on one, each call of it is refused"),
     "max_steps_per_tick": Param(0, "cap on integration steps per timer tick; beyond it sim time slows down "
                                 "rather than racing to catch up (0 = two nominal ticks)", 0, 10**7),
     **PACING_PARAMS,
@@ -102,6 +105,7 @@ class DeformableSim(PliantNode):
         self.guard = CommanderGuard(self, self.sub_cmd.topic_name, str(self.p["commanders"]), "fingers",
                                     recheck_s=0.05)
         self.holding_for_stranger = False
+        self.rejected_calls = 0
         self.sub_place = subscription(self, "finger_placement", self.on_placement)
         self.srv = [service(self, "sim_reset", self.on_reset), service(self, "sim_pause", self.on_pause),
                     service(self, "sim_resume", self.on_resume)]
@@ -274,7 +278,21 @@ class DeformableSim(PliantNode):
                                f"holding, at sim time {self.sim.t:.3f} s")
         self.publish_state()
 
+    def refused_call(self, service_id: str, res: Trigger.Response) -> bool:
+        name = self.srv[("sim_reset", "sim_pause", "sim_resume").index(service_id)].service_name
+        strangers = foreign_clients(self, name, str(self.p["service_clients"]))
+        if not strangers:
+            return False
+        self.rejected_calls += 1
+        res.success = False
+        res.message = (f"refused: {', '.join(strangers)} also call(s) {name} (allowed: {self.p['service_clients']}); "
+                       "nothing changed")
+        self.get_logger().error(res.message)
+        return True
+
     def on_reset(self, _req: Trigger.Request, res: Trigger.Response) -> Trigger.Response:
+        if self.refused_call("sim_reset", res):
+            return res
         self.sim.reset()
         self.pacer.forget()
         self.pacer.anchor(self.wall_s(), self.sim.t)
@@ -283,11 +301,15 @@ class DeformableSim(PliantNode):
         return res
 
     def on_pause(self, _req: Trigger.Request, res: Trigger.Response) -> Trigger.Response:
+        if self.refused_call("sim_pause", res):
+            return res
         self.paused = True
         res.success, res.message = True, f"paused at sim time {self.sim.t:.3f} s"
         return res
 
     def on_resume(self, _req: Trigger.Request, res: Trigger.Response) -> Trigger.Response:
+        if self.refused_call("sim_resume", res):
+            return res
         if self.paused:
             self.paused = False
             self.pacer.anchor(self.wall_s(), self.sim.t)

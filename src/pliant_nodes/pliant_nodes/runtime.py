@@ -249,6 +249,30 @@ class CommanderGuard:
         return True
 
 
+def foreign_clients(node: Node, service_name: str, allowed: str) -> list[str]:
+    """The nodes with a client on ``service_name`` that are not in ``allowed`` (comma-separated
+    fully qualified names, fnmatch patterns; "" = any), as discovery sees them. Asks every node
+    of the graph (milliseconds): for a rarely called service, not a hot path."""
+    import fnmatch
+
+    patterns = [c.strip() for c in allowed.split(",") if c.strip()]
+    if not patterns:
+        return []
+    me = node.get_fully_qualified_name()
+    out = []
+    for name, ns in node.get_node_names_and_namespaces():
+        fqn = f"{ns.rstrip('/')}/{name}"
+        if fqn == me or any(fnmatch.fnmatchcase(fqn, p) for p in patterns):
+            continue
+        try:
+            clients = node.get_client_names_and_types_by_node(name, ns)
+        except Exception:  # the node left the graph between the two calls
+            continue
+        if any(c == service_name for c, _ in clients):
+            out.append(fqn)
+    return sorted(set(out))
+
+
 EXECUTORS = ("events", "single")
 
 
