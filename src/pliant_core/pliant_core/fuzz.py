@@ -45,7 +45,7 @@ FUZZ_PARAMS: dict[str, Param] = {
                     "contract id, which gives type and QoS); the orchestrator fills it in"),
     "seed": Param(0, "seed of the random choices (which element of a list goes bad)", 0, 2**31 - 1),
     "gap_s": Param(0.02, "wall time between two bad messages, s", 0.001, 10.0),
-    "start_after_s": Param(2.0, "wall time after a genuine sample of every topic arrived (or wait_s ran out) "
+    "start_after_s": Param(1.0, "wall time after a genuine sample of every topic arrived (or wait_s ran out) "
                            "before the first bad message, s", 0.0, 600.0),
     "wait_s": Param(20.0, "longest wait for genuine samples, s; a topic without one is fuzzed from its "
                     "default message", 0.0, 600.0),

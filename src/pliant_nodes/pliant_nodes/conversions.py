@@ -88,6 +88,10 @@ def parse_contacts(msg: PoseArray) -> tuple[FloatArray, FloatArray]:
                  dtype=float).reshape(-1, 4)
     if not (np.all(np.isfinite(pts)) and np.all(np.isfinite(q))):
         raise InputError("contacts: NaN or infinite values")
+    if pts.size and float(np.abs(pts).max()) > POSE_SANITY_M:
+        raise InputError(f"contacts: a point beyond the {POSE_SANITY_M:g} m sanity bound")
+    if float(np.abs(q).max(initial=0.0)) > 2.0:
+        raise InputError("contacts: each orientation must be a unit rotation about z (push direction as yaw)")
     norm = np.linalg.norm(q, axis=1)
     if np.any(np.abs(norm - 1.0) > 1e-3) or np.any(np.abs(q[:, :2]) > 1e-6):
         raise InputError("contacts: each orientation must be a unit rotation about z (push direction as yaw)")
@@ -96,10 +100,12 @@ def parse_contacts(msg: PoseArray) -> tuple[FloatArray, FloatArray]:
 
 
 def point_from_msg(msg: PointStamped) -> FloatArray:
-    """(2,) m; InputError for NaN or infinite values."""
+    """(2,) m; InputError for NaN, infinite values or beyond ``POSE_SANITY_M``."""
     p = np.array([msg.point.x, msg.point.y], dtype=float)
     if not np.all(np.isfinite(p)):
         raise InputError(f"point: non-finite value {p.tolist()}")
+    if float(np.abs(p).max()) > POSE_SANITY_M:
+        raise InputError(f"point {p.tolist()} m: beyond the {POSE_SANITY_M:g} m sanity bound")
     return p
 
 
@@ -154,6 +160,11 @@ def finger_layout(names: tuple[str, ...], n_fingers: int) -> tuple[tuple[int, ..
     return ids, index
 
 
+# No finger of this project comes near these (m, m/s, N): a value beyond them is garbage (a
+# finger state at 1e300 N once became the run's "largest pull").
+FINGER_SANITY = {"position": POSE_SANITY_M, "velocity": 100.0, "effort": 1e4}
+
+
 def _field_values(msg: JointState | RawJointState, field: str, n_names: int, index: NDArray[np.intp]) -> FloatArray:
     seq = getattr(msg, field)
     # A deserialized message holds its doubles in an array.array: read it in place.
@@ -164,6 +175,9 @@ def _field_values(msg: JointState | RawJointState, field: str, n_names: int, ind
     arr = values[index]
     if not np.isfinite(arr).all():
         raise InputError("finger command: NaN or infinite value")
+    bound = FINGER_SANITY[field]
+    if arr.size and float(np.abs(arr).max()) > bound:
+        raise InputError(f"finger {field} {float(np.abs(arr).max()):.4g} beyond the sanity bound {bound:g}")
     return arr
 
 
@@ -509,7 +523,8 @@ def matrix_from_pose(pose: Pose) -> FloatArray:
     dist = dist if dist > POSE_SANITY_M else float(np.linalg.norm(vals[:3]))
     if dist > POSE_SANITY_M:
         raise InputError(f"pose: position {dist:.4g} m from the origin, beyond the {POSE_SANITY_M:g} m sanity bound")
-    qn = float(np.linalg.norm(vals[3:]))
+    qn = float(np.abs(vals[3:]).max())  # (no overflow for 1e300)
+    qn = qn if qn > 2.0 else float(np.linalg.norm(vals[3:]))
     if abs(qn - 1.0) > 1e-3:
         raise InputError(f"pose: orientation quaternion has norm {qn:.4g}, must be 1")
     g = np.eye(4)

@@ -56,6 +56,9 @@ TASK_PARAMS: dict[str, Param] = {
 }
 
 
+REFERENCE_SPEED_SANITY = 1.0  # m/s: no target reference of this project moves this fast
+
+
 class FingerControllerNode(PliantNode):
     executor_kind = "events"  # the closed loop's hot path, no sim-time timers (runtime.make_executor)
 
@@ -146,22 +149,38 @@ class FingerControllerNode(PliantNode):
             _, u = cv.parse_contacts(msg)
             if len(u) != 3:
                 raise InputError(f"the plan has {len(u)} contacts, the target task 3")
+            if self.ref is not None and self.finger is not None and not np.allclose(u, self.finger.u, atol=1e-9):
+                # The task runs on one plan; another one while pushing turned the push directions
+                # under a running integrator (peak force 1.84 N against 1.28 N).
+                raise InputError("a different plan arrived while the task runs: the task keeps its plan")
             finger = TargetFinger(self.k, u, self.tp)
         except InputError as exc:
             self.get_logger().warning(f"ignored contact plan: {exc}", throttle_duration_sec=2.0)
             return
+        if self.finger is not None and np.allclose(u, self.finger.u, atol=1e-9):
+            return  # the same plan again (a respawned planner): keep the running law
         self.finger, self.u = finger, finger.u[self.k]
         self.get_logger().info(f"plan received: push direction ({self.u[0]:.3f}, {self.u[1]:.3f})")
 
     def on_target(self, msg: PointStamped) -> None:
+        if self.stamp_refused(msg.header.stamp, "target") or self.frame_refused(msg.header, "object_target", "target"):
+            return  # a far-future stamp would have been a PI step of 1e6 s
+        t = cv.seconds_from_stamp(msg.header.stamp)
+        if self.x is not None and t < self.x[0]:
+            self.get_logger().warning(f"ignored target stamped {t:.3f} s: older than {self.x[0]:.3f} s",
+                                      throttle_duration_sec=2.0)
+            return
         try:
-            self.x = (cv.seconds_from_stamp(msg.header.stamp), cv.point_from_msg(msg))
+            self.x = (t, cv.point_from_msg(msg))
         except InputError as exc:
             self.get_logger().warning(f"ignored target: {exc}", throttle_duration_sec=2.0)
             return
         self.control_target()
 
     def on_reference(self, msg: PointStamped) -> None:
+        if self.stamp_refused(msg.header.stamp, "reference") or self.frame_refused(msg.header, "target_desired",
+                                                                                     "reference"):
+            return
         try:
             x_d = cv.point_from_msg(msg)
         except InputError as exc:
@@ -169,8 +188,17 @@ class FingerControllerNode(PliantNode):
             return
         t = cv.seconds_from_stamp(msg.header.stamp)
         v_d = np.zeros(2)
-        if self.ref is not None and t > self.ref[0]:
+        if self.ref is not None:
+            if t <= self.ref[0]:
+                self.get_logger().warning(f"ignored reference stamped {t:.3f} s: not newer than {self.ref[0]:.3f} s",
+                                          throttle_duration_sec=2.0)
+                return
             v_d = (x_d - self.ref[1]) / (t - self.ref[0])
+            speed = float(np.linalg.norm(v_d))
+            if speed > REFERENCE_SPEED_SANITY:
+                self.get_logger().warning(f"ignored reference: it moves at {speed:.4g} m/s, beyond "
+                                          f"{REFERENCE_SPEED_SANITY:g} m/s", throttle_duration_sec=2.0)
+                return
         self.ref = (t, x_d, v_d)
 
     def control_target(self) -> None:

@@ -2,7 +2,8 @@
 
 For each topic it is given (``topics``: resolved name = contract id, filled in by ``pliant
 fuzz``) it keeps the newest genuine sample; once every topic has one (or ``wait_s`` ran out)
-and ``start_after_s`` more passed, it fuzzes the topics one after another: a publisher with
+and ``start_after_s`` more passed, it fuzzes the topics one after another (skipping one no
+node subscribes to in the running graph): a publisher with
 the contract's QoS, a wait for a subscriber to match (``match_s``), every bad variant of the
 newest sample (:mod:`pliant_core.fuzz`) ``gap_s`` apart, restamped as if fresh unless the
 time is what is wrong, then the publisher is destroyed again (an actuator that holds still
@@ -10,7 +11,7 @@ while a stranger publishes on its command topic moves on once it is gone).
 
 What was sent goes to ``<run dir>/fuzz_sent.json`` (topic, variant, wall time) and as run
 metrics ``fuzz_variants_sent``, ``fuzz_variants_unsendable`` (a variant the type cannot
-hold) and ``fuzz_topics_unmatched`` (no subscriber matched in time). Wall-clock timers: it
+hold), ``fuzz_topics_unmatched`` (no subscriber matched in time) and ``fuzz_topics_skipped``. Wall-clock timers: it
 runs the same with and without sim time.
 """
 
@@ -29,6 +30,8 @@ from pliant_nodes import conversions as cv
 from pliant_nodes.interfaces import message_class, qos_profile, topic
 from pliant_nodes.params import declare_table
 from pliant_nodes.runtime import PliantNode, run
+
+DISCOVERY_S = 3.0  # Fast DDS announces a participant again every 3 s: by then the graph is known
 
 
 class _Target:
@@ -59,6 +62,7 @@ class Fuzzer(PliantNode):
         self.sent: list[dict[str, Any]] = []
         self.unsendable = 0
         self.unmatched: list[str] = []
+        self.skipped: list[str] = []
         self.timer = self.create_timer(float(self.p["gap_s"]), self.tick, clock=self.steady)
         self.get_logger().info(f"fuzzing {len(self.targets)} topics once samples arrive: "
                                f"{', '.join(t.name for t in self.targets) or 'none'}")
@@ -71,7 +75,11 @@ class Fuzzer(PliantNode):
     def tick(self) -> None:
         now = self.steady_s()
         if self.phase == "wait":
-            have = all(t.sample is not None for t in self.targets)
+            # A topic nobody publishes on is fuzzed from its default message without waiting for
+            # it, once the graph is up: DISCOVERY_S after the first genuine sample of any topic.
+            first = min((t.sample_s for t in self.targets if t.sample is not None), default=None)
+            up = first is not None and now - first >= DISCOVERY_S
+            have = all(t.sample is not None or (up and self.count_publishers(t.name) == 0) for t in self.targets)
             if have or now - self.t0 >= float(self.p["wait_s"]):
                 missing = [t.name for t in self.targets if t.sample is None]
                 if missing:
@@ -89,6 +97,14 @@ class Fuzzer(PliantNode):
             self.finish()
             return
         t = self.targets[self.current]
+        me = self.get_fully_qualified_name()
+        if not any(f"{i.node_namespace.rstrip('/')}/{i.node_name}" != me
+                   for i in self.get_subscriptions_info_by_topic(t.name)):
+            self.skipped.append(t.name)
+            self.get_logger().info(f"{t.name}: no node subscribes to it here: skipped")
+            self.current += 1
+            self.begin_topic(now)
+            return
         sample = cv.to_plain(t.sample if t.sample is not None else t.cls())
         rng = random.Random(int(self.p["seed"]) * 7919 + self.current)
         limit = int(self.p["per_topic"]) or None
@@ -130,11 +146,11 @@ class Fuzzer(PliantNode):
         self.get_logger().info(f"fuzzing done: {len(self.sent)} bad messages on {len(self.targets)} topics, "
                                f"{self.unsendable} variants the types cannot hold")
         self.publish_metrics({"fuzz_variants_sent": len(self.sent), "fuzz_variants_unsendable": self.unsendable,
-                              "fuzz_topics_unmatched": len(self.unmatched)})
+                              "fuzz_topics_unmatched": len(self.unmatched), "fuzz_topics_skipped": len(self.skipped)})
         run_dir = os.environ.get("PLIANT_RUN_DIR")
         if run_dir:
-            Path(run_dir, "fuzz_sent.json").write_text(json.dumps({"sent": self.sent, "unmatched": self.unmatched},
-                                                                  indent=1), encoding="utf-8")
+            report = {"sent": self.sent, "unmatched": self.unmatched, "skipped": self.skipped}
+            Path(run_dir, "fuzz_sent.json").write_text(json.dumps(report, indent=1), encoding="utf-8")
 
 
 def main(args: list[str] | None = None) -> int:

@@ -37,6 +37,8 @@ from pliant_nodes.interfaces import publisher, subscription
 from pliant_nodes.params import declare_table
 from pliant_nodes.runtime import PliantNode, run
 
+REORDER_S = 1.0  # an estimate this far behind the newest one is refused
+
 
 class NeedleController(PliantNode):
     def __init__(self, **node_options: Any) -> None:
@@ -70,9 +72,11 @@ class NeedleController(PliantNode):
                                                                                     "estimate"):
             return
         t = cv.seconds_from_stamp(msg.header.stamp)
-        if t < self.t_est:
-            self.get_logger().warning(f"ignored estimate stamped {t:.3f} s: older than the newest one "
-                                      f"({self.t_est:.3f} s)", throttle_duration_sec=2.0)
+        if t < self.t_est - REORDER_S:
+            # A measurement update may follow a drop-out prediction stamped later (it is the
+            # better estimate); one far behind the newest is no estimate of now.
+            self.get_logger().warning(f"ignored estimate stamped {t:.3f} s: {self.t_est - t:.3f} s behind the "
+                                      f"newest one", throttle_duration_sec=2.0)
             return
         try:
             self.g = cv.matrix_from_pose(msg.pose.pose)
@@ -100,7 +104,10 @@ class NeedleController(PliantNode):
             return
         t = cv.seconds_from_stamp(msg.header.stamp)
         if self.t_joint is not None and t <= self.t_joint:
-            return  # out of order: the stage's newest state is what the controller acts on
+            if t < self.t_joint:  # out of order: the stage's newest state is what the controller acts on
+                self.get_logger().warning(f"ignored joint state stamped {t:.3f} s: older than {self.t_joint:.3f} s",
+                                          throttle_duration_sec=2.0)
+            return
         self.speed = speed
         if t > 0:
             self.t_joint = t

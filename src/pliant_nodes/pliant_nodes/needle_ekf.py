@@ -96,6 +96,9 @@ class NeedleEkfNode(PliantNode):
             return
         t = cv.seconds_from_stamp(msg.header.stamp)
         if self.last_joint is not None and t <= self.last_joint[0]:
+            if t < self.last_joint[0]:
+                self.get_logger().warning(f"ignored joint state stamped {t:.3f} s: older than "
+                                          f"{self.last_joint[0]:.3f} s", throttle_duration_sec=2.0)
             return
         last = self.last_joint
         if pos is not None and last is not None and last[1] is not None:

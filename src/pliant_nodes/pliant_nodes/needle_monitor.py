@@ -83,12 +83,12 @@ class NeedleMonitor(PliantNode):
             best = g
         return best
 
-    def refused(self, msg: Any, topic_id: str, what: str, newest: float) -> bool:
+    def refused(self, msg: Any, topic_id: str, what: str, newest: float, reorder_s: float = 1e-9) -> bool:
         """A message the judge must not use: another frame, a stamp that is no time or far
-        ahead, or one older than the newest of its kind (out of order)."""
+        ahead, or one more than ``reorder_s`` older than the newest of its kind."""
         if self.frame_refused(msg.header, topic_id, what) or self.stamp_refused(msg.header.stamp, what):
             return True
-        if cv.seconds_from_stamp(msg.header.stamp) < newest - 1e-9:
+        if cv.seconds_from_stamp(msg.header.stamp) < newest - reorder_s:
             self.get_logger().warning(f"ignored {what}: older than the newest one", throttle_duration_sec=2.0)
             return True
         return False
@@ -159,7 +159,9 @@ class NeedleMonitor(PliantNode):
             self.trace.measured.append(p)
 
     def on_estimate(self, msg: PoseWithCovarianceStamped) -> None:
-        if self.trace is None or self.done or self.refused(msg, "needle_estimate", "estimate", self.newest_estimate):
+        # (an EKF's measurement update may follow its later-stamped drop-out prediction)
+        if self.trace is None or self.done or self.refused(msg, "needle_estimate", "estimate", self.newest_estimate,
+                                                           reorder_s=1.0):
             return
         try:
             g = cv.matrix_from_pose(msg.pose.pose)

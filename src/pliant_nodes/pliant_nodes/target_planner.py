@@ -83,6 +83,8 @@ class TargetPlanner(PliantNode):
         self.boundary = cv.points_from_polygon(msg)
 
     def on_target(self, msg: PointStamped) -> None:
+        if self.stamp_refused(msg.header.stamp, "target") or self.frame_refused(msg.header, "object_target", "target"):
+            return
         try:
             x = cv.point_from_msg(msg)
         except InputError as exc:

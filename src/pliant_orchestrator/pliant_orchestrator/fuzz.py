@@ -177,12 +177,14 @@ def fuzz_scenario(scenario: Scenario, run_dir: Path, run: Callable[[Scenario, Pa
         per_topic[s["topic"]] = per_topic.get(s["topic"], 0) + 1
     report = {"scenario": scenario.name, "ok": all(c.ok for c in checks),
               "checks": [dataclasses.asdict(c) for c in checks], "sent_per_topic": per_topic,
-              "unmatched_topics": sent.get("unmatched", []),
+              "unmatched_topics": sent.get("unmatched", []), "skipped_topics": sent.get("skipped", []),
               "metrics": result.summary.get("metrics", {}),
               "clean_metrics": dict(clean.get("metrics", {})) if clean else None}
     run_dir.mkdir(parents=True, exist_ok=True)
     (run_dir / "fuzz_report.json").write_text(json.dumps(report, indent=2), encoding="utf-8")
-    say(f"bad messages sent: {sum(per_topic.values())} on {len(per_topic)} topics")
+    say(f"bad messages sent: {sum(per_topic.values())} on {len(per_topic)} topics"
+        + (f"; skipped (no subscriber in the running graph): {', '.join(sent['skipped'])}" if sent.get("skipped")
+           else ""))
     for c in checks:
         say(f"  {'ok  ' if c.ok else 'FAIL'} {c.name}: {c.detail}")
     say(f"fuzz {scenario.name}: {'PASSED' if report['ok'] else 'FAILED'} → {run_dir / 'fuzz_report.json'}")
