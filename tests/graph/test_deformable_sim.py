@@ -112,9 +112,12 @@ def test_pause_resume_and_reset_services(graph: Graph) -> None:
     assert cv.seconds_from_stamp(boundary[-1].header.stamp) == t0, "paused: sim time frozen"
     assert call_trigger(graph, "/sim/resume").success
     assert wait_until(lambda: cv.seconds_from_stamp(boundary[-1].header.stamp) > t0 + 0.2, 10.0)
+    n, before = len(boundary), cv.seconds_from_stamp(boundary[-1].header.stamp)
     res = call_trigger(graph, "/sim/reset")
     assert res.success and "sim time 0" in res.message
-    assert wait_until(lambda: cv.seconds_from_stamp(boundary[-1].header.stamp) < t0, 10.0)
+    # Some state after the reset is stamped before the last one before it (at 4x real time the
+    # new sim time passes t0 within ~50 ms wall: looking at the newest message only raced it).
+    assert wait_until(lambda: any(cv.seconds_from_stamp(b.header.stamp) < before for b in boundary[n:]), 10.0)
 
 
 def test_unstable_dt_stops_the_node_with_the_limit_named(graph: Graph) -> None:

@@ -56,6 +56,14 @@ class MagneticTracker(PliantNode):
         self.get_logger().info(f"magnetic tracker ({self.backend}) at {self.p['rate_hz']:g} Hz")
 
     def on_truth(self, msg: PoseStamped) -> None:
+        # A truth stamped far ahead once became last_sample_t: no sample was taken again until
+        # the clock got there (the EKF then starved, the needle stopped, the run timed out).
+        if self.stamp_refused(msg.header.stamp, "ground truth") or \
+                self.frame_refused(msg.header, "needle_tip_truth", "ground truth"):
+            return
+        if self.truth is not None and cv.seconds_from_stamp(msg.header.stamp) < cv.seconds_from_stamp(self.truth[0]):
+            self.get_logger().warning("ignored ground truth: older than the newest one", throttle_duration_sec=2.0)
+            return
         try:
             self.truth = (msg.header.stamp, cv.matrix_from_pose(msg.pose))
         except InputError as exc:
