@@ -25,6 +25,12 @@ from pliant_core.errors import ContractError
 RELIABILITIES = ("reliable", "best_effort")
 DURABILITIES = ("volatile", "transient_local")
 ANY_NODE = "*"
+def same_run(stamped: str, own: str) -> bool:
+    """Whether a metrics/status message stamped with run id ``stamped`` counts for run ``own``:
+    the same run, or either side stamps none (a lab's driver that is no PliantNode)."""
+    return not stamped or not own or stamped == own
+
+
 # The parameter text of every device node's ``commanders`` (who may command it).
 COMMANDERS_TEXT = ("comma-separated fully qualified names (fnmatch patterns allowed, e.g. /finger_*/finger_controller) "
                    "of the nodes allowed to command (\"\" = any); while another node publishes on the command "

@@ -29,7 +29,7 @@ from pliant_core.fuzz import FUZZ_PARAMS, Variant, parse_targets, shift_stamp, v
 from pliant_nodes import conversions as cv
 from pliant_nodes.interfaces import message_class, qos_profile, topic
 from pliant_nodes.params import declare_table
-from pliant_nodes.runtime import PliantNode, run
+from pliant_nodes.runtime import PliantNode, fqn_of, run
 
 DISCOVERY_S = 3.0  # Fast DDS announces a participant again every 3 s: by then the graph is known
 
@@ -98,8 +98,7 @@ class Fuzzer(PliantNode):
             return
         t = self.targets[self.current]
         me = self.get_fully_qualified_name()
-        if not any(f"{i.node_namespace.rstrip('/')}/{i.node_name}" != me
-                   for i in self.get_subscriptions_info_by_topic(t.name)):
+        if not any(fqn_of(i.node_name, i.node_namespace) != me for i in self.get_subscriptions_info_by_topic(t.name)):
             self.skipped.append(t.name)
             self.get_logger().info(f"{t.name}: no node subscribes to it here: skipped")
             self.current += 1

@@ -27,6 +27,7 @@ from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedE
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
+from pliant_core.contract import same_run
 from pliant_core.stamps import time_problem
 from pliant_nodes.interfaces import contract_frame, publisher
 
@@ -180,7 +181,22 @@ class PliantNode(Node):
     def own_run(self, msg: DiagnosticStatus) -> bool:
         """Whether a metrics or status message comes from this node's run (or from a node
         that stamps no run id, e.g. a lab's own driver); another run's is ignored."""
-        return not msg.hardware_id or not self.run_id or msg.hardware_id == self.run_id
+        return same_run(msg.hardware_id, self.run_id)
+
+
+def name_patterns(text: str) -> list[str]:
+    """``/a,/b_*`` → ["/a", "/b_*"]: the allowed nodes of a ``commanders``-style parameter."""
+    return [c.strip() for c in text.split(",") if c.strip()]
+
+
+def fqn_of(name: str, namespace: str) -> str:
+    return f"{namespace.rstrip('/')}/{name}"
+
+
+def allowed_node(fqn: str, patterns: Sequence[str]) -> bool:
+    import fnmatch
+
+    return any(fnmatch.fnmatchcase(fqn, p) for p in patterns)
 
 
 class CommanderGuard:
@@ -193,7 +209,7 @@ class CommanderGuard:
 
     def __init__(self, node: PliantNode, topic_name: str, commanders: str, what: str, recheck_s: float = 0.0) -> None:
         self.node, self.topic_name, self.what = node, topic_name, what
-        self.patterns = [c.strip() for c in commanders.split(",") if c.strip()]
+        self.patterns = name_patterns(commanders)
         self.foreign: list[str] = []
         self.refused = 0
         self.recheck_s = recheck_s
@@ -203,8 +219,6 @@ class CommanderGuard:
 
     def check(self) -> list[str]:
         """The foreign publishers now (rechecked when their number changed)."""
-        import fnmatch
-
         if not self.patterns:
             return []
         if self.recheck_s > 0:
@@ -225,8 +239,8 @@ class CommanderGuard:
                 self._count = -1
                 found.append("(a publisher discovery has not named yet)")
                 continue
-            fqn = f"{info.node_namespace.rstrip('/')}/{info.node_name}"
-            if fqn != me and not any(fnmatch.fnmatchcase(fqn, p) for p in self.patterns):
+            fqn = fqn_of(info.node_name, info.node_namespace)
+            if fqn != me and not allowed_node(fqn, self.patterns):
                 found.append(fqn)
         found = sorted(set(found))
         log = self.node.get_logger()
@@ -253,16 +267,14 @@ def foreign_clients(node: Node, service_name: str, allowed: str) -> list[str]:
     """The nodes with a client on ``service_name`` that are not in ``allowed`` (comma-separated
     fully qualified names, fnmatch patterns; "" = any), as discovery sees them. Asks every node
     of the graph (milliseconds): for a rarely called service, not a hot path."""
-    import fnmatch
-
-    patterns = [c.strip() for c in allowed.split(",") if c.strip()]
+    patterns = name_patterns(allowed)
     if not patterns:
         return []
     me = node.get_fully_qualified_name()
     out = []
     for name, ns in node.get_node_names_and_namespaces():
-        fqn = f"{ns.rstrip('/')}/{name}"
-        if fqn == me or any(fnmatch.fnmatchcase(fqn, p) for p in patterns):
+        fqn = fqn_of(name, ns)
+        if fqn == me or allowed_node(fqn, patterns):
             continue
         try:
             clients = node.get_client_names_and_types_by_node(name, ns)

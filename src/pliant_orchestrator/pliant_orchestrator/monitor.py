@@ -22,7 +22,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 
-from pliant_core.contract import Contract, TopicSpec
+from pliant_core.contract import Contract, TopicSpec, same_run
 from pliant_core.graph_audit import Endpoint
 from pliant_nodes.interfaces import message_class, qos_profile
 
@@ -106,7 +106,7 @@ class GraphMonitor:
         self._subs.append(self.node.create_subscription(cls, spec.name, on_raw, qos_profile(spec.qos), raw=True))
 
     def _own(self, msg: Any) -> bool:
-        if not msg.hardware_id or not self.run_id or msg.hardware_id == self.run_id:
+        if same_run(msg.hardware_id, self.run_id):
             return True
         with self.lock:
             self.foreign[msg.hardware_id] = self.foreign.get(msg.hardware_id, 0) + 1
