@@ -163,3 +163,13 @@ def test_stamps_from_the_far_future_or_before_time_are_refused() -> None:
     assert time_problem(100, 999_999_999, 100.0) is None
     assert "nanoseconds must be below 1e9" in (time_problem(100, 1_500_000_000, 100.0) or "")
     assert "negative" in (time_problem(-5, 0, 100.0) or "")
+
+
+def test_answer_gate_does_not_hand_out_a_gap_as_a_step() -> None:
+    gate = AnswerGate(0.01)
+    assert gate.answer(1.00) == 0.01 and gate.answer(1.01) == pytest.approx(0.01)
+    assert gate.answer(1.09) == pytest.approx(0.08), "slow measurements: their own dt"
+    assert gate.gaps == 0
+    assert gate.answer(2.5) == 0.01, "a 1.41 s outage (a restarted simulator) is one period, not 1.41 s"
+    assert gate.gaps == 1 and gate.last_gap_s == pytest.approx(1.41)
+    assert gate.answer(2.51) == pytest.approx(0.01)

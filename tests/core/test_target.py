@@ -181,3 +181,17 @@ def test_placing_fingers_continues_the_object_state_and_time() -> None:
     assert np.abs(placed.contact_forces()).max() < 1e-2
     with pytest.raises(ConfigError, match="distinct"):
         replace_fingers(sim, {"finger_mode": "pushing"}, [3, 3, 4])
+
+
+def test_a_target_finger_does_not_integrate_across_a_gap_in_its_measurements() -> None:
+    u = np.array([[1.0, 0.0], [-0.5, 0.866], [-0.5, -0.866]])
+    a, b = TargetFinger(0, u, {}), TargetFinger(0, u, {})
+    x_d, v_d = np.array([0.002, 0.0]), np.zeros(2)
+    for k in range(20):
+        t = 0.01 * k
+        fa, fb = a.update(t, np.zeros(2), x_d, v_d), b.update(t, np.zeros(2), x_d, v_d)
+    assert fa == fb
+    # a's measurements stop for 2 s (its simulator restarted); b's go on at the same error
+    assert a.update(2.2, np.zeros(2), x_d, v_d) == fa and a.gaps == 1, "the gap is not one 2 s step"
+    f_next = a.update(2.21, np.zeros(2), x_d, v_d)
+    assert f_next == pytest.approx(b.update(0.2, np.zeros(2), x_d, v_d), rel=1e-9), "then on as before"

@@ -4,23 +4,15 @@ never drives it blind (the fault suite)."""
 
 from __future__ import annotations
 
-import json
-import os
 import signal
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
-import yaml
 
-from pliant_orchestrator.testing import run_cli, wait_until
+from pliant_orchestrator.testing import Kill, node_pids, run_cli, run_with_kills, wait_until
 
 pytestmark = [pytest.mark.graph, pytest.mark.slow]
-ROOT = Path(__file__).resolve().parents[2]
 KEYS = ("tip_error_m", "ekf_position_rmse_m", "ekf_orientation_rmse_rad", "insertion_length_m")
-
-
 
 
 def test_needle_insertion_graph_agrees_with_experiment_mode(tmp_path: Path, ros_domain: int) -> None:
@@ -47,62 +39,29 @@ def test_needle_insertion_graph_agrees_with_experiment_mode(tmp_path: Path, ros_
     assert abs(graph["metrics"]["insertion_length_m"] - exp["metrics"]["insertion_length_m"]) < 3e-3
 
 
-def node_pids(executable: str, domain: int) -> list[int]:
-    """Processes of a node executable on this ROS domain (by their environment)."""
-    pids = []
-    for d in Path("/proc").iterdir():
-        if not d.name.isdigit():
-            continue
-        try:
-            cmd = (d / "cmdline").read_bytes().split(b"\0")
-            env = (d / "environ").read_bytes().split(b"\0")
-        except OSError:
-            continue
-        if f"pliant_nodes.{executable}:main".encode() in cmd and f"ROS_DOMAIN_ID={domain}".encode() in env:
-            pids.append(int(d.name))
-    return pids
+def depth_of(line: str) -> float | None:
+    """The insertion depth a console progress line reports, m."""
+    if "insertion_length_m=" not in line:
+        return None
+    return float(line.rsplit("insertion_length_m=", 1)[1].split()[0])
 
 
 def run_killing(tmp_path: Path, ros_domain: int, executable: str, at_depth: float) -> tuple[dict, float, str]:
     """needle_insertion with ``executable`` respawned after a SIGKILL once the needle is
     ``at_depth`` m in: (summary, depth at the kill, console output)."""
-    scenario = yaml.safe_load((ROOT / "config" / "scenarios" / "needle_insertion.yaml").read_text())
-    for node in scenario["nodes"]:
-        node["params_files"] = [str(ROOT / "config" / f) for f in node.get("params_files", [])]
-        if node["executable"] == executable:
-            node.update(respawn=True, respawn_delay_s=0.2)
-    path = tmp_path / "needle_respawn.yaml"
-    path.write_text(yaml.safe_dump(scenario))
+    kill = Kill(executable, lambda line: (depth_of(line) or 0.0) >= at_depth)
+    code, summary, out = run_with_kills(tmp_path, ros_domain, "needle_insertion", [kill])
+    assert code == 0, out[-3000:]
+    killed_at = depth_of(kill.line)
+    assert killed_at is not None
     run_dir = tmp_path / "run"
-    proc = subprocess.Popen([sys.executable, "-m", "pliant_orchestrator.cli", "run", str(path), "--domain-id",
-                             str(ros_domain), "--run-dir", str(run_dir)], cwd=ROOT, stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True)
-    lines: list[str] = []
-    killed_at = None
-    try:
-        assert proc.stdout is not None
-        for line in proc.stdout:
-            lines.append(line)
-            if killed_at is None and "insertion_length_m=" in line:
-                depth = float(line.rsplit("insertion_length_m=", 1)[1].split()[0])
-                if depth >= at_depth:
-                    pids = node_pids(executable, ros_domain)
-                    assert len(pids) == 1, f"one {executable} on domain {ros_domain}: {pids}"
-                    os.kill(pids[0], signal.SIGKILL)
-                    killed_at = depth
-        assert proc.wait(timeout=600) == 0, "".join(lines)[-3000:]
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-    assert killed_at is not None, "".join(lines)[-3000:]
-    summary = json.loads((run_dir / "summary.json").read_text())
     killed = summary["nodes"][executable]
     assert killed["restarts"] == 1 and killed["exit_codes"][0] == -signal.SIGKILL
     assert all(n["exit_code"] == 0 for n in summary["nodes"].values()), summary["nodes"]
     assert summary["metrics"]["tip_error_m"] < 1e-3 and summary["metrics"]["reached"] == 1.0
     assert "UDPv4 only after a crash" in (run_dir / "logs" / f"{executable}.log").read_text()
     assert wait_until(lambda: not node_pids(executable, ros_domain), 10)
-    return summary, killed_at, "".join(lines)
+    return summary, killed_at, out
 
 
 def test_a_respawned_ekf_reacquires_the_tip_and_the_needle_waits_for_it(tmp_path: Path, ros_domain: int) -> None:

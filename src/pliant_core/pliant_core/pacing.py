@@ -129,7 +129,10 @@ class AnswerGate:
     from half a period before the slot on, and the next slot is one period after this one or
     after this measurement, whichever is later — so answers are never closer than half a
     period, and never more than one per period in the long run. A repeated or older stamp is
-    never answered.
+    never answered. A gap longer than ``max_gap_periods`` periods (the measurements stopped: a
+    restarted simulator or driver, a stalled link) is not a step to integrate over: that answer
+    gets ``dt`` = one period, and ``gaps`` counts it (a controller integrated a 1.4 s outage in
+    one step and pushed the shape 1.2 mm off).
 
     Why not a timer on the node clock: a simulator in lockstep holds its clock until the loop
     answers its newest state, and a clock-driven timer then never fires again — the loop
@@ -138,6 +141,9 @@ class AnswerGate:
     period_s: float
     last: float | None = None   # stamp of the last measurement answered
     slot: float = -math.inf     # the next answer's slot
+    max_gap_periods: float = 10.0
+    gaps: int = 0               # answers after a gap (dt replaced by one period)
+    last_gap_s: float = 0.0     # the latest such gap, s
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.period_s) and self.period_s > 0):
@@ -151,6 +157,9 @@ class AnswerGate:
         if t < self.slot - 0.5 * self.period_s:
             return None
         dt = t - self.last if self.last is not None else self.period_s
+        if dt > self.max_gap_periods * self.period_s:
+            self.gaps += 1
+            self.last_gap_s, dt = dt, self.period_s
         self.last = t
         self.slot = max(self.slot + self.period_s, t + self.period_s)
         return dt

@@ -9,6 +9,11 @@ and (``publish_clock``) drives ``/clock`` so that nodes with ``use_sim_time`` fo
 With ``lockstep_max_lag_s`` it also waits for the finger controllers (each finger is a
 command source; see :mod:`pliant_core.pacing`).
 
+Every ``checkpoint_period_s`` of wall time it keeps the simulated world (object, fingers,
+their placement, sim time) in the run's ``checkpoints/``: a respawned simulator resumes it —
+the object as it was, sim time on from there plus the outage, the fingers holding until their
+next command — as a real object would still be there when its driver restarts.
+
 Simulator parameters: see :data:`pliant_core.deformable.config.SIM_PARAMS` (README lists
 them); node parameters below.
 """
@@ -28,6 +33,7 @@ from std_msgs.msg import Int32MultiArray
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import Marker, MarkerArray
 
+from pliant_core import checkpoint
 from pliant_core.contract import COMMANDERS_TEXT
 from pliant_core.deformable.config import SIM_PARAMS, Param, build_simulator, replace_fingers
 from pliant_core.errors import ConfigError, InputError
@@ -49,6 +55,9 @@ NODE_PARAMS: dict[str, Param] = {
     "service_clients": Param("", "comma-separated fully qualified names (fnmatch patterns) of the nodes allowed "
                              "to call sim/reset, sim/pause and sim/resume (\"\" = any); while another node has a "
                              "client on one, each call of it is refused"),
+    "checkpoint_period_s": Param(0.25, "wall time between checkpoints of the simulated world in the run directory; "
+                                 "a respawned simulator resumes the last one (0 = never: it starts over)",
+                                 0.0, 3600.0),
     "max_steps_per_tick": Param(0, "cap on integration steps per timer tick; beyond it sim time slows down "
                                 "rather than racing to catch up (0 = two nominal ticks)", 0, 10**7),
     **PACING_PARAMS,
@@ -122,7 +131,45 @@ class DeformableSim(PliantNode):
             f"real-time factor {self.rtf:g}"
             + (f", lockstep within {self.pacer.max_lag_s:g} s of the commands" if self.pacer.lockstep else "")
         )
+        self.checkpoint_period = float(self.p["checkpoint_period_s"])
+        self.last_checkpoint = -math.inf
+        if self.checkpoint_period > 0:
+            self.resume()
         self.publish_state()
+
+    # --------------------------------------------------------------- checkpoint
+    def checkpoint_state(self) -> dict[str, Any]:
+        return {**checkpoint.nest("sim", self.sim.snapshot()), "wall": self.wall_s(), "paused": self.paused,
+                "accepted": self.accepted, "rejected": self.rejected}
+
+    def resume(self) -> None:
+        """Resume the world an earlier process of this node kept, if any."""
+        state = self.load_checkpoint()
+        if state is None:
+            return
+        try:
+            snap = checkpoint.sub(state, "sim")
+            nodes = [int(v) for v in np.asarray(snap["finger_nodes"]).reshape(-1)]
+            sim = self.sim
+            if nodes != [f.node for f in sim.fingers]:
+                sim = replace_fingers(sim, self.sim_params, nodes)
+            paused = bool(state["paused"])
+            outage = max(0.0, self.wall_s() - float(state["wall"]))
+            t = float(snap["t"]) + (0.0 if paused else outage * self.rtf)
+            sim.restore(snap, t)
+            accepted, rejected = int(state["accepted"]), int(state["rejected"])
+        except (KeyError, ValueError, TypeError, ConfigError) as exc:
+            self.get_logger().warning(f"starting over: checkpoint not usable ({exc})")
+            return
+        self.sim, self.paused, self.accepted, self.rejected = sim, paused, accepted, rejected
+        wall = self.wall_s()
+        self.run_origin = None if paused else (wall, self.sim.t)
+        self.pacer.forget()
+        self.pacer.anchor(wall, self.sim.t)
+        self.status_t = (wall, self.sim.t)
+        self.get_logger().info(f"resumed the world from its checkpoint: sim time {self.sim.t:.3f} s "
+                               f"({outage:.2f} s of wall time since it was kept), {self.sim.nf} fingers holding "
+                               f"until their next command" + (", paused" if paused else ""))
 
     # --------------------------------------------------------------- time
     def _stamp(self) -> Any:
@@ -147,6 +194,9 @@ class DeformableSim(PliantNode):
                 self.get_logger().warning(f"lockstep: a finger's commands stopped for "
                                           f"{self.pacer.release_s:g} s; no longer waiting for it")
         self.publish_state()
+        if self.checkpoint_period > 0 and self.last_publish - self.last_checkpoint >= self.checkpoint_period:
+            self.last_checkpoint = self.last_publish
+            self.save_checkpoint(self.checkpoint_state())
 
     # --------------------------------------------------------------- publishing
     def publish_state(self) -> None:
@@ -267,6 +317,11 @@ class DeformableSim(PliantNode):
 
     def on_placement(self, msg: Int32MultiArray) -> None:
         nodes = [int(v) for v in msg.data]
+        if nodes and nodes == [f.node for f in self.sim.fingers]:
+            # The same plan again (a respawned planner republishes it): the fingers stay where they
+            # are — placing them anew would move them back to their nodes mid-task.
+            self.get_logger().info(f"fingers already placed at boundary points {nodes}: kept where they are")
+            return
         try:
             self.sim = replace_fingers(self.sim, self.sim_params, nodes)
         except ConfigError as exc:

@@ -103,9 +103,13 @@ class FingerControllerNode(PliantNode):
             return
         if self.desired is None:
             return
+        gaps = self.gate.gaps
         dt = self.gate.answer(cv.seconds_from_stamp(msg.header.stamp))
         if dt is None:
             return  # within a control period of the last answer, or the same state again (paused)
+        if self.gate.gaps != gaps:
+            self.get_logger().warning(f"finger states resumed after a gap of {self.gate.last_gap_s:.3f} s: "
+                                      "not integrated across it")
         try:
             u = self.ctrl.update(pos, vel, self.desired_own, dt, self.ff)
         except InputError as exc:
@@ -220,11 +224,14 @@ class FingerControllerNode(PliantNode):
             return
         if self.gate.answer(t_x) is None:
             return
+        gaps = self.finger.gaps
         try:
             f = self.finger.update(t_x, x, self.ref[1], self.ref[2])
         except InputError as exc:
             self.get_logger().warning(f"no command: {exc}", throttle_duration_sec=2.0)
             return
+        if self.finger.gaps != gaps:
+            self.get_logger().warning("target measurements resumed after a gap: not integrated across it")
         stamp = cv.stamp_from_seconds(t_x)  # the measurement it answers
         self.pub.publish(self.writer.serialize(stamp, (f * self.u)[None, :]))
         port = self.finger.port

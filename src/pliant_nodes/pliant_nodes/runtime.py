@@ -16,6 +16,7 @@ import sys
 import threading
 import time
 from collections.abc import Callable, Sequence
+from pathlib import Path
 from typing import Any, ClassVar, TypeVar
 
 import rclpy
@@ -27,6 +28,7 @@ from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedE
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
+from pliant_core import checkpoint
 from pliant_core.contract import same_run
 from pliant_core.stamps import time_problem
 from pliant_nodes.interfaces import contract_frame, publisher
@@ -177,6 +179,33 @@ class PliantNode(Node):
             DiagnosticStatus(level=level, name=self.get_fully_qualified_name(), message=message,
                              hardware_id=self.run_id)
         )
+
+    def checkpoint_path(self) -> Path | None:
+        """This node's checkpoint in the run directory (None outside an orchestrated run)."""
+        run_dir = os.environ.get("PLIANT_RUN_DIR")
+        return checkpoint.path_for(run_dir, self.get_fully_qualified_name()) if run_dir else None
+
+    def save_checkpoint(self, state: dict[str, Any]) -> None:
+        """Keep ``state`` for a respawned process of this node (:mod:`pliant_core.checkpoint`);
+        a failed write is a warning, never the end of the node."""
+        path = self.checkpoint_path()
+        if path is None:
+            return
+        try:
+            checkpoint.save(path, self.run_id, state)
+        except (OSError, ValueError) as exc:
+            self.get_logger().warning(f"checkpoint not written: {exc}", throttle_duration_sec=10.0)
+
+    def load_checkpoint(self) -> dict[str, Any] | None:
+        """The state an earlier process of this node kept in this run, or None (logged when a
+        file was there but is not used)."""
+        path = self.checkpoint_path()
+        if path is None:
+            return None
+        state, why = checkpoint.load(path, self.run_id)
+        if state is None and path.exists():
+            self.get_logger().warning(f"starting fresh: {why}")
+        return state
 
     def own_run(self, msg: DiagnosticStatus) -> bool:
         """Whether a metrics or status message comes from this node's run (or from a node

@@ -5,6 +5,10 @@ sim time with use_sim_time) publishes ``shape/desired_contacts`` (finger k's des
 is pose k), ``shape/rms_error`` and ``shape/contact_errors``. It accumulates the run's
 metrics and, after ``task_duration_s`` of sim time, writes ``shape_trace.npz`` into the
 run directory, publishes the metrics and reports the task complete.
+
+Once a second it keeps its state in the run's ``checkpoints/`` (the plan, the metrics so far,
+the trace, the task's start time): a respawned planner resumes from there — same plan, same
+end time, metrics over the whole run — rather than planning again from the deformed object.
 """
 
 from __future__ import annotations
@@ -19,6 +23,7 @@ from geometry_msgs.msg import PolygonStamped
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, Float64MultiArray
 
+from pliant_core import checkpoint
 from pliant_core.deformable.config import SIM_PARAMS, Param
 from pliant_core.errors import InputError, PlanningError
 from pliant_core.shape.metrics import ShapeMetrics
@@ -65,6 +70,31 @@ class ShapePlanner(PliantNode):
         self.sub_f = subscription(self, "finger_state", self.on_fingers)
         self.timer = self.create_timer(1.0 / float(self.p["plan_rate_hz"]), self.tick)
         self.get_logger().info(f"{self.planner.name} planner for {self.planner.curve.description}")
+        self.resume()
+
+    def checkpoint_state(self) -> dict[str, Any]:
+        assert self.metrics is not None and self.trace is not None and self.t0 is not None
+        return {"t0": self.t0, "first_input_t": self.first_input_t if self.first_input_t is not None else self.t0,
+                **checkpoint.nest("planner", self.planner.state()),
+                **checkpoint.nest("metrics", self.metrics.state()),
+                **checkpoint.nest("trace", self.trace.state())}
+
+    def resume(self) -> None:
+        """Carry on the run of an earlier process of this node, if it kept a checkpoint."""
+        state = self.load_checkpoint()
+        if state is None:
+            return
+        try:
+            self.planner.restore(checkpoint.sub(state, "planner"))
+            metrics = ShapeMetrics.from_state(checkpoint.sub(state, "metrics"))
+            trace = ShapeTrace.from_state(checkpoint.sub(state, "trace"))
+            t0, first = float(state["t0"]), float(state["first_input_t"])
+        except (KeyError, ValueError, TypeError) as exc:
+            self.get_logger().warning(f"starting fresh: checkpoint not usable ({exc})")
+            return
+        self.metrics, self.trace, self.t0, self.first_input_t = metrics, trace, t0, first
+        self.get_logger().info(f"resumed the run from its checkpoint: task started at {t0:.2f} s, "
+                               f"{len(metrics.t)} samples, plan kept")
 
     def on_boundary(self, msg: PolygonStamped) -> None:
         pts = cv.points_from_polygon(msg)
@@ -120,6 +150,7 @@ class ShapePlanner(PliantNode):
         self.pub_errors.publish(Float64MultiArray(data=self.metrics.errors.tolist()))
         if len(self.metrics.t) % max(1, round(float(self.p["plan_rate_hz"]))) == 1:  # about once a second
             self.publish_metrics({f"{self.prefix}rms_error_m": rms})
+            self.save_checkpoint(self.checkpoint_state())
         if self.t0 is not None and t - self.t0 >= float(self.p["task_duration_s"]):
             self.finish()
 

@@ -15,6 +15,11 @@
    writes ``target_trace.npz`` into the run directory, publishes the run metrics
    (target_error_final_m, time_to_1mm_s, min_observer_energy_j, peak_finger_force_n,
    max_pull_force_n) and reports the task complete.
+
+It keeps its state in the run's ``checkpoints/`` (the plan once made; then, once a second, the
+reference line, the metrics and the trace): a respawned planner republishes the same plan and
+carries on the same reference — it does not plan again from the displaced object (which had
+re-placed the fingers mid-motion and stalled the run).
 """
 
 from __future__ import annotations
@@ -30,11 +35,19 @@ from geometry_msgs.msg import PointStamped, PolygonStamped, Vector3Stamped
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Int32MultiArray
 
+from pliant_core import checkpoint
 from pliant_core.deformable.mesh import inward_normals
 from pliant_core.errors import ConfigError, InputError, PlanningError
 from pliant_core.target.contacts import ContactPlan
 from pliant_core.target.control import LineTrajectory
-from pliant_core.target.task import PLANNER_PARAMS, TargetMetrics, TargetTrace, plan_contacts
+from pliant_core.target.task import (
+    PLANNER_PARAMS,
+    TargetMetrics,
+    TargetTrace,
+    plan_contacts,
+    plan_from_state,
+    plan_state,
+)
 from pliant_nodes import conversions as cv
 from pliant_nodes.interfaces import publisher, subscription
 from pliant_nodes.params import declare_table
@@ -74,6 +87,39 @@ class TargetPlanner(PliantNode):
         self.timer = self.create_timer(1.0 / float(self.p["reference_rate_hz"]), self.tick)
         self.get_logger().info(f"target task: to ({self.goal[0]:.4f}, {self.goal[1]:.4f}) m at "
                                f"{self.p['speed']:g} m/s; waiting for the object")
+        self.resume()
+
+    # ------------------------------------------------------------------ checkpoint
+    def checkpoint_state(self) -> dict[str, Any]:
+        assert self.plan is not None
+        state = checkpoint.nest("plan", plan_state(self.plan))
+        if self.traj is not None and self.metrics is not None and self.trace is not None:
+            state.update({"traj.start": self.traj.start, "traj.goal": self.traj.goal, "traj.speed": self.traj.speed,
+                          "traj.t0": self.traj.t0, **checkpoint.nest("metrics", self.metrics.state()),
+                          **checkpoint.nest("trace", self.trace.state())})
+        return state
+
+    def resume(self) -> None:
+        """Carry on the task of an earlier process of this node, if it kept a checkpoint."""
+        state = self.load_checkpoint()
+        if state is None:
+            return
+        try:
+            plan = plan_from_state(checkpoint.sub(state, "plan"))
+            traj = metrics = trace = None
+            if "traj.t0" in state:
+                traj = LineTrajectory(start=tuple(np.asarray(state["traj.start"], dtype=float).tolist()),
+                                      goal=tuple(np.asarray(state["traj.goal"], dtype=float).tolist()),
+                                      speed=float(state["traj.speed"]), t0=float(state["traj.t0"]))
+                metrics = TargetMetrics.from_state(checkpoint.sub(state, "metrics"))
+                trace = TargetTrace.from_state(checkpoint.sub(state, "trace"))
+        except (KeyError, ValueError, TypeError, ConfigError) as exc:
+            self.get_logger().warning(f"starting fresh: checkpoint not usable ({exc})")
+            return
+        self.plan, self.traj, self.metrics, self.trace = plan, traj, metrics, trace
+        self.publish_plan()
+        self.get_logger().info("resumed the task from its checkpoint: same plan" + (
+            f", motion started at t = {traj.t0:.3f} s" if traj is not None else ", motion not started"))
 
     def now_s(self) -> float:
         return float(self.get_clock().now().nanoseconds) * 1e-9
@@ -139,11 +185,16 @@ class TargetPlanner(PliantNode):
         except (PlanningError, ConfigError) as exc:
             self.fail(f"no contact plan: {exc}")
             return
+        self.publish_plan()
+        self.get_logger().info(f"contacts at boundary points {list(self.plan.indices)}, force shares "
+                               f"{np.round(self.plan.shares, 3).tolist()} per N; placing the fingers")
+        self.save_checkpoint(self.checkpoint_state())
+
+    def publish_plan(self) -> None:
+        assert self.plan is not None
         h = cv.header(self.get_clock().now().to_msg(), "world")
         self.pub_place.publish(Int32MultiArray(data=list(self.plan.indices)))
         self.pub_contacts.publish(cv.contacts_pose_array(self.plan.points, self.plan.directions, h))
-        self.get_logger().info(f"contacts at boundary points {list(self.plan.indices)}, force shares "
-                               f"{np.round(self.plan.shares, 3).tolist()} per N; placing the fingers")
 
     def try_start(self) -> None:
         """Start the reference once the fingers are placed and every finger's controller is
@@ -171,6 +222,7 @@ class TargetPlanner(PliantNode):
                                  directions=self.plan.directions, start=start, goal=self.goal)
         self.get_logger().info(f"fingers placed; motion starts at t = {t0:.3f} s "
                                f"({self.traj.duration:.2f} s along the line)")
+        self.save_checkpoint(self.checkpoint_state())
 
     def tick(self) -> None:
         if self.done:
@@ -187,6 +239,7 @@ class TargetPlanner(PliantNode):
         self.ticks += 1
         if self.metrics is not None and self.ticks % max(1, round(float(self.p["reference_rate_hz"]))) == 0:
             self.publish_metrics({"target_error_m": self.metrics.error})  # about once a second
+            self.save_checkpoint(self.checkpoint_state())
         if t - self.traj.t0 >= float(self.p["task_duration_s"]):
             self.finish()
 

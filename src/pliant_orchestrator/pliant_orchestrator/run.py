@@ -327,7 +327,7 @@ def run_scenario(scenario: Scenario, opts: RunOptions) -> RunResult:
         "foreign_run_messages": foreign,
         "artefacts": sorted(
             str(f.relative_to(run_dir)) for f in run_dir.rglob("*")
-            if f.is_file() and f.parts[len(run_dir.parts)] not in ("logs", "params")
+            if f.is_file() and f.parts[len(run_dir.parts)] not in ("logs", "params", "checkpoints")
             and f.name not in ("summary.json", "scenario.yaml")
         ),
     }

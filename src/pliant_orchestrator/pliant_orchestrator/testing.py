@@ -14,6 +14,7 @@ import threading
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -225,3 +226,87 @@ def run_cli(*args: str, timeout: float = 600) -> tuple[int, dict[str, Any], str]
                          capture_output=True, text=True, timeout=timeout, check=False)
     summary = json.loads((run_dir / "summary.json").read_text()) if (run_dir / "summary.json").exists() else {}
     return res.returncode, summary, res.stdout + res.stderr
+
+
+def node_pids(executable: str, domain: int, namespace: str | None = None) -> list[int]:
+    """Processes of a node executable on this ROS domain (by their command line and
+    environment), optionally only the one started in ``namespace``."""
+    pids = []
+    for d in Path("/proc").iterdir():
+        if not d.name.isdigit():
+            continue
+        try:
+            cmd = (d / "cmdline").read_bytes()
+            env = (d / "environ").read_bytes().split(b"\0")
+        except OSError:
+            continue
+        if f"pliant_nodes.{executable}:main".encode() not in cmd or f"ROS_DOMAIN_ID={domain}".encode() not in env:
+            continue
+        if namespace is not None and f"__ns:=/{namespace.strip('/')}".encode() not in cmd:
+            continue
+        pids.append(int(d.name))
+    return pids_alive(pids)
+
+
+@dataclass
+class Kill:
+    """SIGKILL ``executable`` (in ``namespace``) once ``when`` holds for a console line."""
+
+    executable: str
+    when: Callable[[str], bool]
+    namespace: str | None = None
+    line: str = ""  # the console line it was killed at
+
+    @property
+    def label(self) -> str:
+        return f"{self.namespace}.{self.executable}" if self.namespace else self.executable
+
+
+def run_with_kills(tmp_path: Path, domain: int, scenario_name: str, kills: list[Kill],
+                   overrides: tuple[str, ...] = ()) -> tuple[int, dict[str, Any], str]:
+    """Run a shipped scenario with every killed node set to respawn (0.2 s), killing them in
+    order — each after the previous kill, on the first console line its ``when`` accepts.
+    Returns (exit code, summary.json, console output); asserts every kill happened."""
+    import json
+    import signal
+    import subprocess
+    import sys
+
+    import yaml
+
+    from pliant_orchestrator.scenario import project_root
+
+    root = project_root()
+    scenario = yaml.safe_load((root / "config" / "scenarios" / f"{scenario_name}.yaml").read_text())
+    for node in scenario["nodes"]:
+        node["params_files"] = [str(root / "config" / f) for f in node.get("params_files", [])]
+        if any(k.executable == node["executable"] and k.namespace in (None, node.get("namespace")) for k in kills):
+            node.update(respawn=True, respawn_delay_s=0.2)
+    path = tmp_path / f"{scenario_name}_kills.yaml"
+    path.write_text(yaml.safe_dump(scenario))
+    run_dir = tmp_path / "run"
+    args = [sys.executable, "-m", "pliant_orchestrator.cli", "run", str(path), "--domain-id", str(domain),
+            "--run-dir", str(run_dir)]
+    for o in overrides:
+        args += ["--set", o]
+    proc = subprocess.Popen(args, cwd=root, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    lines: list[str] = []
+    todo = list(kills)
+    try:
+        assert proc.stdout is not None
+        for line in proc.stdout:
+            lines.append(line)
+            if todo and todo[0].when(line):
+                k = todo.pop(0)
+                pids = node_pids(k.executable, domain, k.namespace)
+                assert len(pids) == 1, f"one {k.label} on domain {domain}: {pids}"
+                os.kill(pids[0], signal.SIGKILL)
+                k.line = line.strip()
+        code = proc.wait(timeout=600)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    out = "".join(lines)
+    assert not todo, f"never killed {[k.label for k in todo]}:\n{out[-3000:]}"
+    summary = json.loads((run_dir / "summary.json").read_text()) if (run_dir / "summary.json").exists() else {}
+    return code, summary, out

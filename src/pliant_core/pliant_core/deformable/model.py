@@ -19,8 +19,9 @@ backward Euler (one Newton step, sparse solve) for stiff objects and large steps
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
@@ -249,6 +250,35 @@ class Simulator:
     def reset(self) -> None:
         self.state = self.initial_state()
         self.reset_inputs()
+
+    def snapshot(self) -> dict[str, Any]:
+        """The evolving state and the fingers' boundary points, as arrays (a checkpoint)."""
+        s = self.state
+        return {"t": s.t, "xv": s.xv, "q": s.q, "inputs": s.inputs, "force_mode": s.force_mode,
+                "last_command_t": s.last_command_t, "held": s.held,
+                "finger_nodes": np.array([f.node for f in self.fingers], dtype=np.int64)}
+
+    def restore(self, snap: Mapping[str, Any], t: float | None = None) -> None:
+        """Take a :meth:`snapshot` of this object with these fingers (shapes checked), at sim
+        time ``t`` (default: the snapshot's). The fingers hold where they are until their next
+        command: a restored simulator never acts on a command it did not receive."""
+        nodes = [int(v) for v in np.asarray(snap["finger_nodes"]).reshape(-1)]
+        if nodes != [f.node for f in self.fingers]:
+            raise ValueError(f"snapshot fingers at {nodes}, this simulator's at {[f.node for f in self.fingers]}")
+        ref = self.state
+        arrays = {k: np.array(snap[k], dtype=getattr(ref, k).dtype) for k in
+                  ("xv", "q", "inputs", "force_mode", "last_command_t", "held")}
+        for k, a in arrays.items():
+            if a.shape != getattr(ref, k).shape:
+                raise ValueError(f"snapshot {k}: shape {a.shape}, this simulator's is {getattr(ref, k).shape}")
+        if not (np.all(np.isfinite(arrays["xv"])) and np.all(np.isfinite(arrays["q"]))):
+            raise ValueError("snapshot state not finite")
+        t_new = float(snap["t"]) if t is None else float(t)
+        self.state = SimState(t_new, arrays["xv"], arrays["q"], arrays["inputs"], arrays["force_mode"],
+                              np.full_like(arrays["last_command_t"], t_new), arrays["held"])
+        self.reset_inputs()
+        if self.nf:
+            self.hold(range(self.nf))
 
     def reset_inputs(self) -> None:
         """Refresh what is derived from the state's inputs (after the state was edited)."""

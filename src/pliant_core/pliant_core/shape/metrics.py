@@ -55,6 +55,26 @@ class ShapeMetrics:
         self._last = np.array(contacts, dtype=float)
         return self.rms[-1]
 
+    def state(self) -> dict[str, FloatArray]:
+        """Everything ``summary`` needs, as arrays (a checkpoint: see :mod:`pliant_core.checkpoint`)."""
+        out = {"radius": np.array(self.radius), "t": np.asarray(self.t), "rms": np.asarray(self.rms),
+               "total": np.asarray(self.total), "peak_force": np.array(self.peak_force),
+               "travel": np.array(self.travel), "errors": self.errors}
+        if self._last is not None:
+            out["last"] = self._last
+        return out
+
+    @classmethod
+    def from_state(cls, state: dict[str, FloatArray]) -> ShapeMetrics:
+        m = cls(float(state["radius"]))
+        m.t, m.rms, m.total = (np.asarray(state[k], dtype=float).tolist() for k in ("t", "rms", "total"))
+        if not len(m.t) == len(m.rms) == len(m.total):
+            raise ValueError(f"checkpoint metrics: {len(m.t)} times, {len(m.rms)} RMS, {len(m.total)} totals")
+        m.peak_force, m.travel = float(state["peak_force"]), float(state["travel"])
+        m.errors = np.asarray(state["errors"], dtype=float)
+        m._last = np.asarray(state["last"], dtype=float) if "last" in state else None
+        return m
+
     def summary(self) -> dict[str, float]:
         t, r = np.asarray(self.t), np.asarray(self.rms)
         r0 = float(r[0]) if len(r) else math.nan

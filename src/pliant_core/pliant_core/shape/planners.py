@@ -12,7 +12,10 @@
   model, refined online by Broyden's update; each call moves the desired contacts by
   −λ J⁺ (f − f_d), step-limited.
 
-Every planner also gives the reference points p^d used for the shape error e_i = p_ci − p^d_i.
+Every planner also gives the reference points p^d used for the shape error e_i = p_ci − p^d_i,
+and ``state()`` / ``restore(state)``: what it has learnt of the run (the plan made from the
+initial contacts, the refined Jacobian) as named arrays, so that a respawned planner goes on
+with the same plan instead of planning again from the deformed object.
 """
 
 from __future__ import annotations
@@ -33,6 +36,13 @@ from pliant_core.shape.curves import Curve, radial_distances
 FloatArray = NDArray[np.float64]
 PLANNERS = ("optimization", "estimation", "shortest_distance")
 _SOLVED = (int(osqp.SolverStatus.OSQP_SOLVED), int(osqp.SolverStatus.OSQP_SOLVED_INACCURATE))
+
+
+def _points(a: FloatArray, name: str) -> FloatArray:
+    pts = np.asarray(a, dtype=float)
+    if pts.ndim != 2 or pts.shape[1] != 2 or not np.all(np.isfinite(pts)):
+        raise ValueError(f"checkpoint {name}: shape {pts.shape}, needs (n, 2) finite points")
+    return pts
 
 
 def check_reachable(targets: FloatArray, start: FloatArray, max_displacement: float) -> None:
@@ -64,6 +74,13 @@ class ShortestDistancePlanner:
 
     def reference(self, contacts: FloatArray) -> FloatArray:
         return self.plan(contacts)
+
+    def state(self) -> dict[str, FloatArray]:
+        return {} if self.targets is None else {"targets": self.targets}
+
+    def restore(self, state: dict[str, FloatArray]) -> None:
+        if "targets" in state:
+            self.targets = _points(state["targets"], "targets")
 
 
 class OptimizationPlanner:
@@ -208,6 +225,16 @@ class OptimizationPlanner:
     def reference(self, contacts: FloatArray) -> FloatArray:
         return self.plan(contacts)
 
+    def state(self) -> dict[str, FloatArray]:
+        if self.targets is None or self.params is None:
+            return {}
+        return {"targets": self.targets, "params": self.params}
+
+    def restore(self, state: dict[str, FloatArray]) -> None:
+        if "targets" in state and "params" in state:
+            self.targets = _points(state["targets"], "targets")
+            self.params = np.asarray(state["params"], dtype=float)
+
 
 class EstimationPlanner:
     """Shape-Jacobian planner. Features: radial distances of the boundary along ``n_features``
@@ -285,3 +312,21 @@ class EstimationPlanner:
 
     def reference(self, contacts: FloatArray) -> FloatArray:
         return shortest_distance_targets(self.curve, contacts)
+
+    def state(self) -> dict[str, FloatArray]:
+        out: dict[str, FloatArray] = {"J": self.J}
+        if self.start is not None:
+            out["start"] = self.start
+        if self._last is not None:
+            out["last_f"], out["last_p"] = self._last
+        return out
+
+    def restore(self, state: dict[str, FloatArray]) -> None:
+        J = np.asarray(state.get("J", self.J), dtype=float)
+        if J.shape != self.J.shape:
+            raise ValueError(f"checkpoint J: shape {J.shape}, this planner's is {self.J.shape}")
+        self.J = J
+        if "start" in state:
+            self.start = _points(state["start"], "start")
+        if "last_f" in state and "last_p" in state:
+            self._last = (np.asarray(state["last_f"], dtype=float), _points(state["last_p"], "last_p"))

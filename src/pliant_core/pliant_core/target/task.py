@@ -75,12 +75,30 @@ def plan_contacts(boundary: FloatArray, normals: FloatArray, start: FloatArray, 
 
 
 
+def plan_state(plan: ContactPlan) -> dict[str, Any]:
+    """A contact plan as arrays (a checkpoint)."""
+    return {"indices": np.asarray(plan.indices, dtype=np.int64), "points": plan.points,
+            "directions": plan.directions, "shares": plan.shares, "cost": plan.cost}
+
+
+def plan_from_state(d: Mapping[str, Any]) -> ContactPlan:
+    idx = [int(i) for i in np.asarray(d["indices"]).reshape(-1)]
+    pts, dirs = np.asarray(d["points"], dtype=float), np.asarray(d["directions"], dtype=float)
+    if len(idx) != 3 or pts.shape != (3, 2) or dirs.shape != (3, 2) or not np.all(np.isfinite(pts)):
+        raise ValueError(f"checkpoint plan: {len(idx)} indices, points {pts.shape}, directions {dirs.shape}; "
+                         "needs 3, (3, 2), (3, 2) finite")
+    return ContactPlan(indices=(idx[0], idx[1], idx[2]), points=pts, directions=dirs,
+                       shares=np.asarray(d["shares"], dtype=float), cost=float(d["cost"]))
+
+
 class TargetFinger:
     """One finger's target controller: the target PI law, this finger's share, its port.
 
     ``update`` takes the measured target position with its time (s) and the reference; the
     target velocity is differenced from successive measurements (the measured dt), the
-    reference velocity is given.
+    reference velocity is given. After a gap in the measurements longer than ten control
+    periods (a restarted simulator or driver) it starts differencing anew: nothing is integrated
+    across time it did not see (``gaps`` counts them).
     """
 
     def __init__(self, index: int, directions: FloatArray, params: Mapping[str, Any]) -> None:
@@ -98,6 +116,8 @@ class TargetFinger:
         self.t_prev: float | None = None
         self.x_prev: FloatArray | None = None
         self.force = 0.0
+        self.max_gap_s = 10.0 / float(p["control_rate_hz"])
+        self.gaps = 0
 
     def update(self, t: float, x: FloatArray, x_d: FloatArray, v_d: FloatArray) -> float:
         """Push force of this finger, N (≥ 0), along its direction ``u[index]``."""
@@ -111,6 +131,10 @@ class TargetFinger:
         dt = t - self.t_prev
         if dt <= 0:
             return self.force  # time did not advance (paused or a repeated sample)
+        if dt > self.max_gap_s:
+            self.gaps += 1
+            self.t_prev, self.x_prev = t, x
+            return self.force
         v = (x - self.x_prev) / dt
         self.t_prev, self.x_prev = t, x
         lam = self.law.update(x, v, np.asarray(x_d, float), np.asarray(v_d, float), dt)
@@ -148,6 +172,19 @@ class TargetMetrics:
         """Contact forces along the push directions, N (negative = pulling)."""
         self.max_pull = max(self.max_pull, float(np.max(-np.asarray(along), initial=0.0)))
 
+    def state(self) -> dict[str, Any]:
+        """The metrics as numbers (a checkpoint: see :mod:`pliant_core.checkpoint`)."""
+        return {"goal": self.goal, "t0": self.t0, "error": self.error,
+                "within_since": math.nan if self.within_since is None else self.within_since,
+                "min_energy": self.min_energy, "peak_force": self.peak_force, "max_pull": self.max_pull}
+
+    @classmethod
+    def from_state(cls, d: Mapping[str, Any]) -> TargetMetrics:
+        within = float(d["within_since"])
+        return cls(goal=np.asarray(d["goal"], dtype=float), t0=float(d["t0"]), error=float(d["error"]),
+                   within_since=None if math.isnan(within) else within, min_energy=float(d["min_energy"]),
+                   peak_force=float(d["peak_force"]), max_pull=float(d["max_pull"]))
+
     def summary(self) -> dict[str, float]:
         return {
             "target_error_final_m": self.error,
@@ -176,21 +213,29 @@ class TargetTrace:
     def add_port(self, k: int, t: float, energy: float, alpha: float, force: float) -> None:
         self.ports.setdefault(k, []).append((t, energy, alpha, force))
 
-    def save(self, path: Path) -> Path:
-        path.parent.mkdir(parents=True, exist_ok=True)
+    def state(self) -> dict[str, Any]:
+        """The trace as named arrays (what ``save`` writes; a checkpoint holds the same)."""
         arrays: dict[str, Any] = {f"port{k}": np.asarray(v, dtype=float).reshape(-1, 4)
                                   for k, v in self.ports.items()}
         arrays.update(label=np.array(self.label), boundary_initial=self.boundary_initial, contacts=self.contacts,
                       directions=self.directions, start=self.start, goal=self.goal, t=np.asarray(self.t),
                       target=np.asarray(self.target).reshape(-1, 2), desired=np.asarray(self.desired).reshape(-1, 2))
-        np.savez(path, **arrays)
+        return arrays
+
+    @classmethod
+    def from_state(cls, d: Mapping[str, Any]) -> TargetTrace:
+        ports = {int(k[4:]): [tuple(r) for r in np.asarray(d[k]).tolist()] for k in d if k.startswith("port")}
+        return cls(label=str(d["label"]), boundary_initial=d["boundary_initial"], contacts=d["contacts"],
+                   directions=d["directions"], start=d["start"], goal=d["goal"], t=np.asarray(d["t"]).tolist(),
+                   target=list(np.asarray(d["target"]).reshape(-1, 2)),
+                   desired=list(np.asarray(d["desired"]).reshape(-1, 2)), ports=ports)
+
+    def save(self, path: Path) -> Path:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        np.savez(path, **self.state())
         return path
 
     @classmethod
     def load(cls, path: Path) -> TargetTrace:
         with np.load(path) as d:
-            ports = {int(k[4:]): [tuple(r) for r in d[k].tolist()] for k in d.files if k.startswith("port")}
-            return cls(label=str(d["label"]), boundary_initial=d["boundary_initial"], contacts=d["contacts"],
-                       directions=d["directions"], start=d["start"], goal=d["goal"], t=d["t"].tolist(),
-                       target=list(d["target"]), desired=list(d["desired"]),
-                       ports=ports)
+            return cls.from_state({k: d[k] for k in d.files})
