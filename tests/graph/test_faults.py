@@ -24,25 +24,26 @@ def progress(key: str) -> Callable[[str], bool]:
     return lambda line: line.startswith("[pliant] t=") and f"{key}=" in line
 
 
-def check_killed(summary: dict, out: str, labels: list[str], run_dir: Path) -> None:
-    assert summary["ok"], out[-4000:]
+def run_killed(tmp_path: Path, domain: int, scenario: str, kills: list[Kill], override: str) -> tuple[dict, Path]:
+    """Run ``scenario`` with ``kills``; assert it met its goals with each killed node respawned
+    once and every node ending cleanly; (summary, run directory)."""
+    code, summary, out = run_with_kills(tmp_path, domain, scenario, kills, (override,))
+    assert code == 0 and summary["ok"], out[-4000:]
     assert all(e["ok"] for e in summary["expectations"]), summary["expectations"]
-    for label in labels:
-        node = summary["nodes"][label]
-        assert node["restarts"] == 1 and node["exit_codes"][0] == -signal.SIGKILL, (label, node)
+    for k in kills:
+        node = summary["nodes"][k.label]
+        assert node["restarts"] == 1 and node["exit_codes"][0] == -signal.SIGKILL, (k.label, node)
     assert all(n["exit_code"] == 0 for n in summary["nodes"].values()), summary["nodes"]
+    run_dir = tmp_path / "run"
     for log in (run_dir / "logs").glob("*.log"):
         assert "Traceback" not in log.read_text(), log.name
+    return summary, run_dir
 
 
 def test_shape_run_survives_its_simulator_planner_and_controller_killed(tmp_path: Path, ros_domain: int) -> None:
     kills = [Kill("deformable_sim", progress("rms_error_m")), Kill("shape_planner", progress("rms_error_m")),
              Kill("finger_controller", progress("rms_error_m"))]
-    code, summary, out = run_with_kills(tmp_path, ros_domain, "shape_ellipse", kills,
-                                        ("shape_planner.task_duration_s=14",))
-    assert code == 0, out[-4000:]
-    run_dir = tmp_path / "run"
-    check_killed(summary, out, ["deformable_sim", "shape_planner", "finger_controller"], run_dir)
+    summary, run_dir = run_killed(tmp_path, ros_domain, "shape_ellipse", kills, "shape_planner.task_duration_s=14")
     m = summary["metrics"]
     # The whole run's metrics, not the respawned planner's: a clean run starts 7.1 mm off and
     # its fingers travel 0.34-0.36 m (the outages count as straight lines).
@@ -59,11 +60,7 @@ def test_target_run_survives_its_simulator_controller_and_planner_killed(tmp_pat
     kills = [Kill("deformable_sim", progress("target_error_m")),
              Kill("finger_controller", progress("target_error_m"), namespace="finger_1"),
              Kill("target_planner", progress("target_error_m"))]
-    code, summary, out = run_with_kills(tmp_path, ros_domain, "target_point", kills,
-                                        ("target_planner.task_duration_s=16",))
-    assert code == 0, out[-4000:]
-    run_dir = tmp_path / "run"
-    check_killed(summary, out, ["deformable_sim", "finger_1.finger_controller", "target_planner"], run_dir)
+    _, run_dir = run_killed(tmp_path, ros_domain, "target_point", kills, "target_planner.task_duration_s=16")
     planner_log = (run_dir / "logs" / "target_planner.log").read_text()
     assert "resumed the task from its checkpoint: same plan, motion started" in planner_log
     assert planner_log.count("placing the fingers") == 1, "the fingers were placed once"
