@@ -9,12 +9,12 @@ In one run on this machine, side by side:
    command that answers it), the achieved real-time factor, the busiest node's CPU and the
    orchestrator's, and the scenario's own goal — with every node on the EventsExecutor (the
    default) and, for the decentralised loops, on the SingleThreadedExecutor for comparison;
-3. the ellipse at ``n_boundary`` 36, 72 and 144 (implicit integrator above 36), and the
-   36-node decentralized ellipse at 1.0x besides its shipped 0.5x.
+3. the ellipse at ``n_boundary`` 36, 72 and 144 (implicit integrator above 36).
 
 Prints a table and, last, one JSON line with the numbers. Goals: each loop's p99 at most two
-control periods (0.02 s at 100 Hz). The needle loop (tracker → EKF → controller → actuator)
-has no per-command stamp pairing yet: its row gives real-time factor, CPU and the tip error.
+control periods (0.02 s at 100 Hz). The needle loop's latency (tracker → EKF → controller)
+is what ``needle_controller`` measures from the stamps: capture of the pose behind each
+moving command's estimate to the command (its period: 0.02 s at 50 Hz).
 Options: ``--quick`` (skip the SingleThreadedExecutor comparison and the scaling runs).
 """
 
@@ -31,6 +31,7 @@ from typing import Any
 
 ROOT = Path(__file__).resolve().parents[2]
 PERIOD_S = 0.01  # the finger controllers' control period (100 Hz)
+PERIODS = {"needle_insertion": 0.02}  # needle_controller at 50 Hz
 ECHO = """
 import sys, rclpy
 from rclpy.node import Node
@@ -127,7 +128,7 @@ def graph_run(scenario: str, domain: int, executor: str, extra: list[str], tmp: 
     return {"ok": summary["ok"], "p50_s": m.get("loop_latency_p50_s"), "p99_s": m.get("loop_latency_p99_s"),
             "rtf": m.get("sim_real_time_factor"), "cpu_max_core": busiest[0], "cpu_max_node": busiest[1],
             "cpu_orchestrator": summary.get("orchestrator_cpu_core_fraction"), "nodes": len(cpu),
-            "goal": ", ".join(failed) or "met", "wall_s": wall, "period_s": PERIOD_S}
+            "goal": ", ".join(failed) or "met", "wall_s": wall, "period_s": PERIODS.get(scenario, PERIOD_S)}
 
 
 def fmt(v: Any, scale: float = 1.0, spec: str = ".2f") -> str:
@@ -140,7 +141,7 @@ def main(argv: list[str]) -> int:
     cases: list[tuple[str, str, str, list[str]]] = [
         ("shape_ellipse", "shape_ellipse", "events", []),
         ("shape_ellipse_per_finger", "shape_ellipse_per_finger", "events", []),
-        ("shape_ellipse_decentralized (0.5x)", "shape_ellipse_decentralized", "events", []),
+        ("shape_ellipse_decentralized", "shape_ellipse_decentralized", "events", []),
         ("target_point", "target_point", "events", []),
         ("target_point_passivity", "target_point_passivity", "events", []),
         ("needle_insertion", "needle_insertion", "events", []),
@@ -148,9 +149,6 @@ def main(argv: list[str]) -> int:
     if not quick:
         cases += [(f"{name} (single)", name, "single", [])
                   for name in ("shape_ellipse_per_finger", "target_point_passivity")]
-        # The 36-node graph at the 1.0x it does not hold on 2 cores (README, "Real time").
-        cases.append(("shape_ellipse_decentralized (1.0x)", "shape_ellipse_decentralized", "events",
-                      ["--set=deformable_sim.real_time_factor=1.0"]))
         for n in (72, 144):
             obj = [f"--set={node}.{k}={v}" for node in ("deformable_sim", "shape_planner", "finger_controller")
                    for k, v in (("n_boundary", n), ("integrator", "implicit"))]
@@ -171,12 +169,13 @@ def main(argv: list[str]) -> int:
         if "error" in r:
             print(f"{label:<36} failed to run: {r['error'][-200:]}")
             continue
-        ratio = None if r["p99_s"] is None else r["p99_s"] / PERIOD_S
+        ratio = None if r["p99_s"] is None else r["p99_s"] / r["period_s"]
         cpu, orch = fmt(r["cpu_max_core"], 100, ".0f"), fmt(r["cpu_orchestrator"], 100, ".0f")
         print(f"{label:<36} {fmt(r['p50_s'], 1e3):>7} {fmt(r['p99_s'], 1e3):>7} {fmt(ratio, 1, '.2f'):>6} "
               f"{fmt(r['rtf']):>5} {cpu:>7}% {orch:>5}%  {r['goal']}")
     print(f"raw hop one-way p99 {hop['p99_s'] * 1e3:.3f} ms; goal p99 ≤ 2 control periods "
-          f"({2 * PERIOD_S * 1e3:.0f} ms); p99/T = p99 over one period")
+          f"(finger loops {2 * PERIOD_S * 1e3:.0f} ms, needle {2 * PERIODS['needle_insertion'] * 1e3:.0f} ms); "
+          "p99/T = p99 over one period")
     line = {"raw_hop_p50_s": hop["p50_s"], "raw_hop_p99_s": hop["p99_s"],
             "loops": {k: {f: v.get(f) for f in ("p50_s", "p99_s", "period_s", "rtf", "cpu_max_core", "ok")}
                       for k, v in results.items()}}

@@ -18,11 +18,17 @@ when reached) with its estimated final error.
 Commands carry the node clock's time when they were computed (not the estimate's capture
 time: the estimate may rightly stop during a tracker drop-out while this loop, and its
 stale-estimate stop, must go on; a simulator in lockstep waits for this clock).
+The loop's latency is measured here, from the stamps: for each estimate, the node clock when
+the first command moving the needle on it is computed minus the capture stamp of the tracker
+pose behind it (the tracker's own latency, transport, the EKF and this node's wait for its
+timer; the command's hop to the actuator is one DDS hop more) — run metrics
+``loop_latency_p50_s`` / ``_p99_s`` / ``_max_s``.
 """
 
 from __future__ import annotations
 
 import sys
+from collections import deque
 from typing import Any
 
 import numpy as np
@@ -32,6 +38,7 @@ from sensor_msgs.msg import JointState
 from pliant_core.errors import InputError
 from pliant_core.needle.control import StageHistory, target_problem
 from pliant_core.needle.task import CONTROLLER_PARAMS, make_steering
+from pliant_core.pacing import LoopLatency
 from pliant_nodes import conversions as cv
 from pliant_nodes.interfaces import publisher, subscription
 from pliant_nodes.params import declare_table
@@ -47,6 +54,8 @@ class NeedleController(PliantNode):
         self.steer = make_steering(self.p)
         self.g: np.ndarray | None = None
         self.t_est = 0.0
+        self.latency: deque[float] = deque(maxlen=100_000)  # capture → the command answering it, s
+        self.t_answered = -1.0  # capture stamp of the estimate the last counted command answered
         self.target: np.ndarray | None = None
         self.insertion: float | None = None
         self.t_joint: float | None = None  # stamp of the newest joint state, s
@@ -158,6 +167,9 @@ class NeedleController(PliantNode):
             log(f"insertion stopped ({cmd.stop}): {cmd.message}")
             return
         self.command(cmd.u1, cmd.u2)
+        if self.t_est != self.t_answered:  # the first command acting on this estimate answers it
+            self.t_answered = self.t_est
+            self.latency.append(max(0.0, self.now_s() - self.t_est))
 
     def finish(self) -> None:
         assert self.stopped is not None
@@ -167,6 +179,10 @@ class NeedleController(PliantNode):
             else float("nan")
         metrics = {"controller_estimated_error_m": est, "rotation_saturations": self.steer.saturations,
                    "reached": 1.0 if reason == "reached" else 0.0}
+        lat = LoopLatency.percentiles(self.latency)
+        if lat["n"]:
+            metrics.update({"loop_latency_p50_s": lat["p50_s"], "loop_latency_p99_s": lat["p99_s"],
+                            "loop_latency_max_s": lat["max_s"]})
         self.publish_metrics({k: v for k, v in metrics.items() if np.isfinite(v)})
         self.report_status(reason == "reached", f"{reason}: {message}")
 
