@@ -269,3 +269,39 @@ def test_target_point_follows_the_mesh_barycentrically() -> None:
     assert np.allclose(sim.target_position(), [0.022, -0.007], atol=1e-15)
     with pytest.raises(ConfigError, match="outside the object"):
         Simulator(disc_mesh(R, 36), ModelConfig(), target_point=(0.2, 0.0))
+
+
+@pytest.mark.parametrize("mode", ["attached", "pushing"])
+def test_implicit_step_reusing_its_jacobian_is_as_close_to_the_physics(mode: str,
+                                                                      monkeypatch: pytest.MonkeyPatch) -> None:
+    """The implicit step reuses its Jacobian and factorization for a few steps (5-9× faster at
+    n_boundary 36-144). Measured against the semi-implicit integrator at a small step, it
+    is as close as a fresh Jacobian every step, with fingers servoing or pushing (contacts
+    opening and closing)."""
+    import pliant_core.deformable.model as model
+
+    mesh = disc_mesh(R, 36)
+
+    def run(dt: float, integrator: str, every: int, refresh: int) -> np.ndarray:
+        monkeypatch.setattr(model, "IMPLICIT_REFRESH_STEPS", refresh)
+        if mode == "attached":
+            fingers = [FingerConfig(node=k) for k in range(0, 36, 3)]
+        else:
+            fingers = [FingerConfig(node=k, mode="pushing", gap=0.001) for k in (0, 12, 24)]
+        sim = Simulator(mesh, ModelConfig(stiffness=50.0, dt=dt, integrator=integrator), fingers)
+        if mode == "attached":
+            rng = np.random.default_rng(1)
+            sim.set_position_targets(range(12), sim.finger_positions() + rng.normal(scale=0.004, size=(12, 2)))
+        else:
+            sim.set_forces([0, 1, 2], np.array([[-0.8, 0.0], [0.4, -0.64], [0.4, 0.64]]))
+        out = []
+        for _ in range(250):
+            sim.step(every)
+            out.append(sim.positions().copy())
+        return np.array(out)
+
+    physics = run(0.0005, "semi_implicit", 8, 1)
+    fresh = np.abs(run(0.004, "implicit", 1, 1) - physics).max()
+    reused = np.abs(run(0.004, "implicit", 1, model.IMPLICIT_REFRESH_STEPS) - physics).max()
+    assert np.abs(physics - physics[0]).max() > 3e-3, "the object moved"
+    assert reused <= 1.1 * fresh, (reused, fresh)

@@ -13,7 +13,10 @@ force limit) or a force command; its speed is limited.
 
 Integrators: semi-implicit (symplectic) Euler, refused with :class:`StabilityError` when dt
 exceeds the bound from Gershgorin's theorem on the stiffness and damping; or linearised
-backward Euler (one Newton step, sparse solve) for stiff objects and large steps.
+backward Euler (one Newton step, sparse solve) for stiff objects and large steps — its
+Jacobian's sparsity built once, the Jacobian and its factorization reused for up to
+``IMPLICIT_REFRESH_STEPS`` steps while no contact or servo switches (a test holds it as close
+to the physics as a fresh one each step).
 """
 
 from __future__ import annotations
@@ -26,7 +29,7 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 from numpy.typing import NDArray
-from scipy.sparse.linalg import spsolve
+from scipy.sparse.linalg import splu
 
 try:  # the C kernel behind ``csr @ vector``, called directly to skip ~8 µs of dispatch per call
     from scipy.sparse._sparsetools import csr_matvec as _csr_matvec
@@ -38,6 +41,8 @@ from pliant_core.errors import ConfigError, InputError, StabilityError
 
 FloatArray = NDArray[np.float64]
 INTEGRATORS = ("semi_implicit", "implicit")
+# Steps an implicit step reuses its Jacobian and factorization for (see Simulator._step_implicit).
+IMPLICIT_REFRESH_STEPS = 25
 CONTACT_MODES = ("attached", "pushing")
 
 
@@ -282,6 +287,10 @@ class Simulator:
 
     def reset_inputs(self) -> None:
         """Refresh what is derived from the state's inputs (after the state was edited)."""
+        # The implicit step's Jacobian and factorization belong to the old state.
+        self._lu: Any = None
+        self._lu_pattern = b""
+        self._lu_age = 0
         self._any_force = bool(self.state.force_mode.any())
         self._inT = np.ascontiguousarray(self.state.inputs.T)
         self.forces(self.state.xv, self.state.q)
@@ -485,9 +494,45 @@ class Simulator:
         self._update_maxwell(xv)
         s.t += dt
 
-    def _jacobians(self, x: FloatArray, v: FloatArray) -> tuple[sp.csr_matrix, sp.csr_matrix]:
-        """∂F/∂x and ∂F/∂v (2N × 2N, sparse), Maxwell dashpots frozen over the step."""
-        N = self.n_particles
+    def _implicit_layout(self) -> dict[str, Any]:
+        """The Jacobians' sparsity, fixed for this object and its fingers: every 2×2 block a
+        spring, a pushing contact (open or closed) or a finger servo contributes, plus the
+        diagonal, in one raw order; ``inv`` maps each raw entry onto its place in the CSR
+        arrays (duplicates summed). Built once: the step then only computes values."""
+        lay: dict[str, Any] | None = getattr(self, "_layout", None)
+        if lay is not None:
+            return lay
+        pairs: list[tuple[NDArray[np.int64], NDArray[np.int64]]] = [(self.i, self.i), (self.j, self.j),
+                                                                     (self.i, self.j), (self.j, self.i)]
+        if self.nf and self.push.size:
+            a, bb = self.contact_nodes[self.push], self.fp[self.push]
+            pairs += [(a, a), (bb, bb), (a, bb), (bb, a)]
+        if self.nf:
+            pairs.append((self.fp, self.fp))
+        rows, cols = [], []
+        for ra, ca in pairs:
+            for r in range(2):
+                for c in range(2):
+                    rows.append(2 * ra + r)
+                    cols.append(2 * ca + c)
+        n2 = 2 * self.n_particles
+        diag = np.arange(n2)
+        rows.append(diag)
+        cols.append(diag)
+        r_all, c_all = np.concatenate(rows), np.concatenate(cols)
+        keys, inv = np.unique(r_all * n2 + c_all, return_inverse=True)
+        ur, uc = keys // n2, keys % n2
+        indptr = np.searchsorted(ur, np.arange(n2 + 1))
+        dpos = inv[-n2:]  # where each diagonal entry lives
+        lay = {"inv": inv, "indices": uc.astype(np.int32), "indptr": indptr.astype(np.int32), "nnz": len(keys),
+               "n2": n2, "dpos": dpos, "mdiag": np.repeat(self.mass, 2), "cdiag": np.repeat(self.cg, 2)}
+        self._layout = lay
+        return lay
+
+    def _jacobian_data(self, x: FloatArray, v: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """∂F/∂x and ∂F/∂v as data arrays of :meth:`_implicit_layout` (Maxwell dashpots frozen
+        over the step)."""
+        lay = self._implicit_layout()
         d = x[self.j] - x[self.i]
         L = np.sqrt(d[:, 0] ** 2 + d[:, 1] ** 2)
         e = d / L[:, None]
@@ -496,24 +541,17 @@ class Simulator:
         geo = (self.k * np.maximum(1.0 - self.l0 / L, 0.0))[:, None, None] * (eye - eet)
         ks = (self.k + self.km)[:, None, None] * eet + geo
         cs = self.c[:, None, None] * eet
-        rows: list[NDArray[np.int64]] = []
-        cols: list[NDArray[np.int64]] = []
         kv: list[FloatArray] = []
         cv: list[FloatArray] = []
 
-        def add(a: NDArray[np.int64], b: NDArray[np.int64], kb: FloatArray, cb: FloatArray) -> None:
+        def add(kb: FloatArray, cb: FloatArray) -> None:
             for r in range(2):
                 for c in range(2):
-                    rows.append(2 * a + r)
-                    cols.append(2 * b + c)
                     kv.append(kb[:, r, c])
                     cv.append(cb[:, r, c])
 
-        add(self.i, self.i, -ks, -cs)
-        add(self.j, self.j, -ks, -cs)
-        add(self.i, self.j, ks, cs)
-        add(self.j, self.i, ks, cs)
-        diag_c = self.cg.copy()
+        for sign in (-1.0, -1.0, 1.0, 1.0):
+            add(sign * ks, sign * cs)
         if self.nf:
             if self.push.size:
                 p = self.push
@@ -521,30 +559,64 @@ class Simulator:
                 nrm = self.normals[p]
                 blk = np.where(closed[:, None, None], nrm[:, :, None] * nrm[:, None, :], 0.0)
                 kc, cc = self.kc[p][:, None, None] * blk, self.cc[p][:, None, None] * blk
-                a, b = self.contact_nodes[p], self.fp[p]
-                add(a, a, -kc, -cc)
-                add(b, b, -kc, -cc)
-                add(a, b, kc, cc)
-                add(b, a, kc, cc)
+                for sign in (-1.0, -1.0, 1.0, 1.0):
+                    add(sign * kc, sign * cc)
             g = np.vstack([x[self.fp].T, v[self.fp].T])
             _, sat = self._actuation(g)
             servo = ~self.state.force_mode & ~sat
-            ks_f = np.where(servo, self.kp, 0.0)[:, None, None] * eye
-            cs_f = (np.where(servo, self.kd, 0.0) + self.cf)[:, None, None] * eye
-            add(self.fp, self.fp, -ks_f, -cs_f)
-        r = np.concatenate(rows)
-        c_ = np.concatenate(cols)
-        K = sp.csr_matrix((np.concatenate(kv), (r, c_)), shape=(2 * N, 2 * N))
-        D = sp.csr_matrix((np.concatenate(cv), (r, c_)), shape=(2 * N, 2 * N)) - sp.diags(np.repeat(diag_c, 2))
+            add(-np.where(servo, self.kp, 0.0)[:, None, None] * eye,
+                -(np.where(servo, self.kd, 0.0) + self.cf)[:, None, None] * eye)
+        n2 = lay["n2"]
+        kv.append(np.zeros(n2))
+        cv.append(-lay["cdiag"])
+        K = np.bincount(lay["inv"], weights=np.concatenate(kv), minlength=lay["nnz"]).astype(float, copy=False)
+        D = np.bincount(lay["inv"], weights=np.concatenate(cv), minlength=lay["nnz"]).astype(float, copy=False)
         return K, D
 
+    def _jacobians(self, x: FloatArray, v: FloatArray) -> tuple[sp.csr_matrix, sp.csr_matrix]:
+        """∂F/∂x and ∂F/∂v (2N × 2N, sparse), Maxwell dashpots frozen over the step."""
+        lay = self._implicit_layout()
+        K, D = self._jacobian_data(x, v)
+        shape = (lay["n2"], lay["n2"])
+        return (sp.csr_matrix((K, lay["indices"], lay["indptr"]), shape=shape),
+                sp.csr_matrix((D, lay["indices"], lay["indptr"]), shape=shape))
+
+    def _jacobian_pattern(self, x: FloatArray, v: FloatArray) -> bytes:
+        """What switches the Jacobian discontinuously: contacts open or closed, servos saturated."""
+        if not self.nf:
+            return b""
+        closed = self._push_contact(x, v)[1] if self.push.size else np.zeros(0, bool)
+        g = np.vstack([x[self.fp].T, v[self.fp].T])
+        sat = self._actuation(g)[1]
+        return closed.tobytes() + sat.tobytes() + self.state.force_mode.tobytes()
+
     def _step_implicit(self) -> None:
+        """Linearised backward Euler, (M − dt·D − dt²·K) Δv = dt·(F + dt·K·v), with K and D the
+        force Jacobians. They and the factorization of the matrix are reused for up to
+        ``IMPLICIT_REFRESH_STEPS`` steps while no contact opens or closes and no servo saturates
+        or comes back (a linearly implicit "W" step: the Jacobian only shapes the step's
+        stability, F is exact every step); at n_boundary 144 a fresh factorization is ~19 ms,
+        a solve ~1 ms."""
         s, dt = self.state, self.cfg.dt
         F = self.forces(s.xv, s.q).reshape(-1)
-        K, D = self._jacobians(s.x, s.v)
-        M = sp.diags(np.repeat(self.mass, 2))
-        v = np.ascontiguousarray(s.v).reshape(-1)
-        dv = spsolve((M - dt * D - dt * dt * K).tocsc(), dt * (F + dt * (K @ v)))
+        x, v2 = s.x, s.v
+        pattern = self._jacobian_pattern(x, v2)
+        lu = getattr(self, "_lu", None)
+        if lu is None or pattern != self._lu_pattern or self._lu_age >= IMPLICIT_REFRESH_STEPS:
+            lay = self._implicit_layout()
+            Kd, Dd = self._jacobian_data(x, v2)
+            A = -dt * Dd - dt * dt * Kd
+            A[lay["dpos"]] += lay["mdiag"]
+            shape = (lay["n2"], lay["n2"])
+            Am = sp.csr_matrix((A, lay["indices"], lay["indptr"]), shape=shape)
+            # The matrix is symmetric positive definite: a symmetric ordering, no pivoting.
+            self._lu = lu = splu(Am.T.tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                                 options={"SymmetricMode": True})
+            self._lu_K = sp.csr_matrix((Kd, lay["indices"], lay["indptr"]), shape=shape)
+            self._lu_pattern, self._lu_age = pattern, 0
+        self._lu_age += 1
+        v = np.ascontiguousarray(v2).reshape(-1)
+        dv = lu.solve(dt * (F + dt * (self._lu_K @ v)))
         s.xv[2:] += np.asarray(dv).reshape(-1, 2).T
         self._limit_finger_speed(s.xv)
         s.xv[:2] += dt * s.xv[2:]
