@@ -11,8 +11,10 @@ command source; see :mod:`pliant_core.pacing`).
 
 Every ``checkpoint_period_s`` of wall time it keeps the simulated world (object, fingers,
 their placement, sim time) in the run's ``checkpoints/``: a respawned simulator resumes it —
-the object as it was, sim time on from there plus the outage, the fingers holding until their
-next command — as a real object would still be there when its driver restarts.
+the object as it was, sim time on from just past the last /clock, the fingers holding until their
+next command — as a real object would still be there when its driver restarts. The checkpoint
+also keeps the endpoint GIDs of the commanders it had seen named: until discovery names them
+again (seconds, sometimes more than 10 s under load) they are trusted by GID, not refused.
 
 Simulator parameters: see :data:`pliant_core.deformable.config.SIM_PARAMS` (README lists
 them); node parameters below.
@@ -139,8 +141,12 @@ class DeformableSim(PliantNode):
 
     # --------------------------------------------------------------- checkpoint
     def checkpoint_state(self) -> dict[str, Any]:
+        gids = sorted(self.guard.verified | self.guard.trusted)
+        width = max((len(g) for g in gids), default=0)
         return {**checkpoint.nest("sim", self.sim.snapshot()), "wall": self.wall_s(), "paused": self.paused,
-                "accepted": self.accepted, "rejected": self.rejected}
+                "accepted": self.accepted, "rejected": self.rejected,
+                "commander_gids": np.array([list(g.ljust(width, b"\0")) for g in gids], dtype=np.uint8)
+                .reshape(len(gids), width)}
 
     def resume(self) -> None:
         """Resume the world an earlier process of this node kept, if any."""
@@ -155,21 +161,30 @@ class DeformableSim(PliantNode):
                 sim = replace_fingers(sim, self.sim_params, nodes)
             paused = bool(state["paused"])
             outage = max(0.0, self.wall_s() - float(state["wall"]))
-            t = float(snap["t"]) + (0.0 if paused else outage * self.rtf)
+            # Sim time goes on from past the newest /clock the last process can have published
+            # (one checkpoint period and two ticks after this checkpoint), not by the whole
+            # outage: the world stood still meanwhile, and a 7 s restart on a loaded machine
+            # had jumped every clock (and the planners' tasks) 7 s ahead.
+            ahead = self.checkpoint_period + 2.0 / float(self.p["publish_rate_hz"])
+            t = float(snap["t"]) + (0.0 if paused else min(outage, ahead) * self.rtf)
             sim.restore(snap, t)
             accepted, rejected = int(state["accepted"]), int(state["rejected"])
+            gids = np.asarray(state.get("commander_gids", np.zeros((0, 0), np.uint8)), dtype=np.uint8)
         except (KeyError, ValueError, TypeError, ConfigError) as exc:
             self.get_logger().warning(f"starting over: checkpoint not usable ({exc})")
             return
         self.sim, self.paused, self.accepted, self.rejected = sim, paused, accepted, rejected
+        # The commanders' endpoints the last process saw named: trusted while discovery has not
+        # named them again for this one (their identity is the endpoint's GID, not its name).
+        self.guard.trusted = {bytes(row) for row in gids}
         wall = self.wall_s()
         self.run_origin = None if paused else (wall, self.sim.t)
         self.pacer.forget()
         self.pacer.anchor(wall, self.sim.t)
         self.status_t = (wall, self.sim.t)
-        self.get_logger().info(f"resumed the world from its checkpoint: sim time {self.sim.t:.3f} s "
-                               f"({outage:.2f} s of wall time since it was kept), {self.sim.nf} fingers holding "
-                               f"until their next command" + (", paused" if paused else ""))
+        self.get_logger().info(f"resumed the world from its checkpoint: sim time {self.sim.t:.3f} s (kept "
+                               f"{outage:.2f} s of wall time ago), {self.sim.nf} fingers holding until their next "
+                               f"command" + (", paused" if paused else ""))
 
     # --------------------------------------------------------------- time
     def _stamp(self) -> Any:

@@ -245,6 +245,11 @@ class CommanderGuard:
         self._count = -1
         self._checked_s = -math.inf
         self._named: list[str] = []
+        # Endpoint GIDs seen named as commanders (``verified``), and those an earlier process of
+        # this node verified (``trusted``, from its checkpoint): a respawned simulator once saw an
+        # existing controller unnamed by discovery for 11 s and held the fingers all that time.
+        self.verified: set[bytes] = set()
+        self.trusted: set[bytes] = set()
 
     def check(self) -> list[str]:
         """The foreign publishers now (rechecked when their number changed)."""
@@ -262,7 +267,10 @@ class CommanderGuard:
         me = self.node.get_fully_qualified_name()
         found = []
         for info in self.node.get_publishers_info_by_topic(self.topic_name):
+            gid = bytes(info.endpoint_gid)
             if info.node_name == UNKNOWN_NODE:
+                if gid in self.trusted:
+                    continue  # named a commander before this process restarted: the same endpoint
                 # Discovery knows the endpoint but not yet its node (it names it a moment later,
                 # without the count changing): refused until named, and looked at again.
                 self._count = -1
@@ -271,6 +279,8 @@ class CommanderGuard:
             fqn = fqn_of(info.node_name, info.node_namespace)
             if fqn != me and not allowed_node(fqn, self.patterns):
                 found.append(fqn)
+            elif fqn != me:
+                self.verified.add(gid)
         found = sorted(set(found))
         log = self.node.get_logger()
         named = [f for f in found if not f.startswith("(")]
