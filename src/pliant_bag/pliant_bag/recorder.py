@@ -17,8 +17,9 @@ messages and every second).
 Throughput: each callback also takes what else is already queued on its topic (up to
 ``take_batch`` messages: rclpy's executor takes one message per topic per wait, and under
 load that wait, not the writing, limited the recorder), and on a stop request it goes on
-taking queued messages until none has come for 0.15 s (at most ``stop_drain_s``), so a
-backlog at the end of a run reaches the bag.
+taking queued messages until none has come for 0.5 s (at most ``stop_drain_s``), so a
+backlog at the end of a run reaches the bag (with 0.15 s, a loaded suite run once closed the
+bag on 475 of a 900-message burst: delivery had paused longer than that).
 Messages the middleware reports lost are counted per topic — apart from those it reports
 before the topic's first message, which were published before the recorder matched the
 publisher (see :mod:`pliant_bag.losses`); final counts are logged, stored in the bag (custom
@@ -85,6 +86,7 @@ def contract_matcher() -> re.Pattern[str]:
 
 class Recorder(PliantNode):
     stop_drain_s = 3.0
+    stop_drain_idle_s = 0.5
 
     def __init__(self, **node_options: Any) -> None:
         super().__init__("recorder", **node_options)

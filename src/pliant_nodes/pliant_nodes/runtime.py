@@ -60,6 +60,8 @@ class PliantNode(Node):
     # On a stop request keep spinning while ``drain_progress`` still moves (up to this long, s): a
     # recorder takes what is queued. 0 = stop at once.
     stop_drain_s: ClassVar[float] = 0.0
+    # ... and the drain ends once ``drain_progress`` has not moved for this long, s.
+    stop_drain_idle_s: ClassVar[float] = 0.15
 
     def __init__(self, name: str, **kwargs: object) -> None:
         super().__init__(name, **kwargs)  # type: ignore[arg-type]
@@ -433,7 +435,7 @@ def run_nodes(factories: Sequence[tuple[str, Callable[[], PliantNode]]], args: l
         drain_s = max((n.stop_drain_s for n in live), default=0.0)
         if drain_s > 0 and stop.requested.is_set() and context.ok():
             stop.extend(drain_s)
-            _drain(executor, live, drain_s)
+            _drain(executor, live, drain_s, max(n.stop_drain_idle_s for n in live))
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
