@@ -4,10 +4,10 @@ nodes:
     package: pliant_nodes
     executable: deformable_sim
     params_files: [params/deformable_sim.yaml, params/shape_object.yaml]
-    # Free-running (no lockstep) at 1.0x real time like every scenario: 38 nodes in 6
-    # processes on 2 cores. States and control at 50 Hz, not 100: at 100 Hz (7,200 messages/s
-    # through the simulator) 1 run in 5 rang to 2 % of R on this 2-core VM (README, "Real time").
-    parameters: {start_paused: true, publish_rate_hz: 50.0}
+    # Free-running (no lockstep) at half real time: on a 2-core machine 36 Python nodes at 1.0x
+    # meet the goal in most runs but not all — 1 test run in 5 rang to 2 % of R at 100 Hz, and
+    # with two busy loops beside the suite one at 50 Hz rang to 8.6 % (README, "Real time").
+    parameters: {start_paused: true, publish_rate_hz: 100.0, real_time_factor: 0.5}
   - name: shape_planner
     package: pliant_nodes
     executable: shape_planner
@@ -23,43 +23,43 @@ nodes:
     package: pliant_nodes
     executable: finger_controller
     params_files: [params/shape_object.yaml, params/shape_control.yaml]
-    parameters: {fingers: [0], control_rate_hz: 50.0}
+    parameters: {fingers: [0]}
     remappings: {fingers/state: /fingers/state, fingers/command: /fingers/command, shape/desired_contacts: /shape/desired_contacts}
-  - {<<: *finger, namespace: finger_1, container: fingers_0, parameters: {fingers: [1], control_rate_hz: 50.0}}
-  - {<<: *finger, namespace: finger_2, container: fingers_0, parameters: {fingers: [2], control_rate_hz: 50.0}}
-  - {<<: *finger, namespace: finger_3, container: fingers_0, parameters: {fingers: [3], control_rate_hz: 50.0}}
-  - {<<: *finger, namespace: finger_4, container: fingers_0, parameters: {fingers: [4], control_rate_hz: 50.0}}
-  - {<<: *finger, namespace: finger_5, container: fingers_0, parameters: {fingers: [5], control_rate_hz: 50.0}}
-  - {<<: *finger, namespace: finger_6, container: fingers_0, parameters: {fingers: [6], control_rate_hz: 50.0}}
-  - {<<: *finger, namespace: finger_7, container: fingers_0, parameters: {fingers: [7], control_rate_hz: 50.0}}
-  - {<<: *finger, namespace: finger_8, container: fingers_0, parameters: {fingers: [8], control_rate_hz: 50.0}}
-  - {<<: *finger, namespace: finger_9, container: fingers_1, parameters: {fingers: [9], control_rate_hz: 50.0}}
-  - {<<: *finger, namespace: finger_10, container: fingers_1, parameters: {fingers: [10], control_rate_hz: 50.0}}
-  - {<<: *finger, namespace: finger_11, container: fingers_1, parameters: {fingers: [11], control_rate_hz: 50.0}}
-  - {<<: *finger, namespace: finger_12, container: fingers_1, parameters: {fingers: [12], control_rate_hz: 50.0}}
-  - {<<: *finger, namespace: finger_13, container: fingers_1, parameters: {fingers: [13], control_rate_hz: 50.0}}
-  - {<<: *finger, namespace: finger_14, container: fingers_1, parameters: {fingers: [14], control_rate_hz: 50.0}}
-  - {<<: *finger, namespace: finger_15, container: fingers_1, parameters: {fingers: [15], control_rate_hz: 50.0}}
-  - {<<: *finger, namespace: finger_16, container: fingers_1, parameters: {fingers: [16], control_rate_hz: 50.0}}
-  - {<<: *finger, namespace: finger_17, container: fingers_1, parameters: {fingers: [17], control_rate_hz: 50.0}}
-  - {<<: *finger, namespace: finger_18, container: fingers_2, parameters: {fingers: [18], control_rate_hz: 50.0}}
-  - {<<: *finger, namespace: finger_19, container: fingers_2, parameters: {fingers: [19], control_rate_hz: 50.0}}
-  - {<<: *finger, namespace: finger_20, container: fingers_2, parameters: {fingers: [20], control_rate_hz: 50.0}}
-  - {<<: *finger, namespace: finger_21, container: fingers_2, parameters: {fingers: [21], control_rate_hz: 50.0}}
-  - {<<: *finger, namespace: finger_22, container: fingers_2, parameters: {fingers: [22], control_rate_hz: 50.0}}
-  - {<<: *finger, namespace: finger_23, container: fingers_2, parameters: {fingers: [23], control_rate_hz: 50.0}}
-  - {<<: *finger, namespace: finger_24, container: fingers_2, parameters: {fingers: [24], control_rate_hz: 50.0}}
-  - {<<: *finger, namespace: finger_25, container: fingers_2, parameters: {fingers: [25], control_rate_hz: 50.0}}
-  - {<<: *finger, namespace: finger_26, container: fingers_2, parameters: {fingers: [26], control_rate_hz: 50.0}}
-  - {<<: *finger, namespace: finger_27, container: fingers_3, parameters: {fingers: [27], control_rate_hz: 50.0}}
-  - {<<: *finger, namespace: finger_28, container: fingers_3, parameters: {fingers: [28], control_rate_hz: 50.0}}
-  - {<<: *finger, namespace: finger_29, container: fingers_3, parameters: {fingers: [29], control_rate_hz: 50.0}}
-  - {<<: *finger, namespace: finger_30, container: fingers_3, parameters: {fingers: [30], control_rate_hz: 50.0}}
-  - {<<: *finger, namespace: finger_31, container: fingers_3, parameters: {fingers: [31], control_rate_hz: 50.0}}
-  - {<<: *finger, namespace: finger_32, container: fingers_3, parameters: {fingers: [32], control_rate_hz: 50.0}}
-  - {<<: *finger, namespace: finger_33, container: fingers_3, parameters: {fingers: [33], control_rate_hz: 50.0}}
-  - {<<: *finger, namespace: finger_34, container: fingers_3, parameters: {fingers: [34], control_rate_hz: 50.0}}
-  - {<<: *finger, namespace: finger_35, container: fingers_3, parameters: {fingers: [35], control_rate_hz: 50.0}}
+  - {<<: *finger, namespace: finger_1, container: fingers_0, parameters: {fingers: [1]}}
+  - {<<: *finger, namespace: finger_2, container: fingers_0, parameters: {fingers: [2]}}
+  - {<<: *finger, namespace: finger_3, container: fingers_0, parameters: {fingers: [3]}}
+  - {<<: *finger, namespace: finger_4, container: fingers_0, parameters: {fingers: [4]}}
+  - {<<: *finger, namespace: finger_5, container: fingers_0, parameters: {fingers: [5]}}
+  - {<<: *finger, namespace: finger_6, container: fingers_0, parameters: {fingers: [6]}}
+  - {<<: *finger, namespace: finger_7, container: fingers_0, parameters: {fingers: [7]}}
+  - {<<: *finger, namespace: finger_8, container: fingers_0, parameters: {fingers: [8]}}
+  - {<<: *finger, namespace: finger_9, container: fingers_1, parameters: {fingers: [9]}}
+  - {<<: *finger, namespace: finger_10, container: fingers_1, parameters: {fingers: [10]}}
+  - {<<: *finger, namespace: finger_11, container: fingers_1, parameters: {fingers: [11]}}
+  - {<<: *finger, namespace: finger_12, container: fingers_1, parameters: {fingers: [12]}}
+  - {<<: *finger, namespace: finger_13, container: fingers_1, parameters: {fingers: [13]}}
+  - {<<: *finger, namespace: finger_14, container: fingers_1, parameters: {fingers: [14]}}
+  - {<<: *finger, namespace: finger_15, container: fingers_1, parameters: {fingers: [15]}}
+  - {<<: *finger, namespace: finger_16, container: fingers_1, parameters: {fingers: [16]}}
+  - {<<: *finger, namespace: finger_17, container: fingers_1, parameters: {fingers: [17]}}
+  - {<<: *finger, namespace: finger_18, container: fingers_2, parameters: {fingers: [18]}}
+  - {<<: *finger, namespace: finger_19, container: fingers_2, parameters: {fingers: [19]}}
+  - {<<: *finger, namespace: finger_20, container: fingers_2, parameters: {fingers: [20]}}
+  - {<<: *finger, namespace: finger_21, container: fingers_2, parameters: {fingers: [21]}}
+  - {<<: *finger, namespace: finger_22, container: fingers_2, parameters: {fingers: [22]}}
+  - {<<: *finger, namespace: finger_23, container: fingers_2, parameters: {fingers: [23]}}
+  - {<<: *finger, namespace: finger_24, container: fingers_2, parameters: {fingers: [24]}}
+  - {<<: *finger, namespace: finger_25, container: fingers_2, parameters: {fingers: [25]}}
+  - {<<: *finger, namespace: finger_26, container: fingers_2, parameters: {fingers: [26]}}
+  - {<<: *finger, namespace: finger_27, container: fingers_3, parameters: {fingers: [27]}}
+  - {<<: *finger, namespace: finger_28, container: fingers_3, parameters: {fingers: [28]}}
+  - {<<: *finger, namespace: finger_29, container: fingers_3, parameters: {fingers: [29]}}
+  - {<<: *finger, namespace: finger_30, container: fingers_3, parameters: {fingers: [30]}}
+  - {<<: *finger, namespace: finger_31, container: fingers_3, parameters: {fingers: [31]}}
+  - {<<: *finger, namespace: finger_32, container: fingers_3, parameters: {fingers: [32]}}
+  - {<<: *finger, namespace: finger_33, container: fingers_3, parameters: {fingers: [33]}}
+  - {<<: *finger, namespace: finger_34, container: fingers_3, parameters: {fingers: [34]}}
+  - {<<: *finger, namespace: finger_35, container: fingers_3, parameters: {fingers: [35]}}
 ready:
   timeout_s: 90
   topics: [object_boundary, finger_state, clock]

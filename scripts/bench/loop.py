@@ -9,7 +9,8 @@ In one run on this machine, side by side:
    command that answers it), the achieved real-time factor, the busiest node's CPU and the
    orchestrator's, and the scenario's own goal — with every node on the EventsExecutor (the
    default) and, for the decentralised loops, on the SingleThreadedExecutor for comparison;
-3. the ellipse at ``n_boundary`` 36, 72 and 144 (implicit integrator above 36).
+3. the ellipse at ``n_boundary`` 36, 72 and 144 (implicit integrator above 36), and the
+   36-node decentralized ellipse at its shipped 0.5x besides 1.0x.
 
 Prints a table and, last, one JSON line with the numbers. Goals: each loop's p99 at most two
 control periods (0.02 s at 100 Hz). The needle loop's latency (tracker → EKF → controller)
@@ -141,7 +142,9 @@ def main(argv: list[str]) -> int:
     cases: list[tuple[str, str, str, list[str]]] = [
         ("shape_ellipse", "shape_ellipse", "events", []),
         ("shape_ellipse_per_finger", "shape_ellipse_per_finger", "events", []),
-        ("shape_ellipse_decentralized", "shape_ellipse_decentralized", "events", []),
+        ("shape_ellipse_decentralized (0.5x)", "shape_ellipse_decentralized", "events", []),
+        ("shape_ellipse_decentralized (1.0x)", "shape_ellipse_decentralized", "events",
+         ["--set=deformable_sim.real_time_factor=1.0"]),
         ("target_point", "target_point", "events", []),
         ("target_point_passivity", "target_point_passivity", "events", []),
         ("needle_insertion", "needle_insertion", "events", []),
