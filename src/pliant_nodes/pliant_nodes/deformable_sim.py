@@ -141,12 +141,11 @@ class DeformableSim(PliantNode):
 
     # --------------------------------------------------------------- checkpoint
     def checkpoint_state(self) -> dict[str, Any]:
-        gids = sorted(self.guard.verified | self.guard.trusted)
-        width = max((len(g) for g in gids), default=0)
+        gids = sorted(self.guard.verified | self.guard.trusted)  # rmw GIDs: 16 bytes each
         return {**checkpoint.nest("sim", self.sim.snapshot()), "wall": self.wall_s(), "paused": self.paused,
                 "accepted": self.accepted, "rejected": self.rejected,
-                "commander_gids": np.array([list(g.ljust(width, b"\0")) for g in gids], dtype=np.uint8)
-                .reshape(len(gids), width)}
+                "commander_gids": np.frombuffer(b"".join(gids), dtype=np.uint8).reshape(len(gids), -1)
+                if gids else np.zeros((0, 16), np.uint8)}
 
     def resume(self) -> None:
         """Resume the world an earlier process of this node kept, if any."""
@@ -157,7 +156,7 @@ class DeformableSim(PliantNode):
             snap = checkpoint.sub(state, "sim")
             nodes = [int(v) for v in np.asarray(snap["finger_nodes"]).reshape(-1)]
             sim = self.sim
-            if nodes != [f.node for f in sim.fingers]:
+            if nodes != sim.finger_nodes:
                 sim = replace_fingers(sim, self.sim_params, nodes)
             paused = bool(state["paused"])
             outage = max(0.0, self.wall_s() - float(state["wall"]))
@@ -332,7 +331,7 @@ class DeformableSim(PliantNode):
 
     def on_placement(self, msg: Int32MultiArray) -> None:
         nodes = [int(v) for v in msg.data]
-        if nodes and nodes == [f.node for f in self.sim.fingers]:
+        if nodes and nodes == self.sim.finger_nodes:
             # The same plan again (a respawned planner republishes it): the fingers stay where they
             # are — placing them anew would move them back to their nodes mid-task.
             self.get_logger().info(f"fingers already placed at boundary points {nodes}: kept where they are")

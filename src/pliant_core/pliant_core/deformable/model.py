@@ -256,20 +256,25 @@ class Simulator:
         self.state = self.initial_state()
         self.reset_inputs()
 
+    @property
+    def finger_nodes(self) -> list[int]:
+        """The boundary point each finger is at, in finger order."""
+        return [f.node for f in self.fingers]
+
     def snapshot(self) -> dict[str, Any]:
         """The evolving state and the fingers' boundary points, as arrays (a checkpoint)."""
         s = self.state
         return {"t": s.t, "xv": s.xv, "q": s.q, "inputs": s.inputs, "force_mode": s.force_mode,
                 "last_command_t": s.last_command_t, "held": s.held,
-                "finger_nodes": np.array([f.node for f in self.fingers], dtype=np.int64)}
+                "finger_nodes": np.array(self.finger_nodes, dtype=np.int64)}
 
     def restore(self, snap: Mapping[str, Any], t: float | None = None) -> None:
         """Take a :meth:`snapshot` of this object with these fingers (shapes checked), at sim
         time ``t`` (default: the snapshot's). The fingers hold where they are until their next
         command: a restored simulator never acts on a command it did not receive."""
         nodes = [int(v) for v in np.asarray(snap["finger_nodes"]).reshape(-1)]
-        if nodes != [f.node for f in self.fingers]:
-            raise ValueError(f"snapshot fingers at {nodes}, this simulator's at {[f.node for f in self.fingers]}")
+        if nodes != self.finger_nodes:
+            raise ValueError(f"snapshot fingers at {nodes}, this simulator's at {self.finger_nodes}")
         ref = self.state
         arrays = {k: np.array(snap[k], dtype=getattr(ref, k).dtype) for k in
                   ("xv", "q", "inputs", "force_mode", "last_command_t", "held")}
