@@ -160,6 +160,26 @@ def test_info_json_into_a_closed_pipe_ends_quietly(realbags: Path) -> None:
     assert p.stdout.strip() == "{" and "Traceback" not in p.stderr
 
 
+def test_scripts_pliant_takes_paths_relative_to_where_it_runs(realbags: Path, tmp_path: Path) -> None:
+    """`scripts/pliant bag info mybag` from the user's own folder reads ./mybag (the script
+    used to cd to the project first, so every relative path missed)."""
+    venv = Path(sys.prefix)
+    if not (venv / ".pliant-setup").is_file():
+        pytest.skip("runs only inside the environment scripts/pliant set up (its hash stamp is missing)")
+    copy_bag(realbags, "mcap_talker", tmp_path)
+    root = Path(__file__).resolve().parents[2]
+    p = subprocess.run([str(root / "scripts" / "pliant"), "bag", "info", "mcap_talker"], cwd=tmp_path,
+                       env=dict(os.environ, PLIANT_VENV=str(venv)), capture_output=True, text=True,
+                       timeout=120, check=False)
+    assert p.returncode == 0, p.stdout + p.stderr
+    assert "messages:  20" in p.stdout
+    p = subprocess.run([str(root / "scripts" / "pliant"), "bag", "export", "mcap_talker", "/topic",
+                        "--out", "topic.csv"], cwd=tmp_path, env=dict(os.environ, PLIANT_VENV=str(venv)),
+                       capture_output=True, text=True, timeout=120, check=False)
+    assert p.returncode == 0, p.stdout + p.stderr
+    assert (tmp_path / "topic.csv").read_text().count("Hello, world!") == 10
+
+
 def point(k: int, pad: int) -> bytes:
     t = STORE.types
     return bytes(STORE.serialize_cdr(t["geometry_msgs/msg/PointStamped"](
