@@ -1,10 +1,11 @@
-"""Needle core (SPEC §4): kinematics against the SE(3) exponential, controllability, the EKF's
-Jacobian, gating, drop-outs and consistency, the steering law's stop criteria, the curvature
+"""Needle core: kinematics against the SE(3) exponential, controllability, the EKF's
+Jacobian, gating, drop-outs, consistency and noise adaptation, the steering law's stop criteria, the curvature
 fit, the actuator's limits and the tracker model."""
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 import pytest
@@ -13,7 +14,7 @@ from scipy.integrate import solve_ivp
 from pliant_core.errors import ConfigError, InputError
 from pliant_core.needle.control import NeedleSteering, StageHistory, SteeringConfig, fit_curvature, stop_distance
 from pliant_core.needle.devices import Actuator, ActuatorLimits, TrackerConfig, TrackerSim
-from pliant_core.needle.ekf import EkfConfig, NeedleEKF
+from pliant_core.needle.ekf import EkfConfig, NeedleEKF, nees
 from pliant_core.needle.kinematics import jacobian, lie_algebra_rank, pose_from_q, q_from_pose, qdot, step_pose
 from pliant_core.needle.task import feasible_target, run_needle_experiment
 
@@ -68,6 +69,79 @@ def test_ekf_checks_shapes_gates_outliers_and_predicts_through_dropouts() -> Non
         f.update(np.array([np.nan, 0.0, 0.0]))
     with pytest.raises(InputError, match="dt"):
         f.predict(-1.0, 0.0, 0.0)
+
+
+def insert_and_track(f: NeedleEKF, sigma: Callable[[float], float], seconds: float, seed: int = 5,
+                     outliers: Callable[[float], bool] = lambda _t: False,
+                     ) -> tuple[list[float], list[float], list[float]]:
+    """A straight-and-rotating insertion (5 mm/s, 40 Hz tracker) into filter ``f``; the tracker's
+    noise per axis at time t is ``sigma(t)``; where ``outliers(t)``, a sample 5 cm off. Returns
+    the times, σ̂ after each sample, and the NEES of each estimate."""
+    rng = np.random.default_rng(seed)
+    g, dt = np.eye(4), 0.025
+    times, sig, ne = [], [], []
+    for k in range(round(seconds / dt)):
+        t = (k + 1) * dt
+        u2 = 2.0 if (k // 40) % 2 else 0.0
+        g = step_pose(g, 0.005, u2, 10.0, dt)
+        f.predict(dt, 0.005, u2)
+        z = g[:3, 3] + (np.array([0.05, 0.0, 0.0]) if outliers(t) else rng.normal(scale=sigma(t), size=3))
+        f.update(z)
+        times.append(t)
+        sig.append(f.sigma)
+        ne.append(nees(q_from_pose(g), f.q, f.P))
+    return times, sig, ne
+
+
+def test_the_noise_estimate_follows_a_step_of_the_tracker_noise_within_2_s() -> None:
+    f = NeedleEKF(np.zeros(6), np.diag([1e-8] * 3 + [1e-4] * 3), EkfConfig(kappa=10.0, sigma=0.5e-3))
+    times, sig, _ = insert_and_track(f, lambda t: 0.4e-3 if t < 10 or t >= 20 else 1.0e-3, 30.0)
+    t, s = np.array(times), np.array(sig)
+    for lo, hi, true in ((2.0, 10.0, 0.4e-3), (12.0, 20.0, 1.0e-3), (22.0, 30.0, 0.4e-3)):
+        w = s[(t >= lo) & (t < hi)]   # from 2 s after each change
+        assert abs(np.mean(w) / true - 1) < 0.1, f"σ̂ {np.mean(w) * 1e3:.3f} mm in [{lo}, {hi}) s, true {true * 1e3}"
+        assert np.all(np.abs(w / true - 1) < 0.3), f"σ̂ {w.min() * 1e3:.3f}–{w.max() * 1e3:.3f} mm, true {true * 1e3}"
+    assert f.rejected <= 3, "genuine poses are not gated out while the noise grows"
+    fixed = NeedleEKF(np.zeros(6), np.diag([1e-8] * 3 + [1e-4] * 3),
+                      EkfConfig(kappa=10.0, sigma=0.5e-3, adaptive_noise=False))
+    _, sig_fixed, _ = insert_and_track(fixed, lambda t: 0.4e-3 if t < 10 or t >= 20 else 1.0e-3, 30.0)
+    assert set(sig_fixed) == {0.5e-3} and fixed.rejected > 10, "the fixed filter keeps its σ and gates genuine poses"
+
+
+@pytest.mark.parametrize("true_sigma", [0.3e-3, 0.8e-3, 1.2e-3])
+def test_an_adapted_filter_stays_consistent_when_the_tracker_noise_is_not_the_assumed_one(true_sigma: float) -> None:
+    """Filter told 0.5 mm and a curvature 20 % low (as the needle scenario): mean NEES of the 6
+    states inside [3, 9] and at most 1 % of the 800 genuine poses gated out. The fixed filter on
+    the same data: 10.4 with 18 gated out at 0.8 mm, 24 with 250 at 1.2 mm."""
+    def run(adaptive: bool) -> tuple[float, int]:
+        f = NeedleEKF(np.zeros(6), np.diag([1e-8] * 3 + [1e-4] * 3),
+                      EkfConfig(kappa=8.0, sigma=0.5e-3, adaptive_noise=adaptive))
+        _, _, ne = insert_and_track(f, lambda _t: true_sigma, 20.0, seed=7)
+        return float(np.mean(ne[80:])), f.rejected
+    nees_adapted, rejected = run(True)
+    assert 3.0 < nees_adapted < 9.0, f"adapted NEES {nees_adapted:.2f}"
+    assert rejected <= 8, f"{rejected} of 800 genuine poses gated out"
+    if true_sigma > 1e-3:
+        nees_fixed, rejected_fixed = run(False)
+        assert nees_fixed > 12.0 and rejected_fixed > 80, "without adaptation the filter is overconfident"
+
+
+def test_the_noise_estimate_learns_nothing_from_outliers_and_stays_in_its_bounds() -> None:
+    cfg = EkfConfig(kappa=10.0, sigma=0.5e-3, sigma_min=0.2e-3, sigma_max=2e-3)
+    f = NeedleEKF(np.zeros(6), np.diag([1e-8] * 3 + [1e-4] * 3), cfg)
+    _, sig, _ = insert_and_track(f, lambda _t: 0.5e-3, 6.0, outliers=lambda t: 3.0 <= t < 3.2)
+    # Samples 119–126 (t = 3.0 … 3.175 s) are the outliers.
+    assert sig[118] == sig[126] and sig[127] != sig[126], "eight 5 cm outliers left σ̂ where it was"
+    assert f.rejected == 8
+    f2 = NeedleEKF(np.zeros(6), np.diag([1e-8] * 3 + [1e-4] * 3), cfg)
+    _, sig, _ = insert_and_track(f2, lambda _t: 0.02e-3, 4.0)
+    assert sig[-1] == cfg.sigma_min, "a near-perfect tracker: σ̂ at its floor"
+    f3 = NeedleEKF(np.zeros(6), np.diag([1e-8] * 3 + [1e-4] * 3), cfg)
+    _, sig, _ = insert_and_track(f3, lambda _t: 4e-3, 8.0)
+    assert max(sig) <= cfg.sigma_max and sig[-1] > 0.9 * cfg.sigma_max, "a noisier tracker: σ̂ at its cap"
+    with pytest.raises(ConfigError, match="sigma_min, sigma_max"):
+        EkfConfig(sigma=5e-3, sigma_max=3e-3)
+    EkfConfig(sigma=5e-3, sigma_max=3e-3, adaptive_noise=False)  # the bounds only bind an adapted σ
 
 
 def test_covariance_guard_restores_a_symmetric_positive_definite_bounded_matrix() -> None:

@@ -193,6 +193,7 @@ def test_a_requested_recording_is_required_and_never_overwrites(tmp_path: Path) 
     ("needle_actuator.max_speed=.nan", r"needle_actuator.max_speed must be a finite number"),
     ("needle_ekf.confirm_after=2.5", r"needle_ekf.confirm_after must be an integer"),
     ("magnetic_tracker.backend=7", r"magnetic_tracker.backend must be a string"),
+    ("needle_ekf.measurement_sigma=0.005", r"needle_ekf: EKF sigma 0.005 m must lie in \[sigma_min, sigma_max\]"),
 ])
 def test_a_bad_value_is_refused_before_any_node_starts(override: str, message: str) -> None:
     sc = apply_overrides(load_scenario("needle_insertion"), [override])

@@ -79,8 +79,11 @@ class NeedleEkfNode(PliantNode):
         self.sub_m = subscription(self, "tracker_pose", self.on_measurement)
         self.timer = self.create_timer(1.0 / float(self.np["tracker_rate_hz"]), self.tick)
         self.diag_timer = self.create_timer(0.5, self.publish_diagnostics)
-        self.get_logger().info(f"needle EKF: curvature {self.p['curvature']:g} 1/m, σ "
-                               f"{self.p['measurement_sigma'] * 1e3:g} mm, gate χ²(3) p={self.p['gate_probability']}")
+        sigma = f"σ {self.p['measurement_sigma'] * 1e3:g} mm" + (
+            f" at the start, adapted in [{self.p['sigma_min'] * 1e3:g}, {self.p['sigma_max'] * 1e3:g}] mm "
+            f"(τ {self.p['noise_time_constant_s']:g} s)" if self.p["adaptive_noise"] else " (fixed)")
+        self.get_logger().info(f"needle EKF: curvature {self.p['curvature']:g} 1/m, {sigma}, "
+                               f"gate χ²(3) p={self.p['gate_probability']}")
 
     def now_s(self) -> float:
         return float(self.get_clock().now().nanoseconds) * 1e-9
@@ -262,12 +265,12 @@ class NeedleEkfNode(PliantNode):
         if self.mode == "acquiring":
             level = DiagnosticStatus.WARN
         values = {"nis": e.last_nis, "accepted": e.accepted, "rejected": e.rejected, "inputs_late": self.late,
-                  "reinitialized": e.reinitialized}
+                  "reinitialized": e.reinitialized, "sigma_m": e.sigma}
         self.pub_diag.publish(DiagnosticStatus(level=level, name=self.get_fully_qualified_name(), message=message,
                                                values=[KeyValue(key=k, value=repr(float(v)))
                                                        for k, v in values.items()]))
         self.publish_metrics({"ekf_rejected": e.rejected, "ekf_accepted": e.accepted,
-                              "ekf_reinitialized": e.reinitialized})
+                              "ekf_reinitialized": e.reinitialized, "ekf_sigma_m": e.sigma})
 
 
 def main(args: list[str] | None = None) -> int:

@@ -132,6 +132,17 @@ NODE_TABLES: dict[str, Callable[[Mapping[str, Any]], dict[str, Param]]] = {
 }
 
 
+def _needle_ekf_whole(p: Mapping[str, Any]) -> None:
+    from pliant_core.deformable.config import resolve_table
+    from pliant_core.needle.task import EKF_PARAMS, make_ekf
+
+    make_ekf(resolve_table(EKF_PARAMS, {k: v for k, v in p.items() if k in EKF_PARAMS}, "needle_ekf"))
+
+
+# executable → a check of values that bind each other (e.g. a start value inside its bounds)
+NODE_WHOLE_CHECKS: dict[str, Callable[[Mapping[str, Any]], None]] = {"needle_ekf": _needle_ekf_whole}
+
+
 def check_parameters(label: str, executable: str, resolved: Mapping[str, Any]) -> None:
     """ScenarioError naming ``label.param`` for the first value its table refuses."""
     table_of = NODE_TABLES.get(executable)
@@ -143,6 +154,12 @@ def check_parameters(label: str, executable: str, resolved: Mapping[str, Any]) -
                 check_value(name, param, resolved[name])
             except ConfigError as exc:
                 raise ScenarioError(f"{label}.{exc}") from None
+    whole = NODE_WHOLE_CHECKS.get(executable)
+    if whole is not None:
+        try:
+            whole(resolved)
+        except ConfigError as exc:
+            raise ScenarioError(f"{label}: {exc}") from None
 
 
 def check_scenario(scenario: Any) -> None:

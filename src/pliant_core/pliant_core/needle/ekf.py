@@ -17,6 +17,17 @@ rejections it re-initialises on the measurement (position = z, position std
 ``reacquire_angle_std``). It is ``confirmed`` — its estimate fit to act on — only after
 ``confirm_after`` consecutive accepted measurements since its start or last re-initialisation
 (and stays so until the next re-initialisation).
+
+Noise adaptation (``adaptive_noise``): a lab rarely knows its tracker's noise in tissue (an EM
+tracker degrades near metal), and a filter that assumes too little is overconfident and gates
+out genuine poses. With the option on, the per-axis variance σ̂² is estimated from the
+innovations by covariance matching: E[y yᵀ] = H P⁻ Hᵀ + R, so each measurement gives the sample
+s = (yᵀy − tr(H P⁻ Hᵀ)) / 3, and σ̂² follows them with an exponential forgetting of time
+constant ``noise_time_constant_s`` (weight 1 − exp(−Δt/τ), Δt the time since the last sample,
+at most τ/5), clipped to [``sigma_min``², ``sigma_max``²]. R = σ̂² I then gates and fuses the
+next measurement. Outliers are kept out: a measurement implausible even under the largest noise
+allowed (its NIS with R = ``sigma_max``² I beyond the gate) teaches nothing, and one sample may
+raise σ̂² by a bounded factor (s is capped at the gate / 3 × σ̂²). ``sigma`` is the start value.
 """
 
 from __future__ import annotations
@@ -50,6 +61,10 @@ class EkfConfig:
     confirm_after: int = 5               # consecutive acceptances before the estimate is confirmed
     reacquire_position_std: float = 2e-3   # m, position std after a re-initialisation
     reacquire_angle_std: float = 0.1     # rad, angle std after a re-initialisation
+    adaptive_noise: bool = True          # estimate the tracker noise σ from the innovations
+    noise_time_constant_s: float = 0.5   # s, forgetting of the noise estimate
+    sigma_min: float = 0.05e-3           # m, lower bound of the noise estimate
+    sigma_max: float = 3e-3              # m, upper bound of the noise estimate (and of what it learns from)
 
     def __post_init__(self) -> None:
         for name in ("sigma", "q_position", "q_angle", "max_substep", "p_min", "p_max"):
@@ -66,6 +81,13 @@ class EkfConfig:
             v = getattr(self, name)
             if not (isinstance(v, int) and v >= 1):
                 raise ConfigError(f"EKF {name} must be an integer >= 1, got {v!r}")
+        for name in ("noise_time_constant_s", "sigma_min", "sigma_max"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise ConfigError(f"EKF {name} must be > 0, got {v!r}")
+        if self.adaptive_noise and not self.sigma_min <= self.sigma <= self.sigma_max:
+            raise ConfigError(f"EKF sigma {self.sigma!r} m must lie in [sigma_min, sigma_max] = "
+                              f"[{self.sigma_min!r}, {self.sigma_max!r}] m when the noise is adapted")
         for name in ("reacquire_position_std", "reacquire_angle_std"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
@@ -120,6 +142,8 @@ class NeedleEKF:
         self.accept_streak = 0
         self._confirmed = False
         self.last_nis = math.nan
+        self._noise_dt = 0.0                     # s predicted since the noise estimate last learned
+        self.noise_samples = 0                   # measurements the noise estimate learned from
 
     @property
     def q(self) -> FloatArray:
@@ -128,6 +152,11 @@ class NeedleEKF:
     @property
     def P(self) -> FloatArray:
         return np.asarray(self.kf.P)
+
+    @property
+    def sigma(self) -> float:
+        """The tracker noise per axis the filter uses now, m (``sigma``, or its estimate)."""
+        return math.sqrt(float(self.kf.R[0, 0]))
 
     def _guard(self, P: FloatArray) -> FloatArray:
         P = 0.5 * (P + P.T)
@@ -151,6 +180,7 @@ class NeedleEKF:
             raise InputError(f"EKF predict: dt {dt!r} must be >= 0 and inputs finite ({u1!r}, {u2!r})")
         if dt == 0:
             return
+        self._noise_dt += dt
         k = self.cfg.kappa
         n = max(1, math.ceil(dt / self.cfg.max_substep))
         h = dt / n
@@ -192,8 +222,10 @@ class NeedleEKF:
         z = np.asarray(z, dtype=float).reshape(-1)
         if z.shape != (3,) or not np.all(np.isfinite(z)):
             raise InputError(f"EKF update: a measurement is 3 finite positions (m), got {z!r}")
-        _, _, nis = self.innovation(z)
+        y, _, nis = self.innovation(z)
         self.last_nis = nis
+        if self.cfg.adaptive_noise:
+            self._learn_noise(y)
         if nis > self.gate:
             self.rejected += 1
             self.accept_streak = 0
@@ -209,6 +241,21 @@ class NeedleEKF:
         self.accept_streak += 1
         self._confirmed = self._confirmed or self.accept_streak >= self.cfg.confirm_after
         return Update(True, nis)
+
+    def _learn_noise(self, y: FloatArray) -> None:
+        """Covariance matching on the innovation ``y`` (before its update; see the module text)."""
+        c = self.cfg
+        hph = self.P[:3, :3]
+        if float(y @ np.linalg.solve(hph + np.eye(3) * c.sigma_max**2, y)) > self.gate:
+            return  # an outlier even for the noisiest tracker allowed
+        var = float(self.kf.R[0, 0])
+        sample = min((float(y @ y) - float(np.trace(hph))) / 3.0, self.gate / 3.0 * var)
+        dt = min(self._noise_dt, c.noise_time_constant_s / 5.0)
+        self._noise_dt = 0.0
+        a = 1.0 - math.exp(-dt / c.noise_time_constant_s)
+        var = min(max((1.0 - a) * var + a * sample, c.sigma_min**2), c.sigma_max**2)
+        self.kf.R = np.eye(3) * var
+        self.noise_samples += 1
 
     def reinitialize(self, z: FloatArray, angles: FloatArray | None = None) -> None:
         """Restart on measured position ``z`` with the re-acquisition uncertainty; unconfirmed."""

@@ -81,6 +81,12 @@ EKF_PARAMS: dict[str, Param] = {
                              "(a restarted or diverged filter)", 1, 100000),
     "confirm_after": Param(5, "accepted measurements in a row before estimates are published after a start or "
                            "re-initialisation (until then the controller holds still)", 1, 100000),
+    "adaptive_noise": Param(True, "estimate the tracker noise from the innovations (covariance matching), "
+                            "starting at measurement_sigma: for trackers whose noise is not known"),
+    "noise_time_constant_s": Param(0.5, "forgetting time of the noise estimate, s", 1e-3, 1e4),
+    "sigma_min": Param(0.05e-3, "lower bound of the noise estimate, m", 1e-7, 0.1),
+    "sigma_max": Param(3e-3, "upper bound of the noise estimate (measurements beyond what it explains teach "
+                       "nothing), m", 1e-7, 0.1),
     "reacquire_position_std": Param(2e-3, "position uncertainty after a re-initialisation, m", 1e-7, 1.0),
     "reacquire_angle_std": Param(0.1, "angle uncertainty after a re-initialisation (heading along the chord from "
                                  "the entry, γ from the stage's rotation), rad", 1e-7, 3.0),
@@ -141,7 +147,9 @@ def make_ekf(p: Mapping[str, Any]) -> NeedleEKF:
     cfg = EkfConfig(kappa=p["curvature"], sigma=p["measurement_sigma"], q_position=p["q_position"],
                     q_angle=p["q_angle"], gate_probability=p["gate_probability"], max_substep=p["max_substep"],
                     reacquire_after=int(p["reacquire_after"]), confirm_after=int(p["confirm_after"]),
-                    reacquire_position_std=p["reacquire_position_std"], reacquire_angle_std=p["reacquire_angle_std"])
+                    reacquire_position_std=p["reacquire_position_std"], reacquire_angle_std=p["reacquire_angle_std"],
+                    adaptive_noise=bool(p["adaptive_noise"]), noise_time_constant_s=p["noise_time_constant_s"],
+                    sigma_min=p["sigma_min"], sigma_max=p["sigma_max"])
     P0 = np.diag([p["initial_position_std"] ** 2] * 3 + [p["initial_angle_std"] ** 2] * 3)
     return NeedleEKF(q_from_pose(entry_pose(p)), P0, cfg)
 
@@ -310,6 +318,7 @@ def run_needle_experiment(actuator: Mapping[str, Any], tracker: Mapping[str, Any
         "nis_mean": float(np.mean(nis_v)) if nis_v else math.nan,
         "ekf_rejected": float(filt.rejected),
         "ekf_reinitialized": float(filt.reinitialized),
+        "ekf_sigma_m": filt.sigma,
         "rotation_saturations": float(steer.saturations),
         "reached": 1.0 if stop == "reached" else 0.0,
         "actuator_commands_clamped": float(act.clamped),
