@@ -301,7 +301,7 @@ topics:
     name: needle/ekf_state
     type: std_msgs/msg/Float64MultiArray
     qos: {reliability: reliable, durability: volatile, depth: 100}
-    units: "data = the estimate's stamp (s), q (x, y, z m; α, β, γ rad), then the 6 × 6 covariance row by row: 43 numbers"
+    units: "data = the estimate's stamp (s), position (x, y, z m), orientation quaternion (x, y, z, w), then the 6 × 6 covariance of the error (position m, rotation about the world axes rad) row by row: 44 numbers"
     frame: ""
     rate_hz: 40
     publishers: [needle_ekf]

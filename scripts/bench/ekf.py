@@ -1,7 +1,7 @@
 """Needle EKF step time (``scripts/pliant bench ekf``): one tracker sample = predict over
 25 ms (40 Hz) + gated Joseph update, as the needle_ekf node runs it. Goal: ≤ 0.3 ms.
 
-Prints median, p99 and max over 5,000 steps for the default one RK4 sub-step per sample and
+Prints median, p99 and max over 5,000 steps for the default one covariance sub-step per sample and
 for four, and the ratio of each to the goal, measured side by side in this run.
 """
 
@@ -39,7 +39,8 @@ def main() -> None:
     for sub in (0.025, 0.00625):
         ms = measure(sub)
         p50, p99 = float(np.median(ms)), float(np.percentile(ms, 99))
-        print(f"  RK4 sub-step {sub * 1e3:5.2f} ms: median {p50:.3f} ms, p99 {p99:.3f} ms, max {ms.max():.3f} ms; "
+        print(f"  covariance sub-step {sub * 1e3:5.2f} ms: median {p50:.3f} ms, p99 {p99:.3f} ms, "
+              f"max {ms.max():.3f} ms; "
               f"median / goal = {p50 / GOAL_MS:.2f}, p99 / goal = {p99 / GOAL_MS:.2f}")
 
 

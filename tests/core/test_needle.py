@@ -14,8 +14,18 @@ from scipy.integrate import solve_ivp
 from pliant_core.errors import ConfigError, InputError
 from pliant_core.needle.control import NeedleSteering, StageHistory, SteeringConfig, fit_curvature, stop_distance
 from pliant_core.needle.devices import Actuator, ActuatorLimits, TrackerConfig, TrackerSim
-from pliant_core.needle.ekf import EkfConfig, NeedleEKF, nees
-from pliant_core.needle.kinematics import jacobian, lie_algebra_rank, pose_from_q, q_from_pose, qdot, step_pose
+from pliant_core.needle.ekf import EkfConfig, NeedleEKF, nees, pose_error
+from pliant_core.needle.kinematics import (
+    jacobian,
+    lie_algebra_rank,
+    pose_from_q,
+    q_from_pose,
+    qdot,
+    skew,
+    so3_exp,
+    so3_log,
+    step_pose,
+)
 from pliant_core.needle.task import feasible_target, run_needle_experiment
 
 RNG = np.random.default_rng(21)
@@ -72,13 +82,14 @@ def test_ekf_checks_shapes_gates_outliers_and_predicts_through_dropouts() -> Non
 
 
 def insert_and_track(f: NeedleEKF, sigma: Callable[[float], float], seconds: float, seed: int = 5,
-                     outliers: Callable[[float], bool] = lambda _t: False,
+                     outliers: Callable[[float], bool] = lambda _t: False, g0: np.ndarray | None = None,
                      ) -> tuple[list[float], list[float], list[float]]:
-    """A straight-and-rotating insertion (5 mm/s, 40 Hz tracker) into filter ``f``; the tracker's
-    noise per axis at time t is ``sigma(t)``; where ``outliers(t)``, a sample 5 cm off. Returns
-    the times, σ̂ after each sample, and the NEES of each estimate."""
+    """A straight-and-rotating insertion (5 mm/s, 40 Hz tracker) from pose ``g0`` (default: the
+    identity, where ``f`` must start too) into filter ``f``; the tracker's noise per axis at time
+    t is ``sigma(t)``; where ``outliers(t)``, a sample 5 cm off. Returns the times, σ̂ after each
+    sample, and the NEES of each estimate."""
     rng = np.random.default_rng(seed)
-    g, dt = np.eye(4), 0.025
+    g, dt = (np.eye(4) if g0 is None else g0.copy()), 0.025
     times, sig, ne = [], [], []
     for k in range(round(seconds / dt)):
         t = (k + 1) * dt
@@ -89,7 +100,7 @@ def insert_and_track(f: NeedleEKF, sigma: Callable[[float], float], seconds: flo
         f.update(z)
         times.append(t)
         sig.append(f.sigma)
-        ne.append(nees(q_from_pose(g), f.q, f.P))
+        ne.append(nees(g, f.g, f.P))
     return times, sig, ne
 
 
@@ -142,6 +153,64 @@ def test_the_noise_estimate_learns_nothing_from_outliers_and_stays_in_its_bounds
     with pytest.raises(ConfigError, match="sigma_min, sigma_max"):
         EkfConfig(sigma=5e-3, sigma_max=3e-3)
     EkfConfig(sigma=5e-3, sigma_max=3e-3, adaptive_noise=False)  # the bounds only bind an adapted σ
+
+
+def test_the_filter_tracks_a_needle_heading_through_the_euler_singularity() -> None:
+    """β = ±π/2 (heading along world x) locks the angle coordinates; the filter works on the pose,
+    so a needle there is tracked as well as one heading along z (the same insertion turned by
+    90°; before, the filter refused it: "EKF state reached the β = ±π/2 singularity")."""
+    out = {}
+    for name, q0 in (("along z", [0, 0, 0, 0, 0, 0]), ("at beta = pi/2", [0, 0, 0, 0, math.pi / 2, 0]),
+                     ("at beta = -pi/2", [0, 0, 0, 0.7, -math.pi / 2, 0.4])):
+        g0 = pose_from_q(np.array(q0, dtype=float))
+        f = NeedleEKF(None, np.diag([1e-8] * 3 + [1e-4] * 3), EkfConfig(kappa=8.0, sigma=0.5e-3), g0=g0)
+        _, _, ne = insert_and_track(f, lambda _t: 0.5e-3, 20.0, seed=7, g0=g0)
+        out[name] = (float(np.mean(ne[80:])), f.rejected)
+        assert abs(abs(f.q[4]) - math.pi / 2) < 0.5 or name == "along z"
+    base = out["along z"][0]
+    for mean_nees, rejected in out.values():
+        assert 3.0 < mean_nees < 9.0 and abs(mean_nees / base - 1) < 0.25, out
+        assert rejected <= 2, out
+
+
+def test_pose_error_and_so3_log_invert_the_exponential() -> None:
+    rng = np.random.default_rng(4)
+    for _ in range(50):
+        w = rng.normal(size=3)
+        w *= rng.uniform(0, math.pi - 1e-3) / np.linalg.norm(w)
+        assert np.abs(so3_log(so3_exp(w)) - w).max() < 1e-9
+    w = np.array([0.0, 0.0, math.pi - 1e-6])
+    assert np.abs(so3_log(so3_exp(w)) - w).max() < 1e-5, "near π the axis comes from R + I"
+    g = pose_from_q(np.array([0.01, 0.02, 0.03, 0.3, 1.2, -0.5]))
+    d = np.array([1e-3, -2e-3, 5e-4, 0.02, -0.01, 0.03])
+    g_true = g.copy()
+    g_true[:3, 3] += d[:3]
+    g_true[:3, :3] = so3_exp(d[3:]) @ g[:3, :3]
+    assert np.abs(pose_error(g_true, g) - d).max() < 1e-12
+    P = np.diag([1e-6] * 3 + [1e-4] * 3)
+    assert abs(nees(g_true, g, P) - float(d @ np.linalg.solve(P, d))) < 1e-9
+
+
+def test_the_error_covariance_moves_as_the_pose_does() -> None:
+    """The prediction's Φ against finite differences of the exact motion: a small error (δp,
+    δθ) on the start pose becomes δp − [Δp]× δθ, δθ after the step."""
+    g0 = pose_from_q(np.array([0.0, 0.0, 0.0, 0.4, 0.9, -0.3]))
+    f = NeedleEKF(None, np.eye(6) * 1e-12, EkfConfig(kappa=10.0, q_position=1e-9, q_angle=1e-9,
+                                                      adaptive_noise=False), g0=g0)
+    f.predict(0.5, 0.005, 1.5)
+    g1 = f.g
+    for k in range(6):
+        d = np.zeros(6)
+        d[k] = 1e-7
+        gp = g0.copy()
+        gp[:3, 3] += d[:3]
+        gp[:3, :3] = so3_exp(d[3:]) @ g0[:3, :3]
+        for _ in range(20):
+            gp = step_pose(gp, 0.005, 1.5, 10.0, 0.025)
+        moved = pose_error(gp, g1)
+        Phi = np.eye(6)
+        Phi[:3, 3:] = -skew(g1[:3, 3] - g0[:3, 3])
+        assert np.abs(moved - Phi @ d).max() < 1e-11
 
 
 def test_covariance_guard_restores_a_symmetric_positive_definite_bounded_matrix() -> None:

@@ -68,7 +68,7 @@ def test_controller_does_not_move_on_nan_or_unreachable_targets(graph: Graph) ->
 
     def feed(p: list[float]) -> None:
         h = cv.header(graph.node.get_clock().now().to_msg(), "world")
-        est.publish(cv.estimate_msg(np.zeros(6), np.eye(6) * 1e-8, h))
+        est.publish(cv.estimate_msg(np.eye(4), np.eye(6) * 1e-8, h))
         msg = PointStamped(header=h)
         msg.point.x, msg.point.y, msg.point.z = p
         target.publish(msg)
@@ -168,7 +168,7 @@ def test_controller_judges_an_estimate_by_the_actuator_time_and_stops_when_estim
         t = graph.node.get_clock().now().nanoseconds * 1e-9 - lag["s"]
         h = cv.header(cv.stamp_from_seconds(t), "world")
         if estimate:
-            est.publish(cv.estimate_msg(np.zeros(6), np.eye(6) * 1e-8, h))
+            est.publish(cv.estimate_msg(np.eye(4), np.eye(6) * 1e-8, h))
         msg = PointStamped(header=h)
         msg.point.z = 0.08  # straight ahead, 80 mm deep
         target.publish(msg)

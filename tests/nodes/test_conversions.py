@@ -131,9 +131,11 @@ def test_needle_pose_and_estimate_round_trips() -> None:
         back = deserialize_message(serialize_message(cv.pose_stamped(g, h)), PoseStamped)
         assert np.abs(cv.matrix_from_pose(back.pose) - g).max() < 1e-12
     P = np.diag([1e-6, 2e-6, 3e-6, 1e-4, 2e-4, 3e-4])
-    est = deserialize_message(serialize_message(cv.estimate_msg(np.zeros(6), P, h)), PoseWithCovarianceStamped)
+    P[0, 4] = P[4, 0] = 5e-6
+    est = deserialize_message(serialize_message(cv.estimate_msg(g, P, h)), PoseWithCovarianceStamped)
     cov = np.asarray(est.pose.covariance).reshape(6, 6)
-    assert np.allclose(cov, P), "at zero angles the rotation covariance is the angle covariance"
+    assert np.array_equal(cov, P), "the filter's error covariance is already in ROS's convention (world axes)"
+    assert np.abs(cv.matrix_from_pose(est.pose.pose) - g).max() < 1e-12
     bad = cv.pose_stamped(np.eye(4), h)
     bad.pose.orientation.w = 2.0
     with pytest.raises(InputError, match="norm"):

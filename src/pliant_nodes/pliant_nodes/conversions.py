@@ -35,7 +35,6 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
 
 from pliant_core.errors import InputError
-from pliant_core.needle.kinematics import pose_from_q, rotation
 
 FloatArray = NDArray[np.float64]
 POSE_SANITY_M = 10.0  # no tracked pose of this project is this far from its frame's origin: garbage
@@ -533,20 +532,12 @@ def matrix_from_pose(pose: Pose) -> FloatArray:
     return g
 
 
-def estimate_msg(q: FloatArray, P: FloatArray, h: Header) -> PoseWithCovarianceStamped:
-    """The EKF estimate: pose from q, covariance with the angle block mapped to rotations
-    about the world axes (ω = e_x α̇ + Rx(α) e_y β̇ + Rx(α) Ry(β) e_z γ̇)."""
-    g = pose_from_q(q)
-    a, b = float(q[3]), float(q[4])
-    J = np.column_stack([[1.0, 0.0, 0.0], rotation(a, 0.0, 0.0)[:, 1], rotation(a, b, 0.0)[:, 2]])
-    cov = np.zeros((6, 6))
-    cov[:3, :3] = P[:3, :3]
-    cov[3:, 3:] = J @ P[3:, 3:] @ J.T
-    cov[:3, 3:] = P[:3, 3:] @ J.T
-    cov[3:, :3] = cov[:3, 3:].T
+def estimate_msg(g: FloatArray, P: FloatArray, h: Header) -> PoseWithCovarianceStamped:
+    """The EKF estimate: pose ``g`` and the covariance of its error — position, then rotations
+    about the world axes, as PoseWithCovariance has it and as the filter keeps it."""
     msg = PoseWithCovarianceStamped(header=h)
     msg.pose.pose = pose_msg(g)
-    msg.pose.covariance = [float(v) for v in cov.reshape(-1)]
+    msg.pose.covariance = [float(v) for v in np.asarray(P, dtype=float).reshape(-1)]
     return msg
 
 

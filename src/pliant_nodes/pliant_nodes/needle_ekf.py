@@ -9,8 +9,9 @@ last known speeds are used), so the result does not depend on which topic DDS â€
 node's executor, under a backlog â€” delivered first. Then the filter predicts from its last
 time to the capture time with the speeds applied in between, gates and updates
 (:class:`pliant_core.needle.ekf.NeedleEKF`), and publishes ``needle/estimate``
-(PoseWithCovarianceStamped) and ``needle/ekf_state`` (its stamp in s, q and the full
-covariance: 43 numbers). Nothing is published until the filter is confirmed: ``confirm_after``
+(PoseWithCovarianceStamped) and ``needle/ekf_state`` (its stamp in s, the position, the
+orientation as a quaternion x, y, z, w and the full covariance of the error in world axes: 44
+numbers). Nothing is published until the filter is confirmed: ``confirm_after``
 accepted measurements in a row since its start, or since it re-initialised on the
 measurements after ``reacquire_after`` rejections in a row (a respawned filter starts at the
 entry pose, wherever the needle is: it re-initialises there, with the heading along the chord
@@ -251,8 +252,10 @@ class NeedleEkfNode(PliantNode):
 
     def publish(self, ekf: NeedleEKF, t: float) -> None:
         h = cv.header(cv.stamp_from_seconds(t), "world")
-        self.pub_est.publish(cv.estimate_msg(ekf.q, ekf.P, h))
-        self.pub_state.publish(Float64MultiArray(data=[float(t)] + [float(v) for v in ekf.q] +
+        g = ekf.g
+        self.pub_est.publish(cv.estimate_msg(g, ekf.P, h))
+        self.pub_state.publish(Float64MultiArray(data=[float(t)] + [float(v) for v in g[:3, 3]] +
+                                                 list(cv.quaternion_from_matrix(g[:3, :3])) +
                                                  [float(v) for v in ekf.P.reshape(-1)]))
 
     def publish_diagnostics(self) -> None:

@@ -34,7 +34,6 @@ from std_msgs.msg import Float64MultiArray
 from pliant_core.deformable.config import Param
 from pliant_core.errors import InputError
 from pliant_core.needle.ekf import nees
-from pliant_core.needle.kinematics import q_from_pose
 from pliant_core.needle.task import NeedleTrace, orientation_error
 from pliant_nodes import conversions as cv
 from pliant_nodes.interfaces import subscription
@@ -120,7 +119,10 @@ class NeedleMonitor(PliantNode):
                 self.trace.depth.append(self.insertion)
             if state is not None:
                 try:
-                    self.nees.append(nees(q_from_pose(g_true), state[:6], state[6:].reshape(6, 6)))
+                    g_est = np.eye(4)
+                    g_est[:3, :3] = cv.matrix_from_quaternion(*state[3:7])
+                    g_est[:3, 3] = state[:3]
+                    self.nees.append(nees(g_true, g_est, state[7:].reshape(6, 6)))
                 except np.linalg.LinAlgError:
                     pass
 
@@ -173,7 +175,7 @@ class NeedleMonitor(PliantNode):
         self.judge()
 
     def on_state(self, msg: Float64MultiArray) -> None:
-        if self.done or len(msg.data) != 43:  # [stamp s, q (6), P (36)]
+        if self.done or len(msg.data) != 44:  # [stamp s, position (3), quaternion x y z w (4), P (36)]
             return
         if not np.all(np.isfinite(msg.data)) or abs(float(msg.data[0]) - self.newest_estimate) > 1.0:
             return  # not a state of an estimate this node has seen

@@ -1,14 +1,23 @@
-"""Continuous-discrete EKF of the needle tip.
+"""Continuous-discrete EKF of the needle tip, on the pose itself (error state).
 
-State q = (x, y, z, α, β, γ) (m, rad); model q̇ = f(q, u) + w, w ~ N(0, Q_c) with known
-inputs u = (u₁ insertion m/s, u₂ rotation rad/s). Between measurements the state and the
-covariance (Ṗ = F P + P Fᵀ + Q_c) are integrated with RK4 (sub-steps of at most
-``max_substep`` s); a tracker position z = H q + v, v ~ N(0, σ² I) updates them in Joseph
-form (filterpy's ExtendedKalmanFilter). A measurement whose squared Mahalanobis distance
-(NIS) exceeds the χ²(3) quantile ``gate_probability`` is rejected; during drop-outs the
-filter only predicts. After every step the covariance is guarded: symmetrised, and when it is
-not positive definite or its diagonal leaves [``p_min``, ``p_max``] its eigenvalues are
-clipped to that range.
+The tip pose g = (R, p) ∈ SE(3) moves as ġ = g (V̂₁ u₁ + V̂₂ u₂) with known inputs u = (u₁
+insertion m/s, u₂ rotation rad/s) (see :mod:`~pliant_core.needle.kinematics`). The filter keeps a
+nominal pose ĝ and the covariance P of the 6-vector error ξ = (δp, δθ) in world axes:
+p = p̂ + δp, R = exp([δθ]×) R̂ — a position error in m and a rotation vector in rad. No angle
+coordinates enter the filter, so it has no singularity (Euler angles α, β, γ — R = R_x(α)
+R_y(β) R_z(γ) — lock at β = ±π/2; :attr:`NeedleEKF.q` gives them for display only).
+
+Prediction over a step with constant inputs is exact for ĝ (the SE(3) exponential), and the
+error moves as δp' = δp − [Δp̂]× δθ, δθ' = δθ (Δp̂ the nominal displacement in the step: the
+same motion turned by the rotation error), so P' = Φ P Φᵀ + Q_c h per sub-step of at most
+``max_substep`` s, Φ = [[I, −[Δp̂]×], [0, I]], Q_c = diag(q_position² I, q_angle² I) white noise
+standing for the model's errors (its curvature, tissue). A tracker position z = p + v,
+v ~ N(0, σ² I), updates the error (H = [I 0]) in Joseph form (filterpy's
+ExtendedKalmanFilter), which is then folded into ĝ and reset to zero. A measurement whose
+squared Mahalanobis distance (NIS) exceeds the χ²(3) quantile ``gate_probability`` is
+rejected; during drop-outs the filter only predicts. After every step the covariance is
+guarded: symmetrised, and when it is not positive definite or its diagonal leaves [``p_min``,
+``p_max``] its eigenvalues are clipped to that range.
 
 Track: a filter started (or restarted) away from the tip gates out every measurement, and
 predicting on inputs alone it would steer blind. After ``reacquire_after`` consecutive
@@ -41,7 +50,7 @@ from numpy.typing import NDArray
 from scipy.stats import chi2
 
 from pliant_core.errors import ConfigError, InputError
-from pliant_core.needle.kinematics import jacobian, q_from_pose, qdot
+from pliant_core.needle.kinematics import pose_from_q, q_from_pose, rotation, skew, so3_exp, so3_log, step_pose
 
 FloatArray = NDArray[np.float64]
 H = np.hstack([np.eye(3), np.zeros((3, 3))])
@@ -54,7 +63,7 @@ class EkfConfig:
     q_position: float = 3e-5             # m/√s, process noise of x, y, z
     q_angle: float = 0.003               # rad/√s, process noise of α, β, γ
     gate_probability: float = 0.9999     # χ²(3) gate on the NIS
-    max_substep: float = 0.025           # s, RK4 step of the prediction
+    max_substep: float = 0.025           # s, sub-step of the covariance prediction
     p_min: float = 1e-14                 # covariance eigenvalue floor
     p_max: float = 10.0                  # covariance eigenvalue cap (m², rad²)
     reacquire_after: int = 10            # consecutive rejections → re-initialise on the measurement
@@ -121,16 +130,28 @@ def reacquire_hint(entry: FloatArray, z: FloatArray, rotation: float | None, min
 
 
 class NeedleEKF:
-    def __init__(self, q0: FloatArray, P0: FloatArray, config: EkfConfig | None = None) -> None:
+    """The filter; ``q0`` = (x, y, z, α, β, γ) of the initial pose (or ``g0``, a 4 × 4 pose), ``P0``
+    the covariance of its error (δp, δθ) in world axes."""
+
+    def __init__(self, q0: FloatArray | None, P0: FloatArray, config: EkfConfig | None = None, *,
+                 g0: FloatArray | None = None) -> None:
         self.cfg = config or EkfConfig()
-        q0 = np.asarray(q0, dtype=float)
+        if g0 is not None:
+            g0 = np.asarray(g0, dtype=float)
+            if g0.shape != (4, 4) or not np.all(np.isfinite(g0)):
+                raise ConfigError(f"EKF initial pose must be a finite 4 × 4 matrix, got shape {g0.shape}")
+            g = g0.copy()
+        else:
+            q0 = np.asarray(q0, dtype=float)
+            if q0.shape != (6,) or not np.all(np.isfinite(q0)):
+                raise ConfigError(f"EKF initial state must be 6 finite numbers, got shape {q0.shape}")
+            g = pose_from_q(q0)
         P0 = np.asarray(P0, dtype=float)
-        if q0.shape != (6,) or not np.all(np.isfinite(q0)):
-            raise ConfigError(f"EKF initial state must be 6 finite numbers, got shape {q0.shape}")
         if P0.shape != (6, 6) or not np.all(np.isfinite(P0)):
             raise ConfigError(f"EKF initial covariance must be 6 × 6 and finite, got shape {P0.shape}")
+        self._g = g
         self.kf = ExtendedKalmanFilter(dim_x=6, dim_z=3)
-        self.kf.x = q0.reshape(6, 1).copy()
+        self.kf.x = np.zeros((6, 1))  # the error state: zero between updates
         self.kf.P = self._guard(P0)
         self.kf.R = np.eye(3) * self.cfg.sigma**2
         self.Qc = np.diag([self.cfg.q_position**2] * 3 + [self.cfg.q_angle**2] * 3)
@@ -146,11 +167,19 @@ class NeedleEKF:
         self.noise_samples = 0                   # measurements the noise estimate learned from
 
     @property
+    def g(self) -> FloatArray:
+        """The estimated tip pose (4 × 4)."""
+        return self._g.copy()
+
+    @property
     def q(self) -> FloatArray:
-        return np.asarray(self.kf.x[:, 0])
+        """(x, y, z, α, β, γ) of the estimate, for display (the angles are singular at β = ±π/2)."""
+        return q_from_pose(self._g)
 
     @property
     def P(self) -> FloatArray:
+        """Covariance of the error (δp m, δθ rad) in world axes — the convention of ROS's
+        PoseWithCovariance (position, then rotations about the fixed x, y, z axes)."""
         return np.asarray(self.kf.P)
 
     @property
@@ -175,39 +204,29 @@ class NeedleEKF:
         return np.asarray((V * w) @ V.T)
 
     def predict(self, dt: float, u1: float, u2: float) -> None:
-        """Integrate state and covariance over ``dt`` s with constant inputs (RK4)."""
+        """Move the estimate over ``dt`` s with constant inputs (exact for the pose)."""
         if not (math.isfinite(dt) and dt >= 0 and math.isfinite(u1) and math.isfinite(u2)):
             raise InputError(f"EKF predict: dt {dt!r} must be >= 0 and inputs finite ({u1!r}, {u2!r})")
         if dt == 0:
             return
         self._noise_dt += dt
-        k = self.cfg.kappa
         n = max(1, math.ceil(dt / self.cfg.max_substep))
         h = dt / n
-        q, P = self.q.copy(), self.P.copy()
-        Qc = self.Qc
-
-        def deriv(qq: FloatArray, PP: FloatArray) -> tuple[FloatArray, FloatArray]:
-            F = jacobian(qq, u1, u2, k)
-            FP = F @ PP
-            return qdot(qq, u1, u2, k), FP + FP.T + Qc
-
+        g, P = self._g, self.P.copy()
+        Phi = np.eye(6)
+        Qh = self.Qc * h
         for _ in range(n):
-            k1q, k1P = deriv(q, P)
-            k2q, k2P = deriv(q + 0.5 * h * k1q, P + 0.5 * h * k1P)
-            k3q, k3P = deriv(q + 0.5 * h * k2q, P + 0.5 * h * k2P)
-            k4q, k4P = deriv(q + h * k3q, P + h * k3P)
-            q = q + h / 6.0 * (k1q + 2 * k2q + 2 * k3q + k4q)
-            P = P + h / 6.0 * (k1P + 2 * k2P + 2 * k3P + k4P)
-        if abs(math.cos(q[4])) < 1e-6:
-            raise InputError("EKF state reached the β = ±π/2 singularity of the angle coordinates")
-        self.kf.x = q.reshape(6, 1)
+            g_next = step_pose(g, u1, u2, self.cfg.kappa, h)
+            Phi[:3, 3:] = -skew(g_next[:3, 3] - g[:3, 3])
+            P = Phi @ P @ Phi.T + Qh
+            g = g_next
+        self._g = np.asarray(g)
         self.kf.P = self._guard(P)
 
     def innovation(self, z: FloatArray) -> tuple[FloatArray, FloatArray, float]:
         """(innovation y, its covariance S, NIS) of a position measurement."""
-        y = np.asarray(z, dtype=float) - H @ self.q
-        S = H @ self.P @ H.T + self.kf.R
+        y = np.asarray(z, dtype=float) - self._g[:3, 3]
+        S = self.P[:3, :3] + self.kf.R
         return y, S, float(y @ np.linalg.solve(S, y))
 
     @property
@@ -234,7 +253,10 @@ class NeedleEKF:
                 return Update(False, nis)
             self.reinitialize(z, angles_hint)
             return Update(False, nis, reinitialized=True)
-        self.kf.update(z.reshape(3, 1), lambda _x: H, lambda x: H @ x)
+        p_hat = self._g[:3, 3].copy()
+        self.kf.x = np.zeros((6, 1))
+        self.kf.update(z.reshape(3, 1), lambda _x: H, lambda x: (p_hat + x[:3, 0]).reshape(3, 1))
+        self._inject(np.asarray(self.kf.x[:, 0]))
         self.kf.P = self._guard(np.asarray(self.kf.P))
         self.accepted += 1
         self.reject_streak = 0
@@ -257,27 +279,39 @@ class NeedleEKF:
         self.kf.R = np.eye(3) * var
         self.noise_samples += 1
 
+    def _inject(self, xi: FloatArray) -> None:
+        """Fold the error estimate ξ = (δp, δθ) into the nominal pose; the error is zero again."""
+        g = self._g.copy()
+        g[:3, 3] = g[:3, 3] + xi[:3]
+        g[:3, :3] = so3_exp(xi[3:]) @ g[:3, :3]
+        self._g = g
+        self.kf.x = np.zeros((6, 1))
+
     def reinitialize(self, z: FloatArray, angles: FloatArray | None = None) -> None:
-        """Restart on measured position ``z`` with the re-acquisition uncertainty; unconfirmed."""
+        """Restart on measured position ``z`` (orientation R_x(α) R_y(β) R_z(γ) of ``angles``, else
+        kept) with the re-acquisition uncertainty; unconfirmed."""
         c = self.cfg
-        q = self.q.copy()
-        q[:3] = np.asarray(z, dtype=float).reshape(3)
+        g = self._g.copy()
+        g[:3, 3] = np.asarray(z, dtype=float).reshape(3)
         if angles is not None:
-            q[3:] = np.asarray(angles, dtype=float).reshape(3)
-        self.kf.x = q.reshape(6, 1)
+            a = np.asarray(angles, dtype=float).reshape(3)
+            g[:3, :3] = rotation(float(a[0]), float(a[1]), float(a[2]))
+        self._g = g
+        self.kf.x = np.zeros((6, 1))
         self.kf.P = self._guard(np.diag([c.reacquire_position_std**2] * 3 + [c.reacquire_angle_std**2] * 3))
         self.reinitialized += 1
         self.reject_streak = self.accept_streak = 0
         self._confirmed = False
 
 
-def state_error(q_true: FloatArray, q_est: FloatArray) -> FloatArray:
-    """q_true − q_est with the angles wrapped to (−π, π]."""
-    e = np.asarray(q_true, dtype=float) - np.asarray(q_est, dtype=float)
-    e[3:] = (e[3:] + np.pi) % (2 * np.pi) - np.pi
-    return np.asarray(e, dtype=float)
+def pose_error(g_true: FloatArray, g_est: FloatArray) -> FloatArray:
+    """The error ξ = (δp, δθ) of an estimate in the filter's convention: p_true = p_est + δp,
+    R_true = exp([δθ]×) R_est (world axes)."""
+    g_true, g_est = np.asarray(g_true, dtype=float), np.asarray(g_est, dtype=float)
+    return np.concatenate([g_true[:3, 3] - g_est[:3, 3], so3_log(g_true[:3, :3] @ g_est[:3, :3].T)])
 
 
-def nees(q_true: FloatArray, q_est: FloatArray, P: FloatArray) -> float:
-    e = state_error(q_true, q_est)
+def nees(g_true: FloatArray, g_est: FloatArray, P: FloatArray) -> float:
+    """Normalised estimation error squared ξᵀ P⁻¹ ξ of a pose estimate (6 degrees of freedom)."""
+    e = pose_error(g_true, g_est)
     return float(e @ np.linalg.solve(P, e))

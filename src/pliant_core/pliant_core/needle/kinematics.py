@@ -4,8 +4,9 @@ The tip frame g ∈ SE(3) moves as ġ = g (V̂₁ u₁ + V̂₂ u₂) with body 
 V₁ = [0, 0, 1, κ, 0, 0] (insertion at speed u₁ m/s bends the needle with curvature κ 1/m,
 toward the tip's −y axis) and V₂ = [0, 0, 0, 0, 0, 1] (rotation about the needle axis at
 u₂ rad/s). The same motion in six coordinates q = (x, y, z, α, β, γ), R = R_x(α) R_y(β) R_z(γ),
-is :func:`qdot`; its Jacobian :func:`jacobian` is the EKF's F. With constant inputs over a
-step, :func:`step_pose` is exact (the SE(3) exponential).
+is :func:`qdot` (singular at β = ±π/2, where α and γ turn about the same axis; the EKF
+therefore works on the pose itself). With constant inputs over a step, :func:`step_pose` is
+exact (the SE(3) exponential).
 """
 
 from __future__ import annotations
@@ -42,6 +43,37 @@ def exp_twist(xi: FloatArray) -> FloatArray:
     g = np.eye(4)
     g[:3, :3], g[:3, 3] = R, V @ v
     return g
+
+
+def skew(w: FloatArray) -> FloatArray:
+    """[w]×, the 3 × 3 matrix with [w]× v = w × v."""
+    return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+
+
+def so3_exp(w: FloatArray) -> FloatArray:
+    """The rotation by angle |w| about w (Rodrigues)."""
+    th = float(np.linalg.norm(w))
+    W = skew(np.asarray(w, dtype=float))
+    if th < 1e-12:
+        return np.asarray(np.eye(3) + W)
+    return np.asarray(np.eye(3) + math.sin(th) / th * W + (1 - math.cos(th)) / th**2 * W @ W)
+
+
+def so3_log(R: FloatArray) -> FloatArray:
+    """The rotation vector w of R (|w| ≤ π): so3_exp(so3_log(R)) = R."""
+    c = max(-1.0, min(1.0, (float(np.trace(R)) - 1.0) / 2.0))
+    th = math.acos(c)
+    v = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    if th < 1e-6:
+        return np.asarray(0.5 * v)
+    if math.pi - th < 1e-4:  # near π the antisymmetric part vanishes: the axis from R + I
+        B = (np.asarray(R) + np.eye(3)) / 2.0
+        k = int(np.argmax(np.diag(B)))
+        axis = B[:, k] / math.sqrt(max(B[k, k], 1e-300))
+        if float(axis @ v) < 0:
+            axis = -axis
+        return np.asarray(th * axis / np.linalg.norm(axis))
+    return np.asarray(th / (2.0 * math.sin(th)) * v)
 
 
 def twist(u1: float, u2: float, kappa: float) -> FloatArray:

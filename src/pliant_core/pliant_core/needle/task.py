@@ -20,7 +20,7 @@ from pliant_core.errors import ConfigError
 from pliant_core.needle.control import NeedleSteering, StageHistory, SteeringConfig, required_curvature, stop_distance
 from pliant_core.needle.devices import Actuator, ActuatorLimits, TrackerConfig, TrackerSim
 from pliant_core.needle.ekf import EkfConfig, NeedleEKF, nees, reacquire_hint
-from pliant_core.needle.kinematics import pose_from_q, q_from_pose, step_pose
+from pliant_core.needle.kinematics import pose_from_q, step_pose
 
 FloatArray = NDArray[np.float64]
 
@@ -76,7 +76,7 @@ EKF_PARAMS: dict[str, Param] = {
     "gate_probability": Param(0.9999, "χ²(3) gate of the NIS (outliers beyond are rejected)", 0.51, 0.9999999),
     "initial_position_std": Param(0.5e-3, "initial position uncertainty, m", 1e-7, 1.0),
     "initial_angle_std": Param(0.02, "initial orientation uncertainty, rad", 1e-7, 3.0),
-    "max_substep": Param(0.025, "RK4 step of the prediction, s", 1e-5, 1.0),
+    "max_substep": Param(0.025, "sub-step of the covariance prediction, s", 1e-5, 1.0),
     "reacquire_after": Param(10, "this many gated-out measurements in a row → re-initialise on the measurement "
                              "(a restarted or diverged filter)", 1, 100000),
     "confirm_after": Param(5, "accepted measurements in a row before estimates are published after a start or "
@@ -151,7 +151,7 @@ def make_ekf(p: Mapping[str, Any]) -> NeedleEKF:
                     adaptive_noise=bool(p["adaptive_noise"]), noise_time_constant_s=p["noise_time_constant_s"],
                     sigma_min=p["sigma_min"], sigma_max=p["sigma_max"])
     P0 = np.diag([p["initial_position_std"] ** 2] * 3 + [p["initial_angle_std"] ** 2] * 3)
-    return NeedleEKF(q_from_pose(entry_pose(p)), P0, cfg)
+    return NeedleEKF(None, P0, cfg, g0=entry_pose(p))
 
 
 def make_steering(p: Mapping[str, Any]) -> NeedleSteering:
@@ -242,19 +242,19 @@ def run_needle_experiment(actuator: Mapping[str, Any], tracker: Mapping[str, Any
     # controller carries it forward over the stage's motion since (its joint positions).
     stage = StageHistory()
     stage.add(t, act.position, act.angle)
-    in_flight: deque[tuple[float, float, FloatArray, bool]] = deque()  # (due, capture time, q, confirmed)
-    seen_t, seen_q, seen_ok = 0.0, filt.q.copy(), False
+    in_flight: deque[tuple[float, float, FloatArray, bool]] = deque()  # (due, capture time, pose, confirmed)
+    seen_t, seen_g, seen_ok = 0.0, filt.g, False
     entry = entry_pose(ep)
     limit_t = 3.0 * cp["max_insertion"] / cp["insertion_speed"] + 10.0
     while t < limit_t:
         target_now = t0_target + drift * t
         while in_flight and in_flight[0][0] <= t + 1e-12:
-            _, seen_t, seen_q, seen_ok = in_flight.popleft()
+            _, seen_t, seen_g, seen_ok = in_flight.popleft()
         if k % n_ctrl == 0:
             if feedback and not seen_ok:
                 u1 = u2 = 0.0  # no confirmed estimate: hold still, as the graph's controller does
             elif feedback:
-                g_now = stage.propagate(pose_from_q(seen_q), seen_t, cp["curvature"])
+                g_now = stage.propagate(seen_g, seen_t, cp["curvature"])
                 cmd = steer.update(g_now, target_now, act.position - last_s)
                 last_s = act.position
                 if cmd.stop:
@@ -288,12 +288,11 @@ def run_needle_experiment(actuator: Mapping[str, Any], tracker: Mapping[str, Any
                 trace.measured.append(s.position)
             else:
                 trace.measured.append(np.full(3, np.nan))
-            in_flight.append((t + tp["latency_s"], t, filt.q.copy(), filt.confirmed))
-            q_true = q_from_pose(g)
-            est = pose_from_q(filt.q)
+            in_flight.append((t + tp["latency_s"], t, filt.g, filt.confirmed))
+            est = filt.g
             errs_pos.append(float(np.linalg.norm(est[:3, 3] - g[:3, 3])))
             errs_ang.append(orientation_error(g[:3, :3], est[:3, :3]))
-            nees_v.append(nees(q_true, filt.q, filt.P))
+            nees_v.append(nees(g, est, filt.P))
             trace.t.append(t)
             trace.true.append(g[:3, 3].copy())
             trace.estimate.append(est[:3, 3].copy())
