@@ -217,7 +217,7 @@ class TargetPlanner(PliantNode):
         self.traj = LineTrajectory(start=(float(start[0]), float(start[1])),
                                    goal=(float(self.goal[0]), float(self.goal[1])), speed=float(self.p["speed"]),
                                    t0=t0)
-        self.metrics = TargetMetrics(goal=self.goal, t0=t0)
+        self.metrics = TargetMetrics(goal=self.goal, t0=t0, start=start)
         self.trace = TargetTrace(label="target", boundary_initial=self.boundary, contacts=self.plan.points,
                                  directions=self.plan.directions, start=start, goal=self.goal)
         self.get_logger().info(f"fingers placed; motion starts at t = {t0:.3f} s "

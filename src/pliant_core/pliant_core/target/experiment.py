@@ -61,7 +61,7 @@ def run_target_experiment(sim_params: Mapping[str, Any], planner_params: Mapping
     traj = LineTrajectory(start=(float(start[0]), float(start[1])), goal=(float(goal[0]), float(goal[1])),
                           speed=pp["speed"], t0=pp["settle_s"])
     sub = max(1, round(1.0 / cps[0]["control_rate_hz"] / sim.cfg.dt))
-    metrics = TargetMetrics(goal=goal, t0=pp["settle_s"])
+    metrics = TargetMetrics(goal=goal, t0=pp["settle_s"], start=start)
     trace = TargetTrace(label=label, boundary_initial=sim.boundary(), contacts=plan.points,
                         directions=plan.directions, start=start, goal=goal)
     end = pp["settle_s"] + pp["task_duration_s"]

@@ -143,9 +143,20 @@ class TargetFinger:
         return self.force
 
 
+def distance_to_segment(x: FloatArray, a: FloatArray, b: FloatArray) -> float:
+    """Distance (m) of point ``x`` from the segment a → b (from ``a`` when they coincide)."""
+    x, a, b = (np.asarray(v, dtype=float) for v in (x, a, b))
+    d = b - a
+    n2 = float(d @ d)
+    s = 0.0 if n2 == 0.0 else min(max(float((x - a) @ d) / n2, 0.0), 1.0)
+    return float(np.linalg.norm(x - (a + s * d)))
+
+
 @dataclass
 class TargetMetrics:
-    """The run's numbers, fed as data arrives (in any order, from any finger)."""
+    """The run's numbers, fed as data arrives (in any order, from any finger). With ``start``
+    (where the line to the goal begins), ``path_deviation`` is the largest distance of the
+    target from the segment start → goal since the motion began (``t0``): how straight it went."""
 
     goal: FloatArray
     t0: float = 0.0
@@ -154,8 +165,12 @@ class TargetMetrics:
     min_energy: float = math.inf
     peak_force: float = 0.0
     max_pull: float = 0.0
+    start: FloatArray | None = None
+    path_deviation: float = 0.0
 
     def observe_target(self, t: float, x: FloatArray) -> float:
+        if self.start is not None and t >= self.t0:
+            self.path_deviation = max(self.path_deviation, distance_to_segment(x, self.start, self.goal))
         self.error = float(np.linalg.norm(np.asarray(x) - self.goal))
         if self.error <= 1e-3:
             if self.within_since is None:
@@ -176,14 +191,19 @@ class TargetMetrics:
         """The metrics as numbers (a checkpoint: see :mod:`pliant_core.checkpoint`)."""
         return {"goal": self.goal, "t0": self.t0, "error": self.error,
                 "within_since": math.nan if self.within_since is None else self.within_since,
-                "min_energy": self.min_energy, "peak_force": self.peak_force, "max_pull": self.max_pull}
+                "min_energy": self.min_energy, "peak_force": self.peak_force, "max_pull": self.max_pull,
+                "start": np.full(2, np.nan) if self.start is None else np.asarray(self.start, dtype=float),
+                "path_deviation": self.path_deviation}
 
     @classmethod
     def from_state(cls, d: Mapping[str, Any]) -> TargetMetrics:
         within = float(d["within_since"])
+        start = np.asarray(d.get("start", np.full(2, np.nan)), dtype=float)
         return cls(goal=np.asarray(d["goal"], dtype=float), t0=float(d["t0"]), error=float(d["error"]),
                    within_since=None if math.isnan(within) else within, min_energy=float(d["min_energy"]),
-                   peak_force=float(d["peak_force"]), max_pull=float(d["max_pull"]))
+                   peak_force=float(d["peak_force"]), max_pull=float(d["max_pull"]),
+                   start=None if np.isnan(start).any() else start,
+                   path_deviation=float(d.get("path_deviation", 0.0)))
 
     def summary(self) -> dict[str, float]:
         return {
@@ -192,6 +212,7 @@ class TargetMetrics:
             "min_observer_energy_j": self.min_energy if math.isfinite(self.min_energy) else math.nan,
             "peak_finger_force_n": self.peak_force,
             "max_pull_force_n": self.max_pull,
+            **({"path_deviation_max_m": self.path_deviation} if self.start is not None else {}),
         }
 
 
