@@ -60,8 +60,8 @@ H = np.hstack([np.eye(3), np.zeros((3, 3))])
 class EkfConfig:
     kappa: float = 1.0 / 0.15            # 1/m, the model's curvature
     sigma: float = 0.5e-3                # m, tracker position noise (per axis)
-    q_position: float = 3e-5             # m/√s, process noise of x, y, z
-    q_angle: float = 0.003               # rad/√s, process noise of α, β, γ
+    q_position: float = 3e-5             # m/√s, process noise of the position (per axis)
+    q_angle: float = 0.003               # rad/√s, process noise of the orientation (per axis)
     gate_probability: float = 0.9999     # χ²(3) gate on the NIS
     max_substep: float = 0.025           # s, sub-step of the covariance prediction
     p_min: float = 1e-14                 # covariance eigenvalue floor

@@ -72,7 +72,7 @@ EKF_PARAMS: dict[str, Param] = {
     "curvature": Param(10.0, "the model's (nominal) needle curvature, 1/m", 0.0, 1000.0),
     "measurement_sigma": Param(0.5e-3, "tracker position noise assumed, m", 1e-7, 0.1),
     "q_position": Param(3e-5, "process noise of x, y, z, m/√s", 1e-9, 1.0),
-    "q_angle": Param(0.003, "process noise of α, β, γ, rad/√s", 1e-9, 10.0),
+    "q_angle": Param(0.003, "process noise of the orientation (rotation about each world axis), rad/√s", 1e-9, 10.0),
     "gate_probability": Param(0.9999, "χ²(3) gate of the NIS (outliers beyond are rejected)", 0.51, 0.9999999),
     "initial_position_std": Param(0.5e-3, "initial position uncertainty, m", 1e-7, 1.0),
     "initial_angle_std": Param(0.02, "initial orientation uncertainty, rad", 1e-7, 3.0),
