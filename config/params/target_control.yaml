@@ -15,6 +15,6 @@
     target_kp: 25.0           # N/m
     target_ki: 50.0           # N/(m·s)
     target_kd: 0.0            # N·s/m
-    preload: 0.2              # N, least push of each finger
+    preload: 0.02             # N, least push of each finger (more squeezes the soft object off its line)
     velocity_floor: 0.0001    # m/s
     damping_cap: 200.0        # N·s/m

@@ -15,7 +15,7 @@ from pliant_core.errors import ConfigError, InputError, PlanningError
 from pliant_core.target.contacts import allocate, null_vector, optimal_contacts, positively_spanning
 from pliant_core.target.control import LineTrajectory, PassivityPort, TargetGains, TargetPI
 from pliant_core.target.experiment import TargetResult, run_target_experiment
-from pliant_core.target.task import TargetFinger, TargetMetrics, TargetTrace, distance_to_segment, plan_contacts
+from pliant_core.target.task import TargetFinger, TargetMetrics, TargetTrace, line_offsets, plan_contacts
 
 MESH = disc_mesh(0.05, 36)
 B, N = MESH.boundary, MESH.inward_normals()
@@ -110,6 +110,8 @@ def test_closed_loop_converges_never_pulls_and_passivity_holds_at_every_step(con
         assert m["target_error_final_m"] < 0.5e-3, f"direction {a:.2f} rad"
         assert m["time_to_1mm_s"] < 5.0
         assert m["max_pull_force_n"] == 0.0, "contact forces checked at every step"
+        # Sideways from the straight line: 5–10 mm with the old 0.2 N preload, < 0.3 mm now.
+        assert m["path_deviation_max_m"] < 2e-3, f"direction {a:.2f} rad: {m['path_deviation_max_m'] * 1e3:.2f} mm"
         ports = np.concatenate([np.asarray(v) for v in res.trace.ports.values()])
         assert np.all(ports[:, 3] >= 0.0), "every commanded force is a push"
         if control == "passivity":
@@ -169,18 +171,21 @@ def test_metrics_time_to_1mm_counts_the_last_entry_and_trace_round_trips(tmp_pat
     assert np.array_equal(back.contacts, res.trace.contacts) and back.label == "target"
 
 
-def test_path_deviation_is_the_largest_distance_from_the_line_since_the_motion_began() -> None:
+def test_path_deviation_is_the_largest_sideways_distance_since_the_motion_began() -> None:
     m = TargetMetrics(goal=np.array([0.01, 0.0]), t0=1.0, start=np.zeros(2))
     path = [(0.5, (0.0, 4e-3)),          # before the motion: the preload's squeeze is not the path
             (1.0, (0.002, 1e-3)), (1.5, (0.005, -2.5e-3)), (2.0, (0.009, 0.5e-3)),
-            (2.5, (0.012, 0.0))]          # beyond the goal: 2 mm from the segment's end
+            (2.5, (0.013, 0.0)), (3.0, (0.0101, 1e-4))]   # 3 mm past the goal, then back
     for t, x in path:
         m.observe_target(t, np.array(x))
-    assert m.summary()["path_deviation_max_m"] == pytest.approx(2.5e-3)
+    s = m.summary()
+    assert s["path_deviation_max_m"] == pytest.approx(2.5e-3) and s["overshoot_max_m"] == pytest.approx(3e-3)
     back = TargetMetrics.from_state(m.state())
-    assert back.path_deviation == m.path_deviation and np.array_equal(back.start, m.start)
-    assert distance_to_segment(np.array([0.013, 0.0]), np.zeros(2), np.array([0.01, 0.0])) == pytest.approx(3e-3)
-    assert distance_to_segment(np.array([0.0, 2.0]), np.zeros(2), np.zeros(2)) == 2.0
+    assert (back.path_deviation, back.overshoot) == (m.path_deviation, m.overshoot)
+    assert np.array_equal(back.start, m.start)
+    sideways, beyond = line_offsets(np.array([0.0, 0.01]), np.array([0.0, 0.0]), np.array([0.01, 0.01]))
+    assert sideways == pytest.approx(0.01 / math.sqrt(2)) and beyond == 0.0
+    assert line_offsets(np.array([0.0, 2.0]), np.zeros(2), np.zeros(2)) == (2.0, 0.0)
     assert "path_deviation_max_m" not in TargetMetrics(goal=np.zeros(2)).summary()
     res = move(0.5, 0.005, "pi", task_duration_s=0.5)
     assert 0.0 <= res.metrics["path_deviation_max_m"] < 0.02, "experiment mode reports it"

@@ -61,7 +61,10 @@ class TargetGains:
     # Off by default: the target velocity is differenced from positions, and a D term on it
     # made 1–3 of 16 seeded moves stall 0.5–2.7 mm short (the object's own damping suffices).
     kd: float = 0.0             # N·s/m
-    preload: float = 0.2        # N, least push of each finger (keeps contact)
+    # The preload's squeeze pre-stresses a soft object: 0.2 N on the default disc (50 N/m springs)
+    # turned its response to the push, and the target wandered 5–10 mm off its line (stiffer
+    # objects do not); 0.02 N keeps the fingers in contact and the path within 0.3 mm.
+    preload: float = 0.02       # N, least push of each finger (keeps contact)
     force_limit: float = 10.0   # N per finger
     integral_limit: float = 5.0  # N
 

@@ -52,7 +52,8 @@ CONTROL_PARAMS: dict[str, Param] = {
     "target_kp": Param(TargetGains.kp, "target position gain, N/m", 0.0, 1e6),
     "target_ki": Param(TargetGains.ki, "target integral gain, N/(m·s)", 0.0, 1e6),
     "target_kd": Param(TargetGains.kd, "target damping gain, N·s/m", 0.0, 1e5),
-    "preload": Param(TargetGains.preload, "least push of each finger (keeps it in contact), N", 0.0, 100.0),
+    "preload": Param(TargetGains.preload, "least push of each finger (keeps it in contact; its squeeze bends a soft "
+                     "object's response, so keep it small), N", 0.0, 100.0),
     "target_force_limit": Param(TargetGains.force_limit, "largest push of a finger, N", 1e-6, 1e5),
     "target_integral_limit": Param(TargetGains.integral_limit, "largest integral contribution, N", 1e-6, 1e5),
     "velocity_floor": Param(1e-4, "passivity controller: low-velocity floor of α = −E/(ΔT v²), m/s", 1e-9, 10.0),
@@ -143,20 +144,26 @@ class TargetFinger:
         return self.force
 
 
-def distance_to_segment(x: FloatArray, a: FloatArray, b: FloatArray) -> float:
-    """Distance (m) of point ``x`` from the segment a → b (from ``a`` when they coincide)."""
+def line_offsets(x: FloatArray, a: FloatArray, b: FloatArray) -> tuple[float, float]:
+    """(sideways, beyond) of point ``x`` against the straight move a → b, m: its distance from the
+    line through a and b, and how far past b along it (0 short of b). (|x − a|, 0) when a = b."""
     x, a, b = (np.asarray(v, dtype=float) for v in (x, a, b))
     d = b - a
-    n2 = float(d @ d)
-    s = 0.0 if n2 == 0.0 else min(max(float((x - a) @ d) / n2, 0.0), 1.0)
-    return float(np.linalg.norm(x - (a + s * d)))
+    length = float(np.linalg.norm(d))
+    if length == 0.0:
+        return float(np.linalg.norm(x - a)), 0.0
+    d = d / length
+    r = x - a
+    along = float(r @ d)
+    return abs(float(r[0] * d[1] - r[1] * d[0])), max(0.0, along - length)
 
 
 @dataclass
 class TargetMetrics:
     """The run's numbers, fed as data arrives (in any order, from any finger). With ``start``
-    (where the line to the goal begins), ``path_deviation`` is the largest distance of the
-    target from the segment start → goal since the motion began (``t0``): how straight it went."""
+    (where the line to the goal begins), since the motion began (``t0``): ``path_deviation`` is
+    the target's largest distance from the line start → goal (how straight it went), and
+    ``overshoot`` the farthest it went past the goal along it."""
 
     goal: FloatArray
     t0: float = 0.0
@@ -167,10 +174,13 @@ class TargetMetrics:
     max_pull: float = 0.0
     start: FloatArray | None = None
     path_deviation: float = 0.0
+    overshoot: float = 0.0
 
     def observe_target(self, t: float, x: FloatArray) -> float:
         if self.start is not None and t >= self.t0:
-            self.path_deviation = max(self.path_deviation, distance_to_segment(x, self.start, self.goal))
+            sideways, beyond = line_offsets(x, self.start, self.goal)
+            self.path_deviation = max(self.path_deviation, sideways)
+            self.overshoot = max(self.overshoot, beyond)
         self.error = float(np.linalg.norm(np.asarray(x) - self.goal))
         if self.error <= 1e-3:
             if self.within_since is None:
@@ -193,7 +203,7 @@ class TargetMetrics:
                 "within_since": math.nan if self.within_since is None else self.within_since,
                 "min_energy": self.min_energy, "peak_force": self.peak_force, "max_pull": self.max_pull,
                 "start": np.full(2, np.nan) if self.start is None else np.asarray(self.start, dtype=float),
-                "path_deviation": self.path_deviation}
+                "path_deviation": self.path_deviation, "overshoot": self.overshoot}
 
     @classmethod
     def from_state(cls, d: Mapping[str, Any]) -> TargetMetrics:
@@ -203,7 +213,7 @@ class TargetMetrics:
                    within_since=None if math.isnan(within) else within, min_energy=float(d["min_energy"]),
                    peak_force=float(d["peak_force"]), max_pull=float(d["max_pull"]),
                    start=None if np.isnan(start).any() else start,
-                   path_deviation=float(d.get("path_deviation", 0.0)))
+                   path_deviation=float(d.get("path_deviation", 0.0)), overshoot=float(d.get("overshoot", 0.0)))
 
     def summary(self) -> dict[str, float]:
         return {
@@ -212,7 +222,8 @@ class TargetMetrics:
             "min_observer_energy_j": self.min_energy if math.isfinite(self.min_energy) else math.nan,
             "peak_finger_force_n": self.peak_force,
             "max_pull_force_n": self.max_pull,
-            **({"path_deviation_max_m": self.path_deviation} if self.start is not None else {}),
+            **({"path_deviation_max_m": self.path_deviation, "overshoot_max_m": self.overshoot}
+               if self.start is not None else {}),
         }
 
 
