@@ -173,6 +173,22 @@ def test_the_filter_tracks_a_needle_heading_through_the_euler_singularity() -> N
         assert rejected <= 2, out
 
 
+def test_a_needle_entering_along_world_x_is_steered_to_its_target_as_one_along_z() -> None:
+    """Closed loop from an entry at β = π/2 (the Euler singularity) to the default target turned
+    with it: reached as accurately as from the default entry (0.16 vs 0.10 mm here)."""
+    out = {}
+    for name, ori in (("along z", [0.0, 0.0, 0.0]), ("along x", [0.0, math.pi / 2, 0.0])):
+        R = pose_from_q(np.array([0.0, 0.0, 0.0, *ori]))[:3, :3]
+        entry = {"entry_position": [0.0, 0.0, 0.0], "entry_orientation": ori}
+        res = run_needle_experiment(entry, {"seed": 3}, {**entry, "curvature": 8.0}, {"curvature": 8.0},
+                                    {"target": (R @ np.array([0.006, -0.008, 0.08])).tolist()})
+        assert res.stop == "reached", (name, res.message)
+        out[name] = res.metrics
+    for name, m in out.items():
+        assert m["tip_error_m"] < 0.5e-3 and m["ekf_position_rmse_m"] < 0.3e-3, (name, m)
+        assert 2.0 < m["nees_mean"] < 9.0, (name, m["nees_mean"])
+
+
 def test_pose_error_and_so3_log_invert_the_exponential() -> None:
     rng = np.random.default_rng(4)
     for _ in range(50):
