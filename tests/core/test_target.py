@@ -140,6 +140,43 @@ def test_each_finger_alone_computes_its_share_of_the_joint_allocation() -> None:
         fingers[0].update(1.0, np.array([np.nan, 0.0]), np.zeros(2), np.zeros(2))
 
 
+def test_a_respawned_finger_resumes_its_law_and_agrees_with_the_other_two_again() -> None:
+    """Kept state (integral, observer energy) restored into a fresh finger: after one priming
+    sample (not integrated) it commands what the finger that never stopped commands, to within
+    that one sample's integral. A fresh one with its integral at zero does not (its share of
+    another desired force)."""
+    plan = plan_contacts(B, N, np.zeros(2), np.array([0.01, 0.004]))
+    params = {"target_control": "passivity"}
+    running = TargetFinger(1, plan.directions, params)
+    rng = np.random.default_rng(11)
+    x, t = np.zeros(2), 0.0
+    samples = []
+    for step in range(120):
+        t = 0.01 * step
+        x = x + rng.normal(scale=1e-4, size=2) + np.array([5e-5, 0.0])
+        samples.append((t, x.copy(), np.array([min(0.001 * step, 0.01), 0.0]), np.array([0.01, 0.0])))
+    for sample in samples[:80]:
+        running.update(*sample)
+    kept = running.state()
+    assert np.abs(kept["integral"]).max() > 1e-4, "the integral has something to lose"
+    resumed = TargetFinger(1, plan.directions, params)
+    resumed.restore(kept)
+    fresh = TargetFinger(1, plan.directions, params)
+    resumed.update(*samples[80])  # primes the velocity only
+    fresh.update(*samples[80])
+    running.update(*samples[80])
+    worst_resumed = worst_fresh = 0.0
+    for sample in samples[81:]:
+        a, b, c = running.update(*sample), resumed.update(*sample), fresh.update(*sample)
+        worst_resumed, worst_fresh = max(worst_resumed, abs(b - a)), max(worst_fresh, abs(c - a))
+    assert worst_resumed < 0.01, f"resumed {worst_resumed:.4f} N off the running finger"
+    assert worst_fresh > 5 * worst_resumed, f"fresh {worst_fresh:.4f} N off, resumed {worst_resumed:.4f} N"
+    assert abs(resumed.port.energy - running.port.energy) < 0.05 * abs(running.port.energy) + 1e-6
+    other = plan_contacts(B, N, np.zeros(2), np.array([-0.01, 0.004]))
+    with pytest.raises(ConfigError, match="another contact plan"):
+        TargetFinger(1, other.directions, params).restore(kept)
+
+
 def test_plan_contacts_refuses_bad_goals() -> None:
     with pytest.raises(ConfigError, match="goal must be"):
         plan_contacts(B, N, np.zeros(2), np.array([np.nan, 0.0]))

@@ -37,8 +37,9 @@ import numpy as np
 from geometry_msgs.msg import PointStamped, PoseArray, Vector3, Vector3Stamped
 from sensor_msgs.msg import JointState
 
+from pliant_core import checkpoint
 from pliant_core.deformable.config import SIM_PARAMS, Param
-from pliant_core.errors import InputError
+from pliant_core.errors import ConfigError, InputError
 from pliant_core.pacing import AnswerGate
 from pliant_core.shape.task import CONTROLLER_PARAMS, contact_guard, make_controller, object_model
 from pliant_core.target.task import CONTROL_PARAMS as TARGET_PARAMS
@@ -57,6 +58,8 @@ TASK_PARAMS: dict[str, Param] = {
 
 
 REFERENCE_SPEED_SANITY = 1.0  # m/s: no target reference of this project moves this fast
+# Target task: the law's state is written every this many commands (0.2 s at 100 Hz, ~1 ms a write).
+CHECKPOINT_EVERY = 20
 
 
 class FingerControllerNode(PliantNode):
@@ -144,6 +147,7 @@ class FingerControllerNode(PliantNode):
         self.sub_x = subscription(self, "object_target", self.on_target, latest_only=True)
         self.sub_r = subscription(self, "target_desired", self.on_reference, latest_only=True)
         self.gate = AnswerGate(1.0 / float(self.tp["control_rate_hz"]))
+        self.answers = 0  # commands sent; the law's state is kept every CHECKPOINT_EVERY of them
         self.writer = cv.FingerCommandWriter([self.k], "force", "world")
         self.get_logger().info(f"target task: finger {self.k}, {self.tp['target_control']} control at "
                                f"{self.tp['control_rate_hz']:g} Hz; waiting for the contact plan")
@@ -165,6 +169,23 @@ class FingerControllerNode(PliantNode):
             return  # the same plan again (a respawned planner): keep the running law
         self.finger, self.u = finger, finger.u[self.k]
         self.get_logger().info(f"plan received: push direction ({self.u[0]:.3f}, {self.u[1]:.3f})")
+        self.resume_law()
+
+    def resume_law(self) -> None:
+        """A respawned controller carries on the law an earlier process of it kept for this plan:
+        the other two fingers still hold their integrals, and the three agree on the desired
+        force only while those agree (see TargetFinger.state)."""
+        state = self.load_checkpoint()
+        if state is None or self.finger is None:
+            return
+        try:
+            self.finger.restore(checkpoint.sub(state, "law"))
+        except (KeyError, ValueError, TypeError, ConfigError) as exc:
+            self.get_logger().warning(f"law starts fresh: checkpoint not usable ({exc})")
+            return
+        integral = self.finger.law.integral * self.finger.law.g.ki
+        self.get_logger().info(f"resumed the law from its checkpoint: integral term ({integral[0]:.3f}, "
+                               f"{integral[1]:.3f}) N, observer energy {self.finger.port.energy:.3g} J")
 
     def on_target(self, msg: PointStamped) -> None:
         if self.stamp_refused(msg.header.stamp, "target") or self.frame_refused(msg.header, "object_target", "target"):
@@ -234,6 +255,9 @@ class FingerControllerNode(PliantNode):
             self.get_logger().warning("target measurements resumed after a gap: not integrated across it")
         stamp = cv.stamp_from_seconds(t_x)  # the measurement it answers
         self.pub.publish(self.writer.serialize(stamp, (f * self.u)[None, :]))
+        self.answers += 1
+        if self.answers % CHECKPOINT_EVERY == 0:
+            self.save_checkpoint(checkpoint.nest("law", self.finger.state()))
         port = self.finger.port
         self.pub_port.publish(Vector3Stamped(header=cv.header(cv.stamp_from_seconds(t_x), ""),
                                              vector=Vector3(x=port.energy, y=port.alpha, z=f)))

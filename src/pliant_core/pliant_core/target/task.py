@@ -120,6 +120,31 @@ class TargetFinger:
         self.max_gap_s = 10.0 / float(p["control_rate_hz"])
         self.gaps = 0
 
+    def state(self) -> dict[str, Any]:
+        """What this finger's law has accumulated (a checkpoint): the plan's directions, the
+        integral, the observer's energy and the last force. The three fingers run the same law
+        on the same data, so they agree on the desired force only while their integrals agree:
+        a respawned controller that started its integral at zero pushed its share of another
+        force than the other two (a target fault run flung the target 47 mm off)."""
+        return {"u": self.u, "integral": self.law.integral.copy(), "energy": self.port.energy, "force": self.force,
+                "gaps": self.gaps}
+
+    def restore(self, state: Mapping[str, Any]) -> None:
+        """Carry on from :meth:`state` of the same plan (else ConfigError). The first measurement
+        after it only primes the velocity, as after a gap: nothing is integrated across the outage."""
+        u = np.asarray(state["u"], dtype=float)
+        if u.shape != self.u.shape or not np.allclose(u, self.u, atol=1e-9):
+            raise ConfigError("the checkpoint belongs to another contact plan")
+        integral = np.asarray(state["integral"], dtype=float).reshape(-1)
+        if integral.shape != (2,) or not np.all(np.isfinite(integral)):
+            raise ConfigError(f"checkpoint integral must be 2 finite numbers, got {integral!r}")
+        energy, force = float(state["energy"]), float(state["force"])
+        if not (math.isfinite(energy) and math.isfinite(force)):
+            raise ConfigError("checkpoint energy and force must be finite")
+        self.law.integral = integral
+        self.port.energy, self.force, self.gaps = energy, max(force, 0.0), int(state["gaps"])
+        self.t_prev = self.x_prev = None
+
     def update(self, t: float, x: FloatArray, x_d: FloatArray, v_d: FloatArray) -> float:
         """Push force of this finger, N (≥ 0), along its direction ``u[index]``."""
         x = np.asarray(x, dtype=float)
