@@ -217,6 +217,12 @@ def test_raw_joint_state_reader_switches_off_when_it_disagrees(monkeypatch: pyte
     assert not reader.enabled and reader.fallbacks == 1
 
 
+def same_fields(a: object, b: object) -> bool:
+    """Field for field equal, NaN included. (Not the serialized bytes: CDR leaves its alignment
+    padding unset, so two serializations of one default PolygonStamped differed at byte 17.)"""
+    return repr(cv.to_plain(a)) == repr(cv.to_plain(b)) and type(a) is type(b)
+
+
 def test_plain_data_round_trips_every_contract_type() -> None:
     from pliant_core.contract import load_contract
     from pliant_nodes.interfaces import message_class
@@ -227,7 +233,7 @@ def test_plain_data_round_trips_every_contract_type() -> None:
         plain = cv.to_plain(msg)
         assert isinstance(plain, dict)
         back = cv.from_plain(cls, plain)
-        assert serialize_message(back) == serialize_message(msg), spec.type
+        assert same_fields(back, msg), spec.type
 
 
 def test_plain_data_keeps_values_and_refuses_a_fixed_array_of_another_length() -> None:
@@ -236,9 +242,9 @@ def test_plain_data_keeps_values_and_refuses_a_fixed_array_of_another_length() -
     js = JointState(name=["a", "b"], position=[1.0, float("nan")], velocity=[0.5, 2.0])
     js.header.stamp.sec, js.header.frame_id = -5, "world"
     back = cv.from_plain(JointState, cv.to_plain(js))
-    assert serialize_message(back) == serialize_message(js)
+    assert same_fields(back, js)
     poses = cv.pose_array(RNG.normal(size=(3, 2)), cv.header(cv.stamp_from_seconds(1.0), "world"))
-    assert serialize_message(cv.from_plain(PoseArray, cv.to_plain(poses))) == serialize_message(poses)
+    assert same_fields(cv.from_plain(PoseArray, cv.to_plain(poses)), poses)
     plain = cv.to_plain(PoseWithCovarianceStamped())
     plain["pose"]["covariance"] = [0.0] * 35
     with pytest.raises(ValueError, match="covariance holds exactly 36 values, got 35"):
