@@ -23,18 +23,10 @@ from scipy.stats import chi2
 from pliant_core.needle import task as nt
 from pliant_core.needle.ekf import EkfConfig, NeedleEKF
 from pliant_core.needle.kinematics import step_pose
-from pliant_orchestrator.experiment import _needle_node, _pick
+from pliant_orchestrator.experiment import needle_parameters
 from pliant_orchestrator.scenario import load_scenario
 
 SIGMAS = (0.3e-3, 0.5e-3, 0.8e-3, 1.2e-3)
-
-
-def scenario_tables() -> dict[str, dict[str, Any]]:
-    sc = load_scenario("needle_insertion")
-    tables = {"needle_actuator": nt.ACTUATOR_PARAMS, "magnetic_tracker": nt.TRACKER_PARAMS,
-              "needle_ekf": nt.EKF_PARAMS, "needle_controller": nt.CONTROLLER_PARAMS,
-              "needle_target": nt.TARGET_PARAMS}
-    return {exe: _pick(_needle_node(sc, exe), t) for exe, t in tables.items()}
 
 
 def seeded(p: dict[str, dict[str, Any]], sigma: float, adaptive: bool, runs: int) -> dict[str, float]:
@@ -92,7 +84,7 @@ def main() -> None:
     args = ap.parse_args()
     m = args.runs
     lo, hi = chi2.ppf(0.025, 6 * m) / m, chi2.ppf(0.975, 6 * m) / m
-    p = scenario_tables()
+    p = needle_parameters(load_scenario("needle_insertion"))
     print(f"needle EKF told σ 0.5 mm; {m} seeded runs per cell; NEES 95 % band [{lo:.2f}, {hi:.2f}]", flush=True)
     print(f"{'tracker σ':>10} | {'adapt':>5} | {'NEES':>6} | {'in band':>7} | {'gated out':>9} | {'σ̂ end':>7} | "
           f"{'tip median':>10} | {'tip max':>8} | s")

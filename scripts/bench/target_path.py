@@ -19,23 +19,14 @@ from typing import Any
 
 import numpy as np
 
-from pliant_core.deformable.config import SIM_PARAMS
 from pliant_core.target.experiment import run_target_experiment
-from pliant_core.target.task import CONTROL_PARAMS, PLANNER_PARAMS
-from pliant_orchestrator.experiment import _pick
-from pliant_orchestrator.run import resolved_parameters
+from pliant_core.target.task import CONTROL_PARAMS
+from pliant_orchestrator.experiment import target_parameters
 from pliant_orchestrator.scenario import load_scenario
 
 
 def scenario_params() -> tuple[dict[str, Any], dict[str, Any], list[dict[str, Any]]]:
-    sc = load_scenario("target_point")
-    node = {n.executable: n for n in sc.nodes}
-    sim = _pick(resolved_parameters(node["deformable_sim"]), SIM_PARAMS)
-    plan = _pick(resolved_parameters(node["target_planner"]), PLANNER_PARAMS)
-    fingers = [n for n in sc.nodes if n.executable == "finger_controller"]
-    ctl = sorted((_pick(resolved_parameters(n), CONTROL_PARAMS) for n in fingers),
-                 key=lambda p: int(p.get("finger", 0)))
-    return sim, plan, ctl
+    return target_parameters(load_scenario("target_point"))
 
 
 def moves(n: int, control: str, preload: float | None) -> dict[str, float]:

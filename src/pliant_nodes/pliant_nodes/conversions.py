@@ -515,7 +515,14 @@ def matrix_from_pose(pose: Pose) -> FloatArray:
     """4 × 4 pose; InputError for NaN, a position beyond ``POSE_SANITY_M`` or a quaternion that is
     not unit length."""
     p, o = pose.position, pose.orientation
-    vals = np.array([p.x, p.y, p.z, o.x, o.y, o.z, o.w], dtype=float)
+    return pose_from_values(np.array([p.x, p.y, p.z, o.x, o.y, o.z, o.w], dtype=float))
+
+
+def pose_from_values(vals: FloatArray) -> FloatArray:
+    """4 × 4 pose of (x, y, z, qx, qy, qz, qw), with the checks of :func:`matrix_from_pose`."""
+    vals = np.asarray(vals, dtype=float).reshape(-1)
+    if vals.shape != (7,):
+        raise InputError(f"pose: 7 values (position, quaternion x y z w), got {vals.shape[0]}")
     if not np.all(np.isfinite(vals)):
         raise InputError("pose: NaN or infinite values")
     dist = float(np.max(np.abs(vals[:3])))  # (no overflow for 1e300, as the norm would)

@@ -58,7 +58,8 @@ class NeedleMonitor(PliantNode):
         self.pos_err: list[float] = []
         self.ang_err: list[float] = []
         self.nees: list[float] = []
-        self.waiting: deque[tuple[float, np.ndarray | None, np.ndarray | None]] = deque()  # (t, pose, q + P)
+        # (t, estimated pose, (pose, covariance) from the EKF state)
+        self.waiting: deque[tuple[float, np.ndarray | None, tuple[np.ndarray, np.ndarray] | None]] = deque()
         self.done = False
         self.completion: DiagnosticStatus | None = None  # the controller's, while the truth catches up
         self.completion_wall = 0.0
@@ -119,10 +120,7 @@ class NeedleMonitor(PliantNode):
                 self.trace.depth.append(self.insertion)
             if state is not None:
                 try:
-                    g_est = np.eye(4)
-                    g_est[:3, :3] = cv.matrix_from_quaternion(*state[3:7])
-                    g_est[:3, 3] = state[:3]
-                    self.nees.append(nees(g_true, g_est, state[7:].reshape(6, 6)))
+                    self.nees.append(nees(g_true, *state))
                 except np.linalg.LinAlgError:
                     pass
 
@@ -179,7 +177,12 @@ class NeedleMonitor(PliantNode):
             return
         if not np.all(np.isfinite(msg.data)) or abs(float(msg.data[0]) - self.newest_estimate) > 1.0:
             return  # not a state of an estimate this node has seen
-        self.waiting.append((float(msg.data[0]), None, np.asarray(msg.data[1:], dtype=float)))
+        data = np.asarray(msg.data, dtype=float)
+        try:
+            g_est = cv.pose_from_values(data[1:8])
+        except InputError:
+            return  # not a pose (e.g. a quaternion that is not unit length)
+        self.waiting.append((float(data[0]), None, (g_est, data[8:].reshape(6, 6))))
         self.judge()
 
     def on_status(self, msg: DiagnosticStatus) -> None:

@@ -106,6 +106,15 @@ def _needle_node(scenario: Scenario, executable: str) -> dict[str, Any]:
     return resolved_parameters(nodes[0])
 
 
+def needle_parameters(scenario: Scenario) -> dict[str, dict[str, Any]]:
+    """Each needle node's resolved parameters (executable → its task table's values)."""
+    from pliant_core.needle import task as nt
+
+    tables = {"needle_actuator": nt.ACTUATOR_PARAMS, "magnetic_tracker": nt.TRACKER_PARAMS,
+              "needle_ekf": nt.EKF_PARAMS, "needle_controller": nt.CONTROLLER_PARAMS, "needle_target": nt.TARGET_PARAMS}
+    return {exe: _pick(_needle_node(scenario, exe), table) for exe, table in tables.items()}
+
+
 def _run_needle(scenario: Scenario, run_dir: Path, say: Callable[[str], None], seeds: int,
                 per_run: list[dict[str, float]]) -> dict[str, float]:
     """One insertion (the scenario's target), or ``seeds`` seeded feasible targets (each run's
@@ -113,9 +122,7 @@ def _run_needle(scenario: Scenario, run_dir: Path, say: Callable[[str], None], s
     plan without feedback) for comparison."""
     from pliant_core.needle import task as nt
 
-    tables = {"needle_actuator": nt.ACTUATOR_PARAMS, "magnetic_tracker": nt.TRACKER_PARAMS,
-              "needle_ekf": nt.EKF_PARAMS, "needle_controller": nt.CONTROLLER_PARAMS, "needle_target": nt.TARGET_PARAMS}
-    p = {exe: _pick(_needle_node(scenario, exe), table) for exe, table in tables.items()}
+    p = needle_parameters(scenario)
 
     def one(act: dict[str, Any], trk: dict[str, Any], ekf: dict[str, Any], ctl: dict[str, Any],
             tgt: dict[str, Any]) -> tuple[Any, Any]:
@@ -167,8 +174,9 @@ def _run_needle(scenario: Scenario, run_dir: Path, say: Callable[[str], None], s
     }
 
 
-def _run_target(scenario: Scenario, run_dir: Path, say: Callable[[str], None]) -> dict[str, float]:
-    """The target task: a deformable_sim, a target_planner and three finger_controllers."""
+def target_parameters(scenario: Scenario) -> tuple[dict[str, Any], dict[str, Any], list[dict[str, Any]]]:
+    """(object, planner, the three finger controllers' parameters, by finger) of a target task:
+    a deformable_sim, a target_planner and three finger_controllers."""
     sims = [n for n in scenario.nodes if n.executable == "deformable_sim"]
     planners = [n for n in scenario.nodes if n.executable == "target_planner"]
     ctrl_ps = [resolved_parameters(n) for n in scenario.nodes if n.executable == "finger_controller"]
@@ -181,6 +189,12 @@ def _run_target(scenario: Scenario, run_dir: Path, say: Callable[[str], None]) -
     sim_p = _pick(resolved_parameters(sims[0]), SIM_PARAMS)
     plan_p = _pick(resolved_parameters(planners[0]), TARGET_PLANNER_PARAMS)
     controls = [_pick(p, TARGET_CONTROL_PARAMS) for p in by_finger]
+    return sim_p, plan_p, controls
+
+
+def _run_target(scenario: Scenario, run_dir: Path, say: Callable[[str], None]) -> dict[str, float]:
+    """The target task: a deformable_sim, a target_planner and three finger_controllers."""
+    sim_p, plan_p, controls = target_parameters(scenario)
     say(f"experiment {scenario.name}: target to {plan_p.get('goal', TARGET_PLANNER_PARAMS['goal'].default)} m, "
         f"{controls[0].get('target_control', 'pi')} control")
 
