@@ -220,6 +220,17 @@ topics:
     subscribers: [target_planner, recorder]
     description: "One finger's passivity port, in its controller's namespace (e.g. /finger_0/target/port). Before target/desired arrives the controller publishes it with z = 0 on each measurement: it holds the plan and a measurement (armed); the planner starts the reference once all three are."
 
+  - id: target_law
+    name: target/law
+    type: geometry_msgs/msg/Vector3Stamped
+    qos: {reliability: reliable, durability: volatile, depth: 10}
+    units: "x, y = the target PI integral ∫e, m·s; z = 1 when it agrees with the other two fingers', 0 while a restarted controller has not yet taken theirs"
+    frame: ""
+    rate_hz: 10
+    publishers: [finger_controller]
+    subscribers: [finger_controller, recorder]
+    description: "One finger's share of the law the three must agree on, in its controller's namespace (e.g. /finger_0/target/law), stamped with the measurement it answered: on its first answer and every tenth. Each controller hears the other two: it integrates only while both are heard within peer_timeout_s, pulls its integral to the three's mean, and a restarted one takes theirs before it integrates."
+
   - id: needle_command
     name: needle/command
     type: sensor_msgs/msg/JointState

@@ -15,10 +15,25 @@ from pliant_core.errors import ConfigError, InputError, PlanningError
 from pliant_core.target.contacts import allocate, null_vector, optimal_contacts, positively_spanning
 from pliant_core.target.control import LineTrajectory, PassivityPort, TargetGains, TargetPI
 from pliant_core.target.experiment import TargetResult, run_target_experiment
-from pliant_core.target.task import TargetFinger, TargetMetrics, TargetTrace, line_offsets, plan_contacts
+from pliant_core.target.task import (
+    TargetFinger,
+    TargetMetrics,
+    TargetTrace,
+    line_offsets,
+    plan_contacts,
+    share_laws,
+)
 
 MESH = disc_mesh(0.05, 36)
 B, N = MESH.boundary, MESH.inward_normals()
+
+
+def echo_peers(f: TargetFinger, t: float) -> None:
+    """The other two fingers tell f its own integral: peers that agree exactly (one finger alone)."""
+    integral, _ = f.shared()
+    for j in range(3):
+        if j != f.index:
+            f.hear(j, t, integral, True)
 
 
 def unit(a: float) -> np.ndarray:
@@ -129,52 +144,125 @@ def test_each_finger_alone_computes_its_share_of_the_joint_allocation() -> None:
     x_prev = np.zeros(2)
     for f in fingers:
         f.update(0.0, x_prev, np.zeros(2), np.zeros(2))
+    share_laws(fingers, 0.0)
     for step in range(1, 50):
         x = x_prev + rng.normal(scale=1e-4, size=2)
         x_d, v_d = np.array([0.001 * step, 0.0]), np.array([0.01, 0.0])
         lam = joint.update(x, (x - x_prev) / 0.01, x_d, v_d, 0.01)
         got = [f.update(0.01 * step, x, x_d, v_d) for f in fingers]
         assert np.allclose(got, lam, atol=1e-12), "PI mode: exactly the joint push-only shares"
+        share_laws(fingers, 0.01 * step)
         x_prev = x
+    assert all(f.frozen_s == 0.0 for f in fingers)
     with pytest.raises(InputError, match="target position"):
         fingers[0].update(1.0, np.array([np.nan, 0.0]), np.zeros(2), np.zeros(2))
 
 
-def test_a_respawned_finger_resumes_its_law_and_agrees_with_the_other_two_again() -> None:
-    """Kept state (integral, observer energy) restored into a fresh finger: after one priming
-    sample (not integrated) it commands what the finger that never stopped commands, to within
-    that one sample's integral. A fresh one with its integral at zero does not (its share of
-    another desired force)."""
+def target_samples(n: int, seed: int) -> list[tuple[float, np.ndarray, np.ndarray, np.ndarray]]:
+    """(t, x, x_d, v_d) at 100 Hz: the target drifts behind a reference ramping to 10 mm."""
+    rng = np.random.default_rng(seed)
+    x, out = np.zeros(2), []
+    for step in range(n):
+        x = x + rng.normal(scale=1e-4, size=2) + np.array([5e-5, 0.0])
+        out.append((0.01 * step, x.copy(), np.array([min(0.001 * step, 0.01), 0.0]), np.array([0.01, 0.0])))
+    return out
+
+
+def test_the_others_hold_their_integral_while_a_finger_is_down_and_it_joins_on_theirs() -> None:
+    """Finger 1's controller dies at 0.6 s and comes back at 1.0 s from a checkpoint kept at
+    0.5 s. Fingers 0 and 2 stop integrating once its law is peer_timeout_s old (their loop is
+    open: its finger is held); the respawned one takes their integral before it integrates, and
+    the three agree again. Restoring the checkpoint alone would leave it off by what the others
+    integrated since (the fault run that flung the target 47 mm)."""
     plan = plan_contacts(B, N, np.zeros(2), np.array([0.01, 0.004]))
     params = {"target_control": "passivity"}
-    running = TargetFinger(1, plan.directions, params)
-    rng = np.random.default_rng(11)
-    x, t = np.zeros(2), 0.0
-    samples = []
-    for step in range(120):
-        t = 0.01 * step
-        x = x + rng.normal(scale=1e-4, size=2) + np.array([5e-5, 0.0])
-        samples.append((t, x.copy(), np.array([min(0.001 * step, 0.01), 0.0]), np.array([0.01, 0.0])))
-    for sample in samples[:80]:
-        running.update(*sample)
-    kept = running.state()
-    assert np.abs(kept["integral"]).max() > 1e-4, "the integral has something to lose"
-    resumed = TargetFinger(1, plan.directions, params)
-    resumed.restore(kept)
-    fresh = TargetFinger(1, plan.directions, params)
-    resumed.update(*samples[80])  # primes the velocity only
-    fresh.update(*samples[80])
-    running.update(*samples[80])
-    worst_resumed = worst_fresh = 0.0
-    for sample in samples[81:]:
-        a, b, c = running.update(*sample), resumed.update(*sample), fresh.update(*sample)
-        worst_resumed, worst_fresh = max(worst_resumed, abs(b - a)), max(worst_fresh, abs(c - a))
-    assert worst_resumed < 0.01, f"resumed {worst_resumed:.4f} N off the running finger"
-    assert worst_fresh > 5 * worst_resumed, f"fresh {worst_fresh:.4f} N off, resumed {worst_resumed:.4f} N"
-    assert abs(resumed.port.energy - running.port.energy) < 0.05 * abs(running.port.energy) + 1e-6
-    other = plan_contacts(B, N, np.zeros(2), np.array([-0.01, 0.004]))
-    with pytest.raises(ConfigError, match="another contact plan"):
-        TargetFinger(1, other.directions, params).restore(kept)
+    samples = target_samples(200, 11)
+    fingers = [TargetFinger(k, plan.directions, params) for k in range(3)]
+    kept: dict = {}
+    integral_at: dict[int, np.ndarray] = {}
+    for step, sample in enumerate(samples):
+        alive = [f for f in fingers if not (60 <= step < 100 and f.index == 1)]
+        if step == 100:
+            fingers[1] = TargetFinger(1, plan.directions, params)
+            fingers[1].restore(kept)
+            assert not fingers[1].shared()[1], "a restored finger does not agree yet"
+            alive = fingers
+        for f in alive:
+            f.update(*sample)
+        if step % 10 == 0:
+            share_laws(alive, sample[0])
+        if step == 50:
+            kept = fingers[1].state()
+        integral_at[step] = fingers[0].law.integral.copy()
+    down_from = 50 + 25 + 1  # finger 1's last law was at 0.50 s; 0.25 s later the others hold
+    assert np.array_equal(integral_at[down_from], integral_at[99]), "no integration while finger 1 is down"
+    assert not np.array_equal(integral_at[down_from - 2], integral_at[down_from]), "integrating until then"
+    assert fingers[0].frozen_s == pytest.approx(0.25, abs=0.021) and fingers[2].frozen_s == fingers[0].frozen_s
+    assert fingers[1].joined == "peers" and fingers[1].shared()[1]
+    stale = np.abs(kept["integral"] - integral_at[99]).max()
+    assert stale > 1e-4, f"the checkpoint is {stale:.2e} m·s behind: something to join"
+    for f in fingers:
+        assert np.allclose(f.law.integral, fingers[0].law.integral, rtol=0, atol=1e-12), "the three agree"
+    x, x_d, v_d = samples[-1][1] + 1e-4, *samples[-1][2:]
+    forces = [f.update(2.0, x, x_d, v_d) for f in fingers]
+    assert len(set(forces)) > 1, "each pushes its own share"
+    joint = TargetPI(plan.directions, TargetGains())
+    joint.integral = fingers[0].law.integral - (x_d - x) * 0.01
+    lam = joint.update(x, np.zeros(2), x_d, v_d, 0.01)
+    assert all(f.port.alpha == 0.0 for f in fingers)
+    assert np.allclose(forces, lam, atol=1e-9), "the joint law's shares, one finger each"
+
+
+@pytest.mark.parametrize("late", [0, 3])
+def test_fingers_that_drifted_apart_agree_again_even_with_late_laws(late: int) -> None:
+    """Finger 2 starts 2e-3 m·s off (a measurement answered by it alone, say). On time, the
+    three go to their mean: the reference integral plus a third of the offset. With laws three
+    answers late they still agree within 1e-9, on a value between their starting ones (the
+    reference fingers hear theirs as late, so both sets hold the same first samples)."""
+    plan = plan_contacts(B, N, np.zeros(2), np.array([0.01, 0.004]))
+    samples = target_samples(120, 12)
+    ref = [TargetFinger(k, plan.directions, {}) for k in range(3)]
+    off = [TargetFinger(k, plan.directions, {}) for k in range(3)]
+    offset = np.array([2e-3, -1e-3])
+    pending: list[tuple[int, float, list]] = []
+    for step, sample in enumerate(samples):
+        if step == 1:
+            off[2].law.integral = off[2].law.integral + offset
+        for f in ref + off:
+            f.update(*sample)
+        pending.append((step + late, sample[0], [f.shared() for f in ref + off]))
+        while pending and pending[0][0] <= step:
+            _, t, laws = pending.pop(0)
+            for group, group_laws in ((ref, laws[:3]), (off, laws[3:])):
+                for f in group:
+                    for g, (integral, agrees) in zip(group, group_laws):
+                        if g is not f:
+                            f.hear(g.index, t, integral, agrees)
+    got = off[0].law.integral - ref[0].law.integral
+    for f in off:
+        assert np.allclose(f.law.integral, off[0].law.integral, rtol=0, atol=1e-9), "the three agree"
+    if late == 0:
+        assert np.allclose(got, offset / 3.0, rtol=0, atol=1e-12), "on the mean"
+    else:
+        share = got / offset
+        assert np.allclose(share, share[0], atol=1e-6) and 0.0 < share[0] < 1.0, share
+
+
+def test_a_target_finger_refuses_malformed_laws() -> None:
+    f = TargetFinger(1, plan_contacts(B, N, np.zeros(2), np.array([0.01, 0.004])).directions, {})
+    with pytest.raises(InputError, match="the other two"):
+        f.hear(1, 0.0, np.zeros(2), True)
+    with pytest.raises(InputError, match="the other two"):
+        f.hear(3, 0.0, np.zeros(2), True)
+    with pytest.raises(InputError, match="2 finite numbers"):
+        f.hear(0, 0.0, np.array([np.nan, 0.0]), True)
+    with pytest.raises(InputError, match="2 finite numbers"):
+        f.hear(0, 0.0, np.zeros(3), True)
+    with pytest.raises(InputError, match="beyond the integral limit"):
+        f.hear(0, 0.0, np.array([0.2, 0.0]), True)  # 10 N of integral term, the limit is 5 N
+    f.hear(0, 1.0, np.full(2, 0.05), True)
+    f.hear(0, 0.5, np.zeros(2), True)  # out of order: dropped
+    assert f.peers[0][0] == 1.0 and np.array_equal(f.peers[0][1], np.full(2, 0.05))
 
 
 def test_plan_contacts_refuses_bad_goals() -> None:
@@ -249,7 +337,10 @@ def test_a_target_finger_does_not_integrate_across_a_gap_in_its_measurements() -
     for k in range(20):
         t = 0.01 * k
         fa, fb = a.update(t, np.zeros(2), x_d, v_d), b.update(t, np.zeros(2), x_d, v_d)
-    assert fa == fb
+        echo_peers(a, t)
+        echo_peers(b, t)
+    assert fa == fb and np.abs(a.law.integral).max() > 0
+    echo_peers(a, 2.2)
     # a's measurements stop for 2 s (its simulator restarted); b's go on at the same error
     assert a.update(2.2, np.zeros(2), x_d, v_d) == fa and a.gaps == 1, "the gap is not one 2 s step"
     f_next = a.update(2.21, np.zeros(2), x_d, v_d)

@@ -65,3 +65,5 @@ def test_target_run_survives_its_simulator_controller_and_planner_killed(tmp_pat
     assert "resumed the task from its checkpoint: same plan, motion started" in planner_log
     assert planner_log.count("placing the fingers") == 1, "the fingers were placed once"
     assert "fingers already placed" in (run_dir / "logs" / "deformable_sim.log").read_text()
+    # The respawned controller took the other two's integral (its checkpoint was seconds old).
+    assert "joined the other fingers' law (peers)" in (run_dir / "logs" / "finger_1.finger_controller.log").read_text()

@@ -21,7 +21,12 @@ plan on ``target/contacts``. From ``object/target`` (its stamp gives the measure
 arrives is not answered), takes its own push-only share and passes it through its passivity
 port (observer only under ``target_control: pi``); publishes the force command for its finger
 on ``fingers/command`` and ``target/port`` (observer energy, α, force). One process per
-finger, each in its own namespace; nothing from the other fingers.
+finger, each in its own namespace. The one thing the three share is the PI integral: each
+publishes it on ``target/law`` and hears the other two's (in ``finger_namespace``). It
+integrates only while both are heard within ``peer_timeout_s`` of measurement time (one whose
+controller is down is held: integrating would wind up against it), pulls its integral to the
+three's mean, and a controller resumed from its checkpoint takes the others' integral before
+it integrates (:class:`pliant_core.target.task.TargetFinger`).
 
 Both tasks answer measurements instead of running a node-clock timer: a simulator in lockstep
 holds its clock until the loop has answered its newest state, and a clock-driven timer does not
@@ -31,6 +36,7 @@ fire while the clock stands still.
 from __future__ import annotations
 
 import sys
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -43,7 +49,7 @@ from pliant_core.errors import ConfigError, InputError
 from pliant_core.pacing import AnswerGate
 from pliant_core.shape.task import CONTROLLER_PARAMS, contact_guard, make_controller, object_model
 from pliant_core.target.task import CONTROL_PARAMS as TARGET_PARAMS
-from pliant_core.target.task import TargetFinger
+from pliant_core.target.task import LAW_EVERY, TargetFinger
 from pliant_nodes import conversions as cv
 from pliant_nodes.interfaces import publisher, subscription
 from pliant_nodes.params import declare_table
@@ -141,6 +147,13 @@ class FingerControllerNode(PliantNode):
         self.x: tuple[float, np.ndarray] | None = None  # (stamp s, position m)
         self.ref: tuple[float, np.ndarray, np.ndarray] | None = None  # (stamp, x_d, v_d)
         self.pub_port = publisher(self, "target_port")
+        self.pub_law = publisher(self, "target_law")
+        pattern = str(self.tp["finger_namespace"])
+        if "{k}" not in pattern:
+            raise ConfigError(f"finger_namespace must contain {{k}} (finger 0, 1, 2), got {pattern!r}")
+        self.sub_laws = [subscription(self, "target_law", self.law_callback(j), namespace=pattern.format(k=j))
+                         for j in range(3) if j != self.k]
+        self.joined_logged = False
         self.sub_c = subscription(self, "target_contacts", self.on_contacts)
         # Newest sample only: behind a stall the law answers the target as it is now, not a
         # queue of old positions (each old one made a command the simulator applied late).
@@ -186,6 +199,17 @@ class FingerControllerNode(PliantNode):
         integral = self.finger.law.integral * self.finger.law.g.ki
         self.get_logger().info(f"resumed the law from its checkpoint: integral term ({integral[0]:.3f}, "
                                f"{integral[1]:.3f}) N, observer energy {self.finger.port.energy:.3g} J")
+
+    def law_callback(self, j: int) -> Callable[[Vector3Stamped], None]:
+        def on_law(msg: Vector3Stamped) -> None:
+            if self.finger is None or self.stamp_refused(msg.header.stamp, f"finger {j}'s law"):
+                return
+            try:
+                self.finger.hear(j, cv.seconds_from_stamp(msg.header.stamp),
+                                 np.array([msg.vector.x, msg.vector.y]), msg.vector.z > 0.5)
+            except InputError as exc:
+                self.get_logger().warning(f"ignored finger {j}'s law: {exc}", throttle_duration_sec=2.0)
+        return on_law
 
     def on_target(self, msg: PointStamped) -> None:
         if self.stamp_refused(msg.header.stamp, "target") or self.frame_refused(msg.header, "object_target", "target"):
@@ -253,8 +277,17 @@ class FingerControllerNode(PliantNode):
             return
         if self.finger.gaps != gaps:
             self.get_logger().warning("target measurements resumed after a gap: not integrated across it")
+        if self.finger.joined is not None and not self.joined_logged:
+            integral = self.finger.law.integral * self.finger.law.g.ki
+            self.get_logger().info(f"joined the other fingers' law ({self.finger.joined}): integral term "
+                                   f"({integral[0]:.3f}, {integral[1]:.3f}) N")
+            self.joined_logged = True
         stamp = cv.stamp_from_seconds(t_x)  # the measurement it answers
         self.pub.publish(self.writer.serialize(stamp, (f * self.u)[None, :]))
+        if self.answers % LAW_EVERY == 0:
+            integral, agrees = self.finger.shared()
+            self.pub_law.publish(Vector3Stamped(header=cv.header(stamp, ""), vector=Vector3(
+                x=float(integral[0]), y=float(integral[1]), z=1.0 if agrees else 0.0)))
         self.answers += 1
         if self.answers % CHECKPOINT_EVERY == 0:
             self.save_checkpoint(checkpoint.nest("law", self.finger.state()))

@@ -77,14 +77,17 @@ class TargetPI:
         self.g = gains or TargetGains()
         self.integral = np.zeros(2)
 
-    def update(self, x: FloatArray, v: FloatArray, x_d: FloatArray, v_d: FloatArray, dt: float) -> FloatArray:
-        """Push forces (3,) N ≥ 0 for the three fingers."""
+    def update(self, x: FloatArray, v: FloatArray, x_d: FloatArray, v_d: FloatArray, dt: float, *,
+               integrate: bool = True) -> FloatArray:
+        """Push forces (3,) N ≥ 0 for the three fingers. ``integrate`` False holds the integral
+        (conditional integration: the loop is open somewhere, e.g. a finger is not acting)."""
         for name, a in (("target position", x), ("target velocity", v), ("desired", x_d)):
             if np.shape(a) != (2,) or not np.all(np.isfinite(a)):
                 raise InputError(f"target controller: {name} must be 2 finite numbers")
         g = self.g
         e = np.asarray(x_d) - np.asarray(x)
-        self.integral += e * dt
+        if integrate:
+            self.integral += e * dt
         lim = g.integral_limit / max(g.ki, 1e-12)
         norm = float(np.linalg.norm(self.integral))
         if norm > lim:

@@ -21,11 +21,13 @@ from pliant_core.errors import ConfigError
 from pliant_core.target.control import LineTrajectory
 from pliant_core.target.task import (
     CONTROL_PARAMS,
+    LAW_EVERY,
     PLANNER_PARAMS,
     TargetFinger,
     TargetMetrics,
     TargetTrace,
     plan_contacts,
+    share_laws,
 )
 
 
@@ -66,11 +68,15 @@ def run_target_experiment(sim_params: Mapping[str, Any], planner_params: Mapping
                         directions=plan.directions, start=start, goal=goal)
     end = pp["settle_s"] + pp["task_duration_s"]
     next_progress = 1.0
+    answers = 0
     while sim.t < end - 1e-9:
         t = sim.t
         x = sim.target_position()
         x_d, v_d = traj.at(t)
         forces = np.array([f.update(t, x, x_d, v_d) for f in fingers])
+        if answers % LAW_EVERY == 0:
+            share_laws(fingers, t)
+        answers += 1
         sim.set_forces([0, 1, 2], forces[:, None] * plan.directions)
         for k, f in enumerate(fingers):
             trace.add_port(k, t, f.port.energy, f.port.alpha, f.force)

@@ -2,15 +2,19 @@
 per-finger controller that a ``finger_controller`` process in target mode runs, the task
 metrics and the trace left behind for figures.
 
-Each finger's controller sees only the target measurement, the reference and the contact
-plan (the three push directions). It runs the same target PI law as the other two — so all
-three compute the same desired force from the same data — and applies its own push-only
-share, through its own passivity port. No finger uses another finger's data.
+Each finger's controller sees the target measurement, the reference and the contact plan (the
+three push directions). It runs the same target PI law as the other two — so all three compute
+the same desired force from the same data — and applies its own push-only share, through its
+own passivity port. The one state the three must share is the PI integral: each publishes its
+own ("its law") and hears the other two (:meth:`TargetFinger.hear`). A finger integrates only
+while it hears both others, pulls its integral to the three's mean, and a (re)started finger
+takes the others' integral before it integrates (see :class:`TargetFinger`).
 """
 
 from __future__ import annotations
 
 import math
+from collections import deque
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -58,7 +62,13 @@ CONTROL_PARAMS: dict[str, Param] = {
     "target_integral_limit": Param(TargetGains.integral_limit, "largest integral contribution, N", 1e-6, 1e5),
     "velocity_floor": Param(1e-4, "passivity controller: low-velocity floor of α = −E/(ΔT v²), m/s", 1e-9, 10.0),
     "damping_cap": Param(200.0, "passivity controller: largest damping α, N·s/m", 1e-6, 1e7),
+    "peer_timeout_s": Param(0.25, "the integral stops while another finger's law (target/law) is older than this "
+                            "in measurement time, s", 0.01, 100.0),
+    "finger_namespace": Param("/finger_{k}", "namespace of finger k's controller, whose target/law the other two "
+                              "hear ({k} = 0, 1, 2)"),
 }
+
+LAW_EVERY = 10  # a finger publishes its law (target/law) on its first answer and every tenth one after
 
 
 def plan_contacts(boundary: FloatArray, normals: FloatArray, start: FloatArray, goal: FloatArray, *,
@@ -100,6 +110,23 @@ class TargetFinger:
     reference velocity is given. After a gap in the measurements longer than ten control
     periods (a restarted simulator or driver) it starts differencing anew: nothing is integrated
     across time it did not see (``gaps`` counts them).
+
+    The integral is the three fingers' shared state. Each finger's law (:meth:`shared`: its integral at
+    the measurement time it answered, and whether it agrees with the others) goes to the other
+    two, which :meth:`hear` it:
+
+    - **Conditional integration.** A finger integrates only while it has heard both others within
+      ``peer_timeout_s`` of the measurement it answers. While one is silent (its controller
+      died, stalled or has not started) its finger is held or pushes nothing, the loop is open,
+      and integrating would wind up against it: a fault run with a controller down 4.6 s wound
+      the other two up to 0.5 N, and the target was flung 47 mm off when it came back.
+    - **Agreement.** On each law heard, a finger moves its integral by a third of the difference
+      with that peer's integral at the same measurement time, so the three go to their mean:
+      samples dropped or answered at different times never leave them apart.
+    - **Joining.** A finger that starts from a checkpoint (:meth:`restore`, kept seconds before)
+      does not agree yet: before it integrates it takes the mean of the agreeing peers' integrals
+      (all three's mean when none agrees). ``frozen_s`` counts the measurement time held,
+      ``joined`` is how it joined (None until then).
     """
 
     def __init__(self, index: int, directions: FloatArray, params: Mapping[str, Any]) -> None:
@@ -119,6 +146,13 @@ class TargetFinger:
         self.force = 0.0
         self.max_gap_s = 10.0 / float(p["control_rate_hz"])
         self.gaps = 0
+        self.peer_timeout_s = float(p["peer_timeout_s"])
+        self.peers: dict[int, tuple[float, FloatArray, bool]] = {}  # finger → (stamp, integral, agrees)
+        self.unused: set[int] = set()  # peers whose latest law has not been agreed with yet
+        self.history: deque[tuple[float, FloatArray]] = deque(maxlen=64)  # own (stamp, integral)
+        self.agrees = True
+        self.joined: str | None = None
+        self.frozen_s = 0.0
 
     def state(self) -> dict[str, Any]:
         """What this finger's law has accumulated (a checkpoint): the plan's directions, the
@@ -144,6 +178,71 @@ class TargetFinger:
         self.law.integral = integral
         self.port.energy, self.force, self.gaps = energy, max(force, 0.0), int(state["gaps"])
         self.t_prev = self.x_prev = None
+        self.agrees, self.joined = False, None  # kept a while ago: the others integrated on since
+        self.history.clear()
+
+    def shared(self) -> tuple[FloatArray, bool]:
+        """(integral ∫e m·s, agrees): this finger's law for the other two, as of its last answer."""
+        return self.law.integral.copy(), self.agrees
+
+    def hear(self, finger: int, t: float, integral: FloatArray, agrees: bool) -> None:
+        """Finger ``finger``'s law at its measurement time ``t`` (InputError when malformed)."""
+        value = np.asarray(integral, dtype=float).reshape(-1)
+        if finger == self.index or finger not in (0, 1, 2):
+            raise InputError(f"law of finger {finger!r}: the peers of finger {self.index} are the other two of 0, 1, 2")
+        if value.shape != (2,) or not np.all(np.isfinite(value)) or not math.isfinite(t):
+            raise InputError(f"law of finger {finger}: needs a finite stamp and 2 finite numbers, got {integral!r}")
+        limit = self.law.g.integral_limit / max(self.law.g.ki, 1e-12)
+        if float(np.linalg.norm(value)) > limit * (1.0 + 1e-9):
+            raise InputError(f"law of finger {finger}: integral {np.linalg.norm(value):.4g} m·s is beyond the "
+                             f"integral limit {limit:.4g} m·s (target_integral_limit / target_ki)")
+        if finger in self.peers and t < self.peers[finger][0]:
+            return  # older than what was heard: out of order
+        self.peers[finger] = (float(t), value, bool(agrees))
+        self.unused.add(finger)
+
+    def peers_heard(self, t: float) -> bool:
+        """Both other fingers' laws heard within peer_timeout_s of measurement time t."""
+        return all(j in self.peers and t - self.peers[j][0] <= self.peer_timeout_s
+                   for j in range(3) if j != self.index)
+
+    def own_integral_at(self, t: float) -> FloatArray | None:
+        """This finger's integral as it was at stamp t (the latest at or before it), if kept."""
+        found = None
+        for stamp, value in self.history:
+            if stamp <= t + 1e-12:
+                found = value
+            else:
+                break
+        return found
+
+    def join(self, t: float, e: FloatArray) -> None:
+        """Take the agreeing peers' integral (all three's mean when none agrees), carried from
+        their stamps to t (the previous sample: this one's interval is integrated next) at e."""
+        others = [self.peers[j] for j in range(3) if j != self.index]
+        agreeing = [(tj, v) for tj, v, ok in others if ok]
+        if agreeing:
+            self.law.integral = np.mean([v + e * max(t - tj, 0.0) for tj, v in agreeing], axis=0)
+            self.joined = "peers"
+        else:
+            self.law.integral = np.mean([self.law.integral] + [v for _, v, _ in others], axis=0)
+            self.joined = "mean of three"
+        self.agrees = True
+        self.unused.clear()
+
+    def agree(self) -> None:
+        """A third of each new peer law's difference at its own stamp: the three go to their mean.
+        The kept history moves with the correction, so a late law is not counted twice."""
+        step = np.zeros(2)
+        for j in sorted(self.unused):
+            tj, value, ok = self.peers[j]
+            mine = self.own_integral_at(tj)
+            if ok and mine is not None:
+                step += (value - mine) / 3.0
+        self.unused.clear()
+        if np.any(step):
+            self.law.integral = self.law.integral + step
+            self.history = deque(((stamp, v + step) for stamp, v in self.history), maxlen=self.history.maxlen)
 
     def update(self, t: float, x: FloatArray, x_d: FloatArray, v_d: FloatArray) -> float:
         """Push force of this finger, N (≥ 0), along its direction ``u[index]``."""
@@ -163,10 +262,29 @@ class TargetFinger:
             return self.force
         v = (x - self.x_prev) / dt
         self.t_prev, self.x_prev = t, x
-        lam = self.law.update(x, v, np.asarray(x_d, float), np.asarray(v_d, float), dt)
+        x_d = np.asarray(x_d, float)
+        heard = self.peers_heard(t)
+        if heard and not self.agrees:
+            self.join(t - dt, x_d - x)
+        elif heard:
+            self.agree()
+        else:
+            self.frozen_s += dt
+        lam = self.law.update(x, v, x_d, np.asarray(v_d, float), dt, integrate=heard)
+        self.history.append((t, self.law.integral.copy()))
         port_velocity = float(self.u[self.index] @ (np.asarray(v_d, float) - v))
         self.force = self.port.step(float(lam[self.index]), port_velocity, dt, enabled=self.passivity)
         return self.force
+
+
+def share_laws(fingers: list[TargetFinger], t: float) -> None:
+    """Each finger hears the other two's law at measurement time t (what target/law carries in
+    the graph; the experiment mode calls it every LAW_EVERY answers, as the nodes publish)."""
+    laws = [f.shared() for f in fingers]
+    for f in fingers:
+        for g, (integral, agrees) in zip(fingers, laws):
+            if g is not f:
+                f.hear(g.index, t, integral, agrees)
 
 
 def line_offsets(x: FloatArray, a: FloatArray, b: FloatArray) -> tuple[float, float]:
