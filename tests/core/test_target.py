@@ -235,7 +235,7 @@ def test_fingers_that_drifted_apart_agree_again_even_with_late_laws(late: int) -
             _, t, laws = pending.pop(0)
             for group, group_laws in ((ref, laws[:3]), (off, laws[3:])):
                 for f in group:
-                    for g, (integral, agrees) in zip(group, group_laws):
+                    for g, (integral, agrees) in zip(group, group_laws, strict=True):
                         if g is not f:
                             f.hear(g.index, t, integral, agrees)
     got = off[0].law.integral - ref[0].law.integral

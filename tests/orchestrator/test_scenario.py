@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -108,6 +109,17 @@ def test_overrides_are_typed_and_checked() -> None:
         parse_override("rate_hz=7")
 
 
+def test_a_bare_json_value_is_passed_as_its_json_text() -> None:
+    """--set shape_planner.desired_shape={"kind": ...} without YAML quoting: the JSON text the
+    parameter takes (it used to be refused as "a bool, int, float, string or a list")."""
+    node, param, value = parse_override('shape_planner.desired_shape={"kind":"circle","radius":0.05}')
+    assert (node, param) == ("shape_planner", "desired_shape")
+    assert json.loads(value) == {"kind": "circle", "radius": 0.05}
+    _, _, regions = parse_override('deformable_sim.regions=[{"kind": "circle", "radius": 0.01}]')
+    assert json.loads(regions) == [{"kind": "circle", "radius": 0.01}]
+    assert parse_override("p.goal=[0.01, 0.02]")[2] == [0.01, 0.02], "a flat list stays a list parameter"
+
+
 def test_ros_args_and_resolved_parameters(tmp_path: Path) -> None:
     f = tmp_path / "p.yaml"
     f.write_text(yaml.safe_dump({"/**": {"ros__parameters": {"rate_hz": 5.0, "exit_code": 1}},
@@ -208,3 +220,13 @@ def test_a_bad_value_in_a_later_params_file_is_refused(tmp_path: Path) -> None:
                   else n for n in sc.nodes)
     with pytest.raises(ScenarioError, match=r"needle_actuator.max_speed must be a finite number, got 'fast'"):
         check_scenario(replace(sc, nodes=nodes))
+
+
+def test_a_set_of_a_parameter_the_node_does_not_have_is_refused(capsys: pytest.CaptureFixture[str]) -> None:
+    """A typo (target_gain for target_kp) used to be set, recorded as applied and ignored."""
+    from pliant_orchestrator.cli import main
+
+    assert main(["experiment", "target_point", "--set", "finger_controller.target_gain=1"]) == 2
+    err = capsys.readouterr().err
+    assert "finger_controller.target_gain" in err and "has no parameter 'target_gain'" in err, err
+    assert "target_kp" in err or "target_ki" in err, "the nearest names are offered"

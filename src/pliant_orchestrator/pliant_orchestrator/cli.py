@@ -61,9 +61,11 @@ def _domain(value: str | None) -> int:
 
 
 def _scenario(args: argparse.Namespace) -> Any:
-    from pliant_orchestrator.scenario import apply_overrides, load_scenario, shape_override
+    from pliant_orchestrator.paramcheck import check_override_names
+    from pliant_orchestrator.scenario import apply_overrides, load_scenario, parse_override, shape_override
 
     scenario = apply_overrides(load_scenario(args.scenario), args.set or [], getattr(args, "duration", None))
+    check_override_names(scenario, [parse_override(t)[:2] for t in args.set or []])
     if args.shape:
         scenario = shape_override(scenario, args.shape)
     return scenario
@@ -143,6 +145,31 @@ def cmd_experiment(args: argparse.Namespace) -> int:
     run_dir = Path(args.run_dir) if args.run_dir else default_run_dir(scenario)
     code, _ = run_experiment(scenario, run_dir, say=lambda line: print(f"[pliant] {line}", flush=True),
                              seeds=args.seeds)
+    return code
+
+
+def cmd_campaign(args: argparse.Namespace) -> int:
+    from pliant_orchestrator.campaign import (
+        check_jobs,
+        default_out_dir,
+        load_campaign,
+        resume_campaign,
+        run_campaign,
+    )
+
+    jobs = check_jobs(args.jobs)
+    if args.resume:
+        out_dir = Path(args.resume)
+        campaign = resume_campaign(out_dir)
+        if args.file and load_campaign(args.file).name != campaign.name:
+            raise PliantError(f"--resume {out_dir} holds campaign {campaign.name!r}, not {args.file!r}")
+    elif args.file:
+        campaign = load_campaign(args.file)
+        out_dir = Path(args.out) if args.out else default_out_dir(campaign)
+    else:
+        raise PliantError("campaign: give a campaign file (or a shipped campaign's name), or --resume DIR")
+    code, _ = run_campaign(campaign, out_dir, jobs=jobs, graph=args.graph, figures=args.figures,
+                           say=lambda line: print(f"[pliant campaign] {line}", flush=True))
     return code
 
 
@@ -264,6 +291,17 @@ def build_parser() -> argparse.ArgumentParser:
                    "(default runs/<timestamp>-<scenario>-fuzz/)")
     f.add_argument("--quiet", action="store_true", help="do not echo node output (it is still logged)")
     f.set_defaults(func=cmd_fuzz, shape=None)
+
+    c = sub.add_parser("campaign", help="run a scenario over a grid of parameters and seeded draws: results.csv, "
+                       "summary.md (per condition: n, pass rate, median / p95 / max) and plots")
+    c.add_argument("file", nargs="?", help="campaign file (YAML) or a shipped campaign's name (config/campaigns)")
+    c.add_argument("--jobs", type=int, help="experiment-mode runs at once (default: the cores)")
+    c.add_argument("--resume", metavar="DIR", help="go on with the campaign in DIR: run only its unfinished cells")
+    c.add_argument("--graph", action="store_true", help="graph runs (real DDS), one at a time, each on a free "
+                   "domain id, instead of experiment mode")
+    c.add_argument("--out", metavar="DIR", help="output directory (default campaigns/<timestamp>-<name>/)")
+    c.add_argument("--figures", action="store_true", help="also make each run's own figures (slower)")
+    c.set_defaults(func=cmd_campaign)
 
     s = sub.add_parser("scenarios", help="list the scenarios, one line each")
     s.set_defaults(func=cmd_scenarios)

@@ -59,7 +59,8 @@ def shape_groups(scenario: Scenario) -> list[tuple[NodeSpec, NodeSpec, list[Node
 
 
 def run_experiment(scenario: Scenario, run_dir: Path, say: Callable[[str], None] = print, *,
-                   seeds: int = 0) -> tuple[int, dict[str, Any]]:
+                   seeds: int = 0, report: bool = True) -> tuple[int, dict[str, Any]]:
+    """Run it, write summary.json (and the figures unless ``report`` is False); (exit code, summary)."""
     run_dir.mkdir(parents=True, exist_ok=True)
     (run_dir / "scenario.yaml").write_text(yaml.safe_dump(scenario.to_dict(), sort_keys=False), encoding="utf-8")
     started_at = datetime.now(UTC).astimezone()
@@ -79,7 +80,7 @@ def run_experiment(scenario: Scenario, run_dir: Path, say: Callable[[str], None]
     else:
         metrics = _run_shape(scenario, run_dir, say)
         kind, traces = "shape", [p.name for p in run_dir.glob("shape_trace*.npz")]
-    artefacts = [str(p.relative_to(run_dir)) for p in make_report(kind, run_dir)]
+    artefacts = [str(p.relative_to(run_dir)) for p in make_report(kind, run_dir)] if report else []
     finite = {k: v for k, v in sorted(metrics.items()) if isinstance(v, float) and math.isfinite(v)}
     # With --seeds every seeded run is held to the scenario's expectations.
     expectations, unmet = judge_runs(scenario.expect, per_run) if per_run else judge(scenario.expect, finite)

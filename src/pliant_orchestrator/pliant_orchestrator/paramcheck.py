@@ -168,3 +168,36 @@ def check_scenario(scenario: Any) -> None:
 
     for spec in scenario.nodes:
         check_parameters(spec.label, spec.executable, resolved_parameters(spec))
+
+
+ROS_PARAMS = ("use_sim_time", "qos_overrides", "start_type_description_service")
+
+
+def check_override_names(scenario: Any, keys: list[tuple[str, str]], what: str = "--set") -> None:
+    """Each (node, param) given explicitly (--set, a campaign's keys) names a parameter that
+    node declares: a typo would otherwise be set, recorded and ignored by the node."""
+    from pliant_orchestrator.run import resolved_parameters
+
+    for node, name in keys:
+        for spec in scenario.nodes:
+            if node not in (spec.label, spec.name) or name.split(".", 1)[0] in ROS_PARAMS:
+                continue
+            table_of = NODE_TABLES.get(spec.executable)
+            if table_of is None:
+                continue
+            table = table_of(resolved_parameters(spec))
+            if name not in table:
+                close = sorted(table, key=lambda k: _distance(k, name))[:3]
+                raise ScenarioError(f"{what} {node}.{name}: {spec.label} ({spec.executable}) has no parameter "
+                                    f"{name!r}; nearest: {', '.join(close)}")
+
+
+def _distance(a: str, b: str) -> int:
+    """Edit distance (for "did you mean")."""
+    prev = list(range(len(b) + 1))
+    for i, ca in enumerate(a, 1):
+        cur = [i]
+        for j, cb in enumerate(b, 1):
+            cur.append(min(prev[j] + 1, cur[j - 1] + 1, prev[j - 1] + (ca != cb)))
+        prev = cur
+    return prev[-1]

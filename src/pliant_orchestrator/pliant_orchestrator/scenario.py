@@ -6,6 +6,7 @@ so a malformed file fails with one clear message and no process is left half-sta
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import re
@@ -508,6 +509,10 @@ def parse_override(text: str) -> tuple[str, str, Any]:
         value = yaml.safe_load(raw) if raw != "" else ""
     except yaml.YAMLError:
         value = raw
+    if isinstance(value, dict) or (isinstance(value, list) and any(isinstance(v, (dict, list)) for v in value)):
+        # A JSON-valued parameter (desired_shape, regions) given bare: its JSON text, as the
+        # parameter takes it, not the "bool, int, float, string or list" refusal.
+        value = json.dumps(value)
     return node, param, _param_value(value, f"--set {key}")
 
 
@@ -528,8 +533,6 @@ def apply_overrides(scenario: Scenario, overrides: list[str], duration_s: float 
 
 def shape_override(scenario: Scenario, shape_json: str) -> Scenario:
     """Set the desired shape of every shape_planner (validated now, before anything starts)."""
-    import json
-
     from pliant_core.shape.curves import curve_from_config
 
     try:

@@ -282,7 +282,7 @@ def share_laws(fingers: list[TargetFinger], t: float) -> None:
     the graph; the experiment mode calls it every LAW_EVERY answers, as the nodes publish)."""
     laws = [f.shared() for f in fingers]
     for f in fingers:
-        for g, (integral, agrees) in zip(fingers, laws):
+        for g, (integral, agrees) in zip(fingers, laws, strict=True):
             if g is not f:
                 f.hear(g.index, t, integral, agrees)
 

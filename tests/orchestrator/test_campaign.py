@@ -1,0 +1,180 @@
+"""Campaigns: the file checked field by field, seeded draws shared across conditions, the same
+results whatever --jobs, failing cells recorded, --resume and Ctrl-C (experiment mode)."""
+
+from __future__ import annotations
+
+import csv
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import yaml
+
+from pliant_orchestrator.campaign import load_campaign, parse_campaign, run_campaign
+from pliant_orchestrator.errors import ScenarioError
+from pliant_orchestrator.scenario import parse_override
+
+
+def small(**extra: Any) -> dict[str, Any]:
+    """Target point, 1 s of task: about a second a run."""
+    data: dict[str, Any] = {
+        "name": "small", "scenario": "target_point",
+        "set": {"target_planner.task_duration_s": 1.0},
+        "grid": {"finger_controller.target_control": ["pi", "passivity"]},
+        "draws": {"target_planner.goal": {"circle": {"radius": [0.008, 0.012]}}},
+        "repeats": 2, "metrics": ["target_error_final_m", "path_deviation_max_m"],
+    }
+    data.update(extra)
+    return data
+
+
+def write(tmp_path: Path, data: dict[str, Any]) -> Path:
+    path = tmp_path / "c.yaml"
+    path.write_text(yaml.safe_dump(data), encoding="utf-8")
+    return path
+
+
+@pytest.mark.parametrize("change, message", [
+    ({"grids": {}}, "unknown key"),
+    ({"scenario": ""}, "scenario must name"),
+    ({"grid": {"finger_controller.target_control": []}}, "grid.finger_controller.target_control: must be a "
+     "non-empty list"),
+    ({"grid": {"kp": [1]}}, r"expected node\.param=value"),
+    ({"draws": {"target_planner.goal": {"gauss": [0, 1]}}}, "draws.target_planner.goal: must be one of"),
+    ({"draws": {"target_planner.goal": {"uniform": [1.0, 0.0]}}}, "low must not exceed high"),
+    ({"draws": {"target_planner.goal": {"circle": {"radius": [0.02, 0.01]}}}}, "r_min <= r_max"),
+    ({"draws": {"target_planner.goal": {"box": {"low": [0, 0], "high": [1]}}}}, "same length"),
+    ({"draws": {"finger_controller.target_control": {"choice": ["pi"]}}}, "both in grid and in draws"),
+    ({"repeats": 0}, "repeats must be an integer >= 1"),
+    ({"metrics": "x"}, "metrics must be a list"),
+])
+def test_a_malformed_campaign_names_the_field(change: dict[str, Any], message: str) -> None:
+    with pytest.raises(ScenarioError, match=message):
+        parse_campaign(small(**change))
+
+
+def test_an_unknown_parameter_is_refused_before_any_run(tmp_path: Path) -> None:
+    with pytest.raises(ScenarioError, match="target_gain"):
+        load_campaign(str(write(tmp_path, small(grid={"finger_controller.target_gain": [1.0]}))))
+    with pytest.raises(ScenarioError, match="no campaign file"):
+        load_campaign(str(tmp_path / "none.yaml"))
+
+
+def test_draws_are_seeded_shared_across_conditions_and_in_range() -> None:
+    c = parse_campaign(small(repeats=5, draws={
+        "target_planner.goal": {"circle": {"radius": [0.008, 0.012], "centre": [0.001, 0.0]}},
+        "deformable_sim.stiffness": {"uniform": [40.0, 60.0]},
+        "magnetic_tracker.seed": {"seed": 1000}}))
+    cells = c.cells()
+    assert len(cells) == 10 and [x.index for x in cells] == list(range(10))
+    pi, passivity = cells[:5], cells[5:]
+    assert [x.draws for x in pi] == [x.draws for x in passivity], "paired: the same draws in every condition"
+    assert len({repr(x.draws) for x in pi}) == 5, "each repeat draws anew"
+    for x in pi:
+        d = dict(x.draws)
+        r = math.dist(d["target_planner.goal"], [0.001, 0.0])
+        assert 0.008 <= r <= 0.012 and 40.0 <= d["deformable_sim.stiffness"] <= 60.0
+        assert d["magnetic_tracker.seed"] == 1000 + x.repeat
+    again = parse_campaign(small(repeats=5)).cells()[3].draws
+    assert again == parse_campaign(small(repeats=5)).cells()[3].draws, "the same seed, the same draws"
+    assert parse_campaign(small(repeats=5, seed=1)).cells()[3].draws != again
+
+
+def test_a_mapping_value_reaches_the_node_as_json() -> None:
+    from pliant_orchestrator.campaign import override_text
+
+    text = override_text("shape_planner.desired_shape", {"kind": "circle", "radius": 0.05})
+    assert parse_override(text)[2] == '{"kind": "circle", "radius": 0.05}'
+    assert parse_override(override_text("target_planner.goal", [0.01, 0.002]))[2] == [0.01, 0.002]
+    assert parse_override(override_text("finger_controller.target_control", "pi"))[2] == "pi"
+
+
+def rows(path: Path) -> list[dict[str, str]]:
+    with path.open(encoding="utf-8") as f:
+        return list(csv.DictReader(f))
+
+
+def test_the_same_results_whatever_the_jobs_with_a_failing_cell_recorded(tmp_path: Path) -> None:
+    # target_kp -1 is out of its range: that condition's cells fail with the reason, the rest run.
+    data = small(grid={"finger_controller.target_control": ["pi", "passivity"],
+                       "finger_controller.target_kp": [25.0, -1.0]}, repeats=1)
+    campaign = parse_campaign(data, write(tmp_path, data))
+    lines: list[str] = []
+    code1, info1 = run_campaign(campaign, tmp_path / "one", jobs=1, say=lines.append)
+    code2, _ = run_campaign(campaign, tmp_path / "two", jobs=2, say=lambda _: None)
+    assert code1 == code2 == 1, "some cells failed"
+    one, two = (tmp_path / d / "results.csv" for d in ("one", "two"))
+    assert one.read_bytes() == two.read_bytes(), "the same numbers, whatever --jobs"
+    table = rows(one)
+    assert [r["cell"] for r in table] == ["0", "1", "2", "3"]
+    bad = [r for r in table if r["finger_controller.target_kp"] == "-1.0"]
+    assert len(bad) == 2 and all(r["ok"] == "false" and "target_kp" in r["reason"] for r in bad)
+    good = [r for r in table if r["finger_controller.target_kp"] == "25.0"]
+    assert all(float(r["target_error_final_m"]) < 0.02 for r in good), good
+    assert all("expect:target_error_final_m lt 0.0005" in r for r in table)
+    summary = (tmp_path / "one" / "summary.md").read_text(encoding="utf-8")
+    assert "| finger_controller.target_control=pi, finger_controller.target_kp=25.0 | 1 |" in summary
+    assert "## Failed runs" in summary and "target_kp" in summary
+    assert (tmp_path / "one" / "plots" / "target_error_final_m.png").stat().st_size > 1000
+    failed = sum(r["ok"] == "false" for r in table)  # 1 s of task: the error goal may be unmet too
+    assert any(f"4/4 cells, {failed} failed" in line and "ETA" in line for line in lines), lines
+    assert info1["failed"] == failed >= 2
+
+
+def test_resume_runs_only_the_unfinished_cells(tmp_path: Path) -> None:
+    from pliant_orchestrator.campaign import resume_campaign
+
+    data = small(repeats=2, grid={"finger_controller.target_control": ["pi"]})
+    out = tmp_path / "out"
+    code1, _ = run_campaign(parse_campaign(data, write(tmp_path, data)), out, say=lambda _: None)
+    first = (out / "results.csv").read_bytes()
+    (out / "cells" / "1" / "row.json").unlink()
+    lines: list[str] = []
+    code, _ = run_campaign(resume_campaign(out), out, say=lines.append)
+    assert code == code1 and "1 already done" in lines[0], lines[0]
+    assert sum("cells," in line for line in lines) == 1, "one cell ran again"
+    assert (out / "results.csv").read_bytes() == first
+    with pytest.raises(ScenarioError, match="not a campaign directory"):
+        resume_campaign(tmp_path)
+
+
+def test_ctrl_c_stops_cleanly_and_keeps_the_finished_cells(tmp_path: Path) -> None:
+    data = small(repeats=6)
+    path = write(tmp_path, data)
+    out = tmp_path / "out"
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    proc = subprocess.Popen([sys.executable, "-m", "pliant_orchestrator.cli", "campaign", str(path), "--jobs", "2",
+                             "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            env=env, start_new_session=True)
+    assert proc.stdout is not None
+    seen = []
+    deadline = time.monotonic() + 120
+    for line in proc.stdout:
+        seen.append(line)
+        if "cells," in line or time.monotonic() > deadline:
+            break
+    os.killpg(proc.pid, signal.SIGINT)  # as a terminal's Ctrl-C: the whole group
+    rest, _ = proc.communicate(timeout=60)
+    text = "".join(seen) + rest
+    assert proc.returncode == 130, text
+    assert "interrupted:" in text and "--resume" in text and "Traceback" not in text, text
+    done = rows(out / "results.csv")
+    assert 1 <= len(done) < 12, text
+    assert len(list((out / "cells").glob("*/row.json"))) == len(done)
+    # No worker left behind (multiprocessing's resource tracker leaves once it sees the
+    # campaign gone: give it a moment).
+    deadline = time.monotonic() + 10.0
+    while True:
+        left = subprocess.run(["pgrep", "-g", str(proc.pid)], capture_output=True, text=True).stdout.split()
+        if not left or time.monotonic() > deadline:
+            break
+        time.sleep(0.1)
+    assert not left, f"processes of the campaign's group still running: {left}"
+    assert np.isfinite([float(r["target_error_final_m"]) for r in done]).all()
