@@ -62,7 +62,7 @@ def comparison() -> None:
                 m = run_shape_experiment(SIM, {"planner": planner, "desired_shape": json.dumps(spec),
                                                "model_stiffness_scale": scale},
                                          {"model_stiffness_scale": scale}).metrics
-                t1 = m["time_to_1pct_s"]
+                t1 = m["time_to_1pct_of_initial_s"]
                 t1s = f"{t1:13.2f}" if math.isfinite(t1) else f"{'not reached':>13}"
                 print(f"{name:<9}{scale:>7.0%}  {planner:<19}{m['rms_error_final_m'] * 1e3:15.5f}"
                       f"{m['rms_error_final_rel'] * 100:10.3f}{t1s}{m['finger_travel_m']:11.3f}"

@@ -44,6 +44,21 @@ def test_curves_have_the_right_size_and_orientation() -> None:
     assert d.max() < 1e-12
 
 
+@pytest.mark.parametrize("spec", [
+    {"kind": "ellipse", "a": 0.06, "b": 0.04}, {"kind": "circle", "radius": 0.05},
+    {"kind": "rectangle", "width": 0.08, "height": 0.05}, {"kind": "square", "side": 0.08},
+    {"kind": "polygon", "vertices": [[0.04, 0.0], [0.0, 0.03], [-0.04, 0.0], [0.0, -0.05]]},
+    {"kind": "parametric", "x": "0.05*cos(t)", "y": "0.03*sin(t) + 0.005*sin(3*t)"},
+])
+def test_every_kind_takes_centre_and_rotation(spec: dict) -> None:
+    """A polygon refused them ("unknown key(s)"), though every other kind took them."""
+    base = curve_from_config(spec)
+    moved = curve_from_config({**spec, "centre": [0.01, -0.02], "rotation": 0.7})
+    c, s_ = math.cos(0.7), math.sin(0.7)
+    want = base.centroid @ np.array([[c, s_], [-s_, c]]) + [0.01, -0.02]
+    assert np.allclose(moved.centroid, want, atol=1e-9) and abs(moved.area - base.area) < 1e-9 * max(base.area, 1)
+
+
 @pytest.mark.parametrize(
     ("spec", "message"),
     [
@@ -209,7 +224,7 @@ def test_settle_time_and_metrics() -> None:
     s = m.summary()
     assert abs(s["rms_error_initial_m"] - 0.003 * math.sqrt(2)) < 1e-15 and s["rms_error_final_m"] == 0.0
     assert s["peak_finger_force_n"] == 2.0 and abs(s["finger_travel_m"] - 2 * 0.003 * math.sqrt(2)) < 1e-15
-    assert s["time_to_1pct_s"] == 1.0
+    assert s["time_to_1pct_of_initial_s"] == 1.0
 
 
 # ------------------------------------------------------------------ closed loop
@@ -223,7 +238,7 @@ def test_shape_control_converges_with_the_model_stiffness_off_by_30_percent(spec
     assert m["rms_error_final_rel"] < 0.01, m
     assert m["rms_error_final_m"] < 0.01 * m["rms_error_initial_m"]
     assert m["peak_finger_force_n"] <= 10.0
-    assert m["time_to_1pct_s"] < 4.0
+    assert m["time_to_1pct_of_initial_s"] < 4.0
 
 
 def test_experiment_is_deterministic_and_estimation_planner_converges() -> None:

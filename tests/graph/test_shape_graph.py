@@ -27,8 +27,8 @@ def test_orchestrated_shape_run_agrees_with_experiment_mode(tmp_path: Path, ros_
     for m in (g, e):
         assert m["rms_error_final_rel"] < 0.01
         assert m["peak_finger_force_n"] <= 10.0
-        for key in ("rms_error_final_m", "rms_error_final_rel", "time_to_5pct_s", "time_to_1pct_s",
-                    "peak_finger_force_n"):
+        for key in ("rms_error_final_m", "rms_error_final_rel", "time_to_5pct_of_initial_s",
+                    "time_to_1pct_of_initial_s", "peak_finger_force_n"):
             assert key in m
     # The simulator free-runs at 1.0x (the shipped default): the loop's own latency, measured.
     # (Its latency goal lives in `scripts/pliant bench loop`: a fresh-clone suite with two busy
@@ -40,7 +40,7 @@ def test_orchestrated_shape_run_agrees_with_experiment_mode(tmp_path: Path, ros_
     # Stated tolerances between the DDS graph (latency, jitter, asynchronous start) and the stepped run.
     assert abs(g["rms_error_initial_m"] - e["rms_error_initial_m"]) < 2e-4, "same object, same plan"
     assert abs(g["rms_error_final_m"] - e["rms_error_final_m"]) < 2e-4
-    assert abs(g["time_to_1pct_s"] - e["time_to_1pct_s"]) < 2.0
+    assert abs(g["time_to_1pct_of_initial_s"] - e["time_to_1pct_of_initial_s"]) < 2.0
     assert abs(g["peak_finger_force_n"] - e["peak_finger_force_n"]) < 0.5
     for run in (graph, exp):
         assert {"shapes.png", "rms_error.png", "shape_trace.npz"} <= set(run["artefacts"])

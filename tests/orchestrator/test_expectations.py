@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 
 from pliant_orchestrator.expectations import Expectation, format_results, judge, judge_runs, parse_expectations
@@ -64,3 +66,15 @@ def test_every_shipped_task_scenario_declares_its_goals() -> None:
         # Written back in the resolved scenario of the run directory, parseable again.
         again = parse_expectations(sc.to_dict()["expect"], name)
         assert again == sc.expect
+
+
+def test_the_console_summary_says_which_metrics_were_not_reached(tmp_path: Path) -> None:
+    """A settling time the run never reached used to vanish from the console."""
+    from pliant_orchestrator.run import format_summary
+
+    summary = {"scenario": "s", "ok": False, "reason": "r", "wall_time_s": 1.0, "ready_after_s": 0.1, "nodes": {},
+               "metrics": {"rms_error_final_m": 1e-3}, "metrics_not_reached": ["time_to_1pct_of_initial_s"],
+               "expectations": [], "artefacts": []}
+    text = format_summary(summary, tmp_path)
+    assert "rms_error_final_m" in text
+    assert any(line.split() == ["time_to_1pct_of_initial_s", "not", "reached"] for line in text.splitlines()), text

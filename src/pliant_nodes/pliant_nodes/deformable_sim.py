@@ -319,6 +319,8 @@ class DeformableSim(PliantNode):
             else:
                 self.sim.set_forces(ids, values)
             self.accepted += 1
+            if self.accepted == 1:
+                self.get_logger().info(f"first finger command accepted at sim time {self.sim.t:.3f} s")
             stamp, wall = cv.seconds_from_stamp(msg.header.stamp), self.wall_s()
             self.lag_max = max(self.lag_max, self.sim.t - stamp)
             self.latency.answered(stamp, wall)

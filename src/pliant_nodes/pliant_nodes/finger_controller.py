@@ -111,6 +111,8 @@ class FingerControllerNode(PliantNode):
             self.get_logger().warning(f"ignored finger state: {exc}", throttle_duration_sec=2.0)
             return
         if self.desired is None:
+            self.get_logger().info("finger states arrive; no desired contacts yet (shape/desired_contacts): "
+                                   "no command", throttle_duration_sec=2.0)
             return
         gaps = self.gate.gaps
         dt = self.gate.answer(cv.seconds_from_stamp(msg.header.stamp))
@@ -132,6 +134,8 @@ class FingerControllerNode(PliantNode):
         except InputError as exc:
             self.get_logger().warning(f"ignored: {exc}", throttle_duration_sec=2.0)
             return
+        if self.desired is None:  # what a respawned controller waits on: say when it has it
+            self.get_logger().info(f"desired contacts received ({len(pts)} points): controlling")
         self.desired = pts
         self.desired_own = pts[self.ids_arr]
         # Feed-forward: the model's forces at the desired contacts (they change at the plan's rate).

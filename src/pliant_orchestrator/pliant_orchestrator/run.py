@@ -322,6 +322,7 @@ def run_scenario(scenario: Scenario, opts: RunOptions) -> RunResult:
                        for p in procs if isinstance(p.spec, ContainerSpec)},
         "orchestrator_cpu_core_fraction": cpu.get("(orchestrator)"),
         "metrics": final_metrics,
+        "metrics_not_reached": sorted(k for k, v in metrics.items() if not math.isfinite(v)),
         "expectations": expectations,
         "contract": {"endpoints_checked": len(seen), "violations": violations},
         "foreign_run_messages": foreign,
@@ -492,10 +493,13 @@ def format_summary(summary: dict[str, Any], run_dir: Path) -> str:
     if summary.get("orchestrator_cpu_core_fraction") is not None:
         lines.append(f"  {'(orchestrator)':<24} cpu {summary['orchestrator_cpu_core_fraction'] * 100:.1f} % "
                      "(of one core, from readiness to the stop)")
-    if summary["metrics"]:
+    not_reached = summary.get("metrics_not_reached", [])
+    if summary["metrics"] or not_reached:
         lines.append("metrics:")
         for k, v in summary["metrics"].items():
             lines.append(f"  {k:<32} {v:.6g}")
+        for k in not_reached:  # e.g. a settling time the run never reached
+            lines.append(f"  {k:<32} not reached")
     if summary.get("expectations"):
         lines.append("expectations:")
         lines.extend(format_results(summary["expectations"]))

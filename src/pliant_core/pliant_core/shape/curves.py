@@ -27,7 +27,7 @@ _ALLOWED_FUNCS = {"sin": np.sin, "cos": np.cos, "tan": np.tan, "sqrt": np.sqrt, 
 _ALLOWED_NAMES = {"t", "pi"}
 _PLACE = {"centre", "rotation"}
 _KEYS = {"ellipse": {"a", "b"} | _PLACE, "circle": {"radius"} | _PLACE, "rectangle": {"width", "height"} | _PLACE,
-         "square": {"side"} | _PLACE, "polygon": {"vertices"}, "parametric": {"x", "y"} | _PLACE}
+         "square": {"side"} | _PLACE, "polygon": {"vertices"} | _PLACE, "parametric": {"x", "y"} | _PLACE}
 
 
 def _cross(a: FloatArray, b: FloatArray) -> FloatArray:
@@ -218,7 +218,8 @@ def curve_from_config(spec: Mapping[str, Any], samples: int = 720) -> Curve:
     - ``rectangle``: ``width``, ``height``; ``square``: ``side``;
     - ``polygon``: ``vertices`` [[x, y], …];
     - ``parametric``: ``x``, ``y`` expressions of ``t`` ∈ [0, 2π) (sin, cos, sqrt, … and pi);
-    all but polygon take ``centre`` [x, y] and ``rotation``.
+    every kind takes ``centre`` [x, y] and ``rotation`` (a polygon's vertices are rotated about
+    the origin, then moved by the centre, like the other kinds' own coordinates).
     """
     if not isinstance(spec, Mapping) or "kind" not in spec:
         raise ConfigError(f"desired shape must be a mapping with 'kind' (one of {KINDS}), got {spec!r}")
@@ -247,6 +248,7 @@ def curve_from_config(spec: Mapping[str, Any], samples: int = 720) -> Curve:
         verts = np.asarray(spec.get("vertices", []), dtype=float)
         if verts.ndim != 2 or verts.shape[1] != 2:
             raise ConfigError("desired shape polygon: vertices must be a list of [x, y] pairs (m)")
+        verts = _place(verts, spec)
         v, desc = verts, f"polygon of {len(verts)} vertices"
         if len(verts) >= 3 and not self_intersections(verts):
             closed = np.vstack([verts, verts[:1]])

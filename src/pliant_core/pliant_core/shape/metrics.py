@@ -84,8 +84,8 @@ class ShapeMetrics:
             "rms_error_final_rel": float(r[-1]) / self.radius if len(r) else math.nan,
             "total_error_final_m": self.total[-1] if self.total else math.nan,
             "max_contact_error_final_m": float(self.errors.max()) if self.errors.size else math.nan,
-            "time_to_5pct_s": settle_time(t, r, 0.05 * r0) - float(t[0]) if len(t) else math.nan,
-            "time_to_1pct_s": settle_time(t, r, 0.01 * r0) - float(t[0]) if len(t) else math.nan,
+            "time_to_5pct_of_initial_s": settle_time(t, r, 0.05 * r0) - float(t[0]) if len(t) else math.nan,
+            "time_to_1pct_of_initial_s": settle_time(t, r, 0.01 * r0) - float(t[0]) if len(t) else math.nan,
             "peak_finger_force_n": self.peak_force,
             "finger_travel_m": self.travel,
         }
