@@ -280,3 +280,34 @@ def test_contact_guard_refuses_plans_no_finger_can_reach() -> None:
         guard.check(np.where(np.arange(36)[:, None] == 3, 1e300 * np.inf, near))
     with pytest.raises(InputError, match="35 points for 36 fingers"):
         guard.check(near[:35])
+
+
+def test_feature_rays_meet_any_star_shaped_curve_even_through_its_vertices() -> None:
+    """Property test over 200 seeded star-shaped polygons (3-60 vertices, radii 0.2-1.8 of
+    the mean): every ray from the centre meets the curve at a point on it, rays through the
+    vertices included. A ray through a vertex used to miss by rounding (u = -8e-15) and the
+    estimation planner refused the object's own rest circle."""
+    from pliant_core.shape.curves import radial_distances
+
+    rng = np.random.default_rng(21)
+    for _ in range(200):
+        n = int(rng.integers(3, 61))
+        theta = np.sort(rng.uniform(0, 2 * np.pi, n))
+        if np.diff(np.concatenate([theta, theta[:1] + 2 * np.pi])).max() >= np.pi:
+            continue  # a gap of π or more: the centre is not inside
+        radius = 0.05 * rng.uniform(0.2, 1.8, n)
+        centre = rng.normal(scale=0.01, size=2)
+        poly = centre + radius[:, None] * np.stack([np.cos(theta), np.sin(theta)], axis=1)
+        rays = np.concatenate([theta, rng.uniform(0, 2 * np.pi, 50)])
+        r = radial_distances(poly, centre, rays)
+        assert np.all(np.isfinite(r)) and np.all(r > 0)
+        hits = centre + r[:, None] * np.stack([np.cos(rays), np.sin(rays)], axis=1)
+        assert np.allclose(r[:n], radius, rtol=1e-9), "a ray through a vertex ends at that vertex"
+        edges = np.roll(poly, -1, axis=0) - poly
+        rel = hits[:, None, :] - poly[None, :, :]
+        t = np.clip(np.einsum("hkj,kj->hk", rel, edges) / np.einsum("kj,kj->k", edges, edges), 0, 1)
+        gap = np.linalg.norm(rel - t[..., None] * edges[None], axis=2).min(axis=1)
+        assert gap.max() < 1e-12, "every crossing lies on the curve"
+    disc = disc_mesh(R, 36).boundary  # the rest circle, with rays through every vertex
+    angles = np.arctan2(disc[:, 1], disc[:, 0])
+    assert np.allclose(radial_distances(disc, np.zeros(2), angles), R, rtol=1e-9)

@@ -162,7 +162,11 @@ def radial_distances(poly: FloatArray, centre: FloatArray, angles: FloatArray) -
     with np.errstate(divide="ignore", invalid="ignore"):
         r = _cross(a[None, :, :], e[None, :, :]) / den
         u = _cross(a[None, :, :], dirs[:, None, :]) / den
-    ok = (np.abs(den) > 1e-18) & (u >= 0) & (u <= 1) & (r > 0)
+    # u is where the ray meets the edge (0 and 1: its ends). A ray through a vertex meets both
+    # edges there, at u = 1 and u = 0 up to rounding (u = -8e-15 refused the rest circle of a
+    # 36-point disc): a little slack keeps the crossing.
+    slack = 1e-9
+    ok = (np.abs(den) > 1e-18) & (u >= -slack) & (u <= 1 + slack) & (r > 0)
     out = np.where(ok, r, -np.inf).max(axis=1)
     if not np.all(np.isfinite(out)):
         raise ConfigError("a feature ray does not meet the shape: its centre lies outside it")
