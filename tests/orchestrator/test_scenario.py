@@ -230,3 +230,14 @@ def test_a_set_of_a_parameter_the_node_does_not_have_is_refused(capsys: pytest.C
     err = capsys.readouterr().err
     assert "finger_controller.target_gain" in err and "has no parameter 'target_gain'" in err, err
     assert "target_kp" in err or "target_ki" in err, "the nearest names are offered"
+
+
+def test_a_shape_the_planner_refuses_is_refused_before_any_node_starts() -> None:
+    """The estimation planner's feature rays must meet the shape: a shape beside the object
+    used to start every node, then the planner exited 2 mid-run."""
+    far = '{"kind": "circle", "radius": 0.01, "centre": [0.2, 0.0]}'
+    sc = apply_overrides(load_scenario("shape_ellipse"), ["shape_planner.planner=estimation",
+                                                          f"shape_planner.desired_shape={far}"])
+    with pytest.raises(ScenarioError, match="shape_planner: a feature ray does not meet the shape"):
+        check_scenario(sc)
+    check_scenario(apply_overrides(load_scenario("shape_ellipse"), ["shape_planner.planner=estimation"]))

@@ -139,8 +139,19 @@ def _needle_ekf_whole(p: Mapping[str, Any]) -> None:
     make_ekf(resolve_table(EKF_PARAMS, {k: v for k, v in p.items() if k in EKF_PARAMS}, "needle_ekf"))
 
 
+def _shape_planner_whole(p: Mapping[str, Any]) -> None:
+    """The planner built as the node will build it: a shape it refuses (the estimation
+    planner's feature rays must all meet it) is refused before any node starts, not by the
+    planner node after the others have (exit 2 mid-run)."""
+    from pliant_core.deformable.config import SIM_PARAMS
+    from pliant_core.shape.task import PLANNER_PARAMS, make_planner
+
+    make_planner({k: v for k, v in p.items() if k in PLANNER_PARAMS}, {k: v for k, v in p.items() if k in SIM_PARAMS})
+
+
 # executable → a check of values that bind each other (e.g. a start value inside its bounds)
-NODE_WHOLE_CHECKS: dict[str, Callable[[Mapping[str, Any]], None]] = {"needle_ekf": _needle_ekf_whole}
+NODE_WHOLE_CHECKS: dict[str, Callable[[Mapping[str, Any]], None]] = {
+    "needle_ekf": _needle_ekf_whole, "shape_planner": _shape_planner_whole}
 
 
 def check_parameters(label: str, executable: str, resolved: Mapping[str, Any]) -> None:
