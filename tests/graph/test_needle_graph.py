@@ -36,6 +36,9 @@ def test_needle_insertion_graph_agrees_with_experiment_mode(tmp_path: Path, ros_
         assert 2.0 < m["nees_mean"] < 15.0
         assert {"needle_path.png", "needle_error.png", "needle_trace.npz"} <= set(run["artefacts"])
     assert exp["metrics"]["tip_error_open_loop_m"] > 2 * exp["metrics"]["tip_error_m"]
+    # The controller's stop message is its estimate; the truth is said beside it (it was not).
+    assert "by the estimate" in graph["reason"] and "true tip" in graph["reason"], graph["reason"]
+    assert "true tip" in out
     assert abs(graph["metrics"]["insertion_length_m"] - exp["metrics"]["insertion_length_m"]) < 3e-3
 
 

@@ -233,7 +233,9 @@ class NeedleMonitor(PliantNode):
         ok = msg.level == DiagnosticStatus.OK
         self.get_logger().info(f"run over ({msg.message}): tip error {tip * 1e3:.3f} mm, EKF position RMSE "
                                f"{metrics['ekf_position_rmse_m'] * 1e3:.3f} mm, NEES {metrics['nees_mean']:.2f}")
-        self.report_status(ok, f"tip_error_m={tip:.3e} ({msg.message})")
+        # The controller's message is what its estimate said; in simulation the truth goes first.
+        self.report_status(ok, f"tip_error_m={tip:.3e}: true tip {tip * 1e3:.3f} mm from the target "
+                               f"(controller: {msg.message})")
 
 
 def main(args: list[str] | None = None) -> int:

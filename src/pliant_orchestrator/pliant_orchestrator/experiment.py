@@ -140,7 +140,7 @@ def _run_needle(scenario: Scenario, run_dir: Path, say: Callable[[str], None], s
                          p["needle_target"])
         res.trace.open_loop = np.asarray(blind.trace.true).reshape(-1, 3)
         res.trace.save(run_dir / "needle_trace.npz")
-        say(f"  {res.stop}: {res.message}")
+        say(f"  {res.stop}: {res.message}; true tip {res.metrics['tip_error_m'] * 1e3:.3f} mm from the target")
         return {**res.metrics, "tip_error_open_loop_m": blind.metrics["tip_error_m"]}
     kappa = resolve_table(nt.ACTUATOR_PARAMS, p["needle_actuator"], "needle_actuator")["true_curvature"]
     errors, blind_errors, nees_runs, rmse = [], [], [], []

@@ -222,7 +222,8 @@ class NeedleSteering:
             return self._stop("unreachable", "the target is behind the needle tip")
         early = c.stop_distance + max(lead, 0.0)
         if float(d @ g[:3, 2]) <= early:
-            return self._stop("reached", f"target plane reached at {np.linalg.norm(d) * 1e3:.2f} mm from the target"
+            return self._stop("reached", f"target plane reached, {np.linalg.norm(d) * 1e3:.2f} mm from the target "
+                              "by the estimate"
                               + (f" (stopping {early * 1e3:.2f} mm before it)" if early else ""))
         if self.frame is None:
             need = required_curvature(g, target)
