@@ -446,3 +446,30 @@ def test_targets_that_are_no_points_or_absurdly_far_are_refused() -> None:
     assert "farther than 1 m" in (target_problem(np.array([0.0, 0.0, 1e300])) or "")
     assert "farther than 1 m" in (target_problem(np.array([0.8, 0.0, 0.8])) or "")
     assert "not a finite point" in (target_problem(np.array([0.0, 0.08])) or "")
+
+
+@pytest.mark.parametrize("fraction", [0.05, 0.31, 0.6])
+def test_the_dropout_fraction_is_the_long_run_fraction_of_samples_lost(fraction: float) -> None:
+    """dropout_probability is the chance a burst starts (p = 0.10 loses 31 %); dropout_fraction
+    names the lost fraction itself. 30,000 seeded samples lose it within 0.02 (0 loses none)."""
+    from pliant_core.deformable.config import resolve_table
+    from pliant_core.needle.devices import dropout_lost_fraction, dropout_start_probability
+    from pliant_core.needle.task import TRACKER_PARAMS, make_tracker
+
+    p = dropout_start_probability(fraction, 4.0)
+    assert dropout_lost_fraction(p, 4.0) == pytest.approx(fraction, abs=1e-12)
+    trk = make_tracker(resolve_table(TRACKER_PARAMS, {"dropout_fraction": fraction, "seed": 5}, "tracker"))
+    g = np.eye(4)
+    for _ in range(30_000):
+        trk.sample(g)
+    assert trk.dropped / trk.frame == pytest.approx(fraction, abs=0.02), trk.dropped / trk.frame
+    assert dropout_start_probability(0.0, 4.0) == 0.0
+    assert dropout_lost_fraction(0.10, 4.0) == pytest.approx(0.313, abs=0.001), "the issue's 31 %"
+
+
+def test_a_dropout_fraction_between_the_sentinel_and_zero_is_refused() -> None:
+    from pliant_core.deformable.config import resolve_table
+    from pliant_core.needle.task import TRACKER_PARAMS, make_tracker
+
+    with pytest.raises(ConfigError, match="dropout_fraction must be -1"):
+        make_tracker(resolve_table(TRACKER_PARAMS, {"dropout_fraction": -0.5}, "tracker"))

@@ -12,7 +12,7 @@ import pytest
 from pliant_orchestrator.testing import Kill, node_pids, run_cli, run_with_kills, wait_until
 
 pytestmark = [pytest.mark.graph, pytest.mark.slow]
-KEYS = ("tip_error_m", "ekf_position_rmse_m", "ekf_orientation_rmse_rad", "insertion_length_m")
+KEYS = ("tip_error_m", "ekf_position_rmse_m", "ekf_orientation_rmse_rad", "insertion_length_m", "tracker_lost_fraction")
 
 
 def test_needle_insertion_graph_agrees_with_experiment_mode(tmp_path: Path, ros_domain: int) -> None:

@@ -46,6 +46,7 @@ class MagneticTracker(PliantNode):
         self.truth: Any = None
         self.last_sample_t: float | None = None
         self.queue: deque[tuple[float, Any, TrackerSample, str]] = deque()
+        self.samples = self.lost = 0  # samples taken, and those not visible: tracker_lost_fraction
         self.latency = float(self.p["latency_s"]) if self.device.needs_truth else 0.0
         self.pub_pose = publisher(self, "tracker_pose")
         self.pub_status = publisher(self, "tracker_status")
@@ -91,6 +92,10 @@ class MagneticTracker(PliantNode):
             nan = float("nan")
             sample = TrackerSample(np.full(3, nan), np.full((3, 3), nan), False, nan, 0, "driver_error")
             error = f"not visible: driver error: {exc}"
+        self.samples += 1
+        self.lost += 0 if sample.visible else 1
+        if self.samples % max(1, round(float(self.p["rate_hz"]))) == 0:  # about once a second
+            self.publish_metrics({"tracker_lost_fraction": self.lost / self.samples})
         self.queue.append((now.nanoseconds * 1e-9 + self.latency, stamp, sample, error))
         if self.release is None:
             self.publish_due()

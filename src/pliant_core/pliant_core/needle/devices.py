@@ -118,6 +118,34 @@ class Actuator:
         return mean_v, mean_w
 
 
+def mean_dropout_length(mean_samples: float) -> float:
+    """Mean length of a drop-out burst, samples: max(1, round(X)) for X exponential with mean
+    ``mean_samples`` (a burst is at least one sample)."""
+    if not mean_samples >= 1:
+        raise ConfigError(f"dropout_mean_samples must be >= 1, got {mean_samples!r}")
+    k = np.arange(1, int(60 * mean_samples) + 2)
+    lo, hi = np.exp(-(k - 0.5) / mean_samples), np.exp(-(k + 0.5) / mean_samples)
+    return float(1.0 - math.exp(-0.5 / mean_samples) + np.sum(k * (lo - hi)))
+
+
+def dropout_start_probability(lost_fraction: float, mean_samples: float) -> float:
+    """The chance per visible sample that a burst starts, for a long-run lost fraction f of the
+    samples: a cycle is a geometric run of visible samples (mean (1 − p)/p) then a burst (mean
+    L), so f = L / (L + (1 − p)/p), p = f / (f + L (1 − f))."""
+    if not 0.0 <= lost_fraction < 1.0:
+        raise ConfigError(f"dropout_fraction must be in [0, 1), got {lost_fraction!r}")
+    L = mean_dropout_length(mean_samples)
+    return lost_fraction / (lost_fraction + L * (1.0 - lost_fraction))
+
+
+def dropout_lost_fraction(start_probability: float, mean_samples: float) -> float:
+    """The long-run fraction of samples a burst-start chance p loses (the inverse of the above)."""
+    if start_probability <= 0.0:
+        return 0.0
+    L = mean_dropout_length(mean_samples)
+    return L / (L + (1.0 - start_probability) / start_probability)
+
+
 @dataclass(frozen=True)
 class TrackerConfig:
     sigma: float = 0.5e-3               # m, position noise per axis
@@ -151,6 +179,7 @@ class TrackerSim:
         self.cfg, self.rng = config, rng
         self.frame = 0
         self.drop_left = 0
+        self.dropped = 0  # samples lost to drop-outs (``dropped / frame``: the realised fraction)
 
     def sample(self, g: FloatArray) -> TrackerSample:
         c = self.cfg
@@ -163,6 +192,7 @@ class TrackerSim:
             self.drop_left = max(1, round(self.rng.exponential(c.dropout_mean_samples)))
         if self.drop_left > 0:
             self.drop_left -= 1
+            self.dropped += 1
             return TrackerSample(nan3, np.full((3, 3), np.nan), False, math.nan, self.frame, "dropout")
         noisy = p + self.rng.normal(scale=c.sigma, size=3) if c.sigma > 0 else p.copy()
         w = self.rng.normal(scale=c.angle_sigma, size=3) if c.angle_sigma > 0 else np.zeros(3)

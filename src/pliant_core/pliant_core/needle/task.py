@@ -18,7 +18,13 @@ from pliant_core.contract import COMMANDERS_TEXT
 from pliant_core.deformable.config import Param, resolve_table
 from pliant_core.errors import ConfigError
 from pliant_core.needle.control import NeedleSteering, StageHistory, SteeringConfig, required_curvature, stop_distance
-from pliant_core.needle.devices import Actuator, ActuatorLimits, TrackerConfig, TrackerSim
+from pliant_core.needle.devices import (
+    Actuator,
+    ActuatorLimits,
+    TrackerConfig,
+    TrackerSim,
+    dropout_start_probability,
+)
 from pliant_core.needle.ekf import EkfConfig, NeedleEKF, nees, reacquire_hint
 from pliant_core.needle.kinematics import pose_from_q, step_pose
 
@@ -56,6 +62,10 @@ TRACKER_PARAMS: dict[str, Param] = {
     "angle_sigma": Param(0.005, "sim: orientation noise, rad", 0.0, 1.0),
     "dropout_probability": Param(0.02, "sim: chance that a drop-out starts at a sample", 0.0, 0.99),
     "dropout_mean_samples": Param(4.0, "sim: mean drop-out length, samples", 1.0, 1e4),
+    "dropout_fraction": Param(-1.0, "sim: long-run fraction of the samples lost to drop-outs, in [0, 0.95]; when set "
+                              "it replaces dropout_probability (from dropout_mean_samples: p = f / (f + L (1 − f)), "
+                              "L the mean burst length); -1 = use dropout_probability (0.02 with 4-sample bursts "
+                              "loses 7.7 %, 0.10 loses 31 %)", -1.0, 0.95),
     "latency_s": Param(0.01, "sim: delay between capture and publication, s", 0.0, 1.0),
     "volume_min": Param([-0.25, -0.25, -0.1], "sim: measurement volume, lower corner [x, y, z] m"),
     "volume_max": Param([0.25, 0.25, 0.4], "sim: measurement volume, upper corner [x, y, z] m"),
@@ -137,7 +147,12 @@ def make_tracker(p: Mapping[str, Any]) -> TrackerSim:
     lo, hi = [float(v) for v in p["volume_min"]], [float(v) for v in p["volume_max"]]
     if len(lo) != 3 or len(hi) != 3 or any(a >= b for a, b in zip(lo, hi, strict=True)):
         raise ConfigError(f"volume_min {lo} must be below volume_max {hi} on every axis (3 numbers each)")
-    cfg = TrackerConfig(sigma=p["sigma"], angle_sigma=p["angle_sigma"], dropout_probability=p["dropout_probability"],
+    fraction = float(p.get("dropout_fraction", -1.0))
+    if -1.0 < fraction < 0.0:
+        raise ConfigError(f"dropout_fraction must be -1 (use dropout_probability) or in [0, 0.95], got {fraction!r}")
+    start = (dropout_start_probability(fraction, p["dropout_mean_samples"]) if fraction >= 0.0
+             else p["dropout_probability"])
+    cfg = TrackerConfig(sigma=p["sigma"], angle_sigma=p["angle_sigma"], dropout_probability=start,
                         dropout_mean_samples=p["dropout_mean_samples"], volume_min=(lo[0], lo[1], lo[2]),
                         volume_max=(hi[0], hi[1], hi[2]))
     return TrackerSim(cfg, np.random.default_rng(p["seed"]))
@@ -228,6 +243,7 @@ def run_needle_experiment(actuator: Mapping[str, Any], tracker: Mapping[str, Any
     n_ctrl = max(1, round(1.0 / (cp["control_rate_hz"] * dt)))
     trace = NeedleTrace(label=label, target=t0_target.copy())
     errs_pos: list[float] = []
+    samples = lost = 0  # tracker samples taken, and those not visible (the realised lost fraction)
     errs_ang: list[float] = []
     nees_v: list[float] = []
     nis_v: list[float] = []
@@ -282,6 +298,8 @@ def run_needle_experiment(actuator: Mapping[str, Any], tracker: Mapping[str, Any
                 filt.predict(dt, v_i, w_i)
             u_hist.clear()
             s = trk.sample(g)
+            samples += 1
+            lost += 0 if s.visible else 1
             if s.visible:
                 upd = filt.update(s.position, reacquire_hint(entry, s.position, act.angle))
                 nis_v.append(upd.nis)
@@ -322,6 +340,7 @@ def run_needle_experiment(actuator: Mapping[str, Any], tracker: Mapping[str, Any
         "reached": 1.0 if stop == "reached" else 0.0,
         "actuator_commands_clamped": float(act.clamped),
         "actuator_commands_refused": float(act.rejected),
+        "tracker_lost_fraction": lost / samples if samples else math.nan,
     }
     return NeedleResult(metrics=metrics, trace=trace, stop=stop, message=message, inputs=inputs)
 
