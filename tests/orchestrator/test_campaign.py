@@ -94,6 +94,27 @@ def test_a_mapping_value_reaches_the_node_as_json() -> None:
     assert parse_override(text)[2] == '{"kind": "circle", "radius": 0.05}'
     assert parse_override(override_text("target_planner.goal", [0.01, 0.002]))[2] == [0.01, 0.002]
     assert parse_override(override_text("finger_controller.target_control", "pi"))[2] == "pi"
+    assert parse_override(override_text("deformable_sim.regions", []))[2] == "[]", "an empty region list: JSON"
+
+
+def test_a_key_joining_several_parameters_gives_each_the_value() -> None:
+    from pliant_orchestrator.campaign import cell_overrides
+
+    c = parse_campaign({"name": "n", "scenario": "needle_insertion",
+                        "grid": {"needle_ekf.curvature,needle_controller.curvature": [8.0, 12.0]}})
+    assert cell_overrides(c, c.cells()[1]) == ["needle_ekf.curvature=12.0", "needle_controller.curvature=12.0"]
+    with pytest.raises(ScenarioError, match=r"expected node\.param=value"):
+        parse_campaign({"name": "n", "scenario": "x", "grid": {"needle_ekf.curvature,curvature": [8.0]}})
+
+
+def test_the_shipped_campaigns_load() -> None:
+    from pliant_orchestrator.scenario import project_root
+
+    files = sorted((project_root() / "config" / "campaigns").glob("*.yaml"))
+    assert len(files) >= 4
+    for f in files:
+        c = load_campaign(str(f))  # every key checked against its node's table
+        assert c.cells() and c.metrics, f.name
 
 
 def rows(path: Path) -> list[dict[str, str]]:

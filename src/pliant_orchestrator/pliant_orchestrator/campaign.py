@@ -17,7 +17,9 @@ A campaign file names a scenario and what varies::
     metrics: [target_error_final_m, path_deviation_max_m]   # summarised (default: the expectations')
 
 Keys are ``NODE.PARAM`` as ``--set`` takes them (a node's label, or a name shared by several
-nodes); a mapping value (a shape, a region list) is passed as JSON. Draws:
+nodes), or several joined by commas to give each the same value
+(``needle_ekf.curvature,needle_controller.curvature``); a mapping value (a shape, a region
+list) is passed as JSON. Draws:
 ``{uniform: [low, high]}``, ``{choice: [a, b, …]}``, ``{circle: {radius: R | [r_min, r_max],
 centre: [x, y]}}`` (a point at a uniform angle), ``{box: {low: [...], high: [...]}}`` (a point
 uniform in the box) and ``{seed: BASE}`` (BASE + the repeat). Repeat k's draws come from
@@ -149,9 +151,12 @@ def format_value(v: Any) -> str:
 
 
 def override_text(key: str, value: Any) -> str:
-    """``NODE.PARAM=VALUE`` as --set takes it: JSON, which reads back as the same value (a
-    mapping, e.g. a shape, as its JSON text: what JSON-valued parameters take)."""
-    return f"{key}={json.dumps(value)}"
+    """``NODE.PARAM=VALUE`` as --set takes it: JSON, which reads back as the same value. A
+    mapping, an empty list or a list of lists / mappings (a shape, a region list: no ROS
+    parameter type holds them) goes as its JSON text, which JSON-valued parameters take."""
+    structured = isinstance(value, dict) or (isinstance(value, list) and (
+        not value or any(isinstance(v, (dict, list)) for v in value)))
+    return f"{key}={json.dumps(json.dumps(value) if structured else value)}"
 
 
 # --------------------------------------------------------------------------- parsing
@@ -160,10 +165,17 @@ def _where(path: Path | None) -> str:
 
 
 def _key(key: Any, at: str) -> str:
+    """NODE.PARAM, or several joined by commas (the same value to each: a believed curvature
+    that the filter and the controller share)."""
     if not isinstance(key, str):
         raise ScenarioError(f"{at}: keys must be NODE.PARAM strings, got {key!r}")
-    parse_override(f"{key}=0")  # the NODE.PARAM form, with --set's message
+    for part in key.split(","):
+        parse_override(f"{part.strip()}=0")  # the NODE.PARAM form, with --set's message
     return key
+
+
+def key_parts(key: str) -> list[str]:
+    return [part.strip() for part in key.split(",")]
 
 
 def _numbers(value: Any, n: int | None, at: str) -> list[float]:
@@ -290,7 +302,8 @@ def _scenario_ref(campaign: Campaign) -> str:
 
 
 def cell_overrides(campaign: Campaign, cell: Cell) -> list[str]:
-    return [override_text(k, v) for k, v in (*campaign.fixed, *cell.condition, *cell.draws)]
+    return [override_text(part, v) for k, v in (*campaign.fixed, *cell.condition, *cell.draws)
+            for part in key_parts(k)]
 
 
 def cell_scenario(campaign: Campaign, cell: Cell) -> Any:
