@@ -4,6 +4,7 @@ results whatever --jobs, failing cells recorded, --resume and Ctrl-C (experiment
 from __future__ import annotations
 
 import csv
+import json
 import math
 import os
 import signal
@@ -199,3 +200,22 @@ def test_ctrl_c_stops_cleanly_and_keeps_the_finished_cells(tmp_path: Path) -> No
         time.sleep(0.1)
     assert not left, f"processes of the campaign's group still running: {left}"
     assert np.isfinite([float(r["target_error_final_m"]) for r in done]).all()
+
+
+@pytest.mark.graph
+def test_a_graph_campaign_runs_each_cell_through_dds_on_its_own_domain(tmp_path: Path) -> None:
+    """--graph: each cell is a `pliant run` (a probe graph here, seconds each) on a free domain;
+    its summary.json is the cell's, and a run that misses its goal is a failed cell."""
+    data = {"name": "smoke", "scenario": "sim_smoke",
+            "grid": {"probe_a.complete_after_s": [1.0, 1.5]}, "set": {"probe_a.rate_hz": 20.0}}
+    out = tmp_path / "out"
+    code, _ = run_campaign(parse_campaign(data, write(tmp_path, data)), out, graph=True, say=lambda _: None)
+    table = rows(out / "results.csv")
+    assert code == 0 and [r["ok"] for r in table] == ["true", "true"], table
+    beats = [float(r["probe_beats"]) for r in table]
+    assert 10 <= beats[0] < beats[1], "a longer run, more heartbeats at 20 Hz"
+    for r in table:
+        summary = (out / "cells" / r["cell"] / "summary.json").read_text(encoding="utf-8")
+        assert '"mode": "experiment"' not in summary and '"domain_id"' in summary
+    domains = {json.loads((out / "cells" / r["cell"] / "summary.json").read_text())["domain_id"] for r in table}
+    assert all(d != 0 for d in domains), "a free domain, not the default"
