@@ -19,8 +19,8 @@ from typing import Any
 
 import numpy as np
 
-from pliant_core.target.experiment import run_target_experiment
-from pliant_core.target.task import CONTROL_PARAMS
+from pliant_core.target_point.experiment import run_target_experiment
+from pliant_core.target_point.task import CONTROL_PARAMS
 from pliant_orchestrator.experiment import target_parameters
 from pliant_orchestrator.scenario import load_scenario
 

@@ -12,10 +12,10 @@ import pytest
 from pliant_core.deformable import disc_mesh
 from pliant_core.deformable.config import build_simulator, replace_fingers
 from pliant_core.errors import ConfigError, InputError, PlanningError
-from pliant_core.target.contacts import allocate, null_vector, optimal_contacts, positively_spanning
-from pliant_core.target.control import LineTrajectory, PassivityPort, TargetGains, TargetPI
-from pliant_core.target.experiment import TargetResult, run_target_experiment
-from pliant_core.target.task import (
+from pliant_core.target_point.contacts import allocate, null_vector, optimal_contacts, positively_spanning
+from pliant_core.target_point.control import LineTrajectory, PassivityPort, TargetGains, TargetPI
+from pliant_core.target_point.experiment import TargetResult, run_target_experiment
+from pliant_core.target_point.task import (
     TargetFinger,
     TargetMetrics,
     TargetTrace,

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pliant_core.target.task import TargetTrace
+from pliant_core.target_point.task import TargetTrace
 from pliant_orchestrator.testing import run_cli
 
 pytestmark = [pytest.mark.graph, pytest.mark.slow]

@@ -11,7 +11,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Header, Int32MultiArray
 
 from pliant_core.deformable import disc_mesh
-from pliant_core.target.task import plan_contacts
+from pliant_core.target_point.task import plan_contacts
 from pliant_nodes import conversions as cv
 from pliant_orchestrator.scenario import NodeSpec
 from pliant_orchestrator.testing import Graph, contract_qos, wait_until

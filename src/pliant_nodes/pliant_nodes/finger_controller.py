@@ -26,7 +26,7 @@ publishes it on ``target/law`` and hears the other two's (in ``finger_namespace`
 integrates only while both are heard within ``peer_timeout_s`` of measurement time (one whose
 controller is down is held: integrating would wind up against it), pulls its integral to the
 three's mean, and a controller resumed from its checkpoint takes the others' integral before
-it integrates (:class:`pliant_core.target.task.TargetFinger`).
+it integrates (:class:`pliant_core.target_point.task.TargetFinger`).
 
 Both tasks answer measurements instead of running a node-clock timer: a simulator in lockstep
 holds its clock until the loop has answered its newest state, and a clock-driven timer does not
@@ -48,8 +48,8 @@ from pliant_core.deformable.config import SIM_PARAMS, Param
 from pliant_core.errors import ConfigError, InputError
 from pliant_core.pacing import AnswerGate
 from pliant_core.shape.task import CONTROLLER_PARAMS, contact_guard, make_controller, object_model
-from pliant_core.target.task import CONTROL_PARAMS as TARGET_PARAMS
-from pliant_core.target.task import LAW_EVERY, TargetFinger
+from pliant_core.target_point.task import CONTROL_PARAMS as TARGET_PARAMS
+from pliant_core.target_point.task import LAW_EVERY, TargetFinger
 from pliant_nodes import conversions as cv
 from pliant_nodes.interfaces import publisher, subscription
 from pliant_nodes.params import declare_table

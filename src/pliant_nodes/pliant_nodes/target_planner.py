@@ -38,9 +38,9 @@ from std_msgs.msg import Int32MultiArray
 from pliant_core import checkpoint
 from pliant_core.deformable.mesh import inward_normals
 from pliant_core.errors import ConfigError, InputError, PlanningError
-from pliant_core.target.contacts import ContactPlan
-from pliant_core.target.control import LineTrajectory
-from pliant_core.target.task import (
+from pliant_core.target_point.contacts import ContactPlan
+from pliant_core.target_point.control import LineTrajectory
+from pliant_core.target_point.task import (
     PLANNER_PARAMS,
     TargetMetrics,
     TargetTrace,

@@ -21,7 +21,7 @@ from pliant_bag.info import info
 from pliant_bag.reader import decode, messages
 from pliant_core.needle.task import NeedleTrace
 from pliant_core.shape.trace import ShapeTrace
-from pliant_core.target.task import TargetTrace
+from pliant_core.target_point.task import TargetTrace
 from pliant_orchestrator.reports import make_report
 
 

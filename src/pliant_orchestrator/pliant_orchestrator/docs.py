@@ -27,8 +27,8 @@ def parameters_markdown() -> str:
     from pliant_core.needle import task as needle
     from pliant_core.pacing import PACING_PARAMS
     from pliant_core.shape.task import CONTROLLER_PARAMS, PLANNER_PARAMS
-    from pliant_core.target.task import CONTROL_PARAMS as TARGET_CONTROL
-    from pliant_core.target.task import PLANNER_PARAMS as TARGET_PLANNER
+    from pliant_core.target_point.task import CONTROL_PARAMS as TARGET_CONTROL
+    from pliant_core.target_point.task import PLANNER_PARAMS as TARGET_PLANNER
     from pliant_drivers.fingers import SimFingers
     from pliant_nodes.deformable_sim import NODE_PARAMS as SIM_NODE
     from pliant_nodes.finger_controller import TASK_PARAMS

@@ -23,9 +23,9 @@ from scipy.stats import chi2
 from pliant_core.deformable.config import SIM_PARAMS, resolve_table
 from pliant_core.shape.experiment import run_shape_experiment
 from pliant_core.shape.task import CONTROLLER_PARAMS, PLANNER_PARAMS
-from pliant_core.target.experiment import run_target_experiment
-from pliant_core.target.task import CONTROL_PARAMS as TARGET_CONTROL_PARAMS
-from pliant_core.target.task import PLANNER_PARAMS as TARGET_PLANNER_PARAMS
+from pliant_core.target_point.experiment import run_target_experiment
+from pliant_core.target_point.task import CONTROL_PARAMS as TARGET_CONTROL_PARAMS
+from pliant_core.target_point.task import PLANNER_PARAMS as TARGET_PLANNER_PARAMS
 from pliant_orchestrator.errors import ScenarioError
 from pliant_orchestrator.expectations import judge, judge_runs
 from pliant_orchestrator.reports import make_report

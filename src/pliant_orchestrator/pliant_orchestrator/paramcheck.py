@@ -44,7 +44,7 @@ def _finger_controller(p: Mapping[str, Any]) -> dict[str, Param]:
     from pliant_nodes.finger_controller import TASK_PARAMS
 
     if p.get("task", TASK_PARAMS["task"].default) == "target":
-        from pliant_core.target.task import CONTROL_PARAMS
+        from pliant_core.target_point.task import CONTROL_PARAMS
 
         return {**TASK_PARAMS, **CONTROL_PARAMS}
     from pliant_core.deformable.config import SIM_PARAMS
@@ -54,7 +54,7 @@ def _finger_controller(p: Mapping[str, Any]) -> dict[str, Param]:
 
 
 def _target_planner(p: Mapping[str, Any]) -> dict[str, Param]:
-    from pliant_core.target.task import PLANNER_PARAMS
+    from pliant_core.target_point.task import PLANNER_PARAMS
 
     return dict(PLANNER_PARAMS)
 

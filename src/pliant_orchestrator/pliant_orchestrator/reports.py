@@ -14,7 +14,7 @@ import numpy as np
 
 from pliant_core.needle.task import NeedleTrace
 from pliant_core.shape.trace import ShapeTrace
-from pliant_core.target.task import TargetTrace
+from pliant_core.target_point.task import TargetTrace
 from pliant_orchestrator.scenario import REPORT_KINDS
 
 

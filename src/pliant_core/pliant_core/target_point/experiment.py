@@ -18,8 +18,8 @@ import numpy as np
 from pliant_core.deformable.config import build_simulator, replace_fingers, resolve_table
 from pliant_core.deformable.config import resolve as resolve_sim
 from pliant_core.errors import ConfigError
-from pliant_core.target.control import LineTrajectory
-from pliant_core.target.task import (
+from pliant_core.target_point.control import LineTrajectory
+from pliant_core.target_point.task import (
     CONTROL_PARAMS,
     LAW_EVERY,
     PLANNER_PARAMS,

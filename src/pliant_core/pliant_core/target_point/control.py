@@ -2,7 +2,7 @@
 
 - :class:`LineTrajectory`: straight line from start to goal at a limited speed.
 - :class:`TargetPI`: desired force on the target F = Kp e + Ki ∫e + Kd ė (e = x_d − x),
-  allocated push-only to the three fingers (:func:`~pliant_core.target.contacts.allocate`).
+  allocated push-only to the three fingers (:func:`~pliant_core.target_point.contacts.allocate`).
 - :class:`PassivityPort`: one finger's time-domain passivity observer and controller
   (Hannaford–Ryu form, non-collocated): the port is the finger's push force f ≥ 0 and the
   conjugate velocity v = u·(ẋ_d − ẋ) of the target along its push direction u.
@@ -22,7 +22,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from pliant_core.errors import ConfigError, InputError
-from pliant_core.target.contacts import allocate
+from pliant_core.target_point.contacts import allocate
 
 FloatArray = NDArray[np.float64]
 
