@@ -22,11 +22,12 @@ raises :class:`DriverError`; the node then stops the axes and latches its e-stop
 from __future__ import annotations
 
 from collections.abc import Mapping
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 from numpy.typing import NDArray
 
+from pliant_core.deformable.config import Param
 from pliant_core.errors import ConfigError
 from pliant_drivers.interfaces import ActuatorReading, DriverError
 
@@ -37,6 +38,13 @@ __all__ = ["DriverError", "SerialNeedleActuator"]
 
 
 class SerialNeedleActuator:
+    # The backend's own parameters: the node declares them when this backend is chosen.
+    PARAMS: ClassVar[dict[str, Param]] = {
+        "serial_port": Param("", "serial: the controller's port (e.g. /dev/ttyUSB0)"),
+        "baudrate": Param(115200, "serial: baud rate", 300, 4000000),
+        "reply_timeout_s": Param(0.05, "serial: longest wait for a reply, s", 1e-3, 10.0),
+    }
+
     def __init__(self, params: Mapping[str, Any]) -> None:
         port = str(params.get("serial_port", ""))
         if not port:

@@ -2,19 +2,20 @@
 Polaris / Vega through scikit-surgerynditracker; ``tracker_type: dummy`` needs no hardware).
 
 Parameters read (see the magnetic_tracker table): sim — sigma, angle_sigma,
-dropout_probability, dropout_mean_samples, volume_min, volume_max, seed; ndi — tracker_type,
-serial_port, ip_address, romfiles (comma-separated), tool_index.
+dropout_probability / dropout_fraction, dropout_mean_samples, volume_min, volume_max, seed
+(the core tracker table); ndi — its own ``PARAMS`` (tracker_type, serial_port, ip_address,
+romfiles, tool_index), declared by the node only when this backend is chosen.
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 from numpy.typing import NDArray
 
-from pliant_core.deformable.config import resolve_table
+from pliant_core.deformable.config import Param, resolve_table
 from pliant_core.errors import ConfigError
 from pliant_core.needle.devices import TrackerSample
 from pliant_core.needle.task import TRACKER_PARAMS, make_tracker
@@ -45,6 +46,15 @@ class SimTracker:
 
 class NdiTracker:
     needs_truth = False
+    # The backend's own parameters: the node declares them when this backend is chosen.
+    PARAMS: ClassVar[dict[str, Param]] = {
+        "tracker_type": Param("aurora", "ndi: aurora | polaris | vega | dummy",
+                              choices=("aurora", "polaris", "vega", "dummy")),
+        "serial_port": Param("", "ndi: serial port (empty = probe)"),
+        "ip_address": Param("", "ndi: Vega IP address"),
+        "romfiles": Param("", "ndi: comma-separated tool ROM files (Polaris/Vega; and dummy tools)"),
+        "tool_index": Param(0, "ndi: which tool is the needle tip", 0, 64),
+    }
 
     def __init__(self, params: Mapping[str, Any]) -> None:
         try:

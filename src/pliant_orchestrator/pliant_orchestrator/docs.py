@@ -30,6 +30,8 @@ def parameters_markdown() -> str:
     from pliant_core.target_point.task import CONTROL_PARAMS as TARGET_CONTROL
     from pliant_core.target_point.task import PLANNER_PARAMS as TARGET_PLANNER
     from pliant_drivers.fingers import SimFingers
+    from pliant_drivers.serial_actuator import SerialNeedleActuator
+    from pliant_drivers.tracker import NdiTracker
     from pliant_nodes.deformable_sim import NODE_PARAMS as SIM_NODE
     from pliant_nodes.finger_controller import TASK_PARAMS
     from pliant_nodes.finger_driver import DRIVER_PARAMS as FINGER_DRIVER
@@ -46,8 +48,10 @@ def parameters_markdown() -> str:
         ("finger_controller (task: target)", "pliant_nodes/finger_controller.py with `task: target`",
          TARGET_CONTROL),
         ("target_planner", "pliant_nodes/target_planner.py", TARGET_PLANNER),
-        ("needle_actuator", "pliant_nodes/needle_actuator.py", {**needle.ACTUATOR_PARAMS, **PACING_PARAMS}),
-        ("magnetic_tracker", "pliant_nodes/magnetic_tracker.py", needle.TRACKER_PARAMS),
+        ("needle_actuator", "pliant_nodes/needle_actuator.py (+ backend serial: pliant_drivers/serial_actuator.py)",
+         {**needle.ACTUATOR_PARAMS, **PACING_PARAMS, **SerialNeedleActuator.PARAMS}),
+        ("magnetic_tracker", "pliant_nodes/magnetic_tracker.py (+ backend ndi: pliant_drivers/tracker.py)",
+         {**needle.TRACKER_PARAMS, **NdiTracker.PARAMS}),
         ("needle_ekf", "pliant_nodes/needle_ekf.py", {**needle.EKF_PARAMS, **EKF_NODE}),
         ("needle_controller", "pliant_nodes/needle_controller.py", needle.CONTROLLER_PARAMS),
         ("needle_target", "pliant_nodes/needle_target.py", needle.TARGET_PARAMS),

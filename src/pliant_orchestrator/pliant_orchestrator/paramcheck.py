@@ -196,11 +196,14 @@ def check_override_names(scenario: Any, keys: list[tuple[str, str]], what: str =
             table_of = NODE_TABLES.get(spec.executable)
             if table_of is None:
                 continue
-            table = table_of(resolved_parameters(spec))
+            resolved = resolved_parameters(spec)
+            table = table_of(resolved)
             if name not in table:
                 close = sorted(table, key=lambda k: _distance(k, name))[:3]
+                backend = (f" with backend {resolved.get('backend', table['backend'].default)!r} (a backend's own "
+                           "parameters exist only when it is chosen)") if "backend" in table else ""
                 raise ScenarioError(f"{what} {node}.{name}: {spec.label} ({spec.executable}) has no parameter "
-                                    f"{name!r}; nearest: {', '.join(close)}")
+                                    f"{name!r}{backend}; nearest: {', '.join(close)}")
 
 
 def _distance(a: str, b: str) -> int:

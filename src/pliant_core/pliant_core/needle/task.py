@@ -39,9 +39,6 @@ ACTUATOR_PARAMS: dict[str, Param] = {
     "backend": Param("sim", "device backend by entry-point name (group pliant.drivers.needle_actuator): sim = the "
                      "needle in tissue, or an installed driver"),
     "true_curvature": Param(10.0, "sim: the needle's real curvature in this tissue, 1/m", 0.0, 1000.0),
-    "serial_port": Param("", "serial: the controller's port (e.g. /dev/ttyUSB0)"),
-    "baudrate": Param(115200, "serial: baud rate", 300, 4000000),
-    "reply_timeout_s": Param(0.05, "serial: longest wait for a reply, s", 1e-3, 10.0),
     "travel": Param(0.2, "insertion stage travel, m", 1e-3, 10.0),
     "max_speed": Param(0.01, "insertion speed limit, m/s", 1e-6, 1.0),
     "max_accel": Param(0.05, "insertion acceleration limit, m/s²", 1e-6, 100.0),
@@ -70,12 +67,6 @@ TRACKER_PARAMS: dict[str, Param] = {
     "volume_min": Param([-0.25, -0.25, -0.1], "sim: measurement volume, lower corner [x, y, z] m"),
     "volume_max": Param([0.25, 0.25, 0.4], "sim: measurement volume, upper corner [x, y, z] m"),
     "seed": Param(1, "sim: seed of the noise", 0, 2**31 - 1),
-    "tracker_type": Param("aurora", "ndi: aurora | polaris | vega | dummy",
-                          choices=("aurora", "polaris", "vega", "dummy")),
-    "serial_port": Param("", "ndi: serial port (empty = probe)"),
-    "ip_address": Param("", "ndi: Vega IP address"),
-    "romfiles": Param("", "ndi: comma-separated tool ROM files (Polaris/Vega; and dummy tools)"),
-    "tool_index": Param(0, "ndi: which tool is the needle tip", 0, 64),
 }
 EKF_PARAMS: dict[str, Param] = {
     **ENTRY_PARAMS,
