@@ -35,6 +35,8 @@ PLANNER_PARAMS: dict[str, Param] = {
     "estimation_max_step": Param(0.002, "estimation planner: largest target move per planning step, m",
                                  1e-6, 1.0),
     "broyden": Param(True, "estimation planner: refine the shape Jacobian online (Broyden)"),
+    "estimation_rays": Param(0, "estimation planner: radial feature rays from the desired centroid (0 = two per "
+                             "finger)", 0, 10000),
     "max_contact_displacement": Param(0.03, "refuse a plan that moves a contact farther than this, m",
                                       1e-6, 10.0),
     "model_stiffness_scale": Param(1.0, "planner/controller model stiffness ÷ the nominal object stiffness",
@@ -86,6 +88,7 @@ def make_planner(planner_params: Mapping[str, Any], sim_params: Mapping[str, Any
         return OptimizationPlanner(curve, stiffness=sim["stiffness"] * p["model_stiffness_scale"],
                                    distance_weight=p["distance_weight"], max_displacement=reach)
     return EstimationPlanner(curve, object_model(sim_params, p["model_stiffness_scale"]),
+                             n_features=p["estimation_rays"] or None,
                              gain=p["estimation_gain"], max_step=p["estimation_max_step"],
                              broyden=p["broyden"], max_displacement=reach)
 
