@@ -252,6 +252,19 @@ def test_experiment_is_deterministic_and_estimation_planner_converges() -> None:
     assert a.metrics["rms_error_final_m"] < 0.05 * a.metrics["rms_error_initial_m"]
 
 
+@pytest.mark.parametrize("k", [0.7, 1.3])
+def test_the_estimation_planner_reaches_the_square_under_a_wrong_model(k: float) -> None:
+    """Model stiffness 30 % low / high, square: < 0.1 % of R (1.05-1.29 % with 72 rays spread
+    evenly, which measure chords between the fingers that no finger can bring onto a corner)."""
+    square = json.dumps({"kind": "square", "side": 0.0886})
+    plan = {"planner": "estimation", "desired_shape": square, "model_stiffness_scale": k, "task_duration_s": 6.0}
+    ctrl = {"model_stiffness_scale": k}
+    through = run_shape_experiment(SIM, plan, ctrl).metrics
+    assert through["rms_error_final_rel"] < 1e-3, through
+    even = run_shape_experiment(SIM, {**plan, "estimation_rays": 72}, ctrl).metrics
+    assert even["rms_error_final_rel"] > 0.005, "the even rays leave the corners off"
+
+
 def test_position_based_control_leaves_an_error_on_a_heterogeneous_object() -> None:
     sim = {**SIM, "dt": 0.002, "regions": json.dumps([{"kind": "half_plane", "normal": [1, 0], "offset": 0.0,
                                           "stiffness_scale": 4.0}])}

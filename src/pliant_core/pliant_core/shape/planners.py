@@ -237,10 +237,16 @@ class OptimizationPlanner:
 
 
 class EstimationPlanner:
-    """Shape-Jacobian planner. Features: radial distances of the boundary along ``n_features``
-    rays from the desired centroid, plus each contact's polar angle (times the mean radius,
-    so in m) to hold the contacts' angular places — without them, motion along the boundary
-    is unobserved and drifts."""
+    """Shape-Jacobian planner. Features: radial distances of the boundary along rays from the
+    desired centroid, plus each contact's polar angle (times the mean radius, so in m) to hold
+    the contacts' angular places — without them, motion along the boundary is unobserved and
+    drifts.
+
+    The rays go through the fingers' rest angles (one each; ``n_features`` > 0: that many
+    evenly spaced instead). Rays between the fingers measure the boundary's chords there,
+    which no placement of the fingers can bring onto a square's corner: with 72 even rays the
+    square ended 1.05-1.29 % of R off (model stiffness -30 %, 0, +30 %), with the rays through
+    the fingers 5-12e-6 R (the ellipse 0.25 % and 2e-6 R)."""
 
     name = "estimation"
 
@@ -249,13 +255,15 @@ class EstimationPlanner:
                  max_displacement: float = math.inf) -> None:
         self.curve = curve
         self.model = model
-        n_c = len(model.contact_nodes)
-        self.m = n_features if n_features is not None else 2 * n_c
-        self.angles = np.linspace(0.0, 2 * math.pi, self.m, endpoint=False)
         self.centre = curve.centroid
         rel = model.rest_contacts - self.centre
         self.scale = float(np.mean(np.linalg.norm(rel, axis=1)))
         self.phi0 = np.arctan2(rel[:, 1], rel[:, 0])
+        if n_features:
+            self.angles = np.linspace(0.0, 2 * math.pi, n_features, endpoint=False)
+        else:
+            self.angles = self.phi0.copy()  # one ray through each finger's rest place
+        self.m = len(self.angles)
         self.f_d = np.concatenate([curve.radial(self.centre, self.angles), self.scale * self.phi0])
         self.gain, self.max_step, self.broyden = gain, max_step, broyden
         self.max_displacement = max_displacement

@@ -35,8 +35,8 @@ PLANNER_PARAMS: dict[str, Param] = {
     "estimation_max_step": Param(0.002, "estimation planner: largest target move per planning step, m",
                                  1e-6, 1.0),
     "broyden": Param(True, "estimation planner: refine the shape Jacobian online (Broyden)"),
-    "estimation_rays": Param(0, "estimation planner: radial feature rays from the desired centroid (0 = two per "
-                             "finger)", 0, 10000),
+    "estimation_rays": Param(0, "estimation planner: radial feature rays from the desired centroid: 0 = one "
+                             "through each finger's rest place, N = N evenly spaced", 0, 10000),
     "max_contact_displacement": Param(0.03, "refuse a plan that moves a contact farther than this, m",
                                       1e-6, 10.0),
     "model_stiffness_scale": Param(1.0, "planner/controller model stiffness ÷ the nominal object stiffness",
