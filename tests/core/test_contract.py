@@ -7,7 +7,7 @@ from typing import Any
 import pytest
 import yaml
 
-from pliant_core.contract import ContractError, load_contract, parse_contract, topics_markdown
+from pliant_core.contract import ContractError, load_contract, parse_contract
 
 ROOT = Path(__file__).resolve().parents[2]
 CONTRACT = ROOT / "msg_definitions" / "contract.yaml"
@@ -63,13 +63,6 @@ def test_malformed_yaml_file(tmp_path: Path) -> None:
     bad.write_text("version: [1\n")
     with pytest.raises(ContractError, match="malformed YAML"):
         load_contract(bad)
-
-
-def test_markdown_table_has_a_row_per_topic() -> None:
-    c = load_contract(CONTRACT)
-    table = topics_markdown(c)
-    for t in c.topics.values():
-        assert f"| `{t.name}` | `{t.type}` |" in table
 
 
 

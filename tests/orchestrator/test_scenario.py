@@ -241,3 +241,13 @@ def test_a_shape_the_planner_refuses_is_refused_before_any_node_starts() -> None
     with pytest.raises(ScenarioError, match="shape_planner: a feature ray does not meet the shape"):
         check_scenario(sc)
     check_scenario(apply_overrides(load_scenario("shape_ellipse"), ["shape_planner.planner=estimation"]))
+
+
+def test_the_topics_table_has_a_row_per_topic() -> None:
+    from pliant_core.contract import load_contract
+    from pliant_orchestrator.docs import topics_markdown
+
+    c = load_contract()
+    table = topics_markdown(c)
+    for t in c.topics.values():
+        assert f"| `{t.name}` | `{t.type}` |" in table

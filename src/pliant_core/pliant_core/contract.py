@@ -315,31 +315,3 @@ def _load(path: Path) -> Contract:
     except yaml.YAMLError as exc:
         raise ContractError(f"{path}: malformed YAML: {exc}") from None
     return parse_contract(data, path)
-
-
-def _cell(text: str) -> str:
-    return text.replace("|", "\\|").replace("\n", " ")
-
-
-def topics_markdown(contract: Contract, topics: Iterable[TopicSpec] | None = None) -> str:
-    """The README's topics table, generated so that it cannot drift from the contract."""
-    rows = [
-        "| topic | type | QoS | units | frame | rate | publishers | subscribers |",
-        "|---|---|---|---|---|---|---|---|",
-    ]
-    for t in topics if topics is not None else contract.topics.values():
-        q = t.qos
-        qos = f"{q.reliability}, {q.durability}, depth {q.depth}"
-        rate = "on event" if t.rate_hz == 0 else f"{t.rate_hz:g} Hz"
-        rows.append(
-            f"| `{t.name}` | `{t.type}` | {qos} | {_cell(t.units)} | {_cell(t.frame) or '—'} | {rate} "
-            f"| {', '.join(t.publishers) or '—'} | {', '.join(t.subscribers) or '—'} |"
-        )
-    rows.append("")
-    rows.append("| service | type | servers | clients |")
-    rows.append("|---|---|---|---|")
-    for s in contract.services.values():
-        rows.append(
-            f"| `{s.name}` | `{s.type}` | {', '.join(s.servers) or '—'} | {', '.join(s.clients) or '—'} |"
-        )
-    return "\n".join(rows) + "\n"

@@ -2,15 +2,44 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from pathlib import Path
 
-from pliant_core.contract import load_contract, topics_markdown
+from pliant_core.contract import Contract, TopicSpec, load_contract
 from pliant_orchestrator.scenario import project_root
 
 BEGIN = "<!-- BEGIN topics: generated from msg_definitions/contract.yaml by `scripts/pliant docs` -->"
 END = "<!-- END topics -->"
 PBEGIN = "<!-- BEGIN parameters: generated from the nodes' parameter tables by `scripts/pliant docs` -->"
 PEND = "<!-- END parameters -->"
+
+
+def _cell(text: str) -> str:
+    return text.replace("|", "\\|").replace("\n", " ")
+
+
+def topics_markdown(contract: Contract, topics: Iterable[TopicSpec] | None = None) -> str:
+    """The README's topics table, generated so that it cannot drift from the contract."""
+    rows = [
+        "| topic | type | QoS | units | frame | rate | publishers | subscribers |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for t in topics if topics is not None else contract.topics.values():
+        q = t.qos
+        qos = f"{q.reliability}, {q.durability}, depth {q.depth}"
+        rate = "on event" if t.rate_hz == 0 else f"{t.rate_hz:g} Hz"
+        rows.append(
+            f"| `{t.name}` | `{t.type}` | {qos} | {_cell(t.units)} | {_cell(t.frame) or '—'} | {rate} "
+            f"| {', '.join(t.publishers) or '—'} | {', '.join(t.subscribers) or '—'} |"
+        )
+    rows.append("")
+    rows.append("| service | type | servers | clients |")
+    rows.append("|---|---|---|---|")
+    for s in contract.services.values():
+        rows.append(
+            f"| `{s.name}` | `{s.type}` | {', '.join(s.servers) or '—'} | {', '.join(s.clients) or '—'} |"
+        )
+    return "\n".join(rows) + "\n"
 
 
 def _fmt(value: object) -> str:
