@@ -60,7 +60,7 @@ class NeedleEkfNode(PliantNode):
     def __init__(self, **node_options: Any) -> None:
         super().__init__("needle_ekf", **node_options)
         self.p = declare_table(self, EKF_PARAMS)
-        self.np = declare_table(self, NODE_PARAMS)
+        self.node_p = declare_table(self, NODE_PARAMS)
         self.ekf: NeedleEKF = make_ekf(self.p)
         self.entry = entry_pose(self.p)
         self.rotation: float | None = None  # the stage's rotation (rad) in the newest joint state
@@ -78,7 +78,7 @@ class NeedleEkfNode(PliantNode):
         self.pub_diag = publisher(self, "needle_ekf_diagnostics")
         self.sub_j = subscription(self, "needle_joint_states", self.on_joints)
         self.sub_m = subscription(self, "tracker_pose", self.on_measurement)
-        self.timer = self.create_timer(1.0 / float(self.np["tracker_rate_hz"]), self.tick)
+        self.timer = self.create_timer(1.0 / float(self.node_p["tracker_rate_hz"]), self.tick)
         self.diag_timer = self.create_timer(0.5, self.publish_diagnostics)
         sigma = f"σ {self.p['measurement_sigma'] * 1e3:g} mm" + (
             f" at the start, adapted in [{self.p['sigma_min'] * 1e3:g}, {self.p['sigma_max'] * 1e3:g}] mm "
@@ -166,7 +166,7 @@ class NeedleEkfNode(PliantNode):
         self.drain()
 
     def joints_silent(self) -> bool:
-        return self.joint_wall is None or self.steady_s() - self.joint_wall > float(self.np["input_wait_s"])
+        return self.joint_wall is None or self.steady_s() - self.joint_wall > float(self.node_p["input_wait_s"])
 
     def drain(self, force: bool = False) -> None:
         """Filter the waiting measurements whose inputs have arrived; with ``force`` (the joint
@@ -228,15 +228,15 @@ class NeedleEkfNode(PliantNode):
         self.drain(force=not flowing)
         if self.t_meas is None or not self.ekf.confirmed:
             # No estimate before a confirmed track: nothing may move on the prior alone.
-            if now - self.t_filter > float(self.np["stale_timeout_s"]):
+            if now - self.t_filter > float(self.node_p["stale_timeout_s"]):
                 self.mode = "stale"
             return
         since = now - (self.t_meas if self.t_meas is not None else self.t_filter)
-        if since < 1.5 / float(self.np["tracker_rate_hz"]):
+        if since < 1.5 / float(self.node_p["tracker_rate_hz"]):
             return
         # Drop-out: publish a prediction; the filter waits for data that may still arrive.
         # Past stale_timeout_s nothing is published: the controller then stops the needle.
-        if since > float(self.np["stale_timeout_s"]):
+        if since > float(self.node_p["stale_timeout_s"]):
             if self.mode != "stale":
                 self.get_logger().warning(f"no tracker data for {since:.2f} s: estimates withheld until it returns")
             self.mode = "stale"
