@@ -165,6 +165,9 @@ def test_resume_runs_only_the_unfinished_cells(tmp_path: Path) -> None:
     assert (out / "results.csv").read_bytes() == first
     with pytest.raises(ScenarioError, match="not a campaign directory"):
         resume_campaign(tmp_path)
+    from pliant_orchestrator.cli import main
+
+    assert main(["campaign", str(tmp_path / "c.yaml"), "--out", str(out)]) == 2, "no silent reuse of old runs"
 
 
 def test_ctrl_c_stops_cleanly_and_keeps_the_finished_cells(tmp_path: Path) -> None:

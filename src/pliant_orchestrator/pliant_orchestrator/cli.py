@@ -166,6 +166,9 @@ def cmd_campaign(args: argparse.Namespace) -> int:
     elif args.file:
         campaign = load_campaign(args.file)
         out_dir = Path(args.out) if args.out else default_out_dir(campaign)
+        if (out_dir / "cells").is_dir():
+            raise PliantError(f"{out_dir} holds a campaign's runs already: --resume {out_dir} to go on with it, "
+                              "or another --out")
     else:
         raise PliantError("campaign: give a campaign file (or a shipped campaign's name), or --resume DIR")
     code, _ = run_campaign(campaign, out_dir, jobs=jobs, graph=args.graph, figures=args.figures,
