@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from rclpy.duration import Duration
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 from rosgraph_msgs.msg import Clock
@@ -106,6 +107,11 @@ def test_recorder_takes_what_is_queued_before_it_closes(graph: Graph, tmp_path: 
     first_burst = next(frame)
     for k in range(first_burst, first_burst + 900):
         pub.publish(Header(frame_id=str(k)))
+    # publish() returning is not delivery: under load the transport dropped part of a burst
+    # and the writer repaired it only at its next heartbeat, after the recorder had stopped
+    # (1 of 10 loaded runs: the bag ended 6 beats into the burst). Once the recorder's reader
+    # has acknowledged every beat the burst is in its queue, which is what this test is about.
+    assert pub.wait_for_all_acked(Duration(seconds=20)), "the recorder's reader acknowledged the burst"
     rec.send(signal.SIGINT)
     assert ended(rec, 15) == 0
     got = beats(tmp_path / "bag", "/burst/beat")
