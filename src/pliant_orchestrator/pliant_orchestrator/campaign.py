@@ -265,8 +265,9 @@ def parse_campaign(data: Any, path: Path | None = None) -> Campaign:
         raise ScenarioError(f"{where}: metrics must be a list of metric names, got {metrics!r}")
     campaign = Campaign(name=name, scenario=scenario, description=description, fixed=fixed, grid=tuple(grid),
                         draws=draws, repeats=repeats, seed=seed, metrics=tuple(metrics), path=path)
-    if len(campaign.cells()) > 100_000:
-        raise ScenarioError(f"{where}: {len(campaign.cells())} runs: more than 100000, cut the grid or the repeats")
+    runs = _conditions(campaign) * campaign.repeats  # counted, not built: the cells come once, when run
+    if runs > 100_000:
+        raise ScenarioError(f"{where}: {runs} runs: more than 100000, cut the grid or the repeats")
     return campaign
 
 
@@ -348,8 +349,9 @@ def run_cell_experiment(campaign: Campaign, cell: Cell, cell_dir: Path, figures:
     return row
 
 
-def run_cell_graph(campaign: Campaign, cell: Cell, cell_dir: Path, figures: bool) -> dict[str, Any]:
-    """One cell as a graph run (``pliant run`` in a child process, on a free domain id)."""
+def run_cell_graph(campaign: Campaign, cell: Cell, cell_dir: Path) -> dict[str, Any]:
+    """One cell as a graph run (``pliant run`` in a child process, on a free domain id; a graph
+    run always makes its own figures)."""
     cell_dir.mkdir(parents=True, exist_ok=True)
     try:
         cell_scenario(campaign, cell)
@@ -458,7 +460,8 @@ def run_campaign(campaign: Campaign, out_dir: Path, *, jobs: int = 1, graph: boo
     try:
         if graph or jobs <= 1 or len(todo) <= 1:
             for c in todo:
-                finish((run_cell_graph if graph else run_cell_experiment)(campaign, c, cell_dir(c), figures))
+                finish(run_cell_graph(campaign, c, cell_dir(c)) if graph
+                       else run_cell_experiment(campaign, c, cell_dir(c), figures))
         else:
             ctx = multiprocessing.get_context("spawn")
             with ctx.Pool(min(jobs, len(todo)), initializer=_worker_init) as pool:
