@@ -229,7 +229,7 @@ topics:
     rate_hz: 10
     publishers: [finger_controller]
     subscribers: [finger_controller, recorder]
-    description: "One finger's share of the law the three must agree on, in its controller's namespace (e.g. /finger_0/target/law), stamped with the measurement it answered: on its first answer and every tenth. Each controller hears the other two: it integrates only while both are heard within peer_timeout_s, pulls its integral to the three's mean, and a restarted one takes theirs before it integrates."
+    description: "One finger's share of the law the three must agree on, in its controller's namespace (e.g. /finger_0/target/law), stamped with the measurement it answered: on its first answer, then every peer_timeout_s / 2.5 (0.1 s) of measurement time, however fast the controller answers. Each controller hears the other two: it integrates only while both are heard within peer_timeout_s, pulls its integral to the three's mean, and a restarted one takes theirs before it integrates."
 
   - id: needle_command
     name: needle/command

@@ -248,6 +248,27 @@ def test_fingers_that_drifted_apart_agree_again_even_with_late_laws(late: int) -
         assert np.allclose(share, share[0], atol=1e-6) and 0.0 < share[0] < 1.0, share
 
 
+@pytest.mark.parametrize("rate_hz", [15.0, 25.0])
+def test_laws_go_by_measurement_time_so_slow_answers_never_hold_the_integral(rate_hz: float) -> None:
+    """A controller that answers slower than its 100 Hz (a loaded host) still sends its law
+    every peer_timeout_s / 2.5 of measurement time. Sent every tenth answer instead, at 25 Hz
+    they came every 0.4 s, beyond the 0.25 s timeout: in the target_point scenario the integral
+    was held 3.2 s of 8.3 (5.7 s at 15 Hz) and the PI observers' least energy rose from −2.2e-4
+    to −1.6e-4 J (−9e-5 J at 15 Hz)."""
+    f = TargetFinger(0, plan_contacts(B, N, np.zeros(2), np.array([0.01, 0.004])).directions, {})
+    assert f.law_period_s == pytest.approx(0.1)
+    sent = [t for t in np.arange(0.0, 2.0, 0.01) if f.law_due(float(t))]
+    assert np.allclose(np.diff(sent), 0.1, atol=1e-9), "every 0.1 s of measurement time at 100 Hz"
+    fast = move(0.0, 0.015, "pi").metrics
+    slow = run_target_experiment(SIM, {"goal": [0.015, 0.0]}, {"target_control": "pi", "control_rate_hz": rate_hz})
+    assert slow.integral_held_s == (0.0, 0.0, 0.0), "laws always within the peers' timeout"
+    m = slow.metrics
+    assert m["target_error_final_m"] < 0.1e-3
+    assert m["min_observer_energy_j"] < 0.85 * fast["min_observer_energy_j"] < 0, (
+        f"least observer energy {m['min_observer_energy_j']:.3g} J at {rate_hz:g} Hz vs "
+        f"{fast['min_observer_energy_j']:.3g} J at 100 Hz")
+
+
 def test_a_target_finger_refuses_malformed_laws() -> None:
     f = TargetFinger(1, plan_contacts(B, N, np.zeros(2), np.array([0.01, 0.004])).directions, {})
     with pytest.raises(InputError, match="the other two"):

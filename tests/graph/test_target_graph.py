@@ -17,6 +17,10 @@ ROOT = Path(__file__).resolve().parents[2]
 KEYS = ("target_error_final_m", "time_to_1mm_s", "min_observer_energy_j", "peak_finger_force_n", "max_pull_force_n")
 
 
+def held_warnings(run_dir: Path) -> list[str]:
+    """The finger controllers' "integral held" warnings of a graph run (its logs)."""
+    return [line.strip()[-160:] for log in sorted((run_dir / "logs").glob("finger_*.log"))
+            for line in log.read_text(errors="replace").splitlines() if "integral held" in line]
 
 
 @pytest.mark.parametrize("scenario", ["target_point", "target_point_passivity"])
@@ -28,16 +32,18 @@ def test_target_task_graph_agrees_with_experiment_mode(scenario: str, tmp_path: 
     assert code == 0, out[-3000:]
     assert len(graph["nodes"]) == 5
     assert graph["contract"]["violations"] == [] and graph["contract"]["endpoints_checked"] > 20
-    for run in (graph, exp):
+    held = held_warnings(tmp_path / "graph")
+    for label, run in (("graph", graph), ("experiment", exp)):
         m = run["metrics"]
+        why = f"{label} run; controllers' integral-held warnings: {held or 'none'}"
         assert set(KEYS) <= set(m), f"missing metrics: {set(KEYS) - set(m)}"
-        assert m["target_error_final_m"] < 0.5e-3
-        assert m["max_pull_force_n"] == 0.0
-        assert 0.0 < m["peak_finger_force_n"] <= 10.0
+        assert m["target_error_final_m"] < 0.5e-3, why
+        assert m["max_pull_force_n"] == 0.0, why
+        assert 0.0 < m["peak_finger_force_n"] <= 10.0, why
         if scenario == "target_point_passivity":
-            assert m["min_observer_energy_j"] >= -1e-9
+            assert m["min_observer_energy_j"] >= -1e-9, why
         else:
-            assert m["min_observer_energy_j"] < -1e-4, "under PI the observers go negative"
+            assert m["min_observer_energy_j"] < -1e-4, f"under PI the observers go negative ({why})"
         assert {"target_path.png", "finger_forces.png", "observer_energies.png", "target_trace.npz"} <= set(
             run["artefacts"])
     assert all(e["ok"] for e in graph["expectations"]) and all(e["ok"] for e in exp["expectations"])

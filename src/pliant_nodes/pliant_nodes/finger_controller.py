@@ -35,6 +35,7 @@ fire while the clock stands still.
 
 from __future__ import annotations
 
+import math
 import sys
 from collections.abc import Callable
 from typing import Any
@@ -49,7 +50,7 @@ from pliant_core.errors import ConfigError, InputError
 from pliant_core.pacing import AnswerGate
 from pliant_core.shape.task import CONTROLLER_PARAMS, contact_guard, make_controller, object_model
 from pliant_core.target_point.task import CONTROL_PARAMS as TARGET_PARAMS
-from pliant_core.target_point.task import LAW_EVERY, TargetFinger
+from pliant_core.target_point.task import TargetFinger
 from pliant_nodes import conversions as cv
 from pliant_nodes.interfaces import publisher, subscription
 from pliant_nodes.params import declare_table
@@ -281,6 +282,11 @@ class FingerControllerNode(PliantNode):
             return
         if self.finger.gaps != gaps:
             self.get_logger().warning("target measurements resumed after a gap: not integrated across it")
+        if self.finger.held_s > self.finger.peer_timeout_s:
+            ages = ", ".join(f"finger {j}'s " + ("never heard" if math.isinf(a) else f"{a:.2f} s old")
+                             for j, a in sorted(self.finger.silent_peers(t_x).items()))
+            self.get_logger().warning(f"integral held {self.finger.held_s:.2f} s: law of {ages} (peer_timeout_s "
+                                      f"{self.finger.peer_timeout_s:g} s)", throttle_duration_sec=2.0)
         if self.finger.joined is not None and not self.joined_logged:
             integral = self.finger.law.integral * self.finger.law.g.ki
             self.get_logger().info(f"joined the other fingers' law ({self.finger.joined}): integral term "
@@ -288,7 +294,7 @@ class FingerControllerNode(PliantNode):
             self.joined_logged = True
         stamp = cv.stamp_from_seconds(t_x)  # the measurement it answers
         self.pub.publish(self.writer.serialize(stamp, (f * self.u)[None, :]))
-        if self.answers % LAW_EVERY == 0:
+        if self.finger.law_due(t_x):
             integral, agrees = self.finger.shared()
             self.pub_law.publish(Vector3Stamped(header=cv.header(stamp, ""), vector=Vector3(
                 x=float(integral[0]), y=float(integral[1]), z=1.0 if agrees else 0.0)))

@@ -21,7 +21,6 @@ from pliant_core.errors import ConfigError
 from pliant_core.target_point.control import LineTrajectory
 from pliant_core.target_point.task import (
     CONTROL_PARAMS,
-    LAW_EVERY,
     PLANNER_PARAMS,
     TargetFinger,
     TargetMetrics,
@@ -35,6 +34,7 @@ from pliant_core.target_point.task import (
 class TargetResult:
     metrics: dict[str, float]
     trace: TargetTrace
+    integral_held_s: tuple[float, ...] = ()  # per finger: measurement time its integral was held
 
 
 def run_target_experiment(sim_params: Mapping[str, Any], planner_params: Mapping[str, Any],
@@ -68,15 +68,13 @@ def run_target_experiment(sim_params: Mapping[str, Any], planner_params: Mapping
                         directions=plan.directions, start=start, goal=goal)
     end = pp["settle_s"] + pp["task_duration_s"]
     next_progress = 1.0
-    answers = 0
     while sim.t < end - 1e-9:
         t = sim.t
         x = sim.target_position()
         x_d, v_d = traj.at(t)
         forces = np.array([f.update(t, x, x_d, v_d) for f in fingers])
-        if answers % LAW_EVERY == 0:
+        if any([f.law_due(t) for f in fingers]):  # the same t for all three: all due together
             share_laws(fingers, t)
-        answers += 1
         sim.set_forces([0, 1, 2], forces[:, None] * plan.directions)
         for k, f in enumerate(fingers):
             trace.add_port(k, t, f.port.energy, f.port.alpha, f.force)
@@ -92,4 +90,4 @@ def run_target_experiment(sim_params: Mapping[str, Any], planner_params: Mapping
             next_progress += 1.0
     out = metrics.summary()
     out["target_displacement_m"] = float(np.linalg.norm(goal - start))
-    return TargetResult(metrics=out, trace=trace)
+    return TargetResult(metrics=out, trace=trace, integral_held_s=tuple(f.frozen_s for f in fingers))

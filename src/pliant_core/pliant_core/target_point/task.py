@@ -63,12 +63,13 @@ CONTROL_PARAMS: dict[str, Param] = {
     "velocity_floor": Param(1e-4, "passivity controller: low-velocity floor of α = −E/(ΔT v²), m/s", 1e-9, 10.0),
     "damping_cap": Param(200.0, "passivity controller: largest damping α, N·s/m", 1e-6, 1e7),
     "peer_timeout_s": Param(0.25, "the integral stops while another finger's law (target/law) is older than this "
-                            "in measurement time, s", 0.01, 100.0),
+                            "in measurement time; each finger sends its law every peer_timeout_s / 2.5 of "
+                            "measurement time, s", 0.01, 100.0),
     "finger_namespace": Param("/finger_{k}", "namespace of finger k's controller, whose target/law the other two "
                               "hear ({k} = 0, 1, 2)"),
 }
 
-LAW_EVERY = 10  # a finger publishes its law (target/law) on its first answer and every tenth one after
+LAWS_PER_TIMEOUT = 2.5  # a finger sends its law (target/law) every peer_timeout_s / 2.5 of measurement time
 
 
 def plan_contacts(boundary: FloatArray, normals: FloatArray, start: FloatArray, goal: FloatArray, *,
@@ -147,12 +148,15 @@ class TargetFinger:
         self.max_gap_s = 10.0 / float(p["control_rate_hz"])
         self.gaps = 0
         self.peer_timeout_s = float(p["peer_timeout_s"])
+        self.law_period_s = self.peer_timeout_s / LAWS_PER_TIMEOUT
+        self.law_sent: float | None = None  # measurement time of the last law sent
         self.peers: dict[int, tuple[float, FloatArray, bool]] = {}  # finger → (stamp, integral, agrees)
         self.unused: set[int] = set()  # peers whose latest law has not been agreed with yet
         self.history: deque[tuple[float, FloatArray]] = deque(maxlen=64)  # own (stamp, integral)
         self.agrees = True
         self.joined: str | None = None
         self.frozen_s = 0.0
+        self.held_s = 0.0  # measurement time held since the integral last ran
 
     def state(self) -> dict[str, Any]:
         """What this finger's law has accumulated (a checkpoint): the plan's directions, the
@@ -185,6 +189,16 @@ class TargetFinger:
         """(integral ∫e m·s, agrees): this finger's law for the other two, as of its last answer."""
         return self.law.integral.copy(), self.agrees
 
+    def law_due(self, t: float) -> bool:
+        """Whether the law answering measurement time ``t`` goes to the peers: the first answer,
+        then one every ``law_period_s`` of measurement time. By time, not by answers: laws sent
+        every tenth answer came every 0.4 s from a controller answering at 25 Hz (a loaded host),
+        beyond the peers' 0.25 s timeout, and held their integral 3.2 s of an 8.3 s run."""
+        if self.law_sent is None or t < self.law_sent or t - self.law_sent >= self.law_period_s - 1e-9:
+            self.law_sent = t
+            return True
+        return False
+
     def hear(self, finger: int, t: float, integral: FloatArray, agrees: bool) -> None:
         """Finger ``finger``'s law at its measurement time ``t`` (InputError when malformed)."""
         value = np.asarray(integral, dtype=float).reshape(-1)
@@ -203,8 +217,14 @@ class TargetFinger:
 
     def peers_heard(self, t: float) -> bool:
         """Both other fingers' laws heard within peer_timeout_s of measurement time t."""
-        return all(j in self.peers and t - self.peers[j][0] <= self.peer_timeout_s
-                   for j in range(3) if j != self.index)
+        return not self.silent_peers(t)
+
+    def silent_peers(self, t: float) -> dict[int, float]:
+        """The peers not heard within peer_timeout_s of measurement time t → how old their
+        latest law is, s (inf when none was heard)."""
+        return {j: (t - self.peers[j][0]) if j in self.peers else math.inf
+                for j in range(3) if j != self.index and not (j in self.peers
+                                                              and t - self.peers[j][0] <= self.peer_timeout_s)}
 
     def own_integral_at(self, t: float) -> FloatArray | None:
         """This finger's integral as it was at stamp t (the latest at or before it), if kept."""
@@ -268,8 +288,11 @@ class TargetFinger:
             self.join(t - dt, x_d - x)
         elif heard:
             self.agree()
+        if heard:
+            self.held_s = 0.0
         else:
             self.frozen_s += dt
+            self.held_s += dt
         lam = self.law.update(x, v, x_d, np.asarray(v_d, float), dt, integrate=heard)
         self.history.append((t, self.law.integral.copy()))
         port_velocity = float(self.u[self.index] @ (np.asarray(v_d, float) - v))
@@ -279,7 +302,7 @@ class TargetFinger:
 
 def share_laws(fingers: list[TargetFinger], t: float) -> None:
     """Each finger hears the other two's law at measurement time t (what target/law carries in
-    the graph; the experiment mode calls it every LAW_EVERY answers, as the nodes publish)."""
+    the graph; the experiment mode calls it when :meth:`TargetFinger.law_due`, as the nodes publish)."""
     laws = [f.shared() for f in fingers]
     for f in fingers:
         for g, (integral, agrees) in zip(fingers, laws, strict=True):
