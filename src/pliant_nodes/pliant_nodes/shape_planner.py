@@ -27,7 +27,7 @@ from pliant_core import checkpoint
 from pliant_core.deformable.config import SIM_PARAMS, Param
 from pliant_core.errors import InputError, PlanningError
 from pliant_core.shape.metrics import ShapeMetrics
-from pliant_core.shape.task import PLANNER_PARAMS, contact_guard, make_planner
+from pliant_core.shape.task import PLANNER_PARAMS, contact_guard, make_planner, planner_table
 from pliant_core.shape.trace import ShapeTrace
 from pliant_nodes import conversions as cv
 from pliant_nodes.interfaces import publisher, subscription
@@ -46,6 +46,8 @@ class ShapePlanner(PliantNode):
     def __init__(self, **node_options: Any) -> None:
         super().__init__("shape_planner", **node_options)
         self.p = declare_table(self, PLANNER_PARAMS)
+        # A plug-in planner's own parameters (ConfigError for an unknown planner: exit 2, installed ones named).
+        self.p.update(declare_table(self, {k: v for k, v in planner_table(self.p).items() if k not in self.p}))
         node_p = declare_table(self, NODE_PARAMS)
         self.prefix = str(node_p["metric_prefix"])
         self.start_delay = float(node_p["start_delay_s"])

@@ -22,7 +22,7 @@ from scipy.stats import chi2
 
 from pliant_core.deformable.config import SIM_PARAMS, resolve_table
 from pliant_core.shape.experiment import run_shape_experiment
-from pliant_core.shape.task import CONTROLLER_PARAMS, PLANNER_PARAMS
+from pliant_core.shape.task import CONTROLLER_PARAMS, PLANNER_PARAMS, planner_table
 from pliant_core.target_point.experiment import run_target_experiment
 from pliant_core.target_point.task import CONTROL_PARAMS as TARGET_CONTROL_PARAMS
 from pliant_core.target_point.task import PLANNER_PARAMS as TARGET_PLANNER_PARAMS
@@ -212,7 +212,7 @@ def _run_shape(scenario: Scenario, run_dir: Path, say: Callable[[str], None]) ->
     for sim_spec, plan_spec, ctrl_specs in shape_groups(scenario):
         sim_p = _pick(resolved_parameters(sim_spec), SIM_PARAMS)
         plan_all = resolved_parameters(plan_spec)
-        plan_p = _pick(plan_all, PLANNER_PARAMS)
+        plan_p = _pick(plan_all, planner_table(plan_all))
         ctrl_ps = [_pick(resolved_parameters(c), CONTROLLER_PARAMS) for c in ctrl_specs]
         ctrl_p = ctrl_ps[0]
         prefix = str(plan_all.get("metric_prefix", ""))

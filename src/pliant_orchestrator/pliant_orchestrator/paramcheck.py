@@ -34,10 +34,14 @@ def _sim(p: Mapping[str, Any]) -> dict[str, Param]:
 
 def _shape_planner(p: Mapping[str, Any]) -> dict[str, Param]:
     from pliant_core.deformable.config import SIM_PARAMS
-    from pliant_core.shape.task import PLANNER_PARAMS
+    from pliant_core.shape.task import PLANNER_PARAMS, planner_table
     from pliant_nodes.shape_planner import NODE_PARAMS
 
-    return {**PLANNER_PARAMS, **NODE_PARAMS, **SIM_PARAMS}
+    try:
+        planner = planner_table(p)  # with a plug-in planner's own parameters
+    except ConfigError:  # an unknown planner: the whole-node check names the installed ones
+        planner = dict(PLANNER_PARAMS)
+    return {**planner, **NODE_PARAMS, **SIM_PARAMS}
 
 
 def _finger_controller(p: Mapping[str, Any]) -> dict[str, Param]:
@@ -144,9 +148,10 @@ def _shape_planner_whole(p: Mapping[str, Any]) -> None:
     planner's feature rays must all meet it) is refused before any node starts, not by the
     planner node after the others have (exit 2 mid-run)."""
     from pliant_core.deformable.config import SIM_PARAMS
-    from pliant_core.shape.task import PLANNER_PARAMS, make_planner
+    from pliant_core.shape.task import make_planner, planner_table
 
-    make_planner({k: v for k, v in p.items() if k in PLANNER_PARAMS}, {k: v for k, v in p.items() if k in SIM_PARAMS})
+    table = planner_table(p)
+    make_planner({k: v for k, v in p.items() if k in table}, {k: v for k, v in p.items() if k in SIM_PARAMS})
 
 
 # executable → a check of values that bind each other (e.g. a start value inside its bounds)
@@ -202,6 +207,9 @@ def check_override_names(scenario: Any, keys: list[tuple[str, str]], what: str =
                 close = sorted(table, key=lambda k: _distance(k, name))[:3]
                 backend = (f" with backend {resolved.get('backend', table['backend'].default)!r} (a backend's own "
                            "parameters exist only when it is chosen)") if "backend" in table else ""
+                if "planner" in table and spec.executable == "shape_planner":
+                    backend = (f" with planner {resolved.get('planner', table['planner'].default)!r} (a plug-in "
+                               "planner's own parameters exist only when it is chosen)")
                 raise ScenarioError(f"{what} {node}.{name}: {spec.label} ({spec.executable}) has no parameter "
                                     f"{name!r}{backend}; nearest: {', '.join(close)}")
 

@@ -19,10 +19,10 @@ from pliant_core.errors import ConfigError
 from pliant_core.shape.metrics import ShapeMetrics
 from pliant_core.shape.task import (
     CONTROLLER_PARAMS,
-    PLANNER_PARAMS,
     make_controller,
     make_planner,
     object_model,
+    planner_table,
 )
 from pliant_core.shape.trace import ShapeTrace
 
@@ -37,7 +37,7 @@ def run_shape_experiment(sim_params: Mapping[str, Any], planner_params: Mapping[
                          controller_params: Mapping[str, Any] | Sequence[Mapping[str, Any]], *, label: str = "shape",
                          progress: Callable[[float, float], None] | None = None) -> ShapeResult:
     sim = build_simulator(sim_params)
-    pp = resolve_table(PLANNER_PARAMS, planner_params, "shape_planner")
+    pp = resolve_table(planner_table(planner_params), planner_params, "shape_planner")
     planner = make_planner(pp, sim_params)
     # One controller per finger_controller node (each drives its own fingers, as in the graph).
     groups = [controller_params] if isinstance(controller_params, Mapping) else list(controller_params)

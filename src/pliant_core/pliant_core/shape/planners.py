@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import math
 import time
+from typing import Protocol
 
 import numpy as np
 import osqp
@@ -34,8 +35,30 @@ from pliant_core.shape.correspondence import ordered_params, shortest_distance_t
 from pliant_core.shape.curves import Curve, radial_distances
 
 FloatArray = NDArray[np.float64]
-PLANNERS = ("optimization", "estimation", "shortest_distance")
+PLANNERS = ("optimization", "estimation", "shortest_distance")  # built in; plug-ins: pliant_core.shape.registry
 _SOLVED = (int(osqp.SolverStatus.OSQP_SOLVED), int(osqp.SolverStatus.OSQP_SOLVED_INACCURATE))
+
+
+class ShapePlanner(Protocol):
+    """What the shape_planner node and the experiment mode need of a planner.
+
+    ``plan`` is called at ``plan_rate_hz`` with the measured contacts (n, 2) and the object's
+    boundary; it returns the desired contact points (n, 2), or raises PlanningError (the plan
+    is then refused and the last one kept). ``reference`` gives the points the shape error is
+    measured against. ``state`` / ``restore`` carry what the planner learnt (named arrays) to
+    a respawned node. ``solve_times`` collects each plan's compute time, s."""
+
+    name: str
+    curve: Curve
+    solve_times: list[float]
+
+    def plan(self, contacts: FloatArray, boundary: FloatArray | None = None) -> FloatArray: ...
+
+    def reference(self, contacts: FloatArray) -> FloatArray: ...
+
+    def state(self) -> dict[str, FloatArray]: ...
+
+    def restore(self, state: dict[str, FloatArray]) -> None: ...
 
 
 def _points(a: FloatArray, name: str) -> FloatArray:

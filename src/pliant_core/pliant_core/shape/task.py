@@ -11,19 +11,18 @@ import numpy as np
 
 from pliant_core.deformable.config import Param, build_mesh, finger_nodes, resolve_table
 from pliant_core.deformable.config import resolve as resolve_sim
-from pliant_core.deformable.statics import StaticModel
 from pliant_core.errors import ConfigError, InputError
 from pliant_core.shape.control import MODES, FingerController, FingerGains
 from pliant_core.shape.curves import Curve, curve_from_config
-from pliant_core.shape.planners import (
-    PLANNERS,
-    EstimationPlanner,
-    OptimizationPlanner,
-    ShortestDistancePlanner,
-)
+from pliant_core.shape.planners import ShapePlanner
+from pliant_core.shape.registry import GROUP, PlannerContext, object_model, own_params, planner_factory
+
+__all__ = ["CONTROLLER_PARAMS", "PLANNER_PARAMS", "contact_guard", "desired_curve", "make_controller",
+           "make_planner", "object_model", "planner_table"]
 
 PLANNER_PARAMS: dict[str, Param] = {
-    "planner": Param("optimization", "optimization | estimation | shortest_distance", choices=PLANNERS),
+    "planner": Param("optimization", "optimization | estimation | shortest_distance, or a plug-in's name "
+                     f"(entry-point group {GROUP})"),
     "desired_shape": Param('{"kind": "ellipse", "a": 0.06, "b": 0.04}',
                            "desired closed curve as JSON: ellipse {a, b}, circle {radius}, rectangle {width, "
                            "height}, square {side}, polygon {vertices}, parametric {x, y: expressions of t}; "
@@ -69,28 +68,17 @@ def desired_curve(text: str) -> Curve:
     return curve_from_config(spec)
 
 
-def object_model(sim_params: Mapping[str, Any], stiffness_scale: float) -> StaticModel:
-    """The controller's model: the nominal object (no regions: it does not know them)."""
-    p = resolve_sim(sim_params)
-    mesh = build_mesh({**p, "regions": "[]"})
-    return StaticModel(mesh, p["stiffness"] * stiffness_scale, finger_nodes(p, mesh.n_boundary))
+def planner_table(planner_params: Mapping[str, Any]) -> dict[str, Param]:
+    """The shape planner's parameters with the chosen planner's own (a plug-in's ``PARAMS``)."""
+    name = str(planner_params.get("planner", PLANNER_PARAMS["planner"].default))
+    return {**PLANNER_PARAMS, **{k: v for k, v in own_params(name).items() if k not in PLANNER_PARAMS}}
 
 
-def make_planner(planner_params: Mapping[str, Any], sim_params: Mapping[str, Any]
-                 ) -> ShortestDistancePlanner | OptimizationPlanner | EstimationPlanner:
-    p = resolve_table(PLANNER_PARAMS, planner_params, "shape_planner")
-    curve = desired_curve(p["desired_shape"])
-    reach = p["max_contact_displacement"]
-    sim = resolve_sim(sim_params)
-    if p["planner"] == "shortest_distance":
-        return ShortestDistancePlanner(curve, max_displacement=reach)
-    if p["planner"] == "optimization":
-        return OptimizationPlanner(curve, stiffness=sim["stiffness"] * p["model_stiffness_scale"],
-                                   distance_weight=p["distance_weight"], max_displacement=reach)
-    return EstimationPlanner(curve, object_model(sim_params, p["model_stiffness_scale"]),
-                             n_features=p["estimation_rays"] or None,
-                             gain=p["estimation_gain"], max_step=p["estimation_max_step"],
-                             broyden=p["broyden"], max_displacement=reach)
+def make_planner(planner_params: Mapping[str, Any], sim_params: Mapping[str, Any]) -> ShapePlanner:
+    """The planner ``planner_params["planner"]`` names, built from its checked parameters."""
+    p = resolve_table(planner_table(planner_params), planner_params, "shape_planner")
+    factory = planner_factory(str(p["planner"]))
+    return factory(PlannerContext(desired_curve(p["desired_shape"]), p, resolve_sim(sim_params)))
 
 
 class ContactGuard:
