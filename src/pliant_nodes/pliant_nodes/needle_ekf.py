@@ -22,16 +22,15 @@ predictions at their time instead (the filter itself is not moved past data that
 arrive); past ``stale_timeout_s`` it withholds estimates (so the controller stops the
 needle) and ``needle/ekf_diagnostics`` turns WARN with "tracker data stale". Diagnostics
 carry the NIS, the accepted / rejected counts and the poses filtered without their inputs.
+The sequencing is :class:`pliant_core.needle.sequencer.EkfSequencer`'s; this node converts,
+calls it and publishes what it hands over.
 """
 
 from __future__ import annotations
 
-import copy
 import sys
-from bisect import bisect_right, insort
 from typing import Any
 
-import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped
 from sensor_msgs.msg import JointState
@@ -39,7 +38,7 @@ from std_msgs.msg import Float64MultiArray
 
 from pliant_core.deformable.config import Param
 from pliant_core.errors import InputError
-from pliant_core.needle.ekf import NeedleEKF, reacquire_hint
+from pliant_core.needle.sequencer import EkfSequencer
 from pliant_core.needle.task import EKF_PARAMS, entry_pose, make_ekf
 from pliant_nodes import conversions as cv
 from pliant_nodes.interfaces import publisher, subscription
@@ -54,6 +53,10 @@ NODE_PARAMS: dict[str, Param] = {
     "stale_timeout_s": Param(0.25, "no measurement for this long → no estimate published, diagnostics WARN, s",
                              1e-3, 100.0),
 }
+NOTE_THROTTLE_S = 2.0  # a repeating note of one kind is logged at most this often
+MODE_MESSAGES = {"stale": "tracker data stale: no estimate published", "predicting": "drop-out: predicting",
+                 "tracking": "tracking", "waiting": "waiting for data",
+                 "acquiring": "acquiring: measurements do not yet confirm the filter, no estimate published"}
 
 
 class NeedleEkfNode(PliantNode):
@@ -61,18 +64,13 @@ class NeedleEkfNode(PliantNode):
         super().__init__("needle_ekf", **node_options)
         self.p = declare_table(self, EKF_PARAMS)
         self.node_p = declare_table(self, NODE_PARAMS)
-        self.ekf: NeedleEKF = make_ekf(self.p)
-        self.entry = entry_pose(self.p)
-        self.rotation: float | None = None  # the stage's rotation (rad) in the newest joint state
-        self.t_filter: float | None = None
-        self.t_meas: float | None = None
-        self.inputs_t: list[float] = []
-        self.inputs_u: list[tuple[float, float]] = []
-        self.last_joint: tuple[float, tuple[float, float] | None] | None = None  # (stamp, positions)
-        self.pending: list[tuple[float, np.ndarray]] = []  # measurements waiting for their inputs, by stamp
-        self.late = 0  # measurements filtered without the joint states up to their capture time
-        self.joint_wall: float | None = None  # steady time of the last joint state: is that stream alive?
-        self.mode = "waiting"
+        self.ekf = make_ekf(self.p)
+        self.seq = EkfSequencer(self.ekf, entry_pose(self.p), tracker_rate_hz=float(self.node_p["tracker_rate_hz"]),
+                                input_wait_s=float(self.node_p["input_wait_s"]),
+                                stale_timeout_s=float(self.node_p["stale_timeout_s"]),
+                                speed_sanity=(cv.NEEDLE_STATE_SANITY["insertion speed m/s"],
+                                              cv.NEEDLE_STATE_SANITY["rotation speed rad/s"]))
+        self.noted: dict[str, float] = {}  # note kind → steady time it was last logged
         self.pub_est = publisher(self, "needle_estimate")
         self.pub_state = publisher(self, "needle_ekf_state")
         self.pub_diag = publisher(self, "needle_ekf_diagnostics")
@@ -95,59 +93,10 @@ class NeedleEkfNode(PliantNode):
         except InputError as exc:
             self.get_logger().warning(f"ignored joint state: {exc}", throttle_duration_sec=2.0)
             return
-        u = (u1, u2)
         if self.stamp_refused(msg.header.stamp, "joint state"):
             return
-        t = cv.seconds_from_stamp(msg.header.stamp)
-        if self.last_joint is not None and t <= self.last_joint[0]:
-            if t < self.last_joint[0]:
-                self.get_logger().warning(f"ignored joint state stamped {t:.3f} s: older than "
-                                          f"{self.last_joint[0]:.3f} s", throttle_duration_sec=2.0)
-            return
-        last = self.last_joint
-        if pos is not None and last is not None and last[1] is not None:
-            dt = t - last[0]
-            v = (abs(pos[0] - last[1][0]) / dt, abs(pos[1] - last[1][1]) / dt)
-            if v[0] > cv.NEEDLE_STATE_SANITY["insertion speed m/s"] or \
-                    v[1] > cv.NEEDLE_STATE_SANITY["rotation speed rad/s"]:
-                self.get_logger().warning(f"ignored joint state: its positions mean {v[0]:.4g} m/s, {v[1]:.4g} rad/s "
-                                          "since the last one, beyond the sanity bounds", throttle_duration_sec=2.0)
-                return
-        if pos is not None:
-            self.rotation = pos[1]
-        prev, self.last_joint = self.last_joint, (t, pos)
-        if prev is not None and prev[1] is not None and pos is not None:
-            # The motion between the two joint states, exactly as the encoders counted it.
-            t0, p0 = prev[0], prev[1]
-            mean = ((pos[0] - p0[0]) / (t - t0), (pos[1] - p0[1]) / (t - t0))
-            if self.inputs_t and self.inputs_t[-1] >= t0:
-                self.inputs_u[-1] = mean  # replaces the reported speed that started there
-            else:
-                self.inputs_t.append(t0)
-                self.inputs_u.append(mean)
-        self.inputs_t.append(t)  # from t on: the reported speed until the next joint state
-        self.inputs_u.append(u)
-        if self.t_filter is None:
-            self.t_filter = t
-        self.joint_wall = self.steady_s()
-        if len(self.inputs_t) > 4000:  # keep ~20 s at 200 Hz
-            del self.inputs_t[:1000], self.inputs_u[:1000]
-        self.drain()
-
-    def _speeds_at(self, t: float) -> tuple[float, float]:
-        i = bisect_right(self.inputs_t, t) - 1
-        return self.inputs_u[i] if i >= 0 else (0.0, 0.0)
-
-    def _advance(self, ekf: NeedleEKF, t0: float, t1: float) -> None:
-        """Predict ``ekf`` from t0 to t1 with the speeds applied in between (piecewise constant)."""
-        i = bisect_right(self.inputs_t, t0)
-        t = t0
-        for tk in self.inputs_t[i:]:
-            if tk >= t1:
-                break
-            ekf.predict(tk - t, *self._speeds_at(t))
-            t = tk
-        ekf.predict(t1 - t, *self._speeds_at(t))
+        self.seq.on_joints(cv.seconds_from_stamp(msg.header.stamp), (u1, u2), pos, self.steady_s())
+        self.hand_over()
 
     def on_measurement(self, msg: PoseStamped) -> None:
         try:
@@ -158,118 +107,45 @@ class NeedleEkfNode(PliantNode):
         if self.stamp_refused(msg.header.stamp, "tracker pose") or self.frame_refused(msg.header, "tracker_pose",
                                                                                         "tracker pose"):
             return
-        t = cv.seconds_from_stamp(msg.header.stamp)
-        if self.t_filter is not None and t < self.t_filter:
-            self.get_logger().warning("tracker pose older than the filter: ignored", throttle_duration_sec=2.0)
-            return
-        insort(self.pending, (t, g[:3, 3]), key=lambda m: m[0])
-        self.drain()
-
-    def joints_silent(self) -> bool:
-        return self.joint_wall is None or self.steady_s() - self.joint_wall > float(self.node_p["input_wait_s"])
-
-    def drain(self, force: bool = False) -> None:
-        """Filter the waiting measurements whose inputs have arrived; with ``force`` (the joint
-        states have stopped) the rest too. Neither the node clock nor the tracker's later stamps
-        are evidence that inputs are missing: rclpy keeps one /clock message, and the executor
-        takes one message per topic per turn, so under a backlog both run ahead of queued joint
-        states."""
-        while self.pending:
-            t = self.pending[0][0]
-            covered = bool(self.inputs_t) and self.inputs_t[-1] >= t
-            if not covered and not force:
-                return
-            if not covered:
-                self.late += 1
-                self.get_logger().warning(f"joint states up to {t:.3f} s did not come within input_wait_s: the "
-                                          f"last known speeds are used ({self.late} so far)", throttle_duration_sec=2.0)
-            self.filter(*self.pending.pop(0))
-
-    def filter(self, t: float, z: np.ndarray) -> None:
-        if self.t_filter is None:
-            self.t_filter = t
-        if t < self.t_filter:
-            return
-        was_confirmed = self.ekf.confirmed
-        try:
-            self._advance(self.ekf, self.t_filter, t)
-            upd = self.ekf.update(z, reacquire_hint(self.entry, z, self.rotation))
-        except InputError as exc:
-            self.get_logger().error(f"EKF step failed: {exc}", throttle_duration_sec=2.0)
-            return
-        self.t_filter = t
-        if upd.reinitialized:
-            self.get_logger().warning(f"{self.ekf.cfg.reacquire_after} measurements in a row gated out (NIS "
-                                      f"{upd.nis:.1f} > {self.ekf.gate:.1f}): filter re-initialised on the "
-                                      "measurement; no estimate until it is confirmed")
-        elif not upd.accepted:
-            self.get_logger().warning(f"measurement gated out (NIS {upd.nis:.1f} > {self.ekf.gate:.1f})",
-                                      throttle_duration_sec=2.0)
-        if upd.accepted:
-            self.t_meas = t
-        if not self.ekf.confirmed:
-            self.mode = "acquiring"
-            return
-        if not was_confirmed:
-            self.get_logger().info(f"track confirmed ({self.ekf.cfg.confirm_after} measurements in a row agree): "
-                                   "publishing estimates")
-        self.mode = "tracking"
-        if upd.accepted:
-            self.publish(self.ekf, t)
+        self.seq.on_measurement(cv.seconds_from_stamp(msg.header.stamp), g[:3, 3])
+        self.hand_over()
 
     def tick(self) -> None:
-        if self.t_filter is None:
-            return
-        flowing = not self.joints_silent()
-        # While joint states flow, "now" is the newest of them: the node clock runs ahead of
-        # queued data under a backlog, and a drop-out must be judged — and a prediction made —
-        # by the data, with speeds known up to its time.
-        now = self.inputs_t[-1] if flowing and self.inputs_t else self.now_s()
-        self.drain(force=not flowing)
-        if self.t_meas is None or not self.ekf.confirmed:
-            # No estimate before a confirmed track: nothing may move on the prior alone.
-            if now - self.t_filter > float(self.node_p["stale_timeout_s"]):
-                self.mode = "stale"
-            return
-        since = now - (self.t_meas if self.t_meas is not None else self.t_filter)
-        if since < 1.5 / float(self.node_p["tracker_rate_hz"]):
-            return
-        # Drop-out: publish a prediction; the filter waits for data that may still arrive.
-        # Past stale_timeout_s nothing is published: the controller then stops the needle.
-        if since > float(self.node_p["stale_timeout_s"]):
-            if self.mode != "stale":
-                self.get_logger().warning(f"no tracker data for {since:.2f} s: estimates withheld until it returns")
-            self.mode = "stale"
-            return
-        self.mode = "predicting"
-        ahead = copy.deepcopy(self.ekf)
-        try:
-            self._advance(ahead, self.t_filter, now)
-        except InputError as exc:
-            self.get_logger().error(f"EKF prediction failed: {exc}", throttle_duration_sec=2.0)
-            return
-        self.publish(ahead, now)
+        self.seq.tick(self.now_s(), self.steady_s())
+        self.hand_over()
 
-    def publish(self, ekf: NeedleEKF, t: float) -> None:
-        h = cv.header(cv.stamp_from_seconds(t), "world")
-        g = ekf.g
-        self.pub_est.publish(cv.estimate_msg(g, ekf.P, h))
-        self.pub_state.publish(Float64MultiArray(data=[float(t)] + [float(v) for v in g[:3, 3]] +
-                                                 list(cv.quaternion_from_matrix(g[:3, :3])) +
-                                                 [float(v) for v in ekf.P.reshape(-1)]))
+    def hand_over(self) -> None:
+        """Publish the sequencer's estimates and log its notes."""
+        estimates, notes = self.seq.take()
+        wall = self.steady_s()
+        for n in notes:
+            # Throttled per kind here: rclpy's own throttle (and severity) is per call site, and
+            # one call site serves every note.
+            if n.throttle:
+                last = self.noted.get(n.kind)
+                if last is not None and wall - last < NOTE_THROTTLE_S:
+                    continue
+                self.noted[n.kind] = wall
+            if n.level == "error":
+                self.get_logger().error(n.text)
+            elif n.level == "warning":
+                self.get_logger().warning(n.text)
+            else:
+                self.get_logger().info(n.text)
+        for e in estimates:
+            h = cv.header(cv.stamp_from_seconds(e.t), "world")
+            self.pub_est.publish(cv.estimate_msg(e.g, e.P, h))
+            self.pub_state.publish(Float64MultiArray(data=[float(e.t)] + [float(v) for v in e.g[:3, 3]] +
+                                                     list(cv.quaternion_from_matrix(e.g[:3, :3])) +
+                                                     [float(v) for v in e.P.reshape(-1)]))
 
     def publish_diagnostics(self) -> None:
-        e = self.ekf
-        level = DiagnosticStatus.WARN if self.mode == "stale" else DiagnosticStatus.OK
-        message = {"stale": "tracker data stale: no estimate published", "predicting": "drop-out: predicting",
-                   "tracking": "tracking", "waiting": "waiting for data",
-                   "acquiring": "acquiring: measurements do not yet confirm the filter, no estimate published",
-                   }[self.mode]
-        if self.mode == "acquiring":
-            level = DiagnosticStatus.WARN
-        values = {"nis": e.last_nis, "accepted": e.accepted, "rejected": e.rejected, "inputs_late": self.late,
+        e, mode = self.ekf, self.seq.mode
+        level = DiagnosticStatus.WARN if mode in ("stale", "acquiring") else DiagnosticStatus.OK
+        values = {"nis": e.last_nis, "accepted": e.accepted, "rejected": e.rejected, "inputs_late": self.seq.late,
                   "reinitialized": e.reinitialized, "sigma_m": e.sigma}
-        self.pub_diag.publish(DiagnosticStatus(level=level, name=self.get_fully_qualified_name(), message=message,
+        self.pub_diag.publish(DiagnosticStatus(level=level, name=self.get_fully_qualified_name(),
+                                               message=MODE_MESSAGES[mode],
                                                values=[KeyValue(key=k, value=repr(float(v)))
                                                        for k, v in values.items()]))
         self.publish_metrics({"ekf_rejected": e.rejected, "ekf_accepted": e.accepted,

@@ -16,8 +16,8 @@ from numpy.typing import NDArray
 
 from pliant_core.contract import COMMANDERS_TEXT
 from pliant_core.deformable.config import Param, resolve_table
-from pliant_core.errors import ConfigError
-from pliant_core.needle.control import NeedleSteering, StageHistory, SteeringConfig, required_curvature, stop_distance
+from pliant_core.errors import ConfigError, InputError
+from pliant_core.needle.control import NeedleSteering, SteeringConfig, required_curvature, stop_distance
 from pliant_core.needle.devices import (
     Actuator,
     ActuatorLimits,
@@ -27,6 +27,7 @@ from pliant_core.needle.devices import (
 )
 from pliant_core.needle.ekf import EkfConfig, NeedleEKF, nees, reacquire_hint
 from pliant_core.needle.kinematics import pose_from_q, step_pose
+from pliant_core.needle.supervisor import NeedleSupervisor
 
 FloatArray = NDArray[np.float64]
 
@@ -241,33 +242,33 @@ def run_needle_experiment(actuator: Mapping[str, Any], tracker: Mapping[str, Any
     inputs: list[tuple[float, float, float]] = []
     stop, message = "max_depth", ""
     u_hist: list[tuple[float, float]] = []    # applied speeds since the last tracker sample
-    last_s = act.position
     replay_i = 0
     t = 0.0
     k = 0
-    # As in the graph: an estimate reaches the controller latency_s after its capture, and the
-    # controller carries it forward over the stage's motion since (its joint positions).
-    stage = StageHistory()
-    stage.add(t, act.position, act.angle)
+    # As in the graph: an estimate reaches the controller latency_s after its capture (only a
+    # confirmed one: the EKF node publishes nothing else), and the controller's supervisor (the
+    # node's own code) carries it forward over the stage's motion since (its joint states).
+    sup = NeedleSupervisor(steer, cp)
+    sup.on_joints(t, act.speed, (act.position, act.angle))
     in_flight: deque[tuple[float, float, FloatArray, bool]] = deque()  # (due, capture time, pose, confirmed)
-    seen_t, seen_g, seen_ok = 0.0, filt.g, False
     entry = entry_pose(ep)
     limit_t = 3.0 * cp["max_insertion"] / cp["insertion_speed"] + 10.0
     while t < limit_t:
         target_now = t0_target + drift * t
         while in_flight and in_flight[0][0] <= t + 1e-12:
             _, seen_t, seen_g, seen_ok = in_flight.popleft()
+            if seen_ok:
+                sup.on_estimate(seen_t, seen_g)
         if k % n_ctrl == 0:
-            if feedback and not seen_ok:
-                u1 = u2 = 0.0  # no confirmed estimate: hold still, as the graph's controller does
-            elif feedback:
-                g_now = stage.propagate(seen_g, seen_t, cp["curvature"])
-                cmd = steer.update(g_now, target_now, act.position - last_s)
-                last_s = act.position
-                if cmd.stop:
-                    stop, message = cmd.stop, cmd.message
+            if feedback:
+                sup.on_target(target_now)
+                d = sup.tick(t)
+                if d.state == "stop":
+                    stop, message = d.stop, d.message
                     break
-                u1, u2 = cmd.u1, cmd.u2
+                if d.state == "error":
+                    raise InputError(f"needle controller at t = {t:.3f} s: {d.message}")
+                u1, u2 = d.u1, d.u2
             else:
                 assert replay is not None
                 if replay_i >= len(replay):
@@ -282,7 +283,7 @@ def run_needle_experiment(actuator: Mapping[str, Any], tracker: Mapping[str, Any
         u_hist.append((v, w))
         t += dt
         k += 1
-        stage.add(t, act.position, act.angle)
+        sup.on_joints(t, act.speed, (act.position, act.angle))
         if k % n_track == 0:
             # EKF: predict over the sample interval with the applied speeds, then update.
             for v_i, w_i in u_hist:
