@@ -324,3 +324,16 @@ def test_feature_rays_meet_any_star_shaped_curve_even_through_its_vertices() -> 
     disc = disc_mesh(R, 36).boundary  # the rest circle, with rays through every vertex
     angles = np.arctan2(disc[:, 1], disc[:, 0])
     assert np.allclose(radial_distances(disc, np.zeros(2), angles), R, rtol=1e-9)
+
+
+def test_gains_set_while_running_take_effect_and_bad_ones_change_nothing() -> None:
+    """What the finger_controller's live parameters call: a new kp scales the next command; a
+    gain the controller refuses (ConfigError) leaves the old gains in force."""
+    ctrl = FingerController(1, FingerGains(ki=0.0, kd=0.0, rho=0.0), "pi")
+    p, v, p_d = np.zeros((1, 2)), np.zeros((1, 2)), np.array([[0.001, 0.0]])
+    before = ctrl.update(p, v, p_d, 0.01)
+    ctrl.set_gains(kp=300.0)
+    assert np.allclose(ctrl.update(p, v, p_d, 0.01), 2.0 * before)
+    with pytest.raises(ConfigError, match="epsilon"):
+        ctrl.set_gains(epsilon=0.0)
+    assert ctrl.g.kp == 300.0 and ctrl.g.epsilon == FingerGains().epsilon

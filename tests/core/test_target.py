@@ -366,3 +366,20 @@ def test_a_target_finger_does_not_integrate_across_a_gap_in_its_measurements() -
     assert a.update(2.2, np.zeros(2), x_d, v_d) == fa and a.gaps == 1, "the gap is not one 2 s step"
     f_next = a.update(2.21, np.zeros(2), x_d, v_d)
     assert f_next == pytest.approx(b.update(0.2, np.zeros(2), x_d, v_d), rel=1e-9), "then on as before"
+
+
+def test_a_target_fingers_gains_set_while_running_take_effect() -> None:
+    """What the target finger_controller's live parameters call: a new kp changes the next push."""
+    plan = plan_contacts(B, N, np.zeros(2), np.array([0.01, 0.004]))
+    samples = target_samples(3, 5)
+    pushes = []
+    for kp in (25.0, 50.0):
+        f = TargetFinger(0, plan.directions, {"target_ki": 0.0, "preload": 0.0})
+        for sample in samples[:2]:
+            echo_peers(f, sample[0])
+            f.update(*sample)
+        if kp != 25.0:
+            f.set_gains(kp=kp)
+        echo_peers(f, samples[2][0])
+        pushes.append(f.update(*samples[2]))
+    assert pushes[0] > 0 and pushes[1] == pytest.approx(2.0 * pushes[0], rel=1e-9)

@@ -48,8 +48,9 @@ from pliant_core import checkpoint
 from pliant_core.deformable.config import SIM_PARAMS, Param
 from pliant_core.errors import ConfigError, InputError
 from pliant_core.pacing import AnswerGate
-from pliant_core.shape.task import CONTROLLER_PARAMS, contact_guard, make_controller, object_model
+from pliant_core.shape.task import CONTROLLER_PARAMS, LIVE_GAINS, contact_guard, make_controller, object_model
 from pliant_core.target_point.task import CONTROL_PARAMS as TARGET_PARAMS
+from pliant_core.target_point.task import LIVE_GAINS as TARGET_LIVE_GAINS
 from pliant_core.target_point.task import TargetFinger
 from pliant_nodes import conversions as cv
 from pliant_nodes.interfaces import publisher, subscription
@@ -82,7 +83,7 @@ class FingerControllerNode(PliantNode):
             self.init_shape()
 
     def init_shape(self) -> None:
-        p = declare_table(self, CONTROLLER_PARAMS)
+        p = declare_table(self, CONTROLLER_PARAMS, live={k: self.shape_gain_setter(k) for k in LIVE_GAINS})
         sim_params = declare_table(self, SIM_PARAMS)
         self.ctrl, self.ids, self.p = make_controller(p, sim_params)
         self.ids_arr = np.asarray(self.ids)
@@ -96,6 +97,12 @@ class FingerControllerNode(PliantNode):
         self.sub_d = subscription(self, "shape_desired_contacts", self.on_desired)
         self.get_logger().info(f"{self.ctrl.mode} control of fingers {self.ids[0]}..{self.ids[-1]} "
                                f"({len(self.ids)} fingers) at {self.p['control_rate_hz']:g} Hz")
+
+    def shape_gain_setter(self, name: str) -> Callable[[Any], None]:
+        def apply(value: Any) -> None:
+            self.ctrl.set_gains(**{name: value})
+            self.p[name] = value
+        return apply
 
     def on_state_raw(self, raw: bytes) -> None:
         try:
@@ -145,7 +152,7 @@ class FingerControllerNode(PliantNode):
 
     # ------------------------------------------------------------------ target task
     def init_target(self) -> None:
-        self.tp = declare_table(self, TARGET_PARAMS)
+        self.tp = declare_table(self, TARGET_PARAMS, live={k: self.target_gain_setter(k) for k in TARGET_LIVE_GAINS})
         self.k = int(self.tp["finger"])
         self.finger: TargetFinger | None = None
         self.u: np.ndarray | None = None
@@ -169,6 +176,13 @@ class FingerControllerNode(PliantNode):
         self.writer = cv.FingerCommandWriter([self.k], "force", "world")
         self.get_logger().info(f"target task: finger {self.k}, {self.tp['target_control']} control at "
                                f"{self.tp['control_rate_hz']:g} Hz; waiting for the contact plan")
+
+    def target_gain_setter(self, name: str) -> Callable[[Any], None]:
+        def apply(value: Any) -> None:
+            if self.finger is not None:
+                self.finger.set_gains(**{TARGET_LIVE_GAINS[name]: value})
+            self.tp[name] = value  # and for a law started later
+        return apply
 
     def on_contacts(self, msg: PoseArray) -> None:
         try:

@@ -55,8 +55,9 @@ def parameters_markdown() -> str:
     from pliant_core.fuzz import FUZZ_PARAMS
     from pliant_core.needle import task as needle
     from pliant_core.pacing import PACING_PARAMS
-    from pliant_core.shape.task import CONTROLLER_PARAMS, PLANNER_PARAMS
+    from pliant_core.shape.task import CONTROLLER_PARAMS, LIVE_GAINS, PLANNER_PARAMS
     from pliant_core.target_point.task import CONTROL_PARAMS as TARGET_CONTROL
+    from pliant_core.target_point.task import LIVE_GAINS as TARGET_LIVE
     from pliant_core.target_point.task import PLANNER_PARAMS as TARGET_PLANNER
     from pliant_drivers.fingers import SimFingers
     from pliant_drivers.serial_actuator import SerialNeedleActuator
@@ -91,13 +92,15 @@ def parameters_markdown() -> str:
         ("player", "pliant_bag/player.py", PLAYER_PARAMS),
         ("fuzzer", "pliant_nodes/fuzzer.py; `pliant fuzz` adds it to a run", FUZZ_PARAMS),
     ]
+    live = {"finger_controller": set(LIVE_GAINS), "finger_controller (task: target)": set(TARGET_LIVE)}
     out = []
     for node, where, table in sections:
         out += [f"### `{node}` ({where})", "", "| parameter | default | range | meaning |", "|---|---|---|---|"]
         for name, p in table.items():
             rng = " \\| ".join(p.choices) if p.choices else (
                 f"{p.lo:g} – {p.hi:g}" if p.lo is not None and p.hi is not None else "")
-            out.append(f"| `{name}` | {_fmt(p.default)} | {rng} | {p.description.replace('|', '/')} |")
+            mark = " **(live)**" if name in live.get(node, ()) else ""
+            out.append(f"| `{name}` | {_fmt(p.default)} | {rng} | {p.description.replace('|', '/')}{mark} |")
         out.append("")
     return "\n".join(out)
 

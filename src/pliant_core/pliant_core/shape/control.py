@@ -14,7 +14,7 @@ clamped to ``integral_limit`` (N).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -68,6 +68,11 @@ class FingerController:
     def reset(self) -> None:
         self.integral[:] = 0.0
         self.saturated[:] = False
+
+    def set_gains(self, **changes: float) -> None:
+        """New values of some gains (FingerGains field names), in effect from the next update;
+        ConfigError (and nothing changed) for a value the gains refuse."""
+        self.g = replace(self.g, **{k: float(v) for k, v in changes.items()})
 
     def update(self, p: FloatArray, v: FloatArray, p_d: FloatArray, dt: float,
                feedforward: FloatArray | None = None) -> FloatArray:

@@ -17,7 +17,7 @@ from pliant_core.shape.curves import Curve, curve_from_config
 from pliant_core.shape.planners import ShapePlanner
 from pliant_core.shape.registry import GROUP, PlannerContext, object_model, own_params, planner_factory
 
-__all__ = ["CONTROLLER_PARAMS", "PLANNER_PARAMS", "contact_guard", "desired_curve", "make_controller",
+__all__ = ["CONTROLLER_PARAMS", "LIVE_GAINS", "PLANNER_PARAMS", "contact_guard", "desired_curve", "make_controller",
            "make_planner", "object_model", "planner_table"]
 
 PLANNER_PARAMS: dict[str, Param] = {
@@ -58,6 +58,10 @@ CONTROLLER_PARAMS: dict[str, Param] = {
     "model_stiffness_scale": PLANNER_PARAMS["model_stiffness_scale"],
     "fingers": Param([-1], "finger ids this controller drives ([-1] = all)"),
 }
+
+
+# Controller parameters that take effect while it runs (the node's live parameters), each a FingerGains field.
+LIVE_GAINS = ("kp", "ki", "kd", "rho", "epsilon", "integral_limit")
 
 
 def desired_curve(text: str) -> Curve:

@@ -16,7 +16,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -69,6 +69,9 @@ CONTROL_PARAMS: dict[str, Param] = {
                               "hear ({k} = 0, 1, 2)"),
 }
 
+# Controller parameters that take effect while it runs (the node's live parameters) → TargetGains fields.
+LIVE_GAINS = {"target_kp": "kp", "target_ki": "ki", "target_kd": "kd", "preload": "preload",
+              "target_force_limit": "force_limit", "target_integral_limit": "integral_limit"}
 LAWS_PER_TIMEOUT = 2.5  # a finger sends its law (target/law) every peer_timeout_s / 2.5 of measurement time
 
 
@@ -188,6 +191,11 @@ class TargetFinger:
     def shared(self) -> tuple[FloatArray, bool]:
         """(integral ∫e m·s, agrees): this finger's law for the other two, as of its last answer."""
         return self.law.integral.copy(), self.agrees
+
+    def set_gains(self, **changes: float) -> None:
+        """New values of some of the law's gains (TargetGains field names), in effect from the
+        next update. The integral is kept as ∫e (m·s), so a new ki scales its contribution."""
+        self.law.g = replace(self.law.g, **{k: float(v) for k, v in changes.items()})
 
     def law_due(self, t: float) -> bool:
         """Whether the law answering measurement time ``t`` goes to the peers: the first answer,
