@@ -20,6 +20,9 @@ It keeps its state in the run's ``checkpoints/`` (the plan once made; then, once
 reference line, the metrics and the trace): a respawned planner republishes the same plan and
 carries on the same reference — it does not plan again from the displaced object (which had
 re-placed the fingers mid-motion and stalled the run).
+
+The sequence and its decisions are :class:`pliant_core.target_point.phases.TargetTask`'s, which
+the experiment mode runs too; this node converts, calls it and publishes.
 """
 
 from __future__ import annotations
@@ -35,25 +38,14 @@ from geometry_msgs.msg import PointStamped, PolygonStamped, Vector3Stamped
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Int32MultiArray
 
-from pliant_core import checkpoint
 from pliant_core.deformable.mesh import inward_normals
 from pliant_core.errors import ConfigError, InputError, PlanningError
-from pliant_core.target_point.contacts import ContactPlan
-from pliant_core.target_point.control import LineTrajectory
-from pliant_core.target_point.task import (
-    PLANNER_PARAMS,
-    TargetMetrics,
-    TargetTrace,
-    plan_contacts,
-    plan_from_state,
-    plan_state,
-)
+from pliant_core.target_point.phases import TargetTask
+from pliant_core.target_point.task import PLANNER_PARAMS
 from pliant_nodes import conversions as cv
 from pliant_nodes.interfaces import publisher, subscription
 from pliant_nodes.params import declare_table
 from pliant_nodes.runtime import PliantNode, run
-
-PLACED_TOLERANCE_M = 1e-3
 
 
 class TargetPlanner(PliantNode):
@@ -63,19 +55,11 @@ class TargetPlanner(PliantNode):
         pattern = str(self.p["finger_namespace"])
         if "{k}" not in pattern:
             raise ConfigError(f"finger_namespace must contain {{k}} (finger 0, 1, 2), got {pattern!r}")
-        self.goal = np.asarray(self.p["goal"], dtype=float)
-        if self.goal.shape != (2,):
-            raise ConfigError(f"goal must be [x, y] m, got {self.p['goal']!r}")
+        self.task = TargetTask(self.p)
+        self.goal = self.task.goal
         self.boundary: np.ndarray | None = None
         self.target: np.ndarray | None = None
-        self.plan: ContactPlan | None = None
-        self.traj: LineTrajectory | None = None
-        self.metrics: TargetMetrics | None = None
-        self.trace: TargetTrace | None = None
-        self.done = False
         self.ticks = 0
-        self.armed: set[int] = set()  # fingers whose controller has the plan and a measurement
-        self.placed_wall: float | None = None
         self.pub_place = publisher(self, "finger_placement")
         self.pub_contacts = publisher(self, "target_contacts")
         self.pub_desired = publisher(self, "target_desired")
@@ -89,35 +73,23 @@ class TargetPlanner(PliantNode):
                                f"{self.p['speed']:g} m/s; waiting for the object")
         self.resume()
 
-    # ------------------------------------------------------------------ checkpoint
-    def checkpoint_state(self) -> dict[str, Any]:
-        assert self.plan is not None
-        state = checkpoint.nest("plan", plan_state(self.plan))
-        if self.traj is not None and self.metrics is not None and self.trace is not None:
-            state.update({"traj.start": self.traj.start, "traj.goal": self.traj.goal, "traj.speed": self.traj.speed,
-                          "traj.t0": self.traj.t0, **checkpoint.nest("metrics", self.metrics.state()),
-                          **checkpoint.nest("trace", self.trace.state())})
-        return state
+    @property
+    def done(self) -> bool:
+        return self.task.done
 
+    # ------------------------------------------------------------------ checkpoint
     def resume(self) -> None:
         """Carry on the task of an earlier process of this node, if it kept a checkpoint."""
         state = self.load_checkpoint()
         if state is None:
             return
         try:
-            plan = plan_from_state(checkpoint.sub(state, "plan"))
-            traj = metrics = trace = None
-            if "traj.t0" in state:
-                traj = LineTrajectory(start=tuple(np.asarray(state["traj.start"], dtype=float).tolist()),
-                                      goal=tuple(np.asarray(state["traj.goal"], dtype=float).tolist()),
-                                      speed=float(state["traj.speed"]), t0=float(state["traj.t0"]))
-                metrics = TargetMetrics.from_state(checkpoint.sub(state, "metrics"))
-                trace = TargetTrace.from_state(checkpoint.sub(state, "trace"))
+            self.task.restore(state)
         except (KeyError, ValueError, TypeError, ConfigError) as exc:
             self.get_logger().warning(f"starting fresh: checkpoint not usable ({exc})")
             return
-        self.plan, self.traj, self.metrics, self.trace = plan, traj, metrics, trace
         self.publish_plan()
+        traj = self.task.traj
         self.get_logger().info("resumed the task from its checkpoint: same plan" + (
             f", motion started at t = {traj.t0:.3f} s" if traj is not None else ", motion not started"))
 
@@ -137,116 +109,98 @@ class TargetPlanner(PliantNode):
             self.get_logger().warning(f"ignored target: {exc}", throttle_duration_sec=2.0)
             return
         self.target = x
-        if self.metrics is not None and self.trace is not None and not self.done:
-            t = cv.seconds_from_stamp(msg.header.stamp)
-            self.metrics.observe_target(t, x)
-            assert self.traj is not None
-            self.trace.t.append(t)
-            self.trace.target.append(x)
-            self.trace.desired.append(self.traj.at(t)[0])
+        self.task.observe_target(cv.seconds_from_stamp(msg.header.stamp), x)
 
     def on_fingers(self, msg: JointState) -> None:
-        if self.plan is None or self.done:
+        if self.task.plan is None or self.done:
             return
         try:
             pos, _, force = cv.parse_finger_state(msg)
         except InputError as exc:
             self.get_logger().warning(f"ignored finger state: {exc}", throttle_duration_sec=2.0)
             return
-        if self.traj is None:
-            if len(pos) == 3 and np.max(np.linalg.norm(pos - self.plan.points, axis=1)) < PLACED_TOLERANCE_M:
-                self.try_start()
+        if self.task.traj is None:
+            self.try_start(pos)
             return
-        if self.metrics is not None and len(force) == 3:
-            self.metrics.observe_contacts(np.einsum("ij,ij->i", force, self.plan.directions))
+        if len(force) == 3:
+            self.task.observe_contacts(np.einsum("ij,ij->i", force, self.task.plan.directions))
 
     def port_callback(self, k: int) -> Callable[[Vector3Stamped], None]:
         return lambda msg: self.on_port(k, msg)
 
     def on_port(self, k: int, msg: Vector3Stamped) -> None:
-        if self.plan is not None and k not in self.armed:
-            self.armed.add(k)
-            self.get_logger().info(f"finger {k} controller armed ({len(self.armed)} of 3)")
-        if self.metrics is None or self.trace is None or self.done:
+        if self.task.arm(k):
+            self.get_logger().info(f"finger {k} controller armed ({len(self.task.armed)} of 3)")
+        if self.task.metrics is None or self.done:
             return
         e, alpha, f = float(msg.vector.x), float(msg.vector.y), float(msg.vector.z)
         if not np.all(np.isfinite([e, alpha, f])):
             self.get_logger().warning(f"ignored port of finger {k}: non-finite values", throttle_duration_sec=2.0)
             return
-        self.metrics.observe_port(e, f)
-        self.trace.add_port(k, cv.seconds_from_stamp(msg.header.stamp), e, alpha, f)
+        self.task.observe_port(k, cv.seconds_from_stamp(msg.header.stamp), e, alpha, f)
 
     # ------------------------------------------------------------------ task
     def make_plan(self) -> None:
         assert self.boundary is not None and self.target is not None
         try:
-            self.plan = plan_contacts(self.boundary, inward_normals(self.boundary), self.target, self.goal,
-                                      min_separation=int(self.p["min_separation"]))
+            plan = self.task.make_plan(self.boundary, inward_normals(self.boundary), self.target)
         except (PlanningError, ConfigError) as exc:
             self.fail(f"no contact plan: {exc}")
             return
         self.publish_plan()
-        self.get_logger().info(f"contacts at boundary points {list(self.plan.indices)}, force shares "
-                               f"{np.round(self.plan.shares, 3).tolist()} per N; placing the fingers")
-        self.save_checkpoint(self.checkpoint_state())
+        self.get_logger().info(f"contacts at boundary points {list(plan.indices)}, force shares "
+                               f"{np.round(plan.shares, 3).tolist()} per N; placing the fingers")
+        self.save_checkpoint(self.task.state())
 
     def publish_plan(self) -> None:
-        assert self.plan is not None
+        plan = self.task.plan
+        assert plan is not None
         h = cv.header(self.get_clock().now().to_msg(), "world")
-        self.pub_place.publish(Int32MultiArray(data=list(self.plan.indices)))
-        self.pub_contacts.publish(cv.contacts_pose_array(self.plan.points, self.plan.directions, h))
+        self.pub_place.publish(Int32MultiArray(data=list(plan.indices)))
+        self.pub_contacts.publish(cv.contacts_pose_array(plan.points, plan.directions, h))
 
-    def try_start(self) -> None:
+    def try_start(self, positions: np.ndarray) -> None:
         """Start the reference once the fingers are placed and every finger's controller is
         armed (its port says it holds the plan and a measurement); fail after arm_timeout_s."""
-        if self.placed_wall is None:
-            self.placed_wall = self.steady_s()
-        if len(self.armed) == 3:
+        verdict = self.task.start_check(positions, self.steady_s())
+        if verdict == "start":
             self.start_motion()
-            return
-        waited = self.steady_s() - self.placed_wall
-        if waited > float(self.p["arm_timeout_s"]):
-            missing = sorted({0, 1, 2} - self.armed)
-            self.fail(f"finger controller(s) {missing} never reported the plan and a measurement within "
-                      f"{waited:.1f} s (no target/port in {self.p['finger_namespace']})")
+        elif verdict == "timeout":
+            self.fail(f"finger controller(s) {self.task.missing()} never reported the plan and a measurement "
+                      f"within {self.task.waited_s(self.steady_s()):.1f} s (no target/port in "
+                      f"{self.p['finger_namespace']})")
 
     def start_motion(self) -> None:
-        assert self.plan is not None and self.target is not None and self.boundary is not None
-        t0 = self.now_s() + float(self.p["settle_s"])
-        start = self.target.copy()
-        self.traj = LineTrajectory(start=(float(start[0]), float(start[1])),
-                                   goal=(float(self.goal[0]), float(self.goal[1])), speed=float(self.p["speed"]),
-                                   t0=t0)
-        self.metrics = TargetMetrics(goal=self.goal, t0=t0, start=start)
-        self.trace = TargetTrace(label="target", boundary_initial=self.boundary, contacts=self.plan.points,
-                                 directions=self.plan.directions, start=start, goal=self.goal)
+        assert self.target is not None and self.boundary is not None
+        t0 = self.task.start(self.now_s(), self.target, self.boundary)
+        traj = self.task.traj
+        assert traj is not None
         self.get_logger().info(f"fingers placed; motion starts at t = {t0:.3f} s "
-                               f"({self.traj.duration:.2f} s along the line)")
-        self.save_checkpoint(self.checkpoint_state())
+                               f"({traj.duration:.2f} s along the line)")
+        self.save_checkpoint(self.task.state())
 
     def tick(self) -> None:
         if self.done:
             return
-        if self.plan is None:
+        if self.task.plan is None:
             if self.boundary is not None and self.target is not None:
                 self.make_plan()
             return
-        if self.traj is None:
+        if self.task.traj is None:
             return
         t = self.now_s()
-        x_d, _ = self.traj.at(t)
+        x_d, _ = self.task.reference(t)
         self.pub_desired.publish(cv.point_stamped(x_d, cv.header(self.get_clock().now().to_msg(), "world")))
         self.ticks += 1
-        if self.metrics is not None and self.ticks % max(1, round(float(self.p["reference_rate_hz"]))) == 0:
-            self.publish_metrics({"target_error_m": self.metrics.error})  # about once a second
-            self.save_checkpoint(self.checkpoint_state())
-        if t - self.traj.t0 >= float(self.p["task_duration_s"]):
+        metrics = self.task.metrics
+        if metrics is not None and self.ticks % max(1, round(float(self.p["reference_rate_hz"]))) == 0:
+            self.publish_metrics({"target_error_m": metrics.error})  # about once a second
+            self.save_checkpoint(self.task.state())
+        if self.task.finished(t):
             self.finish()
 
     def finish(self) -> None:
-        assert self.metrics is not None and self.trace is not None
-        self.done = True
-        summary = self.metrics.summary()
+        summary = self.task.finish()
         self.publish_metrics({k: v for k, v in summary.items() if np.isfinite(v)})
         self.save_trace()
         self.get_logger().info(
@@ -256,19 +210,20 @@ class TargetPlanner(PliantNode):
         self.report_status(True, f"target_error_final_m={summary['target_error_final_m']:.3e}")
 
     def fail(self, why: str) -> None:
-        self.done = True
+        self.task.done = True
         self.get_logger().error(why)
         self.report_status(False, why)
 
-
     def save_trace(self) -> None:
         run_dir = os.environ.get("PLIANT_RUN_DIR")
-        trace = getattr(self, "trace", None)
+        task = getattr(self, "task", None)
+        trace = task.trace if task is not None else None
         if run_dir and trace is not None and len(trace.t):
             trace.save(Path(run_dir) / "target_trace.npz")
 
     def destroy_node(self) -> None:
-        if not getattr(self, "done", True):  # stopped or failed before the task ended: keep what it saw
+        task = getattr(self, "task", None)
+        if task is not None and not task.done:  # stopped or failed before the task ended: keep what it saw
             self.save_trace()
         super().destroy_node()
 
@@ -279,4 +234,3 @@ def main(args: list[str] | None = None) -> int:
 
 if __name__ == "__main__":
     sys.exit(main())
-

@@ -18,14 +18,12 @@ import numpy as np
 from pliant_core.deformable.config import build_simulator, replace_fingers, resolve_table
 from pliant_core.deformable.config import resolve as resolve_sim
 from pliant_core.errors import ConfigError
-from pliant_core.target_point.control import LineTrajectory
+from pliant_core.target_point.phases import TargetTask
 from pliant_core.target_point.task import (
     CONTROL_PARAMS,
     PLANNER_PARAMS,
     TargetFinger,
-    TargetMetrics,
     TargetTrace,
-    plan_contacts,
     share_laws,
 )
 
@@ -52,42 +50,40 @@ def run_target_experiment(sim_params: Mapping[str, Any], planner_params: Mapping
     sim = build_simulator({**sim_params, "n_fingers": 0, "finger_nodes": []})
     if not sp["target_point"]:
         raise ConfigError("the target task needs a target_point in the object parameters")
+    task = TargetTask(pp)  # the target_planner node's sequence
     start = sim.target_position()
-    goal = np.asarray(pp["goal"], dtype=float)
-    plan = plan_contacts(sim.boundary(), sim.mesh.inward_normals(), start, goal,
-                         min_separation=pp["min_separation"])
+    plan = task.make_plan(sim.boundary(), sim.mesh.inward_normals(), start)
     if sp["finger_mode"] != "pushing":
         raise ConfigError("the target task needs finger_mode: pushing in the object parameters")
+    # The fingers are placed at once, and each controller arms on its first measurement.
     sim = replace_fingers(sim, sim_params, list(plan.indices))
     fingers = [TargetFinger(k, plan.directions, cps[k]) for k in range(3)]
-    traj = LineTrajectory(start=(float(start[0]), float(start[1])), goal=(float(goal[0]), float(goal[1])),
-                          speed=pp["speed"], t0=pp["settle_s"])
+    for k in range(3):
+        task.arm(k)
+    if task.start_check(sim.finger_positions(), 0.0) != "start":
+        raise ConfigError("the placed fingers are not at the planned contacts")
+    task.start(sim.t, start, sim.boundary(), label=label)
     sub = max(1, round(1.0 / cps[0]["control_rate_hz"] / sim.cfg.dt))
-    metrics = TargetMetrics(goal=goal, t0=pp["settle_s"], start=start)
-    trace = TargetTrace(label=label, boundary_initial=sim.boundary(), contacts=plan.points,
-                        directions=plan.directions, start=start, goal=goal)
-    end = pp["settle_s"] + pp["task_duration_s"]
+    goal = task.goal
     next_progress = 1.0
-    while sim.t < end - 1e-9:
+    while not task.finished(sim.t + 1e-9):
         t = sim.t
         x = sim.target_position()
-        x_d, v_d = traj.at(t)
+        x_d, v_d = task.reference(t)
         forces = np.array([f.update(t, x, x_d, v_d) for f in fingers])
         if any([f.law_due(t) for f in fingers]):  # the same t for all three: all due together
             share_laws(fingers, t)
         sim.set_forces([0, 1, 2], forces[:, None] * plan.directions)
         for k, f in enumerate(fingers):
-            trace.add_port(k, t, f.port.energy, f.port.alpha, f.force)
-            metrics.observe_port(f.port.energy, f.force)
+            task.observe_port(k, t, f.port.energy, f.port.alpha, f.force)
         sim.step(sub)
-        metrics.observe_contacts(np.einsum("ij,ij->i", sim.contact_forces(), plan.directions))
-        err = metrics.observe_target(sim.t, sim.target_position())
-        trace.t.append(sim.t)
-        trace.target.append(sim.target_position())
-        trace.desired.append(x_d)
-        if progress is not None and sim.t >= next_progress:
+        task.observe_contacts(np.einsum("ij,ij->i", sim.contact_forces(), plan.directions))
+        err = task.observe_target(sim.t, sim.target_position())
+        if progress is not None and err is not None and sim.t >= next_progress:
             progress(sim.t, err)
             next_progress += 1.0
-    out = metrics.summary()
+    trace = task.trace
+    assert trace is not None
+    out = task.finish()
     out["target_displacement_m"] = float(np.linalg.norm(goal - start))
     return TargetResult(metrics=out, trace=trace, integral_held_s=tuple(f.frozen_s for f in fingers))
