@@ -452,9 +452,9 @@ def test_targets_that_are_no_points_or_absurdly_far_are_refused() -> None:
 def test_the_dropout_fraction_is_the_long_run_fraction_of_samples_lost(fraction: float) -> None:
     """dropout_probability is the chance a burst starts (p = 0.10 loses 31 %); dropout_fraction
     names the lost fraction itself. 30,000 seeded samples lose it within 0.02 (0 loses none)."""
-    from pliant_core.deformable.config import resolve_table
     from pliant_core.needle.devices import dropout_lost_fraction, dropout_start_probability
     from pliant_core.needle.task import TRACKER_PARAMS, make_tracker
+    from pliant_core.params import resolve_table
 
     p = dropout_start_probability(fraction, 4.0)
     assert dropout_lost_fraction(p, 4.0) == pytest.approx(fraction, abs=1e-12)
@@ -468,8 +468,8 @@ def test_the_dropout_fraction_is_the_long_run_fraction_of_samples_lost(fraction:
 
 
 def test_a_dropout_fraction_between_the_sentinel_and_zero_is_refused() -> None:
-    from pliant_core.deformable.config import resolve_table
     from pliant_core.needle.task import TRACKER_PARAMS, make_tracker
+    from pliant_core.params import resolve_table
 
     with pytest.raises(ConfigError, match="dropout_fraction must be -1"):
         make_tracker(resolve_table(TRACKER_PARAMS, {"dropout_fraction": -0.5}, "tracker"))

@@ -7,10 +7,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pliant_core.deformable.config import resolve_table
 from pliant_core.needle.kinematics import step_pose
 from pliant_core.needle.sequencer import EkfSequencer, Estimate
 from pliant_core.needle.task import EKF_PARAMS, entry_pose, make_ekf
+from pliant_core.params import resolve_table
 
 P = resolve_table(EKF_PARAMS, {}, "needle_ekf")
 SPEED, KAPPA = 0.005, float(P["curvature"])

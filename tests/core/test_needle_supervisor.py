@@ -6,9 +6,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pliant_core.deformable.config import resolve_table
 from pliant_core.needle.supervisor import REORDER_S, NeedleSupervisor
 from pliant_core.needle.task import CONTROLLER_PARAMS, make_steering
+from pliant_core.params import resolve_table
 
 AHEAD = np.array([0.0, 0.0, 0.08])  # straight ahead of the entry pose (tip at the origin, heading +z)
 

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from pliant_core.deformable import disc_mesh
-from pliant_core.deformable.config import resolve_table
 from pliant_core.errors import ConfigError, PlanningError
+from pliant_core.params import resolve_table
 from pliant_core.target_point.phases import PLACED_TOLERANCE_M, TargetTask
 from pliant_core.target_point.task import PLANNER_PARAMS
 

@@ -37,8 +37,8 @@ from std_srvs.srv import Trigger
 from pliant_bag.errors import BagError
 from pliant_bag.qos import for_playback
 from pliant_bag.reader import Bag, read_messages
-from pliant_core.deformable.config import Param
 from pliant_core.errors import ConfigError
+from pliant_core.params import Param
 from pliant_nodes import conversions as cv
 from pliant_nodes.interfaces import message_class, publisher, service
 from pliant_nodes.params import declare_table

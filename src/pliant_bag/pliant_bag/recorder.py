@@ -46,8 +46,8 @@ from pliant_bag.losses import LossLedger
 from pliant_bag.qos import for_subscription, to_bag
 from pliant_bag.writer import BagWriter
 from pliant_core.contract import QosSpec, load_contract
-from pliant_core.deformable.config import Param
 from pliant_core.errors import ConfigError
+from pliant_core.params import Param
 from pliant_nodes.interfaces import message_class, qos_profile
 from pliant_nodes.params import declare_table
 from pliant_nodes.runtime import PliantNode, run

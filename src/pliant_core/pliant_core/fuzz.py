@@ -27,8 +27,8 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Any
 
-from pliant_core.deformable.config import Param
 from pliant_core.errors import ConfigError
+from pliant_core.params import Param
 
 BAD_FLOATS: tuple[tuple[str, float], ...] = (
     ("nan", math.nan), ("+inf", math.inf), ("-inf", -math.inf), ("+1e300", 1e300), ("-1e300", -1e300),

@@ -23,8 +23,8 @@ from collections import deque
 from collections.abc import Hashable, Iterable
 from dataclasses import dataclass, field
 
-from pliant_core.deformable.config import Param
 from pliant_core.errors import ConfigError
+from pliant_core.params import Param
 
 PACING_PARAMS: dict[str, Param] = {
     "lockstep_max_lag_s": Param(0.0, "sim only: sim time waits while it is more than this ahead of the newest "

@@ -10,9 +10,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from pliant_core.deformable.config import resolve_table
 from pliant_core.needle.kinematics import step_pose
 from pliant_core.needle.task import ACTUATOR_PARAMS, entry_pose
+from pliant_core.params import resolve_table
 from pliant_drivers.interfaces import ActuatorReading
 
 FloatArray = NDArray[np.float64]

@@ -11,7 +11,7 @@ from typing import Any, ClassVar
 import numpy as np
 from numpy.typing import NDArray
 
-from pliant_core.deformable.config import Param
+from pliant_core.params import Param
 from pliant_drivers.interfaces import FingerReading
 
 FloatArray = NDArray[np.float64]

@@ -15,10 +15,10 @@ from typing import Any, ClassVar
 import numpy as np
 from numpy.typing import NDArray
 
-from pliant_core.deformable.config import Param, resolve_table
 from pliant_core.errors import ConfigError
 from pliant_core.needle.devices import TrackerSample
 from pliant_core.needle.task import TRACKER_PARAMS, make_tracker
+from pliant_core.params import Param, resolve_table
 from pliant_drivers.interfaces import DriverError
 
 FloatArray = NDArray[np.float64]

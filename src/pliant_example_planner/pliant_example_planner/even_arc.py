@@ -21,8 +21,8 @@ from typing import ClassVar
 import numpy as np
 from numpy.typing import NDArray
 
-from pliant_core.deformable.config import Param
 from pliant_core.errors import InputError
+from pliant_core.params import Param
 from pliant_core.shape.curves import Curve
 from pliant_core.shape.planners import check_reachable
 from pliant_core.shape.registry import PlannerContext

@@ -18,8 +18,8 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from pliant_core.deformable.config import Param
 from pliant_core.errors import ConfigError
+from pliant_core.params import Param
 from pliant_drivers.interfaces import TrackerSample
 
 

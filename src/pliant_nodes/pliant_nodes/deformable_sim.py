@@ -37,9 +37,10 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from pliant_core import checkpoint
 from pliant_core.contract import COMMANDERS_TEXT
-from pliant_core.deformable.config import SIM_PARAMS, Param, build_simulator, replace_fingers
+from pliant_core.deformable.config import SIM_PARAMS, build_simulator, replace_fingers
 from pliant_core.errors import ConfigError, InputError
 from pliant_core.pacing import PACING_PARAMS, LoopLatency, Pacer
+from pliant_core.params import Param
 from pliant_nodes import conversions as cv
 from pliant_nodes.interfaces import publisher, service, subscription
 from pliant_nodes.params import declare_table

@@ -45,9 +45,10 @@ from geometry_msgs.msg import PointStamped, PoseArray, Vector3, Vector3Stamped
 from sensor_msgs.msg import JointState
 
 from pliant_core import checkpoint
-from pliant_core.deformable.config import SIM_PARAMS, Param
+from pliant_core.deformable.config import SIM_PARAMS
 from pliant_core.errors import ConfigError, InputError
 from pliant_core.pacing import AnswerGate
+from pliant_core.params import Param
 from pliant_core.shape.task import CONTROLLER_PARAMS, LIVE_GAINS, contact_guard, make_controller, object_model
 from pliant_core.target_point.task import CONTROL_PARAMS as TARGET_PARAMS
 from pliant_core.target_point.task import LIVE_GAINS as TARGET_LIVE_GAINS

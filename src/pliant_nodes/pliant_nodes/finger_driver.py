@@ -18,8 +18,8 @@ import numpy as np
 from sensor_msgs.msg import JointState
 
 from pliant_core.contract import COMMANDERS_TEXT
-from pliant_core.deformable.config import Param
 from pliant_core.errors import InputError
+from pliant_core.params import Param
 from pliant_drivers.interfaces import FingerBackend, FingerReading
 from pliant_nodes import conversions as cv
 from pliant_nodes.interfaces import publisher, subscription

@@ -36,10 +36,10 @@ from geometry_msgs.msg import PoseStamped
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from pliant_core.deformable.config import Param
 from pliant_core.errors import InputError
 from pliant_core.needle.sequencer import EkfSequencer
 from pliant_core.needle.task import EKF_PARAMS, entry_pose, make_ekf
+from pliant_core.params import Param
 from pliant_nodes import conversions as cv
 from pliant_nodes.interfaces import publisher, subscription
 from pliant_nodes.params import declare_table

@@ -31,10 +31,10 @@ from geometry_msgs.msg import PointStamped, PoseStamped, PoseWithCovarianceStamp
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from pliant_core.deformable.config import Param
 from pliant_core.errors import InputError
 from pliant_core.needle.ekf import nees
 from pliant_core.needle.task import NeedleTrace, orientation_error
+from pliant_core.params import Param
 from pliant_nodes import conversions as cv
 from pliant_nodes.interfaces import subscription
 from pliant_nodes.params import declare_table

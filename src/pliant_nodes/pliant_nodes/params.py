@@ -17,8 +17,8 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from pliant_core.deformable.config import Param, check_value
 from pliant_core.errors import ConfigError
+from pliant_core.params import Param, check_value
 
 Apply = Callable[[Any], None]  # takes a checked new value into effect (ConfigError: refused)
 

@@ -24,8 +24,9 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, Float64MultiArray
 
 from pliant_core import checkpoint
-from pliant_core.deformable.config import SIM_PARAMS, Param
+from pliant_core.deformable.config import SIM_PARAMS
 from pliant_core.errors import InputError, PlanningError
+from pliant_core.params import Param
 from pliant_core.shape.metrics import ShapeMetrics
 from pliant_core.shape.task import PLANNER_PARAMS, contact_guard, make_planner, planner_table
 from pliant_core.shape.trace import ShapeTrace

@@ -20,7 +20,8 @@ import numpy as np
 import yaml
 from scipy.stats import chi2
 
-from pliant_core.deformable.config import SIM_PARAMS, resolve_table
+from pliant_core.deformable.config import SIM_PARAMS
+from pliant_core.params import resolve_table
 from pliant_core.shape.experiment import run_shape_experiment
 from pliant_core.shape.task import CONTROLLER_PARAMS, PLANNER_PARAMS, planner_table
 from pliant_core.target_point.experiment import run_target_experiment

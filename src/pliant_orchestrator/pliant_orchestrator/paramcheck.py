@@ -9,8 +9,8 @@ from __future__ import annotations
 from collections.abc import Callable, Mapping
 from typing import Any
 
-from pliant_core.deformable.config import Param, check_value
 from pliant_core.errors import ConfigError
+from pliant_core.params import Param, check_value
 from pliant_orchestrator.errors import ScenarioError
 
 
@@ -137,8 +137,8 @@ NODE_TABLES: dict[str, Callable[[Mapping[str, Any]], dict[str, Param]]] = {
 
 
 def _needle_ekf_whole(p: Mapping[str, Any]) -> None:
-    from pliant_core.deformable.config import resolve_table
     from pliant_core.needle.task import EKF_PARAMS, make_ekf
+    from pliant_core.params import resolve_table
 
     make_ekf(resolve_table(EKF_PARAMS, {k: v for k, v in p.items() if k in EKF_PARAMS}, "needle_ekf"))
 

@@ -15,7 +15,6 @@ import numpy as np
 from numpy.typing import NDArray
 
 from pliant_core.contract import COMMANDERS_TEXT
-from pliant_core.deformable.config import Param, resolve_table
 from pliant_core.errors import ConfigError, InputError
 from pliant_core.needle.control import NeedleSteering, SteeringConfig, required_curvature, stop_distance
 from pliant_core.needle.devices import (
@@ -28,6 +27,7 @@ from pliant_core.needle.devices import (
 from pliant_core.needle.ekf import EkfConfig, NeedleEKF, nees, reacquire_hint
 from pliant_core.needle.kinematics import pose_from_q, step_pose
 from pliant_core.needle.supervisor import NeedleSupervisor
+from pliant_core.params import Param, resolve_table
 
 FloatArray = NDArray[np.float64]
 

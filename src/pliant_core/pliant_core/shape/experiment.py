@@ -14,8 +14,9 @@ from typing import Any
 
 import numpy as np
 
-from pliant_core.deformable.config import build_simulator, resolve_table
+from pliant_core.deformable.config import build_simulator
 from pliant_core.errors import ConfigError
+from pliant_core.params import resolve_table
 from pliant_core.shape.metrics import ShapeMetrics
 from pliant_core.shape.task import (
     CONTROLLER_PARAMS,

@@ -19,10 +19,11 @@ from dataclasses import dataclass
 from importlib.metadata import entry_points
 from typing import Any
 
-from pliant_core.deformable.config import Param, build_mesh, finger_nodes
+from pliant_core.deformable.config import build_mesh, finger_nodes
 from pliant_core.deformable.config import resolve as resolve_sim
 from pliant_core.deformable.statics import StaticModel
 from pliant_core.errors import ConfigError
+from pliant_core.params import Param
 from pliant_core.shape.curves import Curve
 from pliant_core.shape.planners import EstimationPlanner, OptimizationPlanner, ShapePlanner, ShortestDistancePlanner
 

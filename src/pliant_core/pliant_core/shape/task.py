@@ -9,9 +9,10 @@ from typing import Any
 
 import numpy as np
 
-from pliant_core.deformable.config import Param, build_mesh, finger_nodes, resolve_table
+from pliant_core.deformable.config import build_mesh, finger_nodes
 from pliant_core.deformable.config import resolve as resolve_sim
 from pliant_core.errors import ConfigError, InputError
+from pliant_core.params import Param, resolve_table
 from pliant_core.shape.control import MODES, FingerController, FingerGains
 from pliant_core.shape.curves import Curve, curve_from_config
 from pliant_core.shape.planners import ShapePlanner

@@ -15,9 +15,10 @@ from typing import Any
 
 import numpy as np
 
-from pliant_core.deformable.config import build_simulator, replace_fingers, resolve_table
+from pliant_core.deformable.config import build_simulator, replace_fingers
 from pliant_core.deformable.config import resolve as resolve_sim
 from pliant_core.errors import ConfigError
+from pliant_core.params import resolve_table
 from pliant_core.target_point.phases import TargetTask
 from pliant_core.target_point.task import (
     CONTROL_PARAMS,

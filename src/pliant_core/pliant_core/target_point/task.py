@@ -23,9 +23,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from pliant_core.deformable.config import Param, resolve_table
 from pliant_core.deformable.mesh import points_in_polygon
 from pliant_core.errors import ConfigError, InputError, PlanningError
+from pliant_core.params import Param, resolve_table
 from pliant_core.target_point.contacts import ContactPlan, optimal_contacts
 from pliant_core.target_point.control import PassivityPort, TargetGains, TargetPI
 
