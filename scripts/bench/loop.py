@@ -13,9 +13,11 @@ In one run on this machine, side by side:
    36-node decentralized ellipse at its shipped 0.5x besides 1.0x.
 
 Prints a table and, last, one JSON line with the numbers. Goals: each loop's p99 at most two
-control periods (0.02 s at 100 Hz). The needle loop's latency (tracker → EKF → controller)
-is what ``needle_controller`` measures from the stamps: capture of the pose behind each
-moving command's estimate to the command (its period: 0.02 s at 50 Hz).
+control periods (0.02 s at 100 Hz), and each finger loop's node overhead (its p50 latency,
+answered on arrival: no rate quantization) at most twice its two raw hops (``ovh/hops`` ≤ 2).
+The needle loop's latency (tracker → EKF → controller) is what ``needle_controller``
+measures from the stamps: capture of the pose behind each moving command's estimate to the
+command (its period: 0.02 s at 50 Hz).
 Options: ``--quick`` (skip the SingleThreadedExecutor comparison and the scaling runs).
 """
 
@@ -33,6 +35,19 @@ from typing import Any
 ROOT = Path(__file__).resolve().parents[2]
 PERIOD_S = 0.01  # the finger controllers' control period (100 Hz)
 PERIODS = {"needle_insertion": 0.02}  # needle_controller at 50 Hz
+# A finger loop's latency (wall time, measured by deformable_sim) holds its two DDS hops, state
+# out and command back, each answered on arrival: no rate quantization. Its node overhead is
+# compared with those two raw hops. The needle loop's latency is measured in sim time, which
+# moves in /clock steps of 10 ms, so it cannot resolve an overhead of a few ms: not rated.
+HOPS_PER_LOOP = 2
+UNRATED = ("needle_insertion",)
+
+
+def overhead_ratio(r: dict[str, Any], scenario: str, hop_s: float) -> float | None:
+    """A finger loop's node overhead over its raw hops: p50 latency / (2 × raw hop p50)."""
+    if scenario in UNRATED or r.get("p50_s") is None or not hop_s:
+        return None
+    return float(r["p50_s"]) / (HOPS_PER_LOOP * hop_s)
 ECHO = """
 import sys, rclpy
 from rclpy.node import Node
@@ -164,8 +179,10 @@ def main(argv: list[str]) -> int:
         for i, (label, scenario, executor, extra) in enumerate(cases):
             print(f"[{i + 1}/{len(cases)}] {label} ...", flush=True)
             results[label] = graph_run(scenario, base + 1 + i, executor, extra, Path(tmp))
+            results[label]["overhead_ratio"] = overhead_ratio(results[label], scenario, hop["p50_s"])
     print()
-    head = f"{'loop':<36} {'p50 ms':>7} {'p99 ms':>7} {'p99/T':>6} {'rtf':>5} {'cpu max':>8} {'orch':>6}  goal"
+    head = (f"{'loop':<36} {'p50 ms':>7} {'p99 ms':>7} {'p99/T':>6} {'ovh/hops':>8} {'rtf':>5} {'cpu max':>8} "
+            f"{'orch':>6}  goal")
     print(head)
     print("─" * len(head))
     for label, r in results.items():
@@ -175,12 +192,14 @@ def main(argv: list[str]) -> int:
         ratio = None if r["p99_s"] is None else r["p99_s"] / r["period_s"]
         cpu, orch = fmt(r["cpu_max_core"], 100, ".0f"), fmt(r["cpu_orchestrator"], 100, ".0f")
         print(f"{label:<36} {fmt(r['p50_s'], 1e3):>7} {fmt(r['p99_s'], 1e3):>7} {fmt(ratio, 1, '.2f'):>6} "
-              f"{fmt(r['rtf']):>5} {cpu:>7}% {orch:>5}%  {r['goal']}")
+              f"{fmt(r.get('overhead_ratio'), 1, '.1f'):>8} {fmt(r['rtf']):>5} {cpu:>7}% {orch:>5}%  {r['goal']}")
     print(f"raw hop one-way p99 {hop['p99_s'] * 1e3:.3f} ms; goal p99 ≤ 2 control periods "
           f"(finger loops {2 * PERIOD_S * 1e3:.0f} ms, needle {2 * PERIODS['needle_insertion'] * 1e3:.0f} ms); "
-          "p99/T = p99 over one period")
+          "p99/T = p99 over one period; ovh/hops = a finger loop's p50 over its two raw hops (goal ≤ 2; "
+          "the needle's sim-time latency moves in 10 ms steps: not rated)")
     line = {"raw_hop_p50_s": hop["p50_s"], "raw_hop_p99_s": hop["p99_s"],
-            "loops": {k: {f: v.get(f) for f in ("p50_s", "p99_s", "period_s", "rtf", "cpu_max_core", "ok")}
+            "loops": {k: {f: v.get(f) for f in ("p50_s", "p99_s", "period_s", "rtf", "cpu_max_core", "overhead_ratio",
+                                                "ok")}
                       for k, v in results.items()}}
     print(json.dumps(line))
     return 0 if all(r.get("ok") for r in results.values()) else 1
