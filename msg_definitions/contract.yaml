@@ -20,6 +20,8 @@ nodes:
   needle_monitor: "sim only: compares the truth with the estimate and the target; run metrics and trace"
   player: "bag player: publishes recorded bytes with the recorded timing and QoS"
   recorder: "bag recorder: subscribes to every topic"
+  foxglove_bridge: "live view: relays every topic to Foxglove clients over the Foxglove WebSocket protocol"
+  task_markers: "live view: draws the task (shape, target point or needle) as markers"
 
 topics:
   - id: run_metrics
@@ -74,7 +76,7 @@ topics:
     frame: "world (frame_id parameter)"
     rate_hz: 50
     publishers: [deformable_sim]
-    subscribers: [shape_planner, target_planner, recorder]
+    subscribers: [shape_planner, target_planner, recorder, task_markers]
     description: "Boundary points of the object, counter-clockwise; point i is where finger contacts are indexed. Like object/nodes, object/target and object/markers, published only while it has a subscriber."
 
   - id: object_nodes
@@ -96,7 +98,7 @@ topics:
     frame: "world"
     rate_hz: 50
     publishers: [deformable_sim]
-    subscribers: [finger_controller, target_planner, recorder]
+    subscribers: [finger_controller, target_planner, recorder, task_markers]
     description: "The internal target point (barycentric in its rest triangle)."
 
   - id: finger_state
@@ -107,7 +109,7 @@ topics:
     frame: "world"
     rate_hz: 50
     publishers: [deformable_sim, finger_driver]
-    subscribers: [finger_controller, shape_planner, target_planner, recorder]
+    subscribers: [finger_controller, shape_planner, target_planner, recorder, task_markers]
     description: "State of every finger."
 
   - id: finger_command
@@ -132,6 +134,17 @@ topics:
     subscribers: [recorder]
     description: "Outline, springs, fingers and target for RViz and Foxglove."
 
+  - id: viz_markers
+    name: viz/markers
+    type: visualization_msgs/msg/MarkerArray
+    qos: {reliability: reliable, durability: volatile, depth: 5}
+    units: "m"
+    frame: "world"
+    rate_hz: 10
+    publishers: [task_markers]
+    subscribers: [recorder]
+    description: "The task drawn for the live view: shape (outline, desired curve and contacts, fingers, force arrows), target point (target, path, goal, reference, contacts, push directions) or needle (true, measured and estimated tip, paths, target, covariance ellipsoid)."
+
   - id: sim_status
     name: sim/status
     type: diagnostic_msgs/msg/DiagnosticStatus
@@ -151,7 +164,7 @@ topics:
     frame: "world"
     rate_hz: 10
     publishers: [shape_planner]
-    subscribers: [finger_controller, recorder]
+    subscribers: [finger_controller, recorder, task_markers]
     description: "Where each finger should bring its contact point (latched: late controllers get it)."
 
   - id: shape_rms_error
@@ -195,7 +208,7 @@ topics:
     frame: "world"
     rate_hz: 0
     publishers: [target_planner]
-    subscribers: [finger_controller, recorder]
+    subscribers: [finger_controller, recorder, task_markers]
     description: "The optimal contacts of the three pushing fingers and their (inward) push directions (latched)."
 
   - id: target_desired
@@ -206,7 +219,7 @@ topics:
     frame: "world"
     rate_hz: 100
     publishers: [target_planner]
-    subscribers: [finger_controller, recorder]
+    subscribers: [finger_controller, recorder, task_markers]
     description: "Reference of the target point: a straight line from the start to the goal at a limited speed."
 
   - id: target_port
@@ -272,7 +285,7 @@ topics:
     frame: "world"
     rate_hz: 100
     publishers: [needle_actuator]
-    subscribers: [magnetic_tracker, needle_monitor, recorder]
+    subscribers: [magnetic_tracker, needle_monitor, recorder, task_markers]
     description: "Simulation only: the true tip pose. Reliable: needle_monitor judges every estimate against the truth at its stamp (best effort, depth 5, lost samples under load and paired estimates with older truth)."
 
   - id: tracker_pose
@@ -283,7 +296,7 @@ topics:
     frame: "world"
     rate_hz: 40
     publishers: [magnetic_tracker]
-    subscribers: [needle_ekf, needle_monitor, recorder]
+    subscribers: [needle_ekf, needle_monitor, recorder, task_markers]
     description: "Measured tip pose, only when the tool is visible."
 
   - id: tracker_status
@@ -305,7 +318,7 @@ topics:
     frame: "world"
     rate_hz: 40
     publishers: [needle_ekf]
-    subscribers: [needle_controller, needle_monitor, recorder]
+    subscribers: [needle_controller, needle_monitor, recorder, task_markers]
     description: "EKF estimate of the tip pose (stamp = time of the estimate)."
 
   - id: needle_ekf_state
@@ -338,7 +351,7 @@ topics:
     frame: "world"
     rate_hz: 10
     publishers: [needle_target]
-    subscribers: [needle_controller, needle_monitor, recorder]
+    subscribers: [needle_controller, needle_monitor, recorder, task_markers]
     description: "Where the needle tip is to go; it may move during insertion (tissue deformation)."
 
 services:

@@ -86,7 +86,7 @@ def _uses(source: Path) -> tuple[str | None, set[tuple[str, str]]]:
 
 def test_contract_lists_what_each_node_publishes_subscribes_and_serves() -> None:
     """The contract's publishers / subscribers / servers are the topics each node's code opens
-    (the orchestrator and the recorder open topics by other means; '*' entries are the shared
+    (the orchestrator, the recorder and the Foxglove bridge open topics by other means; '*' entries are the shared
     PliantNode base — run metrics and status — and rclpy's /clock)."""
     c = load_contract(CONTRACT)
     code: dict[str, set[tuple[str, str]]] = {}
@@ -96,7 +96,7 @@ def test_contract_lists_what_each_node_publishes_subscribes_and_serves() -> None
             name = "*"
         if name is not None and used:
             code.setdefault(name, set()).update(used)
-    for node in [*sorted(set(c.nodes) - {"orchestrator", "recorder"}), "*"]:
+    for node in [*sorted(set(c.nodes) - {"orchestrator", "recorder", "foxglove_bridge"}), "*"]:
         listed = {("publisher", t.id) for t in c.topics.values() if node in t.publishers}
         if node != "*":
             listed |= {("subscription", t.id) for t in c.topics.values() if node in t.subscribers}

@@ -39,7 +39,6 @@ from pathlib import Path
 from typing import Any
 
 from rclpy.event_handler import SubscriptionEventCallbacks
-from rclpy.exceptions import InvalidHandle
 from rclpy.qos import QoSProfile
 
 from pliant_bag.losses import LossLedger
@@ -50,7 +49,7 @@ from pliant_core.errors import ConfigError
 from pliant_core.params import Param
 from pliant_nodes.interfaces import message_class, qos_profile
 from pliant_nodes.params import declare_table
-from pliant_nodes.runtime import PliantNode, run
+from pliant_nodes.runtime import PliantNode, run, take_queued
 
 RECORDER_PARAMS: dict[str, Param] = {
     "output": Param("", "bag directory to create (\"\" = <run dir>/bag, or ./bag_<time> outside a run)"),
@@ -186,17 +185,9 @@ class Recorder(PliantNode):
     def take_queued(self, topic: str) -> None:
         """Take and record what is already queued on ``topic`` (at most ``take_batch``)."""
         sub = self.subs.get(topic)
-        if sub is None:
-            return
-        for _ in range(self.take_batch):
-            try:
-                with sub.handle:
-                    got = sub.handle.take_message(sub.msg_type, True)
-            except InvalidHandle:  # destroyed at teardown
-                return
-            if got is None:
-                return
-            self.on_message(topic, got[0], got[1])
+        if sub is not None:
+            for data, info in take_queued(sub, self.take_batch):
+                self.on_message(topic, data, info)
 
     @property
     def drain_progress(self) -> int:

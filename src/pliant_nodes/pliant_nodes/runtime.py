@@ -15,7 +15,7 @@ import signal
 import sys
 import threading
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any, ClassVar, TypeVar
 
@@ -23,7 +23,12 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from rclpy._rclpy_pybind11 import RCLError
 from rclpy.clock import Clock, ClockType
-from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException, ParameterException
+from rclpy.exceptions import (
+    InvalidHandle,
+    InvalidParameterTypeException,
+    InvalidParameterValueException,
+    ParameterException,
+)
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
@@ -213,6 +218,22 @@ class PliantNode(Node):
         """Whether a metrics or status message comes from this node's run (or from a node
         that stamps no run id, e.g. a lab's own driver); another run's is ignored."""
         return same_run(msg.hardware_id, self.run_id)
+
+
+def take_queued(sub: Any, limit: int) -> Iterator[tuple[Any, Any]]:
+    """What is already queued on subscription ``sub`` — (message or raw bytes, message info)
+    each — up to ``limit`` messages, without waiting: rclpy's executor takes one message per
+    topic per wait, and under load that wait, not the work, limits a node that forwards every
+    message (recorder, live-view bridge). Ends quietly on a subscription destroyed at teardown."""
+    for _ in range(limit):
+        try:
+            with sub.handle:
+                got = sub.handle.take_message(sub.msg_type, sub.raw)
+        except InvalidHandle:
+            return
+        if got is None:
+            return
+        yield got
 
 
 def name_patterns(text: str) -> list[str]:

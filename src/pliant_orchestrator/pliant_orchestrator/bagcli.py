@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import subprocess
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -50,7 +51,32 @@ def cmd_play(a: argparse.Namespace) -> int:
         params["delay_s"] = a.delay
     if a.wait_timeout is not None:
         params["wait_timeout_s"] = a.wait_timeout
-    return main(["player", *_ros_args(params)])
+    if a.foxglove is None:
+        return main(["player", *_ros_args(params)])
+    return _play_with_bridge(a, lambda: main(["player", *_ros_args(params)]))
+
+
+def _play_with_bridge(a: argparse.Namespace, play: Callable[[], int]) -> int:
+    """Play with a Foxglove bridge beside the player (its own process, on this domain): it
+    offers every played topic; with --clock its time is the bag's."""
+    import signal
+    import sys
+
+    from pliant_orchestrator.liveview import check_port
+
+    check_port(a.foxglove_host, a.foxglove)
+    params = {"port": a.foxglove, "host": a.foxglove_host, "use_sim_time": bool(a.clock), "scan_period_s": 0.2}
+    bridge = subprocess.Popen([sys.executable, "-u", "-m", "pliant_orchestrator.entry", "pliant_viz.bridge:main",
+                               *_ros_args(params), "-r", "__node:=foxglove_bridge"])
+    try:
+        return play()
+    finally:
+        bridge.send_signal(signal.SIGINT)
+        try:
+            bridge.wait(timeout=5.0)
+        except subprocess.TimeoutExpired:
+            bridge.kill()
+            bridge.wait()
 
 
 def cmd_info(a: argparse.Namespace) -> int:
@@ -134,6 +160,9 @@ def add_parser(sub: Any) -> None:
                    help="play anyway (with a warning) after S s of waiting (default 30)")
     p.add_argument("--no-match-wait", action="store_true",
                    help="do not wait for the subscribers already in the graph to match (nor for discovery)")
+    from pliant_orchestrator.cli import add_foxglove_args
+
+    add_foxglove_args(p, "watch the bag in Foxglove")
     p.set_defaults(func=cmd_play)
     i = bs.add_parser("info", help="duration, topics, counts, rates, storage, size")
     i.add_argument("bag")

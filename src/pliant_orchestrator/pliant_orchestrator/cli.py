@@ -64,10 +64,19 @@ def _scenario(args: argparse.Namespace) -> Any:
     from pliant_orchestrator.paramcheck import check_override_names
     from pliant_orchestrator.scenario import apply_overrides, load_scenario, parse_override, shape_override
 
-    scenario = apply_overrides(load_scenario(args.scenario), args.set or [], getattr(args, "duration", None))
-    check_override_names(scenario, [parse_override(t)[:2] for t in args.set or []])
+    sets = args.set or []
+    live = [t for t in sets if parse_override(t)[0] in ("foxglove_bridge", "task_markers")]
+    scenario = apply_overrides(load_scenario(args.scenario), [t for t in sets if t not in live],
+                               getattr(args, "duration", None))
     if args.shape:
         scenario = shape_override(scenario, args.shape)
+    if getattr(args, "foxglove", None) is not None:  # drawing the desired shape the run will have
+        from pliant_orchestrator.liveview import with_live_view
+
+        scenario = apply_overrides(with_live_view(scenario, args.foxglove, args.foxglove_host), live)
+    elif live:
+        raise PliantError(f"--set {live[0]}: the live-view nodes run only with --foxglove")
+    check_override_names(scenario, [parse_override(t)[:2] for t in sets])
     return scenario
 
 
@@ -244,6 +253,15 @@ def cmd_bench(args: argparse.Namespace) -> int:
     return subprocess.run([sys.executable, str(script), *args.bench_args], check=False).returncode
 
 
+def add_foxglove_args(p: argparse.ArgumentParser, what: str) -> None:
+    p.add_argument("--foxglove", type=int, nargs="?", const=8765, default=None, metavar="PORT",
+                   help=f"{what}: a Foxglove WebSocket server on PORT (default 8765; 0 = any free port), "
+                        f"every topic of the graph plus the task's markers")
+    p.add_argument("--foxglove-host", default="127.0.0.1", metavar="ADDR",
+                   help="address the Foxglove server listens on (default 127.0.0.1: this host only; "
+                        "0.0.0.0: every interface)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="pliant", description="Pliant: run, test and inspect the node graph.")
     sub = p.add_subparsers(dest="command", required=True)
@@ -263,6 +281,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "than the task); summary.json says they were skipped")
     r.add_argument("--record", action="store_true", help="record every contract topic into <run dir>/bag")
     r.add_argument("--record-storage", choices=("mcap", "sqlite3"), default="mcap")
+    add_foxglove_args(r, "watch the run live in Foxglove")
     r.add_argument("--shape", help="desired shape (JSON) for every shape_planner, e.g. '{\"kind\": \"square\", "
                    "\"side\": 0.09}'")
     r.set_defaults(func=cmd_run)

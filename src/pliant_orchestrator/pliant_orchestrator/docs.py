@@ -68,6 +68,7 @@ def parameters_markdown() -> str:
     from pliant_nodes.needle_ekf import NODE_PARAMS as EKF_NODE
     from pliant_nodes.needle_monitor import NODE_PARAMS as MONITOR_NODE
     from pliant_nodes.shape_planner import NODE_PARAMS as PLANNER_NODE
+    from pliant_viz.params import BRIDGE_PARAMS, MARKER_PARAMS
 
     sections = [
         ("deformable_sim", "pliant_nodes/deformable_sim.py", {**SIM_NODE, **SIM_PARAMS}),
@@ -91,6 +92,8 @@ def parameters_markdown() -> str:
         ("recorder", "pliant_bag/recorder.py", RECORDER_PARAMS),
         ("player", "pliant_bag/player.py", PLAYER_PARAMS),
         ("fuzzer", "pliant_nodes/fuzzer.py; `pliant fuzz` adds it to a run", FUZZ_PARAMS),
+        ("foxglove_bridge", "pliant_viz/bridge.py; `--foxglove` adds it", BRIDGE_PARAMS),
+        ("task_markers", "pliant_viz/markers.py; `--foxglove` adds it", MARKER_PARAMS),
     ]
     live = {"finger_controller": set(LIVE_GAINS), "finger_controller (task: target)": set(TARGET_LIVE)}
     out = []

@@ -126,13 +126,25 @@ def _player(p: Mapping[str, Any]) -> dict[str, Param]:
     return dict(PLAYER_PARAMS)
 
 
+def _foxglove_bridge(p: Mapping[str, Any]) -> dict[str, Param]:
+    from pliant_viz.params import BRIDGE_PARAMS
+
+    return dict(BRIDGE_PARAMS)
+
+
+def _task_markers(p: Mapping[str, Any]) -> dict[str, Param]:
+    from pliant_viz.params import MARKER_PARAMS
+
+    return dict(MARKER_PARAMS)
+
+
 # executable → its parameter table, given the node's resolved parameters (task, backend)
 NODE_TABLES: dict[str, Callable[[Mapping[str, Any]], dict[str, Param]]] = {
     "deformable_sim": _sim, "shape_planner": _shape_planner, "finger_controller": _finger_controller,
     "target_planner": _target_planner, "finger_driver": _finger_driver, "needle_actuator": _needle_actuator,
     "magnetic_tracker": _tracker, "needle_ekf": _needle_ekf, "needle_controller": _needle_controller,
     "needle_target": _needle_target, "needle_monitor": _needle_monitor, "recorder": _recorder,
-    "player": _player, "fuzzer": _fuzzer,
+    "player": _player, "fuzzer": _fuzzer, "foxglove_bridge": _foxglove_bridge, "task_markers": _task_markers,
 }
 
 

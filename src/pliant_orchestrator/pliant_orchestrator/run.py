@@ -205,9 +205,10 @@ def run_scenario(scenario: Scenario, opts: RunOptions) -> RunResult:
         for s in scenario.processes()
     ]
     monitor = None
-    # The recorder subscribes to every topic by design, the fuzzer publishes on every one: neither is audited.
+    # The recorder and the Foxglove bridge subscribe to every topic by design, the fuzzer publishes on every one:
+    # none is audited.
     audited = {s.fqn: s.contract_names for s in scenario.nodes
-               if s.package != "pliant_bag" and s.executable != "fuzzer"}
+               if s.package != "pliant_bag" and s.executable not in ("fuzzer", "foxglove_bridge")}
     seen: set[Endpoint] = set()
     cpu_start: dict[str, tuple[int, float] | None] = {}
     clean_teardown = True

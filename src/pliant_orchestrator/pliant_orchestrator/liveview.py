@@ -1,0 +1,77 @@
+"""``--foxglove``: a run (or a bag being played) watched live in Foxglove.
+
+Adds two nodes of package pliant_viz: ``foxglove_bridge`` (every topic of the graph over the
+Foxglove WebSocket protocol) and, for a scenario with a task report, ``task_markers`` (the
+task drawn on ``viz/markers``). Neither is required: a live view that fails does not fail the
+run, and the bridge is respawned.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import socket
+from typing import Any
+
+from pliant_core.errors import ConfigError
+from pliant_core.shape.task import PLANNER_PARAMS as SHAPE_PLANNER_PARAMS
+from pliant_core.target_point.task import PLANNER_PARAMS as TARGET_PLANNER_PARAMS
+from pliant_orchestrator.run import resolved_parameters
+from pliant_orchestrator.scenario import NodeSpec, Scenario
+
+DEFAULT_PORT = 8765
+TASKS = ("shape", "target", "needle")
+
+
+def check_port(host: str, port: int) -> None:
+    """Refuse, before anything starts, a port that another program (or run) already holds."""
+    if not 0 <= port <= 65535:
+        raise ConfigError(f"--foxglove port must be in 0–65535, got {port}")
+    if port == 0:
+        return
+    with socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET, socket.SOCK_STREAM) as s:
+        try:
+            s.bind((host, port))
+        except OSError as exc:
+            raise ConfigError(f"--foxglove: cannot listen on {host}:{port} ({exc.strerror}); choose another port "
+                              f"(--foxglove PORT, 0 = any free one)") from None
+
+
+def uses_sim_time(scenario: Scenario) -> bool:
+    return any(bool(resolved_parameters(s).get("use_sim_time", False)) for s in scenario.nodes)
+
+
+def bridge_spec(port: int, host: str, sim_time: bool, **extra: Any) -> NodeSpec:
+    return NodeSpec(name="foxglove_bridge", package="pliant_viz", executable="foxglove_bridge", required=False,
+                    respawn=True, parameters={"port": port, "host": host, "use_sim_time": sim_time, **extra})
+
+
+def _first(scenario: Scenario, executable: str) -> dict[str, Any] | None:
+    for s in scenario.nodes:
+        if s.executable == executable:
+            return resolved_parameters(s)
+    return None
+
+
+def markers_spec(scenario: Scenario, sim_time: bool) -> NodeSpec | None:
+    """The task's markers node, with what it draws taken from the scenario's own nodes."""
+    task = scenario.report
+    if task not in TASKS:
+        return None
+    params: dict[str, Any] = {"task": task, "use_sim_time": sim_time}
+    if task == "shape":
+        planner = _first(scenario, "shape_planner") or {}
+        params["desired_shape"] = str(planner.get("desired_shape", SHAPE_PLANNER_PARAMS["desired_shape"].default))
+    elif task == "target":
+        planner = _first(scenario, "target_planner") or {}
+        params["goal"] = [float(v) for v in planner.get("goal", TARGET_PLANNER_PARAMS["goal"].default)]
+    return NodeSpec(name="task_markers", package="pliant_viz", executable="task_markers", required=False,
+                    parameters=params)
+
+
+def with_live_view(scenario: Scenario, port: int = DEFAULT_PORT, host: str = "127.0.0.1") -> Scenario:
+    """The scenario plus the bridge and the task's markers (started first, so that a client
+    sees the run from its start)."""
+    check_port(host, port)
+    sim = uses_sim_time(scenario)
+    extra = [s for s in (bridge_spec(port, host, sim), markers_spec(scenario, sim)) if s is not None]
+    return dataclasses.replace(scenario, nodes=(*extra, *scenario.nodes))

@@ -1,0 +1,1 @@
+"""Pliant live view: the Foxglove WebSocket bridge and the per-task markers."""
