@@ -145,6 +145,17 @@ topics:
     subscribers: [recorder]
     description: "The task drawn for the live view: shape (outline, desired curve and contacts, fingers, force arrows), target point (target, path, goal, reference, contacts, push directions) or needle (true, measured and estimated tip, paths, target, covariance ellipsoid)."
 
+  - id: viz_task_values
+    name: viz/task_values
+    type: std_msgs/msg/Float64MultiArray
+    qos: {reliability: reliable, durability: volatile, depth: 5}
+    units: "m; NEES dimensionless"
+    frame: ""
+    rate_hz: 10
+    publishers: [task_markers]
+    subscribers: [recorder]
+    description: "Numbers for the live view's plots (layout.dim[0].label names them, comma-separated; NaN = not known yet). Target point: target_to_goal_m, target_to_reference_m. Needle: estimate_to_target_m, truth_to_target_m, estimate_error_m, nees (6-DoF pose NEES against the truth stamped nearest, within 50 ms; simulation only)."
+
   - id: sim_status
     name: sim/status
     type: diagnostic_msgs/msg/DiagnosticStatus

@@ -106,3 +106,20 @@ def test_needle_scene_places_the_covariance_ellipsoid_on_the_estimate() -> None:
     assert ell.kind == "sphere"
     np.testing.assert_allclose(ell.pose[:3], [0.001, 0, 0.05])
     np.testing.assert_allclose(sorted(ell.scale), [6e-3, 12e-3, 18e-3], rtol=1e-9)
+
+
+def test_task_values_are_distances_and_the_pose_nees() -> None:
+    from pliant_core.needle.ekf import pose_error
+    from pliant_core.viz import TASK_VALUES, needle_values, target_values
+
+    v = target_values([0.0, 0.0], [0.003, 0.004], None)
+    assert v[0] == pytest.approx(0.005) and np.isnan(v[1]) and len(v) == len(TASK_VALUES["target"])
+    truth, est = np.eye(4), np.eye(4)
+    est[:3, 3] = [0.001, 0.0, 0.0]
+    cov = np.diag([1e-6] * 3 + [1e-4] * 3)
+    d_est, d_true, err, value = needle_values(truth, est, cov, [0.0, 0.0, 0.002])
+    assert d_true == pytest.approx(0.002) and d_est == pytest.approx(np.sqrt(5) * 1e-3) and err == pytest.approx(1e-3)
+    e = pose_error(truth, est)
+    assert value == pytest.approx(float(e @ np.linalg.solve(cov, e))) and value == pytest.approx(1.0, rel=1e-6)
+    assert np.isnan(needle_values(truth, est, np.zeros((6, 6)), None)[3])  # singular: no NEES, no error
+    assert np.isnan(needle_values(None, est, cov, None)[1])

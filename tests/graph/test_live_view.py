@@ -13,6 +13,7 @@ import threading
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 from fox_client import FoxClient, open_socket
 from geometry_msgs.msg import PolygonStamped
@@ -188,3 +189,49 @@ def test_a_port_in_use_is_refused_before_anything_starts(tmp_path: Path) -> None
     assert res.returncode == 2, res.stdout + res.stderr
     assert f"cannot listen on 127.0.0.1:{port}" in res.stderr and "choose another port" in res.stderr
     assert not (tmp_path / "run" / "logs").exists()
+
+
+@pytest.mark.parametrize(("scenario", "namespaces"), [
+    ("target_point", {"target_point", "target_path", "goal", "reference", "contacts", "push_directions"}),
+    ("needle_insertion", {"tip_truth", "tip_measured", "tip_estimate", "path_truth", "path_estimate",
+                          "needle_target", "estimate_covariance"}),
+])
+def test_each_task_is_drawn_with_its_values(graph: Graph, tmp_path: Path, scenario: str,
+                                            namespaces: set[str]) -> None:
+    port = free_port()
+    run_dir = tmp_path / "run"
+    cmd = [sys.executable, "-m", "pliant_orchestrator.cli", "run", scenario, "--domain-id", str(graph.domain_id),
+           "--run-dir", str(run_dir), "--quiet", "--foxglove", str(port)]
+    proc = subprocess.Popen(cmd, cwd=project_root(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        client = FoxClient(f"ws://127.0.0.1:{port}")
+        wanted = ("/viz/markers", "/viz/task_values")
+        assert client.wait(lambda: set(wanted) <= set(client.topics()), 90), sorted(client.topics())
+        client.subscribe(*wanted)
+        out, _ = proc.communicate(timeout=600)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    client.close()
+    assert proc.returncode == 0, out[-4000:]
+    store = typestore()
+    seen: set[str] = set()
+    for _, d in client.messages["/viz/markers"]:
+        seen |= {m.ns for m in store.deserialize_cdr(d, "visualization_msgs/msg/MarkerArray").markers}
+    assert namespaces <= seen, namespaces - seen
+    values = [store.deserialize_cdr(d, "std_msgs/msg/Float64MultiArray")
+              for _, d in client.messages["/viz/task_values"]]
+    names = values[-1].layout.dim[0].label.split(",")
+    series = {n: [float(v.data[i]) for v in values] for i, n in enumerate(names)}
+    summary = json.loads((run_dir / "summary.json").read_text())
+    if scenario == "target_point":
+        final = summary["metrics"]["target_error_final_m"]
+        last = series["target_to_goal_m"][-1]
+        assert last == pytest.approx(final, abs=2e-4), (series["target_to_goal_m"][-5:], final)
+        assert max(v for v in series["target_to_goal_m"] if v == v) > 5e-3  # it started well away from the goal
+    else:
+        done = [v for v in series["estimate_to_target_m"] if v == v]
+        assert done[-1] < 2e-3 < done[0], (done[0], done[-1])  # the needle went to the target
+        nees = np.array([v for v in series["nees"] if v == v])
+        assert len(nees) > 20 and 0.5 < float(np.median(nees)) < 30, np.percentile(nees, [5, 50, 95])

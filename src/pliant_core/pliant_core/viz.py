@@ -232,3 +232,40 @@ def needle_scene(tips: Mapping[str, ArrayLike | None], trails: Mapping[str, Arra
                          COLOURS["covariance"], pose=(float(centre[0]), float(centre[1]), float(centre[2]), *q)))
     return out
 
+
+
+# The numbers the live view plots beside the markers (``viz/task_values``), per task, in order.
+TASK_VALUES: dict[str, tuple[str, ...]] = {
+    "shape": (),
+    "target": ("target_to_goal_m", "target_to_reference_m"),
+    "needle": ("estimate_to_target_m", "truth_to_target_m", "estimate_error_m", "nees"),
+}
+
+
+def _distance(a: ArrayLike | None, b: ArrayLike | None) -> float:
+    if a is None or b is None:
+        return math.nan
+    return float(np.linalg.norm(np.asarray(a, dtype=float) - np.asarray(b, dtype=float)))
+
+
+def target_values(target: ArrayLike | None, goal: ArrayLike | None, reference: ArrayLike | None) -> list[float]:
+    """``TASK_VALUES["target"]``: NaN where an input is not known yet."""
+    return [_distance(target, goal), _distance(target, reference)]
+
+
+def needle_values(truth: FloatArray | None, estimate: FloatArray | None, covariance: FloatArray | None,
+                  target: ArrayLike | None) -> list[float]:
+    """``TASK_VALUES["needle"]`` from 4 × 4 poses (truth: simulation only), the estimate's 6 × 6
+    covariance (position, then rotation) and the target point. The NEES is that of the pose
+    (6 degrees of freedom: its mean is 6 for a consistent filter)."""
+    from pliant_core.needle.ekf import nees
+
+    est = None if estimate is None else estimate[:3, 3]
+    tru = None if truth is None else truth[:3, 3]
+    value = math.nan
+    if truth is not None and estimate is not None and covariance is not None:
+        try:
+            value = nees(truth, estimate, covariance)
+        except np.linalg.LinAlgError:  # a singular covariance: no NEES to show
+            value = math.nan
+    return [_distance(est, target), _distance(tru, target), _distance(est, tru), value]

@@ -65,7 +65,7 @@ def _play_with_bridge(a: argparse.Namespace, play: Callable[[], int]) -> int:
     from pliant_orchestrator.liveview import check_port
 
     check_port(a.foxglove_host, a.foxglove)
-    params = {"port": a.foxglove, "host": a.foxglove_host, "use_sim_time": bool(a.clock), "scan_period_s": 0.2}
+    params = {"port": a.foxglove, "host": a.foxglove_host, "sim_time": bool(a.clock), "scan_period_s": 0.2}
     bridge = subprocess.Popen([sys.executable, "-u", "-m", "pliant_orchestrator.entry", "pliant_viz.bridge:main",
                                *_ros_args(params), "-r", "__node:=foxglove_bridge"])
     try:

@@ -206,12 +206,18 @@ def cmd_doctor(args: argparse.Namespace) -> int:
 
 def cmd_docs(args: argparse.Namespace) -> int:
     from pliant_orchestrator.docs import update_readme
+    from pliant_orchestrator.scenario import project_root
+    from pliant_viz.layouts import write_layouts
 
     changed = update_readme(check=args.check)
-    if args.check and changed:
-        print("README.md is out of date with msg_definitions/contract.yaml: run scripts/pliant docs", file=sys.stderr)
+    layouts = write_layouts(project_root() / "config" / "foxglove", check=args.check)
+    if args.check and (changed or layouts):
+        stale = (["README.md"] if changed else []) + [str(p.name) for p in layouts]
+        print(f"out of date with the code and msg_definitions/contract.yaml: {', '.join(stale)}: run scripts/pliant "
+              f"docs", file=sys.stderr)
         return 1
-    print("README.md topics table " + ("is current" if not changed else "updated"))
+    print("README.md tables " + ("are current" if not changed else "updated") + "; Foxglove layouts "
+          + ("are current" if not layouts else f"written: {', '.join(p.name for p in layouts)}"))
     return 0
 
 
@@ -333,7 +339,7 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--timeout", type=float, default=15.0)
     d.set_defaults(func=cmd_doctor)
 
-    g = sub.add_parser("docs", help="regenerate the README's topics table from the contract")
+    g = sub.add_parser("docs", help="regenerate the README's topic and parameter tables and the Foxglove layouts")
     g.add_argument("--check", action="store_true", help="only check; exit 1 if out of date")
     g.set_defaults(func=cmd_docs)
 

@@ -42,7 +42,7 @@ def uses_sim_time(scenario: Scenario) -> bool:
 
 def bridge_spec(port: int, host: str, sim_time: bool, **extra: Any) -> NodeSpec:
     return NodeSpec(name="foxglove_bridge", package="pliant_viz", executable="foxglove_bridge", required=False,
-                    respawn=True, parameters={"port": port, "host": host, "use_sim_time": sim_time, **extra})
+                    respawn=True, parameters={"port": port, "host": host, "sim_time": sim_time, **extra})
 
 
 def _first(scenario: Scenario, executable: str) -> dict[str, Any] | None:

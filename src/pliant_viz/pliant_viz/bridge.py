@@ -8,9 +8,10 @@ its channel, and its serialized bytes are relayed unchanged: nothing is deserial
 way. The graph is scanned every ``scan_period_s``: a topic that appears is advertised, one
 whose last publisher has gone is unadvertised (after two scans without one).
 
-Time: with ``use_sim_time`` the server advertises the ``time`` capability and sends the node's
-clock (``/clock``) at ``time_rate_hz``; every relayed message is stamped with the node's clock,
-so plots follow sim time.
+Time: with ``sim_time`` the server advertises the ``time`` capability and sends the graph's
+clock (``/clock``, read from its bytes: the node itself keeps wall time, which spares it
+rclpy's time source) at ``time_rate_hz``; every relayed message is stamped with that clock,
+so plots follow sim time. Without it, messages are stamped with the wall clock.
 
 A slow client never stalls the graph: the server (foxglove-sdk) keeps at most ``backlog``
 messages per client and drops the oldest; the bridge counts the times a client's queue was
@@ -24,8 +25,10 @@ import json
 import logging
 import os
 import re
+import struct
 import sys
 import threading
+from collections import deque
 from pathlib import Path
 from typing import Any
 
@@ -36,12 +39,14 @@ from rclpy.qos import QoSProfile
 from pliant_bag.qos import for_subscription
 from pliant_bag.types import typestore
 from pliant_core.errors import ConfigError
-from pliant_nodes.interfaces import message_class
+from pliant_nodes.interfaces import message_class, subscription
 from pliant_nodes.params import declare_table
 from pliant_nodes.runtime import PliantNode, run, take_queued
 from pliant_viz.params import BRIDGE_PARAMS
 
-SKIP = ("/rosout", "/parameter_events")  # every node has them; nothing to look at
+SKIP = ("/rosout", "/parameter_events")
+_UNKNOWN_CHANNEL = re.compile(r"subscribe to unknown channel: (\d+)")
+READVERTISE_MAX = 5  # per topic  # every node has them; nothing to look at
 UNADVERTISE_AFTER_SCANS = 2
 
 
@@ -66,8 +71,12 @@ class _Listener(ServerListener):
 
 
 class _OutboxCounter(logging.Handler):
-    """The server reports a client whose queue is full (it then drops the oldest) through
-    Python logging: count those reports, pass warnings and errors on to the node's log."""
+    """The server reports through Python logging. A client whose queue is full (the server
+    then drops its oldest messages): counted. A client that subscribed to a channel the
+    server did not know yet (foxglove-sdk 0.30 can send a new channel's advertisement before
+    it accepts subscriptions to it: 1 of 15 trials of 15 channels created at once, with two
+    busy loops): the channel is advertised again, so that the client subscribes again.
+    Other warnings and errors go on to the node's log."""
 
     def __init__(self, node: FoxgloveBridge) -> None:
         super().__init__(logging.INFO)
@@ -76,7 +85,10 @@ class _OutboxCounter(logging.Handler):
 
     def emit(self, record: logging.LogRecord) -> None:
         text = record.getMessage()
-        if "full" in text and "outbox" in text:
+        raced = _UNKNOWN_CHANNEL.search(text)
+        if raced:
+            self.node.raced.append(int(raced.group(1)))  # (deque: safe from the server's thread)
+        elif "full" in text and "outbox" in text:
             self.full += 1
             self.node.get_logger().warning(f"foxglove: {text}: its oldest messages are dropped",
                                            throttle_duration_sec=5.0)
@@ -85,6 +97,8 @@ class _OutboxCounter(logging.Handler):
 
 
 class FoxgloveBridge(PliantNode):
+    executor_kind = "events"  # every message is a callback: see the measurement in the README's live-view section
+
     def __init__(self, **node_options: Any) -> None:
         super().__init__("foxglove_bridge", **node_options)
         p = declare_table(self, BRIDGE_PARAMS)
@@ -96,7 +110,8 @@ class FoxgloveBridge(PliantNode):
         self.explicit = {t.strip() for t in str(p["topics"]).split(",") if t.strip()}
         self.depth = int(p["depth"])
         self.take_batch = int(p["take_batch"])
-        self.sim_time = bool(self.get_parameter("use_sim_time").value)
+        self.sim_time = bool(p["sim_time"])
+        self.sim_ns = 0  # the newest /clock time (with sim_time)
         self.listener = _Listener()
         self.outbox = _OutboxCounter(self)
         sdk_log = logging.getLogger("foxglove")
@@ -116,6 +131,8 @@ class FoxgloveBridge(PliantNode):
         self.types: dict[str, str] = {}
         self.subs: dict[str, Any] = {}
         self.absent: dict[str, int] = {}  # advertised topic → scans without a publisher
+        self.raced: deque[int] = deque()  # channel ids a client could not subscribe to yet
+        self.readvertised: dict[str, int] = {}
         self.skipped: set[str] = set()
         self.relayed = 0
         self.closed = False
@@ -127,6 +144,8 @@ class FoxgloveBridge(PliantNode):
         rate = float(p["time_rate_hz"])
         self.time_timer = (self.create_timer(1.0 / rate, self.send_time, clock=self.steady)
                            if self.sim_time and rate > 0 else None)
+        self.clock_sub = (subscription(self, "clock", self.on_clock, raw=True, latest_only=True)
+                          if self.sim_time else None)
         self.last_time = -1
         self.scan()
 
@@ -185,9 +204,12 @@ class FoxgloveBridge(PliantNode):
             self.get_logger().info(f"{name} has no publisher any more: no longer offered")
 
     def follow_clients(self) -> None:
-        """Subscribe in ROS to the topics some client subscribes to, and only those."""
+        """Subscribe in ROS to the topics some client subscribes to, and only those; advertise
+        again a channel whose subscription raced its advertisement."""
         if self.closed:
             return
+        while self.raced:
+            self.readvertise(self.raced.popleft())
         for name, channel in list(self.channels.items()):
             watched = channel.has_sinks()
             if watched and name not in self.subs:
@@ -195,17 +217,29 @@ class FoxgloveBridge(PliantNode):
             elif not watched and name in self.subs:
                 self._unsubscribe(name)
 
+    def readvertise(self, channel_id: int) -> None:
+        name = next((n for n, c in self.channels.items() if c.id() == channel_id), None)
+        if name is None or self.readvertised.get(name, 0) >= READVERTISE_MAX:
+            return  # not one of ours (a client's mistake), or given up on
+        self.readvertised[name] = self.readvertised.get(name, 0) + 1
+        self._unsubscribe(name)
+        self.channels.pop(name).close()
+        self.advertise(name, self.types[name])
+        self.get_logger().info(f"{name} advertised again: a client subscribed before the server accepted it")
+
     def _subscribe(self, name: str) -> None:
         offered = [i.qos_profile for i in self.get_publishers_info_by_topic(name)]
         qos: QoSProfile = for_subscription(offered, self.depth)
-        channel = self.channels[name]
+        log = self.channels[name].base.log  # the SDK's own call: the Python wrapper only re-checks the type
+        now = self.stamp_ns
 
         def relay(data: bytes) -> None:
-            channel.log(data, log_time=self.get_clock().now().nanoseconds)
+            log(data, now(), None)
             self.relayed += 1
-            for more, _info in take_queued(sub, self.take_batch):
-                channel.log(more, log_time=self.get_clock().now().nanoseconds)
-                self.relayed += 1
+            if self.take_batch:
+                for more, _info in take_queued(sub, self.take_batch):
+                    log(more, now(), None)
+                    self.relayed += 1
 
         sub = self.create_subscription(message_class(self.types[name]), name, relay, qos, raw=True)
         self.subs[name] = sub
@@ -215,8 +249,19 @@ class FoxgloveBridge(PliantNode):
         if sub is not None:
             self.destroy_subscription(sub)
 
+    def on_clock(self, data: bytes) -> None:
+        """rosgraph_msgs/Clock from its CDR: encapsulation (4 bytes), int32 sec, uint32 nanosec."""
+        if len(data) >= 12:
+            sec, nanosec = struct.unpack_from("<iI" if data[1] == 1 else ">iI", data, 4)
+            if sec >= 0 and nanosec < 1_000_000_000:
+                self.sim_ns = sec * 1_000_000_000 + nanosec
+
+    def stamp_ns(self) -> int:
+        """What a relayed message is stamped with: sim time (sim_time) or the wall clock."""
+        return self.sim_ns if self.sim_time else self.get_clock().now().nanoseconds
+
     def send_time(self) -> None:
-        now = self.get_clock().now().nanoseconds
+        now = self.sim_ns
         if now != self.last_time and now > 0:
             self.server.broadcast_time(now)
             self.last_time = now

@@ -8,6 +8,10 @@ on ``viz/markers``, for Foxglove's 3-D panel (or RViz).
 - ``task: needle`` — the true (simulation only), measured and estimated tip, their paths, the
   target and the estimate's ``covariance_sigma``-σ ellipsoid.
 
+Beside the markers, ``viz/task_values`` carries the numbers a live plot wants and no topic
+has (``pliant_core.viz.TASK_VALUES``): target point — distance to the goal and to the
+reference; needle — estimate and truth to the target, the estimate's error and its NEES.
+
 The geometry is :mod:`pliant_core.viz`; this node only reads the topics and converts. It
 publishes at ``rate_hz`` while someone subscribes. A message it cannot read is logged and
 skipped: the picture keeps its last good state.
@@ -16,15 +20,26 @@ skipped: the picture keeps its last good state.
 from __future__ import annotations
 
 import sys
+from collections import deque
 from typing import Any
 
 import numpy as np
 from geometry_msgs.msg import Point
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from visualization_msgs.msg import Marker, MarkerArray
 
 from pliant_core.errors import ConfigError, InputError
 from pliant_core.shape.task import desired_curve
-from pliant_core.viz import Glyph, Trail, needle_scene, shape_scene, target_scene
+from pliant_core.viz import (
+    TASK_VALUES,
+    Glyph,
+    Trail,
+    needle_scene,
+    needle_values,
+    shape_scene,
+    target_scene,
+    target_values,
+)
 from pliant_nodes import conversions as cv
 from pliant_nodes.interfaces import publisher, subscription
 from pliant_nodes.params import declare_table
@@ -64,6 +79,8 @@ class TaskMarkers(PliantNode):
         self.state: dict[str, Any] = {}
         self.bad = 0
         self.pub = publisher(self, "viz_markers")
+        self.pub_values = publisher(self, "viz_task_values")
+        self.truths: deque[tuple[float, Any]] = deque(maxlen=200)  # (stamp s, 4 × 4 pose): truth for the NEES
         g, last = self.guarded, True  # latest_only: a picture needs the newest state, not a backlog
         if self.task == "shape":
             self.subs = [
@@ -121,17 +138,30 @@ class TaskMarkers(PliantNode):
     # needle
     def on_tip(self, key: str) -> Any:
         def cb(msg: Any) -> None:
-            tip = cv.matrix_from_pose(msg.pose)[:3, 3]
-            self.state[key] = tip
-            self.trails[key].add(tip)
+            g = cv.matrix_from_pose(msg.pose)
+            self.state[key] = g[:3, 3]
+            self.trails[key].add(g[:3, 3])
+            if key == "truth":
+                self.truths.append((cv.seconds_from_stamp(msg.header.stamp), g))
 
         return cb
 
     def on_estimate(self, msg: Any) -> None:
-        tip = cv.matrix_from_pose(msg.pose.pose)[:3, 3]
-        cov = np.asarray(msg.pose.covariance, dtype=float).reshape(6, 6)[:3, :3]
-        self.state["estimate"], self.state["covariance"] = tip, cov
-        self.trails["estimate"].add(tip)
+        g = cv.matrix_from_pose(msg.pose.pose)
+        cov = np.asarray(msg.pose.covariance, dtype=float).reshape(6, 6)
+        if not np.all(np.isfinite(cov)):
+            raise InputError("estimate covariance: NaN or infinite values")
+        self.state["estimate"], self.state["covariance"] = g[:3, 3], cov[:3, :3]
+        self.state["estimate_pose"], self.state["covariance6"] = g, cov
+        self.state["estimate_t"] = cv.seconds_from_stamp(msg.header.stamp)
+        self.trails["estimate"].add(g[:3, 3])
+
+    def truth_at(self, t: float) -> Any:
+        """The true pose stamped nearest ``t`` (within 50 ms), for the NEES of an estimate."""
+        if not self.truths:
+            return None
+        stamp, g = min(self.truths, key=lambda sg: abs(sg[0] - t))
+        return g if abs(stamp - t) <= 0.05 else None
 
     def on_needle_target(self, msg: Any) -> None:
         p = msg.point
@@ -150,6 +180,7 @@ class TaskMarkers(PliantNode):
                             s.get("needle_target"), s.get("covariance"), sigma=self.sigma)
 
     def publish(self) -> None:
+        self.publish_values()
         if not self.pub.get_subscription_count():
             return
         try:
@@ -159,6 +190,23 @@ class TaskMarkers(PliantNode):
             return
         h = cv.header(self.get_clock().now().to_msg(), "world")
         self.pub.publish(MarkerArray(markers=[marker_msg(g, h) for g in glyphs]))
+
+    def values(self) -> list[float]:
+        s = self.state
+        if self.task == "target":
+            return target_values(s.get("target"), self.goal, s.get("reference"))
+        if self.task == "needle":
+            truth = self.truth_at(s["estimate_t"]) if "estimate_t" in s else None
+            return needle_values(truth, s.get("estimate_pose"), s.get("covariance6"), s.get("needle_target"))
+        return []
+
+    def publish_values(self) -> None:
+        names = TASK_VALUES[self.task]
+        if not names or not self.pub_values.get_subscription_count():
+            return
+        msg = Float64MultiArray(data=[float(v) for v in self.values()])
+        msg.layout.dim = [MultiArrayDimension(label=",".join(names), size=len(names), stride=len(names))]
+        self.pub_values.publish(msg)
 
 
 def main(args: list[str] | None = None) -> int:
