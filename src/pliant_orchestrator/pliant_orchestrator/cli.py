@@ -348,6 +348,9 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("bench_args", nargs=argparse.REMAINDER)
     b.set_defaults(func=cmd_bench)
 
+    from pliant_orchestrator.introspect import add_parsers as add_introspection_parsers
+
+    add_introspection_parsers(sub)
     from pliant_orchestrator.bagcli import add_parser as add_bag_parser
 
     add_bag_parser(sub)
