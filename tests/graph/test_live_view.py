@@ -6,6 +6,7 @@ must not disturb the run."""
 from __future__ import annotations
 
 import json
+import os
 import socket
 import subprocess
 import sys
@@ -235,3 +236,50 @@ def test_each_task_is_drawn_with_its_values(graph: Graph, tmp_path: Path, scenar
         assert done[-1] < 2e-3 < done[0], (done[0], done[-1])  # the needle went to the target
         nees = np.array([v for v in series["nees"] if v == v])
         assert len(nees) > 20 and 0.5 < float(np.median(nees)) < 30, np.percentile(nees, [5, 50, 95])
+
+
+def test_bag_play_with_foxglove_relays_the_bags_bytes_and_draws_its_task(graph: Graph, tmp_path: Path) -> None:
+    """A bag a Pliant run recorded (custom data pliant.scenario), played with --foxglove: the
+    client gets the bag's own bytes, and the task's markers drawn from them."""
+    from pliant_bag.writer import BagWriter
+
+    store = typestore()
+    poly_t, point_t = store.types["geometry_msgs/msg/PolygonStamped"], store.types["geometry_msgs/msg/Point32"]
+    header_t, time_t = store.types["std_msgs/msg/Header"], store.types["builtin_interfaces/msg/Time"]
+    bag = tmp_path / "bag"
+    w = BagWriter(bag, custom={"pliant.scenario": "shape_ellipse"})
+    w.add("/object/boundary", "geometry_msgs/msg/PolygonStamped")
+    sent = []
+    for k in range(120):  # 6 s at 20 Hz
+        ring = [point_t(x=0.05 * np.cos(a), y=0.05 * np.sin(a) * (1 + 0.001 * k), z=0.0)
+                for a in np.linspace(0, 2 * np.pi, 36, endpoint=False)]
+        msg = poly_t(header=header_t(stamp=time_t(sec=k, nanosec=0), frame_id="world"), polygon=store.types[
+            "geometry_msgs/msg/Polygon"](points=ring))
+        data = bytes(store.serialize_cdr(msg, "geometry_msgs/msg/PolygonStamped"))
+        sent.append(data)
+        w.write("/object/boundary", 10**9 + k * 50_000_000, data)
+    w.close()
+
+    port = free_port()
+    proc = subprocess.Popen([sys.executable, "-m", "pliant_orchestrator.cli", "bag", "play", str(bag), "--foxglove",
+                             str(port), "--delay", "4"], cwd=project_root(), stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True, env={**os.environ,
+                                                                       "ROS_DOMAIN_ID": str(graph.domain_id)})
+    try:
+        client = FoxClient(f"ws://127.0.0.1:{port}")
+        assert client.wait(lambda: {"/object/boundary", "/viz/markers"} <= set(client.topics()), 30), (
+            sorted(client.topics()))
+        client.subscribe("/object/boundary", "/viz/markers")
+        out, _ = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    client.close()
+    assert proc.returncode == 0, out[-3000:]
+    relayed = [d for _, d in client.messages.get("/object/boundary", [])]
+    assert len(relayed) >= 40 and all(d in sent for d in relayed), "relayed bytes differ from the bag's"
+    markers = [store.deserialize_cdr(d, "visualization_msgs/msg/MarkerArray")
+               for _, d in client.messages["/viz/markers"]]
+    assert any(m.ns == "object" and len(m.points) == 37 for a in markers for m in a.markers)
+    assert any(m.ns == "desired_shape" for a in markers for m in a.markers)  # the scenario's desired ellipse

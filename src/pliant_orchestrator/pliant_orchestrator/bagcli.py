@@ -58,25 +58,69 @@ def cmd_play(a: argparse.Namespace) -> int:
 
 def _play_with_bridge(a: argparse.Namespace, play: Callable[[], int]) -> int:
     """Play with a Foxglove bridge beside the player (its own process, on this domain): it
-    offers every played topic; with --clock its time is the bag's."""
+    offers every played topic; with --clock its time is the bag's. A bag recorded by a Pliant
+    run without the live view gets the task's markers drawn from the played topics."""
     import signal
-    import sys
 
     from pliant_orchestrator.liveview import check_port
 
     check_port(a.foxglove_host, a.foxglove)
-    params = {"port": a.foxglove, "host": a.foxglove_host, "sim_time": bool(a.clock), "scan_period_s": 0.2}
-    bridge = subprocess.Popen([sys.executable, "-u", "-m", "pliant_orchestrator.entry", "pliant_viz.bridge:main",
-                               *_ros_args(params), "-r", "__node:=foxglove_bridge"])
+    from pliant_bag.info import info
+
+    # The clock: the player's (--clock), or the recorded run's own /clock, played with the rest.
+    has_clock = any(t.name == "/clock" for t in info(Path(a.bag)).topics)
+    params: dict[str, Any] = {"port": a.foxglove, "host": a.foxglove_host, "sim_time": bool(a.clock) or has_clock,
+                              "scan_period_s": 0.2}
+    procs = [_node("pliant_viz.bridge:main", "foxglove_bridge", params)]
+    markers = _bag_markers(Path(a.bag))
+    if markers is not None:
+        procs.append(_node("pliant_viz.markers:main", "task_markers", markers))
     try:
         return play()
     finally:
-        bridge.send_signal(signal.SIGINT)
-        try:
-            bridge.wait(timeout=5.0)
-        except subprocess.TimeoutExpired:
-            bridge.kill()
-            bridge.wait()
+        for proc in procs:
+            proc.send_signal(signal.SIGINT)
+        for proc in procs:
+            try:
+                proc.wait(timeout=5.0)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+
+
+def _node(target: str, name: str, params: dict[str, Any]) -> subprocess.Popen[bytes]:
+    import sys
+
+    return subprocess.Popen([sys.executable, "-u", "-m", "pliant_orchestrator.entry", target, *_ros_args(params),
+                             "-r", f"__node:={name}"])
+
+
+def _bag_markers(bag: Path) -> dict[str, Any] | None:
+    """The task_markers parameters for a bag a Pliant run recorded (its ``pliant.scenario``),
+    unless the bag holds the markers already; None for any other bag."""
+    from pliant_bag.info import info
+    from pliant_orchestrator.liveview import markers_spec
+    from pliant_orchestrator.scenario import load_scenario
+
+    about = info(bag)
+    name = about.custom.get("pliant.scenario")
+    if not name or any(t.name.endswith("/viz/markers") for t in about.topics):
+        return None
+    try:
+        spec = markers_spec(load_scenario(name), False)  # wall time: the bridge stamps what it relays
+    except Exception:  # a scenario this checkout does not have: the bag is played without markers
+        return None
+    if spec is None:
+        return None
+    params = dict(spec.parameters)
+    try:  # what the recorded run's planners really had (its --set and --shape included)
+        recorded = json.loads(about.custom.get("pliant.parameters", "{}"))
+    except json.JSONDecodeError:
+        recorded = {}
+    for label, key in (("shape_planner", "desired_shape"), ("target_planner", "goal")):
+        if key in params and key in (recorded.get(label) or {}):
+            params[key] = recorded[label][key]
+    return params
 
 
 def cmd_info(a: argparse.Namespace) -> int:
