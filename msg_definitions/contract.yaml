@@ -46,6 +46,17 @@ topics:
     subscribers: [orchestrator, needle_monitor]
     description: "Completion signal a scenario can end on."
 
+  - id: run_state
+    name: /pliant/run
+    type: diagnostic_msgs/msg/DiagnosticStatus
+    qos: {reliability: reliable, durability: transient_local, depth: 10}
+    units: "level OK / ERROR; message: started | ended: <reason>"
+    frame: ""
+    rate_hz: 0
+    publishers: [orchestrator]
+    subscribers: [orchestrator]
+    description: "A run's state, one message per orchestrator (name = orchestrator@host:pid, hardware_id = run id): started when its part of the graph is ready, ended with the reason. A host started with --only and without --ends-run ends its part when another host says the run ended."
+
   - id: probe_heartbeat
     name: probe/heartbeat
     type: std_msgs/msg/Header

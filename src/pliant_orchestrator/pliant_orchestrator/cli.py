@@ -101,7 +101,11 @@ def cmd_run(args: argparse.Namespace) -> int:
         RunOptions(
             domain_id=_domain(args.domain_id),
             run_dir=run_dir,
-            localhost_only=not args.network_discovery,
+            discovery="subnet" if args.network_discovery else args.discovery,
+            peers=_peers(args.peers),
+            only=_only(args, scenario),
+            ends_run=args.ends_run,
+            run_id=args.run_id or "",
             sigint_timeout_s=args.stop_timeout,
             sigterm_timeout_s=args.stop_timeout,
             echo_nodes=not args.quiet,
@@ -259,6 +263,36 @@ def cmd_bench(args: argparse.Namespace) -> int:
     return subprocess.run([sys.executable, str(script), *args.bench_args], check=False).returncode
 
 
+def add_host_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--discovery", choices=("localhost", "subnet"), default="localhost",
+                   help="how far DDS discovery looks: this host only (default) or the local network (multicast)")
+    p.add_argument("--peers", metavar="HOST[,HOST]", help="other hosts discovery always asks (ROS_STATIC_PEERS: "
+                   "where multicast does not reach; default: the environment's ROS_STATIC_PEERS)")
+    p.add_argument("--only", metavar="NODE[,NODE]", help="start only these nodes of the scenario here; the others "
+                   "run on other hosts (external): readiness waits for them in the graph")
+    p.add_argument("--ends-run", action="store_true", help="with --only: this host judges the run's end and says "
+                   "so on /pliant/run; the hosts without it end when it does")
+    p.add_argument("--run-id", help="with --only: the run id all hosts share (default: <scenario>@domain<N>)")
+
+
+def _only(args: argparse.Namespace, scenario: Any) -> tuple[str, ...]:
+    """``--only``'s nodes, plus the tools this host's own options add (recorder, live view)."""
+    only = tuple(n.strip() for n in (args.only or "").split(",") if n.strip())
+    if not only:
+        return ()
+    tools = {"recorder", "foxglove_bridge", "task_markers"} & {n.name for n in scenario.nodes}
+    return only + tuple(sorted(t for t in tools if t not in only))
+
+
+def _peers(text: str | None) -> tuple[str, ...]:
+    raw = text if text is not None else os.environ.get("ROS_STATIC_PEERS", "")
+    peers = tuple(p.strip() for p in raw.replace(";", ",").split(",") if p.strip())
+    for peer in peers:
+        if any(c.isspace() for c in peer) or "/" in peer:
+            raise PliantError(f"--peers: {peer!r} is not a host name or address")
+    return peers
+
+
 def add_foxglove_args(p: argparse.ArgumentParser, what: str) -> None:
     p.add_argument("--foxglove", type=int, nargs="?", const=8765, default=None, metavar="PORT",
                    help=f"{what}: a Foxglove WebSocket server on PORT (default 8765; 0 = any free port), "
@@ -280,7 +314,8 @@ def build_parser() -> argparse.ArgumentParser:
                    "environment, else 0)")
     r.add_argument("--run-dir", help="run directory (default runs/<timestamp>-<scenario>/)")
     r.add_argument("--stop-timeout", type=float, default=5.0, help="s to wait after SIGINT and after SIGTERM")
-    r.add_argument("--network-discovery", action="store_true", help="discover beyond localhost")
+    r.add_argument("--network-discovery", action="store_true", help="the same as --discovery subnet")
+    add_host_args(r)
     r.add_argument("--quiet", action="store_true", help="do not echo node output (it is still logged)")
     r.add_argument("--no-expect", action="store_true",
                    help="do not judge the scenario's expectations (a partial run, e.g. a --duration shorter "

@@ -61,12 +61,14 @@ def container_command(spec: ContainerSpec) -> list[str]:
     return [*executable_command("pliant_nodes", "pliant_container"), "--spec", json.dumps(nodes)]
 
 
-def child_env(domain_id: int, *, localhost_only: bool = True, extra: dict[str, str] | None = None) -> dict[str, str]:
+def child_env(domain_id: int, *, extra: dict[str, str] | None = None) -> dict[str, str]:
+    """A node process's environment: this one's, the domain, discovery on this host unless
+    ``extra`` says otherwise (ROS_AUTOMATIC_DISCOVERY_RANGE, ROS_STATIC_PEERS), unbuffered logs."""
     env = dict(os.environ)
     env["ROS_DOMAIN_ID"] = str(domain_id)
-    if localhost_only:
-        env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-        env.pop("ROS_LOCALHOST_ONLY", None)
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    env.pop("ROS_LOCALHOST_ONLY", None)
+    env.pop("ROS_STATIC_PEERS", None)
     env["PYTHONUNBUFFERED"] = "1"
     env["RCUTILS_LOGGING_BUFFERED_STREAM"] = "0"
     env.setdefault("RCUTILS_COLORIZED_OUTPUT", "0")

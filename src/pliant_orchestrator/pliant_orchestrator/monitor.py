@@ -9,6 +9,8 @@ to /clock when the run ends on sim time).
 
 from __future__ import annotations
 
+import os
+import socket
 import threading
 import time
 from collections.abc import Iterable, Mapping
@@ -32,7 +34,7 @@ _DURABILITY = {DurabilityPolicy.VOLATILE: "volatile", DurabilityPolicy.TRANSIENT
 
 class GraphMonitor:
     def __init__(self, domain_id: int, contract: Contract, watch_topics: Iterable[tuple[str, str]] = (),
-                 *, watch_clock: bool = False, run_id: str = "") -> None:
+                 *, watch_clock: bool = False, run_id: str = "", liveness: Iterable[tuple[str, str]] = ()) -> None:
         self.context = Context()
         rclpy.init(context=self.context, domain_id=domain_id, args=[])
         self.node = Node("pliant_orchestrator", context=self.context,
@@ -54,6 +56,15 @@ class GraphMonitor:
             self._watch(contract.topic(topic_id), name)
         self._subscribe(contract.topic("run_metrics"), self._on_metrics)
         self._subscribe(contract.topic("run_status"), self._on_status)
+        # The run's state across hosts: ours published, the other orchestrators' followed.
+        self.host = f"orchestrator@{socket.gethostname()}:{os.getpid()}"
+        self.run_states: dict[str, tuple[bool, str]] = {}  # other orchestrator → (ok, message)
+        state = contract.topic("run_state")
+        self._state_pub = self.node.create_publisher(message_class(state.type), state.name, qos_profile(state.qos))
+        self._subscribe(state, self._on_run_state)
+        self.last_seen: dict[str, float] = {}  # liveness topic → monotonic time of its last message
+        for topic_id, name in liveness:  # (created here: never under the spinning executor)
+            self._watch_liveness(contract.topic(topic_id), name)
         if watch_clock:
             spec = contract.topic("clock")
             qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
@@ -130,6 +141,36 @@ class GraphMonitor:
         with self.lock:
             # DiagnosticStatus.level is a ROS ``byte``: bytes in Python, compare with the constant.
             self.status[msg.name] = (msg.level == DiagnosticStatus.OK, msg.message)
+
+    def _on_run_state(self, msg: Any) -> None:
+        if msg.name == self.host or not self._own(msg):
+            return
+        with self.lock:
+            self.run_states[msg.name] = (msg.level == DiagnosticStatus.OK, msg.message)
+
+    def publish_run_state(self, ok: bool, message: str) -> None:
+        """This orchestrator's part of the run: ``started``, or ``ended: <reason>``."""
+        self._state_pub.publish(DiagnosticStatus(level=DiagnosticStatus.OK if ok else DiagnosticStatus.ERROR,
+                                                 name=self.host, message=message, hardware_id=self.run_id))
+
+    def ended_elsewhere(self) -> tuple[str, bool, str] | None:
+        """(orchestrator, ok, reason) of another host's orchestrator that ended this run."""
+        with self.lock:
+            for name, (ok, message) in self.run_states.items():
+                if message.startswith("ended"):
+                    return name, ok, message.removeprefix("ended").lstrip(": ")
+        return None
+
+    def _watch_liveness(self, spec: TopicSpec, name: str) -> None:
+        """Keep the time of the newest message on ``name`` (an external node's periodic topic)."""
+
+        def on_msg(_raw: bytes, topic: str = name) -> None:
+            self.last_seen[topic] = time.monotonic()
+
+        qos = qos_profile(spec.qos)
+        qos.reliability = ReliabilityPolicy.BEST_EFFORT
+        qos.depth = 1
+        self._subs.append(self.node.create_subscription(message_class(spec.type), name, on_msg, qos, raw=True))
 
     def _on_clock(self, msg: Any) -> None:
         self.sim_time_s = msg.clock.sec + msg.clock.nanosec * 1e-9

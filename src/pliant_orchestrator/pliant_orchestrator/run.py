@@ -29,7 +29,7 @@ from pliant_core.graph_audit import Endpoint, audit
 from pliant_orchestrator.errors import DomainBusyError, LaunchError, ScenarioError
 from pliant_orchestrator.expectations import format_results, judge
 from pliant_orchestrator.launcher import ManagedProcess, child_env, stop_all
-from pliant_orchestrator.scenario import ContainerSpec, NodeSpec, Scenario
+from pliant_orchestrator.scenario import ContainerSpec, NodeSpec, ProcessSpec, Scenario
 
 EXIT_OK, EXIT_FAILED, EXIT_CONFIG = 0, 1, 2
 EXIT_SIGNAL = {signal.SIGINT: 130, signal.SIGTERM: 143}
@@ -39,13 +39,18 @@ EXIT_SIGNAL = {signal.SIGINT: 130, signal.SIGTERM: 143}
 class RunOptions:
     domain_id: int
     run_dir: Path
-    localhost_only: bool = True
     sigint_timeout_s: float = 5.0
     sigterm_timeout_s: float = 5.0
     echo_nodes: bool = True
     progress_interval_s: float = 2.0
     out: Callable[[str], None] | None = None
     domain_check_s: float = 1.0  # look this long for another graph's nodes of the same names before starting
+    discovery: str = "localhost"  # localhost | subnet (ROS_AUTOMATIC_DISCOVERY_RANGE)
+    peers: tuple[str, ...] = ()  # ROS_STATIC_PEERS
+    only: tuple[str, ...] = ()  # start only these nodes here; the others are external (other hosts)
+    ends_run: bool = False  # with only: this host judges the end and announces it
+    run_id: str = ""  # "" = a new one (a run on one host) or, with only, one all hosts derive alike
+    external_grace_s: float = 3.0  # an external node may vanish / fall silent this long before the run fails
 
 
 @dataclass
@@ -170,6 +175,52 @@ def _wait(predicate: Callable[[], bool], timeout_s: float) -> bool:
     return False
 
 
+def split_hosts(scenario: Scenario, only: tuple[str, ...]) -> tuple[list[ProcessSpec], list[NodeSpec]]:
+    """(the processes to start here, the nodes another host runs) for ``--only``: a process is
+    started here when it hosts a node named in ``only`` (by name, label or full name)."""
+    procs = list(scenario.processes())
+    if not only:
+        return procs, []
+    known = {k for n in scenario.nodes for k in (n.name, n.label, n.fqn)}
+    unknown = sorted(set(only) - known)
+    if unknown:
+        raise ScenarioError(f"--only names node(s) the scenario {scenario.name!r} lacks: {', '.join(unknown)}; "
+                            f"its nodes: {', '.join(n.label for n in scenario.nodes)}")
+    wanted = set(only)
+    hosts = [p for p in procs if any({n.name, n.label, n.fqn} & wanted for n in _members(p))]
+    here = {n.fqn for p in hosts for n in _members(p)}
+    return hosts, [n for n in scenario.nodes if n.fqn not in here]
+
+
+def _members(p: ProcessSpec) -> tuple[NodeSpec, ...]:
+    return p.nodes if isinstance(p, ContainerSpec) else (p,)
+
+
+def liveness_topics(scenario: Scenario, external: list[NodeSpec], contract: Any) -> dict[str, tuple[str, str, float]]:
+    """For each external node, the periodic contract topic it publishes at the highest rate
+    ({node fqn: (topic id, resolved name, rate Hz)}): silence there past its timeout means
+    the node (or its host) is gone, long before DDS drops it from the graph (a killed
+    process stays there until its lease ends, 20 s with Fast DDS's defaults)."""
+    out: dict[str, tuple[str, str, float]] = {}
+    for n in external:
+        best: tuple[str, str, float] | None = None
+        for t in contract.topics.values():
+            if t.rate_hz <= 0 or not set(n.contract_names) & set(t.publishers):
+                continue
+            name = t.name if t.name.startswith("/") else f"{n.namespace.rstrip('/')}/{t.name}".replace("//", "/")
+            name = name if name.startswith("/") else "/" + name
+            if best is None or t.rate_hz > best[2]:
+                best = (t.id, name, float(t.rate_hz))
+        if best is not None:
+            out[n.fqn] = best
+    return out
+
+
+def silence_timeout(rate_hz: float) -> float:
+    """How long a periodic topic may be silent before its publisher counts as gone, s."""
+    return max(1.0, 10.0 / rate_hz)
+
+
 def run_scenario(scenario: Scenario, opts: RunOptions) -> RunResult:
     from pliant_orchestrator.monitor import GraphMonitor  # rclpy only when a run starts
 
@@ -193,22 +244,29 @@ def run_scenario(scenario: Scenario, opts: RunOptions) -> RunResult:
 
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     # Every node stamps this on its metrics and status: another run's are not counted.
-    run_id = f"{time.strftime('%Y%m%dT%H%M%S')}-{secrets.token_hex(4)}"
-    env = child_env(opts.domain_id, localhost_only=opts.localhost_only,
-                    extra={"PLIANT_RUN_DIR": str(run_dir.resolve()), "PLIANT_RUN_ID": run_id})
-    if opts.localhost_only:
-        os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    # A run spread over hosts (--only) shares one id, which each host derives alike.
+    run_id = opts.run_id or (f"{scenario.name}@domain{opts.domain_id}" if opts.only
+                             else f"{time.strftime('%Y%m%dT%H%M%S')}-{secrets.token_hex(4)}")
+    discovery = discovery_env(opts.discovery, opts.peers)
+    env = child_env(opts.domain_id, extra={"PLIANT_RUN_DIR": str(run_dir.resolve()), "PLIANT_RUN_ID": run_id,
+                                           **discovery})
+    os.environ.update(discovery)  # this process's own participant (the monitor) alike
+    if not opts.peers:
+        os.environ.pop("ROS_STATIC_PEERS", None)
     contract = load_contract()
+    local_specs, external = split_hosts(scenario, opts.only)
     procs = [
         ManagedProcess(spec=s, log_path=run_dir / "logs" / f"{s.label}.log", env=env,
                        echo=console if opts.echo_nodes else None)
-        for s in scenario.processes()
+        for s in local_specs
     ]
+    here = {n.fqn for p in procs for n in _members(p.spec)}
+    liveness = liveness_topics(scenario, external, contract)
     monitor = None
     # The recorder and the Foxglove bridge subscribe to every topic by design, the fuzzer publishes on every one:
-    # none is audited.
+    # none is audited. Another host's nodes are audited by that host.
     audited = {s.fqn: s.contract_names for s in scenario.nodes
-               if s.package != "pliant_bag" and s.executable not in ("fuzzer", "foxglove_bridge")}
+               if s.package != "pliant_bag" and s.executable not in ("fuzzer", "foxglove_bridge") and s.fqn in here}
     seen: set[Endpoint] = set()
     cpu_start: dict[str, tuple[int, float] | None] = {}
     clean_teardown = True
@@ -221,8 +279,14 @@ def run_scenario(scenario: Scenario, opts: RunOptions) -> RunResult:
     elapsed = 0.0
     try:
         monitor = GraphMonitor(opts.domain_id, contract, scenario.ready_topics(contract),
-                               watch_clock=scenario.end.clock == "sim", run_id=run_id)
+                               watch_clock=scenario.end.clock == "sim", run_id=run_id,
+                               liveness=[(tid, name) for tid, name, _ in liveness.values()])
         say(f"run {scenario.name} on ROS_DOMAIN_ID={opts.domain_id} → {run_dir}")
+        if external:
+            peers = f", peers {', '.join(opts.peers)}" if opts.peers else ""
+            ends = "this host ends the run" if opts.ends_run else "the run ends when another host says so"
+            say(f"this host runs {', '.join(sorted(here))}; other hosts run {', '.join(n.fqn for n in external)} "
+                f"(run id {run_id}; discovery {opts.discovery}{peers}; {ends})")
         # Another graph on this domain would mix its commands, readiness and results with
         # this run's: look for its nodes before starting anything (domain_check_s), and again
         # when the graph is ready — discovery of a running graph took up to ~3 s under load,
@@ -244,14 +308,23 @@ def run_scenario(scenario: Scenario, opts: RunOptions) -> RunResult:
             cpu_start["(wall)"] = (0, time.monotonic())
             cpu_start["(orchestrator)"] = (0, time.process_time())
             seen.update(monitor.endpoints(audited))
+            monitor.publish_run_state(True, "started")
             for service_id, name in scenario.ready_calls(contract):
+                servers = set(contract.services[service_id].servers)
+                if external and not any(servers & set(n.contract_names) for n in scenario.nodes if n.fqn in here):
+                    say(f"ready.call {service_id}: left to the host that runs its server")
+                    continue
                 called, message = monitor.call_trigger(name)
                 if not called:
                     raise LaunchError(f"ready.call {service_id}: {name} failed: {message}")
                 say(f"called {name}: {message}")
 
+        hosts = Hosts(external=[n.fqn for n in external], liveness=liveness,
+                      follower=bool(opts.only) and not opts.ends_run, grace_s=opts.external_grace_s)
         ok, reason, ready_after, elapsed = _supervise(scenario, procs, monitor, opts, say, stop_signal, t_start,
-                                                      on_ready=on_ready)
+                                                      on_ready=on_ready, hosts=hosts)
+        if external:
+            monitor.publish_run_state(ok, f"ended: {reason}")
         if ready_after is not None:
             seen.update(monitor.endpoints(audited))  # endpoints opened later (by a task, on a message)
     except LaunchError as exc:
@@ -263,6 +336,7 @@ def run_scenario(scenario: Scenario, opts: RunOptions) -> RunResult:
         ok = False
     finally:
         cpu = _cpu_use(procs, cpu_start)
+        externals = {n.label: _external_entry(n, monitor, liveness) for n in external}  # before the monitor closes
         say("stopping nodes")
         stop_all(procs, sigint_timeout_s=opts.sigint_timeout_s, sigterm_timeout_s=opts.sigterm_timeout_s, log=say)
         metrics = monitor.flat_metrics() if monitor is not None else {}
@@ -310,15 +384,17 @@ def run_scenario(scenario: Scenario, opts: RunOptions) -> RunResult:
         "reason": reason,
         "exit_code": exit_code,
         "domain_id": opts.domain_id,
+        "discovery": {"range": opts.discovery, "peers": list(opts.peers)},
         "started_at": started_at.isoformat(timespec="seconds"),
         "wall_time_s": round(time.monotonic() - started, 3),
         "ready_after_s": None if ready_after is None else round(ready_after, 3),
         "run_time_s": round(elapsed, 3),
         # One entry per node; the nodes of a container share its process (its pids, exit
         # codes, CPU and log), listed once more under "containers".
-        "nodes": {label: {**_process_entry(p, run_dir, cpu),
-                          "container": p.name if isinstance(p.spec, ContainerSpec) else None}
-                  for p in procs for label in _labels(p)},
+        "nodes": {**{label: {**_process_entry(p, run_dir, cpu),
+                             "container": p.name if isinstance(p.spec, ContainerSpec) else None}
+                     for p in procs for label in _labels(p)},
+                  **externals},
         "containers": {p.name: {**_process_entry(p, run_dir, cpu), "nodes": _labels(p)}
                        for p in procs if isinstance(p.spec, ContainerSpec)},
         "orchestrator_cpu_core_fraction": cpu.get("(orchestrator)"),
@@ -339,16 +415,80 @@ def run_scenario(scenario: Scenario, opts: RunOptions) -> RunResult:
     return RunResult(ok=ok, exit_code=exit_code, reason=reason, summary=summary, clean_teardown=clean_teardown)
 
 
+@dataclass
+class Hosts:
+    """The other hosts' part of a run spread over several (``--only``)."""
+
+    external: list[str] = field(default_factory=list)  # fully qualified names
+    liveness: dict[str, tuple[str, str, float]] = field(default_factory=dict)  # fqn → (topic id, name, rate)
+    follower: bool = False  # the run ends when another host's orchestrator says it ended
+    grace_s: float = 3.0
+    missing_since: dict[str, float] = field(default_factory=dict)
+
+    def lost(self, monitor: Any, now: float) -> str | None:
+        """Why the run must end: an external node gone from the graph, or silent on its
+        periodic topic, for longer than the grace (None while all are there)."""
+        present = monitor.node_names()
+        why = []
+        for fqn in self.external:
+            gone = fqn not in present
+            live = self.liveness.get(fqn)
+            quiet = None
+            if live is not None:
+                last = monitor.last_seen.get(live[1])
+                timeout = silence_timeout(live[2])
+                if last is not None and now - last > timeout:
+                    quiet = f"no message on {live[1]} for {now - last:.1f} s (timeout {timeout:g} s)"
+            if not gone and quiet is None:
+                self.missing_since.pop(fqn, None)
+                continue
+            since = self.missing_since.setdefault(fqn, now)
+            if now - since >= self.grace_s or quiet is not None:
+                why.append(f"{fqn}: " + ("gone from the graph" if gone else quiet or ""))
+        return "; ".join(why) or None
+
+
+def _external_entry(n: NodeSpec, monitor: Any, liveness: dict[str, tuple[str, str, float]]) -> dict[str, Any]:
+    """What this host saw of a node another host runs."""
+    entry: dict[str, Any] = {"external": True, "in_graph_at_end": None, "liveness_topic": None,
+                             "last_message_age_s": None}
+    if monitor is None:
+        return entry
+    try:
+        entry["in_graph_at_end"] = n.fqn in monitor.node_names()
+    except Exception:  # the monitor's node is already torn down
+        pass
+    live = liveness.get(n.fqn)
+    if live is not None:
+        entry["liveness_topic"] = live[1]
+        last = monitor.last_seen.get(live[1])
+        entry["last_message_age_s"] = None if last is None else round(time.monotonic() - last, 3)
+    return entry
+
+
+def discovery_env(discovery: str, peers: tuple[str, ...]) -> dict[str, str]:
+    """The environment of every process of a run: how far DDS discovery looks, and the static
+    peers it always asks (other hosts when multicast does not reach them)."""
+    if discovery not in ("localhost", "subnet"):
+        raise ScenarioError(f"--discovery must be localhost or subnet, got {discovery!r}")
+    env = {"ROS_AUTOMATIC_DISCOVERY_RANGE": discovery.upper()}
+    if peers:
+        env["ROS_STATIC_PEERS"] = ";".join(peers)
+    return env
+
+
 def _supervise(scenario: Scenario, procs: list[ManagedProcess], monitor: Any, opts: RunOptions,
                say: Callable[[str], None], stop_signal: list[int], t_start: float,
-               on_ready: Callable[[], None] = lambda: None) -> tuple[bool, str, float | None, float]:
+               on_ready: Callable[[], None] = lambda: None, hosts: Hosts | None = None
+               ) -> tuple[bool, str, float | None, float]:
     """Main loop; returns (ok, reason, ready_after_s, run_time_s); ``on_ready`` is called once
     the graph is ready."""
+    hosts = hosts or Hosts()
     ready_at: float | None = None
     run_start: float | None = None
     sim_start: float | None = None
     next_progress = 0.0
-    expected = {fqn for p in procs for fqn in p.spec.fqns}
+    expected = {fqn for p in procs for fqn in p.spec.fqns} | set(hosts.external)
     ready_topics = scenario.ready_topics(load_contract())
     end = scenario.end
 
@@ -403,7 +543,8 @@ def _supervise(scenario: Scenario, procs: list[ManagedProcess], monitor: Any, op
             elif now - t_start > scenario.ready.timeout_s:
                 parts = []
                 if missing:
-                    parts.append(f"nodes not in the graph: {', '.join(missing)}")
+                    parts.append("nodes not in the graph: " + ", ".join(
+                        f"{m} (external: another host's)" if m in hosts.external else m for m in missing))
                 if silent:
                     parts.append("topics without messages: " + ", ".join(silent))
                 raise LaunchError(f"graph not ready after {scenario.ready.timeout_s:g} s — " + "; ".join(parts))
@@ -416,14 +557,22 @@ def _supervise(scenario: Scenario, procs: list[ManagedProcess], monitor: Any, op
                 elapsed_run = 0.0 if sim_start is None else monitor.sim_time_s - sim_start
             else:
                 elapsed_run = elapsed
-            if end.on_complete:
+            lost = hosts.lost(monitor, now) if hosts.external else None
+            if lost:
+                return done(False, f"external node(s) lost (host gone?): {lost}")
+            if ended := monitor.ended_elsewhere():
+                host, ok_there, why = ended
+                return done(ok_there, f"ended by {host}: {why}")
+            if hosts.follower:
+                pass  # the host that ends the run says when
+            elif end.on_complete:
                 states = {n: monitor.completed(scenario.node(n).fqn) for n in end.on_complete}
                 failed = [f"{n} failed: {s[1]}" for n, s in states.items() if s is not None and not s[0]]
                 if failed:
                     return done(False, "; ".join(failed))
                 if all(s is not None for s in states.values()):
                     return done(True, "complete: " + "; ".join(f"{n}: {s[1]}" for n, s in states.items() if s))
-            if end.duration_s is not None and elapsed_run >= end.duration_s:
+            if not hosts.follower and end.duration_s is not None and elapsed_run >= end.duration_s:
                 return done(True, f"duration reached ({end.duration_s:g} s {end.clock})")
             if elapsed > end.timeout_s:
                 return done(False, f"timed out after {end.timeout_s:g} s wall time")
@@ -488,6 +637,12 @@ def format_summary(summary: dict[str, Any], run_dir: Path) -> str:
     rows = [(name, n, "") for name, n in summary["nodes"].items() if not n.get("container")]
     rows += [(name, c, f"  (container of {len(c['nodes'])} nodes)") for name, c in containers.items()]
     for name, n, what in rows:
+        if n.get("external"):
+            age = n.get("last_message_age_s")
+            heard = "" if age is None else f", last heard {age:.1f} s before the end on {n['liveness_topic']}"
+            seen = {True: "in the graph at the end", False: "gone from the graph", None: "not looked at"}
+            lines.append(f"  {name:<24} external (another host): {seen[n.get('in_graph_at_end')]}{heard}")
+            continue
         cpu = n.get("cpu_core_fraction")
         load = "" if cpu is None else f"  cpu {cpu * 100:5.1f} %"
         lines.append(f"  {name:<24} exit {n['exit_code']!s:<5} restarts {n['restarts']}{load}{what}")
