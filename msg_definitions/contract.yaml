@@ -57,6 +57,28 @@ topics:
     subscribers: [orchestrator]
     description: "A run's state, one message per orchestrator (name = orchestrator@host:pid, hardware_id = run id): started when its part of the graph is ready, ended with the reason. A host started with --only and without --ends-run ends its part when another host says the run ended."
 
+  - id: doctor_ping
+    name: /pliant/doctor/ping
+    type: std_msgs/msg/String
+    qos: {reliability: reliable, durability: volatile, depth: 100}
+    units: "JSON: from (pid), seq"
+    frame: ""
+    rate_hz: 20
+    publishers: [orchestrator]
+    subscribers: [orchestrator]
+    description: "scripts/pliant doctor --peers: a ping to the other hosts' doctor --answer."
+
+  - id: doctor_pong
+    name: /pliant/doctor/pong
+    type: std_msgs/msg/String
+    qos: {reliability: reliable, durability: volatile, depth: 100}
+    units: "JSON: the ping, plus answer (host, addresses, pid)"
+    frame: ""
+    rate_hz: 20
+    publishers: [orchestrator]
+    subscribers: [orchestrator]
+    description: "scripts/pliant doctor --answer: the ping echoed, with who answered."
+
   - id: probe_heartbeat
     name: probe/heartbeat
     type: std_msgs/msg/Header

@@ -163,3 +163,27 @@ def test_losing_a_host_stops_the_actuator_and_fails_both_sides(two_hosts: tuple[
     assert len(stopped) >= 10 and all(abs(m.velocity[0]) < 1e-9 for m in stopped)
     assert np.isfinite(stopped[-1].position[0])
 
+
+
+def test_doctor_measures_the_round_trip_to_a_peer(two_hosts: tuple[Host, Host], ros_domain: int) -> None:
+    a, b = two_hosts
+    env = {**os.environ, "FASTDDS_BUILTIN_TRANSPORTS": "UDPv4"}
+    cli = [sys.executable, "-m", "pliant_orchestrator.cli", "doctor", "--domain-id", str(ros_domain)]
+    answering = subprocess.Popen(["ip", "netns", "exec", b.ns, *cli, "--answer", "--peers", a.address,
+                                  "--duration", "60"], cwd=project_root(), env=env, stdout=subprocess.PIPE,
+                                 stderr=subprocess.STDOUT, text=True)
+    try:
+        res = subprocess.run(["ip", "netns", "exec", a.ns, *cli, "--peers", b.address], cwd=project_root(), env=env,
+                             capture_output=True, text=True, timeout=120, check=False)
+        assert res.returncode == 0, res.stdout + res.stderr
+        line = next(x for x in res.stdout.splitlines() if x.strip().startswith(b.address))
+        assert "OK — round trip" in line and f"'{b.address}'" in line, line
+        ms = float(line.split("round trip ")[1].split(" ms")[0])
+        assert 0 < ms < 200, line
+        missing = subprocess.run(["ip", "netns", "exec", a.ns, *cli, "--peers", f"{b.address[:-1]}9", "--timeout",
+                                  "3"], cwd=project_root(), env=env, capture_output=True, text=True, timeout=120,
+                                 check=False)
+        assert missing.returncode == 1 and "FAILED — no answer within 3 s" in missing.stdout, missing.stdout
+    finally:
+        answering.kill()
+        answering.communicate()

@@ -203,9 +203,19 @@ def cmd_scenarios(_args: argparse.Namespace) -> int:
 
 
 def cmd_doctor(args: argparse.Namespace) -> int:
-    from pliant_orchestrator.doctor import doctor
+    from pliant_orchestrator.doctor import answer, check_peers, doctor
+    from pliant_orchestrator.run import discovery_env
 
-    return doctor(_domain(args.domain_id), timeout_s=args.timeout)
+    domain = _domain(args.domain_id)
+    peers = _peers(args.peers)
+    if args.answer:
+        os.environ.update(discovery_env(args.discovery, peers))
+        return answer(domain, args.duration)
+    code = doctor(domain, timeout_s=args.timeout)  # (on this host: it sets discovery to localhost)
+    if not peers:
+        return code
+    os.environ.update(discovery_env(args.discovery, peers))
+    return check_peers(domain, list(peers), timeout_s=args.timeout) or code
 
 
 def cmd_docs(args: argparse.Namespace) -> int:
@@ -372,6 +382,14 @@ def build_parser() -> argparse.ArgumentParser:
     d = sub.add_parser("doctor", help="check ROS 2, the RMW and that two processes can talk")
     d.add_argument("--domain-id")
     d.add_argument("--timeout", type=float, default=15.0)
+    d.add_argument("--peers", metavar="HOST[,HOST]", help="also check a pub/sub round trip to each of these hosts "
+                   "(each running `scripts/pliant doctor --answer`) and print its latency")
+    d.add_argument("--discovery", choices=("localhost", "subnet"), default="localhost",
+                   help="discovery range for --peers / --answer (default localhost: the peers are asked directly)")
+    d.add_argument("--answer", action="store_true", help="answer other hosts' `doctor --peers` pings (give "
+                   "--peers naming them, or --discovery subnet)")
+    d.add_argument("--duration", type=float, default=0.0, metavar="S", help="with --answer: stop after S s "
+                   "(default: until Ctrl-C)")
     d.set_defaults(func=cmd_doctor)
 
     g = sub.add_parser("docs", help="regenerate the README's topic and parameter tables and the Foxglove layouts")
