@@ -9,18 +9,18 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
 import subprocess
 import sys
 import time
 from collections.abc import Iterator
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from pliant_orchestrator.scenario import project_root
+from pliant_orchestrator.testhosts import Host, unavailable
+from pliant_orchestrator.testhosts import two_hosts as make_hosts
 
 pytestmark = [pytest.mark.graph, pytest.mark.slow]
 
@@ -28,62 +28,22 @@ HOST_A = ("needle_actuator", "magnetic_tracker")
 HOST_B = ("needle_ekf", "needle_controller", "needle_target", "needle_monitor")
 
 
-def _ip(*args: str, check: bool = True) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(["ip", *args], capture_output=True, text=True, check=check, timeout=30)
-
-
-def netns_unavailable() -> str | None:
-    if os.geteuid() != 0:
-        return "needs root to create network namespaces (ip netns)"
-    if shutil.which("ip") is None:
-        return "needs iproute2's ip command"
-    probe = f"plprobe{os.getpid()}"
-    res = _ip("netns", "add", probe, check=False)
-    if res.returncode != 0:
-        return f"cannot create a network namespace here: {res.stderr.strip()}"
-    _ip("netns", "del", probe, check=False)
-    return None
-
-
-@dataclass
-class Host:
-    ns: str
-    address: str
-
-
 @pytest.fixture
 def two_hosts() -> Iterator[tuple[Host, Host]]:
-    why = netns_unavailable()
+    why = unavailable()
     if why:
         pytest.skip(why)
-    tag = os.getpid() % 10000
-    subnet = f"198.18.{tag % 250}"
-    a, b = Host(f"plA{tag}", f"{subnet}.1"), Host(f"plB{tag}", f"{subnet}.2")
-    va, vb = f"vplA{tag}", f"vplB{tag}"
-    try:
-        for h in (a, b):
-            _ip("netns", "add", h.ns)
-        _ip("link", "add", va, "type", "veth", "peer", "name", vb)
-        for h, dev in ((a, va), (b, vb)):
-            _ip("link", "set", dev, "netns", h.ns)
-            _ip("-n", h.ns, "addr", "add", f"{h.address}/24", "dev", dev)
-            _ip("-n", h.ns, "link", "set", dev, "up")
-            _ip("-n", h.ns, "link", "set", "lo", "up")
-        yield a, b
-    finally:
-        for h in (a, b):
-            for pid in _ip("netns", "pids", h.ns, check=False).stdout.split():
-                subprocess.run(["kill", "-9", pid], check=False)
-            _ip("netns", "del", h.ns, check=False)
+    with make_hosts() as hosts:
+        yield hosts
 
 
 def start(host: Host, peer: Host, nodes: tuple[str, ...], run_dir: Path, domain: int, *extra: str
           ) -> subprocess.Popen[str]:
     """One host's part; its console goes to ``<run dir>.out``."""
     env = {**os.environ, "FASTDDS_BUILTIN_TRANSPORTS": "UDPv4"}  # over the veth, not shared memory
-    cmd = ["ip", "netns", "exec", host.ns, sys.executable, "-m", "pliant_orchestrator.cli", "run", "needle_insertion",
-           "--only", ",".join(nodes), "--peers", peer.address, "--domain-id", str(domain), "--run-dir", str(run_dir),
-           "--quiet", *extra]
+    cmd = host.command(sys.executable, "-m", "pliant_orchestrator.cli", "run", "needle_insertion", "--only",
+                       ",".join(nodes), "--peers", peer.address, "--domain-id", str(domain), "--run-dir", str(run_dir),
+                       "--quiet", *extra)
     out = run_dir.with_suffix(".out").open("w")
     return subprocess.Popen(cmd, cwd=project_root(), env=env, stdout=out, stderr=subprocess.STDOUT, text=True)
 
@@ -118,9 +78,12 @@ def test_needle_insertion_over_two_hosts(two_hosts: tuple[Host, Host], tmp_path:
     assert sb["metrics"]["tip_error_m"] < 1e-3 and sb["metrics"]["reached"] == 1.0
     assert sa["reason"].startswith("ended by orchestrator@") and "complete" in sa["reason"]
     assert sa["run_id"] == sb["run_id"] == f"needle_insertion@domain{ros_domain}"
-    for s, theirs in ((sa, HOST_B), (sb, HOST_A)):
-        for n in theirs:
-            assert s["nodes"][n]["external"] is True and s["nodes"][n]["in_graph_at_end"] is True, s["nodes"][n]
+    for n in HOST_B:  # (host A looked once B said the run ended: B's nodes may be stopping by then)
+        assert sa["nodes"][n]["external"] is True and sa["nodes"][n]["in_graph_at_end"] is not None
+    for n in HOST_A:  # host B looked before it said so
+        assert sb["nodes"][n]["external"] is True and sb["nodes"][n]["in_graph_at_end"] is True, sb["nodes"][n]
+    assert sb["nodes"]["needle_actuator"]["liveness_topic"] == "/needle/joint_states"
+    assert sb["nodes"]["needle_actuator"]["last_message_age_s"] < 1.0
     assert sa["nodes"]["needle_actuator"]["exit_code"] == 0 and "external" not in sa["nodes"]["needle_actuator"]
     assert sa["discovery"] == {"range": "localhost", "peers": [b.address]}
 
@@ -137,8 +100,7 @@ def test_losing_a_host_stops_the_actuator_and_fails_both_sides(two_hosts: tuple[
         time.sleep(0.2)
     assert "graph ready" in console(tmp_path / "b"), console(tmp_path / "b")[-3000:]
     time.sleep(8.0)  # well into the insertion (about 20 s in all)
-    vb = _ip("-n", b.ns, "-o", "link", "show", "type", "veth").stdout.split(":")[1].strip().split("@")[0]
-    _ip("-n", b.ns, "link", "set", vb, "down")  # host B is gone from host A's network, and A from B's
+    b.unplug()  # host B is gone from host A's network, and A from B's
     code_a, out_a = finish(proc_a, tmp_path / "a", 120)
     code_b, out_b = finish(proc_b, tmp_path / "b", 120)
     assert code_a == 1 and code_b == 1, (out_a[-2000:], out_b[-2000:])
@@ -169,20 +131,19 @@ def test_doctor_measures_the_round_trip_to_a_peer(two_hosts: tuple[Host, Host], 
     a, b = two_hosts
     env = {**os.environ, "FASTDDS_BUILTIN_TRANSPORTS": "UDPv4"}
     cli = [sys.executable, "-m", "pliant_orchestrator.cli", "doctor", "--domain-id", str(ros_domain)]
-    answering = subprocess.Popen(["ip", "netns", "exec", b.ns, *cli, "--answer", "--peers", a.address,
-                                  "--duration", "60"], cwd=project_root(), env=env, stdout=subprocess.PIPE,
-                                 stderr=subprocess.STDOUT, text=True)
+    answering = subprocess.Popen(b.command(*cli, "--answer", "--peers", a.address, "--duration", "60"),
+                                 cwd=project_root(), env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                 text=True)
     try:
-        res = subprocess.run(["ip", "netns", "exec", a.ns, *cli, "--peers", b.address], cwd=project_root(), env=env,
+        res = subprocess.run(a.command(*cli, "--peers", b.address), cwd=project_root(), env=env,
                              capture_output=True, text=True, timeout=120, check=False)
         assert res.returncode == 0, res.stdout + res.stderr
         line = next(x for x in res.stdout.splitlines() if x.strip().startswith(b.address))
         assert "OK — round trip" in line and f"'{b.address}'" in line, line
         ms = float(line.split("round trip ")[1].split(" ms")[0])
         assert 0 < ms < 200, line
-        missing = subprocess.run(["ip", "netns", "exec", a.ns, *cli, "--peers", f"{b.address[:-1]}9", "--timeout",
-                                  "3"], cwd=project_root(), env=env, capture_output=True, text=True, timeout=120,
-                                 check=False)
+        missing = subprocess.run(a.command(*cli, "--peers", f"{b.address[:-1]}9", "--timeout", "3"),
+                                 cwd=project_root(), env=env, capture_output=True, text=True, timeout=120, check=False)
         assert missing.returncode == 1 and "FAILED — no answer within 3 s" in missing.stdout, missing.stdout
     finally:
         answering.kill()

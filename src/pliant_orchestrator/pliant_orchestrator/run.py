@@ -262,6 +262,7 @@ def run_scenario(scenario: Scenario, opts: RunOptions) -> RunResult:
     ]
     here = {n.fqn for p in procs for n in _members(p.spec)}
     liveness = liveness_topics(scenario, external, contract)
+    externals: dict[str, dict[str, Any]] = {}
     monitor = None
     # The recorder and the Foxglove bridge subscribe to every topic by design, the fuzzer publishes on every one:
     # none is audited. Another host's nodes are audited by that host.
@@ -324,6 +325,8 @@ def run_scenario(scenario: Scenario, opts: RunOptions) -> RunResult:
         ok, reason, ready_after, elapsed = _supervise(scenario, procs, monitor, opts, say, stop_signal, t_start,
                                                       on_ready=on_ready, hosts=hosts)
         if external:
+            # What was seen of the other hosts' nodes at the end: before saying it ended (they then stop).
+            externals = {n.label: _external_entry(n, monitor, liveness) for n in external}
             monitor.publish_run_state(ok, f"ended: {reason}")
         if ready_after is not None:
             seen.update(monitor.endpoints(audited))  # endpoints opened later (by a task, on a message)
@@ -336,7 +339,8 @@ def run_scenario(scenario: Scenario, opts: RunOptions) -> RunResult:
         ok = False
     finally:
         cpu = _cpu_use(procs, cpu_start)
-        externals = {n.label: _external_entry(n, monitor, liveness) for n in external}  # before the monitor closes
+        if external and not externals:  # (the run ended early): before the monitor closes
+            externals = {n.label: _external_entry(n, monitor, liveness) for n in external}
         say("stopping nodes")
         stop_all(procs, sigint_timeout_s=opts.sigint_timeout_s, sigterm_timeout_s=opts.sigterm_timeout_s, log=say)
         metrics = monitor.flat_metrics() if monitor is not None else {}
