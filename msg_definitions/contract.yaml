@@ -5,7 +5,7 @@
 version: 1
 
 nodes:
-  orchestrator: "scripts/pliant run: starts the graph, waits for readiness, collects metrics"
+  orchestrator: "scripts/pliant run: starts the graph, waits for readiness, collects metrics and the devices' status; with --only it also listens to each other host's node on its fastest periodic topic (liveness)"
   pliant_probe: "diagnostic node: heartbeat publisher used by doctor and the graph tests"
   deformable_sim: "mass-spring-damper object and its fingers, simulated; also the simulated finger hardware"
   finger_driver: "a real finger driver (any backend): same finger topics as deformable_sim"
@@ -197,7 +197,7 @@ topics:
     frame: ""
     rate_hz: 1
     publishers: [deformable_sim]
-    subscribers: [recorder]
+    subscribers: [orchestrator, recorder]
     description: "Simulator health: achieved real-time factor, energies, command counts; message running/paused."
 
   - id: shape_desired_contacts
@@ -318,7 +318,7 @@ topics:
     frame: ""
     rate_hz: 2
     publishers: [needle_actuator]
-    subscribers: [recorder]
+    subscribers: [orchestrator, recorder]
     description: "Why the actuator is (not) moving."
 
   - id: needle_tip_truth
@@ -351,7 +351,7 @@ topics:
     frame: ""
     rate_hz: 40
     publishers: [magnetic_tracker]
-    subscribers: [recorder]
+    subscribers: [orchestrator, recorder]
     description: "One per sample, visible or not: visibility, quality and frame number."
 
   - id: needle_estimate

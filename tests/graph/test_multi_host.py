@@ -108,6 +108,7 @@ def test_losing_a_host_stops_the_actuator_and_fails_both_sides(two_hosts: tuple[
     for s, theirs in ((sa, HOST_B), (sb, HOST_A)):  # each names the other host's nodes it lost
         assert "external node(s) lost" in s["reason"] and any(f"/{n}:" in s["reason"] for n in theirs), s["reason"]
 
+    assert sa["device_status"]["/needle/actuator_status"]["message"] == "timeout", sa["device_status"]
     # The actuator on host A stopped within its command timeout of the last command it got.
     bag = tmp_path / "a" / "bag"
     commands = [t for c, t, _ in messages(bag, ["/needle/command"])]

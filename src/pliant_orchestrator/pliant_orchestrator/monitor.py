@@ -34,7 +34,8 @@ _DURABILITY = {DurabilityPolicy.VOLATILE: "volatile", DurabilityPolicy.TRANSIENT
 
 class GraphMonitor:
     def __init__(self, domain_id: int, contract: Contract, watch_topics: Iterable[tuple[str, str]] = (),
-                 *, watch_clock: bool = False, run_id: str = "", liveness: Iterable[tuple[str, str]] = ()) -> None:
+                 *, watch_clock: bool = False, run_id: str = "", liveness: Iterable[tuple[str, str]] = (),
+                 device_status: Iterable[tuple[str, str]] = ()) -> None:
         self.context = Context()
         rclpy.init(context=self.context, domain_id=domain_id, args=[])
         self.node = Node("pliant_orchestrator", context=self.context,
@@ -65,6 +66,9 @@ class GraphMonitor:
         self.last_seen: dict[str, float] = {}  # liveness topic → monotonic time of its last message
         for topic_id, name in liveness:  # (created here: never under the spinning executor)
             self._watch_liveness(contract.topic(topic_id), name)
+        self.device_status: dict[str, dict[str, str]] = {}  # status topic → its last level and message
+        for topic_id, name in device_status:
+            self._subscribe_named(contract.topic(topic_id), name, self._status_keeper(name))
         if watch_clock:
             spec = contract.topic("clock")
             qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
@@ -115,6 +119,25 @@ class GraphMonitor:
             self.new_data.set()
 
         self._subs.append(self.node.create_subscription(cls, spec.name, on_raw, qos_profile(spec.qos), raw=True))
+
+    def _subscribe_named(self, spec: TopicSpec, name: str, cb: Any) -> None:
+        cls = message_class(spec.type)
+
+        def on_raw(raw: bytes) -> None:
+            cb(deserialize_message(raw, cls))
+
+        self._subs.append(self.node.create_subscription(cls, name, on_raw, qos_profile(spec.qos), raw=True))
+
+    def _status_keeper(self, name: str) -> Any:
+        levels = {0: "OK", 1: "WARN", 2: "ERROR", 3: "STALE"}
+
+        def keep(msg: Any) -> None:
+            level = msg.level[0] if isinstance(msg.level, bytes) else int(msg.level)
+            with self.lock:
+                self.device_status[name] = {"level": levels.get(level, str(level)), "message": msg.message,
+                                            "node": msg.name}
+
+        return keep
 
     def _own(self, msg: Any) -> bool:
         if same_run(msg.hardware_id, self.run_id):

@@ -216,6 +216,17 @@ def liveness_topics(scenario: Scenario, external: list[NodeSpec], contract: Any)
     return out
 
 
+def device_status_topics(scenario: Scenario, contract: Any) -> list[tuple[str, str]]:
+    """(topic id, resolved name) of the devices' status topics the scenario's nodes publish
+    (simulator, actuator, tracker): their last word goes into summary.json."""
+    out = []
+    for t in contract.topics.values():
+        if t.id.endswith("_status") and t.id != "run_status" and t.type == "diagnostic_msgs/msg/DiagnosticStatus":
+            if any(set(n.contract_names) & set(t.publishers) for n in scenario.nodes):
+                out += [(t.id, name) for name in scenario.resolve(t.name, t.publishers)]
+    return out
+
+
 def silence_timeout(rate_hz: float) -> float:
     """How long a periodic topic may be silent before its publisher counts as gone, s."""
     return max(1.0, 10.0 / rate_hz)
@@ -281,7 +292,8 @@ def run_scenario(scenario: Scenario, opts: RunOptions) -> RunResult:
     try:
         monitor = GraphMonitor(opts.domain_id, contract, scenario.ready_topics(contract),
                                watch_clock=scenario.end.clock == "sim", run_id=run_id,
-                               liveness=[(tid, name) for tid, name, _ in liveness.values()])
+                               liveness=[(tid, name) for tid, name, _ in liveness.values()],
+                               device_status=device_status_topics(scenario, contract))
         say(f"run {scenario.name} on ROS_DOMAIN_ID={opts.domain_id} → {run_dir}")
         if external:
             peers = f", peers {', '.join(opts.peers)}" if opts.peers else ""
@@ -344,6 +356,7 @@ def run_scenario(scenario: Scenario, opts: RunOptions) -> RunResult:
         say("stopping nodes")
         stop_all(procs, sigint_timeout_s=opts.sigint_timeout_s, sigterm_timeout_s=opts.sigterm_timeout_s, log=say)
         metrics = monitor.flat_metrics() if monitor is not None else {}
+        device_status = dict(monitor.device_status) if monitor is not None else {}
         metrics.update(_final_bag_counts(procs))
         if monitor is not None and not monitor.close():
             clean_teardown = False
@@ -403,6 +416,8 @@ def run_scenario(scenario: Scenario, opts: RunOptions) -> RunResult:
                        for p in procs if isinstance(p.spec, ContainerSpec)},
         "orchestrator_cpu_core_fraction": cpu.get("(orchestrator)"),
         "metrics": final_metrics,
+        # The devices' last word (an actuator that stopped on its command timeout says "timeout").
+        "device_status": device_status,
         "metrics_not_reached": sorted(k for k, v in metrics.items() if not math.isfinite(v)),
         "expectations": expectations,
         "contract": {"endpoints_checked": len(seen), "violations": violations},
