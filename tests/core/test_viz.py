@@ -6,14 +6,8 @@ import numpy as np
 import pytest
 
 from pliant_core.errors import InputError
-from pliant_core.viz import Trail, covariance_ellipsoid, needle_scene, rotation_quaternion, shape_scene, target_scene
-
-
-def quat_matrix(q: tuple[float, float, float, float]) -> np.ndarray:
-    x, y, z, w = q
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+from pliant_core.rotations import matrix_from_quaternion, quaternion_from_matrix
+from pliant_core.viz import Trail, covariance_ellipsoid, needle_scene, shape_scene, target_scene
 
 
 def test_covariance_ellipsoid_recovers_axes_and_orientation_of_random_covariances() -> None:
@@ -24,21 +18,21 @@ def test_covariance_ellipsoid_recovers_axes_and_orientation_of_random_covariance
         cov = r @ np.diag(sd**2) @ r.T
         diameters, q = covariance_ellipsoid(cov, sigma=3.0)
         assert abs(np.linalg.norm(q) - 1.0) < 1e-12
-        rot = quat_matrix(q)
+        rot = matrix_from_quaternion(*q)
         # The ellipsoid (x/a)² + … = 1 of semi-axes 3σ, rotated, is the covariance's 3σ surface.
         rebuilt = rot @ np.diag((np.array(diameters) / 6.0) ** 2) @ rot.T
         np.testing.assert_allclose(rebuilt, cov, atol=1e-12 * 1e4 * cov.max())
         np.testing.assert_allclose(sorted(diameters), sorted(6.0 * sd), rtol=1e-9)
 
 
-def test_rotation_quaternion_round_trips_every_branch() -> None:
+def test_quaternion_from_matrix_round_trips_every_branch() -> None:
     rng = np.random.default_rng(3)
     cases = [np.eye(3), np.diag([1.0, -1.0, -1.0]), np.diag([-1.0, 1.0, -1.0]), np.diag([-1.0, -1.0, 1.0])]
     for _ in range(100):
         r, _ = np.linalg.qr(rng.normal(size=(3, 3)))
         cases.append(r if np.linalg.det(r) > 0 else -r)
     for r in cases:
-        np.testing.assert_allclose(quat_matrix(rotation_quaternion(r)), r, atol=1e-12)
+        np.testing.assert_allclose(matrix_from_quaternion(*quaternion_from_matrix(r)), r, atol=1e-12)
 
 
 def test_covariance_ellipsoid_refuses_bad_matrices() -> None:

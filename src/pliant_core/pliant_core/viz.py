@@ -18,6 +18,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from pliant_core.errors import InputError
+from pliant_core.rotations import quaternion_from_matrix
 
 FloatArray = NDArray[np.float64]
 Kind = Literal["line_strip", "line_list", "sphere_list", "sphere", "arrow"]
@@ -111,27 +112,7 @@ def covariance_ellipsoid(cov: ArrayLike, sigma: float = 3.0) -> tuple[tuple[floa
     if np.linalg.det(vectors) < 0:
         vectors[:, 0] = -vectors[:, 0]  # a proper rotation
     diameters = 2.0 * sigma * np.sqrt(np.clip(values, 0.0, None))
-    return (float(diameters[0]), float(diameters[1]), float(diameters[2])), rotation_quaternion(vectors)
-
-
-def rotation_quaternion(r: FloatArray) -> tuple[float, float, float, float]:
-    """Unit quaternion (x, y, z, w) of a 3 × 3 rotation matrix."""
-    m = np.asarray(r, dtype=float)
-    tr = float(np.trace(m))
-    if tr > 0:
-        s = 2.0 * math.sqrt(tr + 1.0)
-        q = (m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s, 0.25 * s
-    else:
-        i = int(np.argmax(np.diag(m)))
-        j, k = (i + 1) % 3, (i + 2) % 3
-        s = 2.0 * math.sqrt(max(1.0 + m[i, i] - m[j, j] - m[k, k], 1e-300))
-        v = [0.0, 0.0, 0.0]
-        v[i] = 0.25 * s
-        v[j] = (m[j, i] + m[i, j]) / s
-        v[k] = (m[k, i] + m[i, k]) / s
-        q = v[0], v[1], v[2], (m[k, j] - m[j, k]) / s
-    n = math.sqrt(sum(x * x for x in q))
-    return float(q[0] / n), float(q[1] / n), float(q[2] / n), float(q[3] / n)
+    return (float(diameters[0]), float(diameters[1]), float(diameters[2])), quaternion_from_matrix(vectors)
 
 
 def _closed(points: FloatArray) -> FloatArray:
