@@ -91,7 +91,7 @@ def test_a_foxglove_client_watches_a_real_run(graph: Graph, tmp_path: Path) -> N
     outlines = graph.collect(PolygonStamped, "/object/boundary", contract_qos("object_boundary"))
     cmd = [sys.executable, "-m", "pliant_orchestrator.cli", "run", "shape_ellipse", "--domain-id",
            str(graph.domain_id), "--run-dir", str(run_dir), "--quiet", "--foxglove", str(port),
-           "--set", "shape_planner.task_duration_s=25", "--set", "foxglove_bridge.backlog=16"]
+           "--set", "shape_planner.task_duration_s=15", "--set", "foxglove_bridge.backlog=16"]
     proc = subprocess.Popen(cmd, cwd=project_root(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     slow = None
     try:
@@ -192,8 +192,9 @@ def test_a_port_in_use_is_refused_before_anything_starts(tmp_path: Path) -> None
     assert not (tmp_path / "run" / "logs").exists()
 
 
+# The shape task is drawn in the run above; the target point's scene is checked in the core tests
+# (its graph run would add 25 s to the suite for the same node code).
 @pytest.mark.parametrize(("scenario", "namespaces"), [
-    ("target_point", {"target_point", "target_path", "goal", "reference", "contacts", "push_directions"}),
     ("needle_insertion", {"tip_truth", "tip_measured", "tip_estimate", "path_truth", "path_estimate",
                           "needle_target", "estimate_covariance"}),
 ])

@@ -26,6 +26,7 @@ pytestmark = [pytest.mark.graph, pytest.mark.slow]
 
 HOST_A = ("needle_actuator", "magnetic_tracker")
 HOST_B = ("needle_ekf", "needle_controller", "needle_target", "needle_monitor")
+SHALLOW = "[0.003, -0.004, 0.05]"  # 50 mm deep, not 80: 8 s less insertion per run
 
 
 @pytest.fixture
@@ -43,7 +44,7 @@ def start(host: Host, peer: Host, nodes: tuple[str, ...], run_dir: Path, domain:
     env = {**os.environ, "FASTDDS_BUILTIN_TRANSPORTS": "UDPv4"}  # over the veth, not shared memory
     cmd = host.command(sys.executable, "-m", "pliant_orchestrator.cli", "run", "needle_insertion", "--only",
                        ",".join(nodes), "--peers", peer.address, "--domain-id", str(domain), "--run-dir", str(run_dir),
-                       "--quiet", *extra)
+                       "--quiet", "--set", f"needle_target.target={SHALLOW}", *extra)
     out = run_dir.with_suffix(".out").open("w")
     return subprocess.Popen(cmd, cwd=project_root(), env=env, stdout=out, stderr=subprocess.STDOUT, text=True)
 
@@ -99,7 +100,7 @@ def test_losing_a_host_stops_the_actuator_and_fails_both_sides(two_hosts: tuple[
     while "graph ready" not in console(tmp_path / "b") and time.monotonic() < deadline and proc_b.poll() is None:
         time.sleep(0.2)
     assert "graph ready" in console(tmp_path / "b"), console(tmp_path / "b")[-3000:]
-    time.sleep(8.0)  # well into the insertion (about 20 s in all)
+    time.sleep(5.0)  # well into the insertion (about 12 s in all)
     b.unplug()  # host B is gone from host A's network, and A from B's
     code_a, out_a = finish(proc_a, tmp_path / "a", 120)
     code_b, out_b = finish(proc_b, tmp_path / "b", 120)

@@ -92,8 +92,24 @@ def _need_type(node: Any, topic: str, wait_s: float = 5.0) -> str:
 
 # topic -----------------------------------------------------------------------------------------
 
+def settled(node: Any, snapshot: Callable[[], Any], extra_s: float = 5.0) -> Any:
+    """``snapshot()`` once discovery has stopped adding to it for 0.5 s (at most ``extra_s``
+    beyond the spin already done): under load a fresh participant learns a graph's endpoints
+    over several seconds."""
+    end = time.monotonic() + extra_s
+    last = snapshot()
+    while time.monotonic() < end:
+        node.spin(0.5)
+        now = snapshot()
+        if now == last:
+            return now
+        last = now
+    return last
+
+
 def topic_list(node: Any, show_types: bool, show_hidden: bool) -> str:
-    rows = sorted((n, t) for n, t in node.get_topic_names_and_types() if _visible(n, show_hidden))
+    found = settled(node, lambda: sorted((n, tuple(t)) for n, t in node.get_topic_names_and_types()))
+    rows = [(n, t) for n, t in found if _visible(n, show_hidden)]
     return "\n".join(f"{n} [{', '.join(t)}]" if show_types else n for n, t in rows)
 
 
@@ -106,9 +122,16 @@ def _qos_lines(q: Any) -> list[str]:
             f"  Deadline: {q.deadline.nanoseconds} nanoseconds", f"  Liveliness: {enum(q.liveliness)}"]
 
 
+UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"  # what rmw reports for an endpoint before its node's discovery data
+
+
 def topic_info(node: Any, topic: str, verbose: bool) -> str:
     msgtype = _need_type(node, topic)
     pubs, subs = node.get_publishers_info_by_topic(topic), node.get_subscriptions_info_by_topic(topic)
+    end = time.monotonic() + 5.0  # (seen under load: endpoints first, their node names later)
+    while verbose and any(i.node_name == UNKNOWN_NODE for i in pubs + subs) and time.monotonic() < end:
+        node.spin(0.1)
+        pubs, subs = node.get_publishers_info_by_topic(topic), node.get_subscriptions_info_by_topic(topic)
     out = [f"Type: {msgtype}", "", f"Publisher count: {len(pubs)}"]
     if verbose:
         out += _endpoints(pubs, "PUBLISHER")
@@ -223,7 +246,7 @@ def topic_hz(node: Any, topic: str, *, window: int, duration: float, out: Callab
 # node ------------------------------------------------------------------------------------------
 
 def node_list(node: Any, show_hidden: bool) -> str:
-    names = sorted({_fqn(n, ns) for n, ns in node.get_node_names_and_namespaces()})
+    names = settled(node, lambda: sorted({_fqn(n, ns) for n, ns in node.get_node_names_and_namespaces()}))
     return "\n".join(n for n in names if _visible(n, show_hidden))
 
 
@@ -401,8 +424,8 @@ def add_parsers(sub: Any) -> None:
     def common(p: argparse.ArgumentParser) -> None:
         p.add_argument("--domain-id", help="ROS_DOMAIN_ID of the graph (default: from the environment, else 0)")
         p.add_argument("--spin-time", type=float, default=2.0, metavar="S",
-                       help="seconds to wait for discovery first (default 2; a named topic or node is waited for "
-                            "up to 5 s more)")
+                       help="seconds to wait for discovery first (default 2; then lists wait until the graph "
+                            "stops growing for 0.5 s, and a named topic or node is waited for, up to 5 s more)")
 
     t = sub.add_parser("topic", help="list, inspect, echo and time the topics of a live graph (like ros2 topic)")
     ts = t.add_subparsers(dest="verb", required=True)
