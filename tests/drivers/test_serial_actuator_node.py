@@ -62,6 +62,11 @@ def test_needle_scenario_runs_unchanged_on_the_emulated_serial_actuator(device: 
         "run", "needle_insertion", "--quiet", "--domain-id", str(ros_domain), "--run-dir", str(tmp_path / "run"),
         "--duration", "6", "--no-expect", "--set", "needle_actuator.backend=serial",
         "--set", f"needle_actuator.serial_port={device.path}", "--set", "needle_actuator.rate_hz=50.0",
+        # The emulator is a Python thread of this process and the node is starting beside five
+        # others: with two busy loops on two cores the first reply once took more than the 50 ms
+        # a real stage is given (DIS at enable: "no reply within the timeout"). Timeouts
+        # themselves are tested against the emulator staying silent.
+        "--set", "needle_actuator.reply_timeout_s=0.5",
         "--set", "needle_actuator.publish_rate_hz=25.0", "--set", "magnetic_tracker.backend=ndi",
         "--set", "magnetic_tracker.tracker_type=dummy")
     assert code == 0, out[-3000:]
