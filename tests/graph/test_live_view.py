@@ -262,8 +262,11 @@ def test_bag_play_with_foxglove_relays_the_bags_bytes_and_draws_its_task(graph: 
     w.close()
 
     port = free_port()
+    # Played once the boundary has its two subscribers (task_markers, and the bridge for the client):
+    # a fixed delay once let a loaded machine start the markers node too late to draw anything.
     proc = subprocess.Popen([sys.executable, "-m", "pliant_orchestrator.cli", "bag", "play", str(bag), "--foxglove",
-                             str(port), "--delay", "4"], cwd=project_root(), stdout=subprocess.PIPE,
+                             str(port), "--delay", "1", "--wait-for-subscribers", "2", "--wait-timeout", "90"],
+                            cwd=project_root(), stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True, env={**os.environ,
                                                                        "ROS_DOMAIN_ID": str(graph.domain_id)})
     try:
