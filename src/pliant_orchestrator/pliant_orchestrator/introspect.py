@@ -366,14 +366,9 @@ def param_describe(node: Any, fqn: str, name: str, timeout: float) -> str:
 # CLI -------------------------------------------------------------------------------------------
 
 def _domain(args: argparse.Namespace) -> int:
-    raw = args.domain_id if args.domain_id is not None else os.environ.get("ROS_DOMAIN_ID", "0")
-    try:
-        domain = int(raw)
-    except ValueError:
-        raise PliantError(f"--domain-id must be an integer in 0–232, got {raw!r}") from None
-    if not 0 <= domain <= 232:
-        raise PliantError(f"--domain-id must be in 0–232, got {domain}")
-    return domain
+    from pliant_orchestrator.cli import _domain as parse_domain  # one parser of --domain-id for every command
+
+    return parse_domain(args.domain_id)
 
 
 def _say(text: str) -> None:
