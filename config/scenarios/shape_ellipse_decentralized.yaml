@@ -4,10 +4,8 @@ nodes:
     package: pliant_nodes
     executable: deformable_sim
     params_files: [params/deformable_sim.yaml, params/shape_object.yaml]
-    # Free-running (no lockstep) at half real time: on a 2-core machine 36 Python nodes at 1.0x
-    # meet the goal in most runs but not all — 1 test run in 5 rang to 2 % of R at 100 Hz, and
-    # with two busy loops beside the suite one at 50 Hz rang to 8.6 % (README, "Real time").
-    parameters: {start_paused: true, publish_rate_hz: 100.0, real_time_factor: 0.5}
+    # Free-running (no lockstep) at 1.0x real time, as hardware runs.
+    parameters: {start_paused: true, publish_rate_hz: 100.0}
   - name: shape_planner
     package: pliant_nodes
     executable: shape_planner
@@ -22,7 +20,8 @@ nodes:
     container: fingers_0
     package: pliant_nodes
     executable: finger_controller
-    params_files: [params/shape_object.yaml, params/shape_control.yaml]
+    # The gains for this loop's delay (params/shape_decentralized.yaml says why).
+    params_files: [params/shape_object.yaml, params/shape_control.yaml, params/shape_decentralized.yaml]
     parameters: {fingers: [0]}
     remappings: {fingers/state: /fingers/state, fingers/command: /fingers/command, shape/desired_contacts: /shape/desired_contacts}
   - {<<: *finger, namespace: finger_1, container: fingers_0, parameters: {fingers: [1]}}

@@ -241,6 +241,26 @@ def test_shape_control_converges_with_the_model_stiffness_off_by_30_percent(spec
     assert m["time_to_1pct_of_initial_s"] < 4.0
 
 
+def test_the_default_gains_ring_beyond_a_short_delay_and_the_decentralized_gains_hold() -> None:
+    """The loop's delay margin, offline: commands taking effect 30 ms after their state make the
+    default gains ring, while the decentralized scenario's gains (its params file) still meet the
+    goal at 60 ms — and without delay."""
+    from pathlib import Path
+
+    import yaml
+
+    path = Path(__file__).resolve().parents[2] / "config" / "params" / "shape_decentralized.yaml"
+    soft = yaml.safe_load(path.read_text())["/**"]["ros__parameters"]
+    plan = {"task_duration_s": 6.0}
+    stiff = run_shape_experiment(SIM, plan, {}, command_delay_s=0.03).metrics
+    assert stiff["rms_error_final_rel"] > 0.03, stiff
+    for delay in (0.0, 0.06):
+        held = run_shape_experiment(SIM, plan, soft, command_delay_s=delay).metrics
+        assert held["rms_error_final_rel"] < 0.01, (delay, held)
+    with pytest.raises(ConfigError, match="command_delay_s must be between 0 and 1 s"):
+        run_shape_experiment(SIM, plan, {}, command_delay_s=-0.01)
+
+
 def test_experiment_is_deterministic_and_estimation_planner_converges() -> None:
     args = (SIM, {"planner": "estimation", "task_duration_s": 5.0}, {})
     a, b = run_shape_experiment(*args), run_shape_experiment(*args)

@@ -78,7 +78,8 @@ def test_one_controller_process_per_finger(tmp_path: Path, ros_domain: int) -> N
 
 def test_36_finger_controller_nodes_composed_into_four_containers(tmp_path: Path, ros_domain: int) -> None:
     # Decentralized control: one node per finger, each with its own name, namespace and
-    # parameters, nine nodes per process — free-running (no lockstep) at the shipped 0.5x.
+    # parameters, nine nodes per process — free-running (no lockstep) at 1.0x, with the gains
+    # chosen for its loop delay (params/shape_decentralized.yaml).
     code, summary, out = run_cli("run", "shape_ellipse_decentralized", "--domain-id", str(ros_domain),
                                  "--run-dir", str(tmp_path / "run"), "--quiet", *SHORT, timeout=600)
     assert code == 0, out[-3000:]

@@ -232,6 +232,16 @@ def test_a_set_of_a_parameter_the_node_does_not_have_is_refused(capsys: pytest.C
     assert "target_kp" in err or "target_ki" in err, "the nearest names are offered"
 
 
+def test_a_command_delay_is_refused_outside_shape_scenarios_and_its_range(tmp_path: Path,
+                                                                         capsys: pytest.CaptureFixture[str]) -> None:
+    from pliant_orchestrator.cli import main
+
+    assert main(["experiment", "needle_insertion", "--command-delay", "0.02", "--run-dir", str(tmp_path / "n")]) == 2
+    assert "--command-delay is for shape scenarios" in capsys.readouterr().err
+    assert main(["experiment", "shape_ellipse", "--command-delay", "nan", "--run-dir", str(tmp_path / "s")]) == 2
+    assert "--command-delay must be between 0 and 1 s, got nan" in capsys.readouterr().err
+
+
 def test_a_shape_the_planner_refuses_is_refused_before_any_node_starts() -> None:
     """The estimation planner's feature rays must meet the shape: a shape beside the object
     used to start every node, then the planner exited 2 mid-run."""

@@ -157,7 +157,7 @@ def cmd_experiment(args: argparse.Namespace) -> int:
     scenario = _scenario(args)
     run_dir = Path(args.run_dir) if args.run_dir else default_run_dir(scenario)
     code, _ = run_experiment(scenario, run_dir, say=lambda line: print(f"[pliant] {line}", flush=True),
-                             seeds=args.seeds)
+                             seeds=args.seeds, command_delay_s=args.command_delay)
     return code
 
 
@@ -344,6 +344,9 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--shape", help="desired shape (JSON) for every shape_planner")
     e.add_argument("--seeds", type=int, default=0, metavar="N",
                    help="needle scenarios: N seeded feasible targets (curvature error alternating +/-20 %%)")
+    e.add_argument("--command-delay", type=float, default=0.0, metavar="S",
+                   help="shape scenarios: each finger command takes effect S seconds after the state it answers "
+                        "(a real loop's latency; 0-1 s, default 0): how much delay the gains tolerate")
     e.set_defaults(func=cmd_experiment)
 
     f = sub.add_parser("fuzz", help="run a scenario clean, then with bad messages on every topic its nodes "

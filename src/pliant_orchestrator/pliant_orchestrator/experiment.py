@@ -60,7 +60,7 @@ def shape_groups(scenario: Scenario) -> list[tuple[NodeSpec, NodeSpec, list[Node
 
 
 def run_experiment(scenario: Scenario, run_dir: Path, say: Callable[[str], None] = print, *,
-                   seeds: int = 0, report: bool = True) -> tuple[int, dict[str, Any]]:
+                   seeds: int = 0, report: bool = True, command_delay_s: float = 0.0) -> tuple[int, dict[str, Any]]:
     """Run it, write summary.json (and the figures unless ``report`` is False); (exit code, summary)."""
     run_dir.mkdir(parents=True, exist_ok=True)
     (run_dir / "scenario.yaml").write_text(yaml.safe_dump(scenario.to_dict(), sort_keys=False), encoding="utf-8")
@@ -71,6 +71,11 @@ def run_experiment(scenario: Scenario, run_dir: Path, say: Callable[[str], None]
         raise ScenarioError(f"--seeds must be >= 0, got {seeds}")
     if seeds and not any(n.executable == "needle_controller" for n in scenario.nodes):
         raise ScenarioError("--seeds is for needle scenarios (a needle_controller)")
+    shape = not any(n.executable in ("needle_controller", "target_planner") for n in scenario.nodes)
+    if command_delay_s and not shape:
+        raise ScenarioError("--command-delay is for shape scenarios (shape_planner and finger_controllers)")
+    if not (math.isfinite(command_delay_s) and 0.0 <= command_delay_s <= 1.0):
+        raise ScenarioError(f"--command-delay must be between 0 and 1 s, got {command_delay_s!r}")
     per_run: list[dict[str, float]] = []
     if any(n.executable == "needle_controller" for n in scenario.nodes):
         metrics = _run_needle(scenario, run_dir, say, seeds, per_run)
@@ -79,7 +84,7 @@ def run_experiment(scenario: Scenario, run_dir: Path, say: Callable[[str], None]
         metrics = _run_target(scenario, run_dir, say)
         kind, traces = "target", ["target_trace.npz"]
     else:
-        metrics = _run_shape(scenario, run_dir, say)
+        metrics = _run_shape(scenario, run_dir, say, command_delay_s)
         kind, traces = "shape", [p.name for p in run_dir.glob("shape_trace*.npz")]
     artefacts = [str(p.relative_to(run_dir)) for p in make_report(kind, run_dir)] if report else []
     finite = {k: v for k, v in sorted(metrics.items()) if isinstance(v, float) and math.isfinite(v)}
@@ -208,7 +213,8 @@ def _run_target(scenario: Scenario, run_dir: Path, say: Callable[[str], None]) -
     return dict(result.metrics)
 
 
-def _run_shape(scenario: Scenario, run_dir: Path, say: Callable[[str], None]) -> dict[str, float]:
+def _run_shape(scenario: Scenario, run_dir: Path, say: Callable[[str], None],
+               command_delay_s: float = 0.0) -> dict[str, float]:
     metrics: dict[str, float] = {}
     for sim_spec, plan_spec, ctrl_specs in shape_groups(scenario):
         sim_p = _pick(resolved_parameters(sim_spec), SIM_PARAMS)
@@ -219,12 +225,14 @@ def _run_shape(scenario: Scenario, run_dir: Path, say: Callable[[str], None]) ->
         prefix = str(plan_all.get("metric_prefix", ""))
         label = prefix.rstrip(".") or "shape"
         say(f"experiment {scenario.name}/{label}: {plan_p.get('planner', PLANNER_PARAMS['planner'].default)} planner,"
-            f" {ctrl_p.get('control_mode', CONTROLLER_PARAMS['control_mode'].default)} control")
+            f" {ctrl_p.get('control_mode', CONTROLLER_PARAMS['control_mode'].default)} control"
+            + (f", commands {command_delay_s * 1e3:g} ms late" if command_delay_s else ""))
 
         def progress(t: float, rms: float) -> None:
             say(f"  t={t:6.2f} s  rms_error_m={rms:.4g}")
 
-        result = run_shape_experiment(sim_p, plan_p, ctrl_ps, label=label, progress=progress)
+        result = run_shape_experiment(sim_p, plan_p, ctrl_ps, label=label, progress=progress,
+                                      command_delay_s=command_delay_s)
         name = f"shape_trace{'_' + label if prefix else ''}.npz"
         result.trace.save(run_dir / name)
         for k, v in result.metrics.items():
