@@ -8,8 +8,7 @@
     settle_s: 0.3             # s between placement and the start of the motion
     task_duration_s: 8.0      # s of sim time after the motion starts (the DDS loop converges more slowly than lockstep)
     reference_rate_hz: 100.0  # Hz
-    # finger_controller (task: target)
-    task: target
+    # target_finger_controller (nodes named finger_controller)
     target_control: pi        # pi | passivity
     control_rate_hz: 100.0    # Hz
     target_kp: 25.0           # N/m

@@ -13,21 +13,21 @@ nodes:
   - name: finger_controller
     namespace: finger_0
     package: pliant_nodes
-    executable: finger_controller
+    executable: target_finger_controller
     params_files: [params/target_control.yaml]
     parameters: {finger: 0, target_control: pi}
     remappings: {fingers/command: /fingers/command, object/target: /object/target, target/desired: /target/desired, target/contacts: /target/contacts}
   - name: finger_controller
     namespace: finger_1
     package: pliant_nodes
-    executable: finger_controller
+    executable: target_finger_controller
     params_files: [params/target_control.yaml]
     parameters: {finger: 1, target_control: pi}
     remappings: {fingers/command: /fingers/command, object/target: /object/target, target/desired: /target/desired, target/contacts: /target/contacts}
   - name: finger_controller
     namespace: finger_2
     package: pliant_nodes
-    executable: finger_controller
+    executable: target_finger_controller
     params_files: [params/target_control.yaml]
     parameters: {finger: 2, target_control: pi}
     remappings: {fingers/command: /fingers/command, object/target: /object/target, target/desired: /target/desired, target/contacts: /target/contacts}

@@ -58,7 +58,8 @@ def test_target_run_survives_its_simulator_controller_and_planner_killed(tmp_pat
     # controllers' integrators go on meanwhile; a loaded run with 12 s ended at 0.51 mm, still
     # converging (0.86 mm 2 s before).
     kills = [Kill("deformable_sim", progress("target_error_m")),
-             Kill("finger_controller", progress("target_error_m"), namespace="finger_1"),
+             Kill("target_finger_controller", progress("target_error_m"), namespace="finger_1",
+                  node="finger_controller"),
              Kill("target_planner", progress("target_error_m"))]
     _, run_dir = run_killed(tmp_path, ros_domain, "target_point", kills, "target_planner.task_duration_s=16")
     planner_log = (run_dir / "logs" / "target_planner.log").read_text()

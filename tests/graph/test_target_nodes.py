@@ -42,8 +42,8 @@ def test_target_controller_commands_its_finger_pushes_only_and_stops_on_bad_inpu
     commands = graph.collect(JointState, "/fingers/command", contract_qos("finger_command"))
     ports = graph.collect(Vector3Stamped, "/finger_1/target/port", contract_qos("target_port"))
     proc = graph.start(NodeSpec(name="finger_controller", namespace="finger_1", package="pliant_nodes",
-                         executable="finger_controller",
-                         parameters={"task": "target", "finger": 1, "target_control": "passivity"},
+                         executable="target_finger_controller",
+                         parameters={"finger": 1, "target_control": "passivity"},
                          remappings={"fingers/command": "/fingers/command", "object/target": "/object/target",
                                      "target/desired": "/target/desired", "target/contacts": "/target/contacts"}))
     graph.wait_for_nodes(["/finger_1/finger_controller"], timeout_s=20)

@@ -14,6 +14,7 @@ import pytest
 from pliant_nodes.container import ContainerSpecError, component_class, parse_spec
 from pliant_nodes.finger_controller import FingerControllerNode
 from pliant_nodes.probe import Probe
+from pliant_nodes.target_finger_controller import TargetFingerController
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -37,6 +38,8 @@ def test_components_are_the_node_classes() -> None:
     assert component_class("pliant_nodes", "pliant_probe") is Probe
     assert component_class("pliant_nodes", "finger_controller") is FingerControllerNode
     assert FingerControllerNode.executor_kind == "events" and Probe.executor_kind == "single"
+    assert component_class("pliant_nodes", "target_finger_controller") is TargetFingerController
+    assert TargetFingerController.executor_kind == "events"
     with pytest.raises(ContainerSpecError, match=r"no node pliant_nodes/nope .*: .*pliant_nodes/pliant_probe"):
         component_class("pliant_nodes", "nope")
     with pytest.raises(ContainerSpecError, match="not valid JSON"):

@@ -242,6 +242,17 @@ def test_a_command_delay_is_refused_outside_shape_scenarios_and_its_range(tmp_pa
     assert "--command-delay must be between 0 and 1 s, got nan" in capsys.readouterr().err
 
 
+def test_the_old_task_switch_of_finger_controller_points_to_the_target_executable() -> None:
+    from pliant_orchestrator.paramcheck import check_parameters
+
+    with pytest.raises(ScenarioError, match=r"finger_controller: finger_controller has no parameter 'task'.*"
+                                            r"executable target_finger_controller"):
+        check_parameters("finger_controller", "finger_controller", {"task": "target"})
+    check_parameters("finger_controller", "target_finger_controller", {"finger": 1, "input_timeout_s": 0.5})
+    with pytest.raises(ScenarioError, match=r"finger_controller\.input_timeout_s"):
+        check_parameters("finger_controller", "target_finger_controller", {"input_timeout_s": -1.0})
+
+
 def test_a_shape_the_planner_refuses_is_refused_before_any_node_starts() -> None:
     """The estimation planner's feature rays must meet the shape: a shape beside the object
     used to start every node, then the planner exited 2 mid-run."""

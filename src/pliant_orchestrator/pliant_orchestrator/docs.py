@@ -63,21 +63,21 @@ def parameters_markdown() -> str:
     from pliant_drivers.serial_actuator import SerialNeedleActuator
     from pliant_drivers.tracker import NdiTracker
     from pliant_nodes.deformable_sim import NODE_PARAMS as SIM_NODE
-    from pliant_nodes.finger_controller import TASK_PARAMS
     from pliant_nodes.finger_driver import DRIVER_PARAMS as FINGER_DRIVER
     from pliant_nodes.needle_ekf import NODE_PARAMS as EKF_NODE
     from pliant_nodes.needle_monitor import NODE_PARAMS as MONITOR_NODE
     from pliant_nodes.shape_planner import NODE_PARAMS as PLANNER_NODE
+    from pliant_nodes.target_finger_controller import NODE_PARAMS as TARGET_FINGER_NODE
     from pliant_viz.params import BRIDGE_PARAMS, MARKER_PARAMS
 
     sections = [
         ("deformable_sim", "pliant_nodes/deformable_sim.py", {**SIM_NODE, **SIM_PARAMS}),
         ("shape_planner", "pliant_nodes/shape_planner.py (also reads the object parameters above)",
          {**PLANNER_PARAMS, **PLANNER_NODE}),
-        ("finger_controller", "pliant_nodes/finger_controller.py; `task: shape` reads these and the object "
-         "parameters above", {**TASK_PARAMS, **CONTROLLER_PARAMS}),
-        ("finger_controller (task: target)", "pliant_nodes/finger_controller.py with `task: target`",
-         TARGET_CONTROL),
+        ("finger_controller", "pliant_nodes/finger_controller.py, the shape task's; it also reads the object "
+         "parameters above", CONTROLLER_PARAMS),
+        ("target_finger_controller", "pliant_nodes/target_finger_controller.py, the target task's (nodes named "
+         "finger_controller)", {**TARGET_FINGER_NODE, **TARGET_CONTROL}),
         ("target_planner", "pliant_nodes/target_planner.py", TARGET_PLANNER),
         ("needle_actuator", "pliant_nodes/needle_actuator.py (+ backend serial: pliant_drivers/serial_actuator.py)",
          {**needle.ACTUATOR_PARAMS, **PACING_PARAMS, **SerialNeedleActuator.PARAMS}),
@@ -95,7 +95,7 @@ def parameters_markdown() -> str:
         ("foxglove_bridge", "pliant_viz/bridge.py; `--foxglove` adds it", BRIDGE_PARAMS),
         ("task_markers", "pliant_viz/markers.py; `--foxglove` adds it", MARKER_PARAMS),
     ]
-    live = {"finger_controller": set(LIVE_GAINS), "finger_controller (task: target)": set(TARGET_LIVE)}
+    live = {"finger_controller": set(LIVE_GAINS), "target_finger_controller": set(TARGET_LIVE)}
     out = []
     for node, where, table in sections:
         out += [f"### `{node}` ({where})", "", "| parameter | default | range | meaning |", "|---|---|---|---|"]

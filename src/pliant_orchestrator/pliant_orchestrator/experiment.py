@@ -3,7 +3,7 @@
 Reads the same scenario file and parameter files as ``pliant run``, resolves every node's
 parameters the same way (files, then overrides), and runs each task group (a namespace with
 a deformable_sim, a shape_planner and a finger_controller) deterministically — or the target task (a
-deformable_sim, a target_planner and three finger_controllers in target mode).
+deformable_sim, a target_planner and three target_finger_controllers).
 """
 
 from __future__ import annotations
@@ -183,16 +183,17 @@ def _run_needle(scenario: Scenario, run_dir: Path, say: Callable[[str], None], s
 
 def target_parameters(scenario: Scenario) -> tuple[dict[str, Any], dict[str, Any], list[dict[str, Any]]]:
     """(object, planner, the three finger controllers' parameters, by finger) of a target task:
-    a deformable_sim, a target_planner and three finger_controllers."""
+    a deformable_sim, a target_planner and three target_finger_controllers."""
     sims = [n for n in scenario.nodes if n.executable == "deformable_sim"]
     planners = [n for n in scenario.nodes if n.executable == "target_planner"]
-    ctrl_ps = [resolved_parameters(n) for n in scenario.nodes if n.executable == "finger_controller"]
+    ctrl_ps = [resolved_parameters(n) for n in scenario.nodes if n.executable == "target_finger_controller"]
     if len(sims) != 1 or len(planners) != 1 or len(ctrl_ps) != 3:
         raise ScenarioError(f"scenario {scenario.name!r}: a target task has one deformable_sim, one target_planner "
-                            f"and three finger_controllers (got {len(sims)}, {len(planners)}, {len(ctrl_ps)})")
+                            f"and three target_finger_controllers (got {len(sims)}, {len(planners)}, {len(ctrl_ps)})")
     by_finger = sorted(ctrl_ps, key=lambda p: int(p.get("finger", 0)))
     if sorted(int(p.get("finger", 0)) for p in by_finger) != [0, 1, 2]:
-        raise ScenarioError(f"scenario {scenario.name!r}: the three finger_controllers must drive fingers 0, 1, 2")
+        raise ScenarioError(f"scenario {scenario.name!r}: the three target_finger_controllers must drive "
+                            "fingers 0, 1, 2")
     sim_p = _pick(resolved_parameters(sims[0]), SIM_PARAMS)
     plan_p = _pick(resolved_parameters(planners[0]), TARGET_PLANNER_PARAMS)
     controls = [_pick(p, TARGET_CONTROL_PARAMS) for p in by_finger]
@@ -200,7 +201,7 @@ def target_parameters(scenario: Scenario) -> tuple[dict[str, Any], dict[str, Any
 
 
 def _run_target(scenario: Scenario, run_dir: Path, say: Callable[[str], None]) -> dict[str, float]:
-    """The target task: a deformable_sim, a target_planner and three finger_controllers."""
+    """The target task: a deformable_sim, a target_planner and three target_finger_controllers."""
     sim_p, plan_p, controls = target_parameters(scenario)
     say(f"experiment {scenario.name}: target to {plan_p.get('goal', TARGET_PLANNER_PARAMS['goal'].default)} m, "
         f"{controls[0].get('target_control', 'pi')} control")

@@ -45,16 +45,20 @@ def _shape_planner(p: Mapping[str, Any]) -> dict[str, Param]:
 
 
 def _finger_controller(p: Mapping[str, Any]) -> dict[str, Param]:
-    from pliant_nodes.finger_controller import TASK_PARAMS
-
-    if p.get("task", TASK_PARAMS["task"].default) == "target":
-        from pliant_core.target_point.task import CONTROL_PARAMS
-
-        return {**TASK_PARAMS, **CONTROL_PARAMS}
     from pliant_core.deformable.config import SIM_PARAMS
     from pliant_core.shape.task import CONTROLLER_PARAMS
 
-    return {**TASK_PARAMS, **CONTROLLER_PARAMS, **SIM_PARAMS}
+    if "task" in p:  # the one executable of both tasks until it was cut in two
+        raise ConfigError("finger_controller has no parameter 'task': it is the shape task's controller; "
+                          "the target task's pushing finger is the executable target_finger_controller")
+    return {**CONTROLLER_PARAMS, **SIM_PARAMS}
+
+
+def _target_finger_controller(p: Mapping[str, Any]) -> dict[str, Param]:
+    from pliant_core.target_point.task import CONTROL_PARAMS
+    from pliant_nodes.target_finger_controller import NODE_PARAMS
+
+    return {**NODE_PARAMS, **CONTROL_PARAMS}
 
 
 def _target_planner(p: Mapping[str, Any]) -> dict[str, Param]:
@@ -141,6 +145,7 @@ def _task_markers(p: Mapping[str, Any]) -> dict[str, Param]:
 # executable → its parameter table, given the node's resolved parameters (task, backend)
 NODE_TABLES: dict[str, Callable[[Mapping[str, Any]], dict[str, Param]]] = {
     "deformable_sim": _sim, "shape_planner": _shape_planner, "finger_controller": _finger_controller,
+    "target_finger_controller": _target_finger_controller,
     "target_planner": _target_planner, "finger_driver": _finger_driver, "needle_actuator": _needle_actuator,
     "magnetic_tracker": _tracker, "needle_ekf": _needle_ekf, "needle_controller": _needle_controller,
     "needle_target": _needle_target, "needle_monitor": _needle_monitor, "recorder": _recorder,
@@ -176,7 +181,11 @@ def check_parameters(label: str, executable: str, resolved: Mapping[str, Any]) -
     table_of = NODE_TABLES.get(executable)
     if table_of is None:  # a node this project does not ship: it checks its own
         return
-    for name, param in table_of(resolved).items():
+    try:
+        table = table_of(resolved)
+    except ConfigError as exc:
+        raise ScenarioError(f"{label}: {exc}") from None
+    for name, param in table.items():
         if name in resolved:
             try:
                 check_value(name, param, resolved[name])

@@ -255,11 +255,13 @@ class Kill:
     executable: str
     when: Callable[[str], bool]
     namespace: str | None = None
+    node: str | None = None  # the node's name where it is not the executable's
     line: str = ""  # the console line it was killed at
 
     @property
     def label(self) -> str:
-        return f"{self.namespace}.{self.executable}" if self.namespace else self.executable
+        name = self.node or self.executable
+        return f"{self.namespace}.{name}" if self.namespace else name
 
 
 def run_with_kills(tmp_path: Path, domain: int, scenario_name: str, kills: list[Kill],
