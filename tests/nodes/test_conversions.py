@@ -217,6 +217,37 @@ def test_raw_joint_state_reader_switches_off_when_it_disagrees(monkeypatch: pyte
     assert not reader.enabled and reader.fallbacks == 1
 
 
+def test_raw_pose_points_reader_matches_the_type_support_and_falls_back() -> None:
+    rng = np.random.default_rng(7)
+    reader = cv.PosePointsReader()
+    msgs = [cv.pose_array(rng.normal(size=(36, 2)), cv.header(cv.stamp_from_seconds(1.5), "world")),
+            cv.pose_array(rng.normal(size=(3, 2)), cv.header(cv.stamp_from_seconds(2.0), "odd_frame")),
+            cv.pose_array(np.zeros((0, 2)), cv.header(cv.stamp_from_seconds(0.0), "")),
+            cv.contacts_pose_array(rng.normal(size=(3, 2)), np.eye(2)[[0, 1, 0]], cv.header(cv.stamp_from_seconds(0.0),
+                                                                                             "ab"))]
+    for _ in range(2):  # first sight of each layout (verified), then the cached path
+        for msg in msgs:
+            frame, pts = reader.read(serialize_message(msg))
+            assert frame == msg.header.frame_id
+            assert pts.tobytes() == cv.points_from_pose_array(msg).tobytes()
+    assert reader.enabled and reader.fallbacks == 0
+    raw = bytearray(serialize_message(msgs[1]))
+    raw[1] = 7  # another encapsulation: the type support decides
+    frame, pts = reader.read(bytes(raw))
+    assert reader.fallbacks == 1 and reader.enabled and frame == "odd_frame" and pts.shape == (3, 2)
+    with pytest.raises(Exception):  # noqa: B017 - the type support's own error, whatever it is
+        reader.read(b"\x00\x01\x00\x00" + b"\xff" * 40)
+    assert reader.fallbacks == 2
+
+
+def test_raw_pose_points_reader_switches_off_when_it_disagrees(monkeypatch: pytest.MonkeyPatch) -> None:
+    reader = cv.PosePointsReader()
+    monkeypatch.setattr(cv, "points_from_pose_array", lambda msg: np.ones((len(msg.poses), 2)))
+    msg = cv.pose_array(np.zeros((4, 2)), cv.header(cv.stamp_from_seconds(1.0), "world"))
+    _, pts = reader.read(serialize_message(msg))
+    assert not reader.enabled and reader.fallbacks == 1 and np.array_equal(pts, np.ones((4, 2)))
+
+
 def same_fields(a: object, b: object) -> bool:
     """Field for field equal, NaN included. (Not the serialized bytes: CDR leaves its alignment
     padding unset, so two serializations of one default PolygonStamped differed at byte 17.)"""

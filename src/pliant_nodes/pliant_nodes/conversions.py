@@ -365,6 +365,71 @@ class JointStateReader:
             raise ValueError("this reader disagrees with the type support: switched off")
 
 
+class PosePointsReader:
+    """The positions (x, y) of a serialized ``geometry_msgs/PoseArray``, read from its bytes.
+
+    rclpy's deserialization builds a Pose, a Point and a Quaternion object per pose: for the
+    36-point desired contacts that 36 controller nodes each read, that was a sixth of their
+    containers' time. A PoseArray's CDR is a header, a count and 7 float64 per pose, so the
+    positions are one strided view. The first message of each (frame, count) layout is also
+    deserialized by the type support and compared; on any difference (or a malformed message)
+    the reader switches itself off for good and deserializes every message (``fallbacks``).
+    """
+
+    MAX_CHECKED = 64
+
+    def __init__(self) -> None:
+        self.enabled = True
+        self.fallbacks = 0
+        self._checked: set[tuple[int, bytes]] = set()
+
+    def read(self, raw: bytes) -> tuple[str, FloatArray]:
+        """(frame_id, (n, 2) positions in m) of the PoseArray in ``raw``."""
+        if self.enabled:
+            try:
+                return self._read(raw)
+            except (struct.error, ValueError, UnicodeDecodeError):
+                pass  # malformed for this reader: the type support decides below
+        self.fallbacks += 1
+        from rclpy.serialization import deserialize_message
+
+        msg = deserialize_message(raw, PoseArray)
+        return msg.header.frame_id, points_from_pose_array(msg)
+
+    def _read(self, raw: bytes) -> tuple[str, FloatArray]:
+        if len(raw) < 20 or raw[0] != 0 or raw[1] not in (0, 1):
+            raise ValueError("not plain CDR")
+        e = "<" if raw[1] == 1 else ">"
+        n_frame = struct.unpack_from(f"{e}I", raw, 12)[0]
+        end = 16 + n_frame
+        if n_frame < 1 or end > len(raw) or raw[end - 1] != 0:
+            raise ValueError("bad frame_id")
+        at = end + (-(end - 4)) % 4  # CDR aligns from the end of the 4-byte encapsulation
+        n = struct.unpack_from(f"{e}I", raw, at)[0]
+        at += 4
+        if n:
+            at += (-(at - 4)) % 8
+        if at + 56 * n != len(raw):
+            raise ValueError("the poses do not fill the message")
+        frame = raw[16:end - 1]
+        values = np.frombuffer(raw, dtype=np.dtype(f"{e}f8"), count=7 * n, offset=at).reshape(n, 7)
+        pts = np.array(values[:, :2], dtype=float)
+        key = (n, frame)
+        if key not in self._checked:
+            self._verify(raw, pts)
+            if len(self._checked) < self.MAX_CHECKED:
+                self._checked.add(key)
+        return frame.decode("utf-8"), pts
+
+    def _verify(self, raw: bytes, pts: FloatArray) -> None:
+        from rclpy.serialization import deserialize_message
+
+        ref = points_from_pose_array(deserialize_message(raw, PoseArray))
+        if ref.shape != pts.shape or ref.astype("<f8").tobytes() != pts.astype("<f8").tobytes():
+            self.enabled = False
+            raise ValueError("this reader disagrees with the type support: switched off")
+
+
 def parse_finger_joints(msg: JointState | RawJointState, n_fingers: int, field: str | None = None
                         ) -> tuple[list[int], FloatArray, str]:
     """(finger ids, (k, 2) values, mode) of a finger JointState; InputError names the problem.

@@ -27,7 +27,6 @@ from collections.abc import Callable
 from typing import Any
 
 import numpy as np
-from geometry_msgs.msg import PoseArray
 from sensor_msgs.msg import JointState
 
 from pliant_core.deformable.config import SIM_PARAMS
@@ -57,7 +56,8 @@ class FingerControllerNode(PliantNode):
         self.writer = cv.FingerCommandWriter(self.ids, "position" if self.ctrl.mode == "position" else "force", "world")
         self.reader = cv.JointStateReader()  # raw: 36 nodes each read every 72-joint state
         self.sub_s = subscription(self, "finger_state", self.on_state_raw, raw=True, latest_only=True)
-        self.sub_d = subscription(self, "shape_desired_contacts", self.on_desired)
+        self.contacts_reader = cv.PosePointsReader()  # raw: 36 nodes each read the 36 desired contacts
+        self.sub_d = subscription(self, "shape_desired_contacts", self.on_desired_raw, raw=True)
         self.get_logger().info(f"{self.ctrl.mode} control of fingers {self.ids[0]}..{self.ids[-1]} "
                                f"({len(self.ids)} fingers) at {self.p['control_rate_hz']:g} Hz")
 
@@ -99,9 +99,17 @@ class FingerControllerNode(PliantNode):
             return
         self.pub.publish(self.writer.serialize(msg.header.stamp, u))  # stamped with the state it answers
 
-    def on_desired(self, msg: PoseArray) -> None:
+    def on_desired_raw(self, raw: bytes) -> None:
         try:
-            pts = self.guard.check(cv.points_from_pose_array(msg))
+            _, pts = self.contacts_reader.read(raw)
+        except Exception as exc:  # the type support's own error on bytes that are no PoseArray
+            self.get_logger().warning(f"ignored desired contacts: undecodable ({exc})", throttle_duration_sec=2.0)
+            return
+        self.on_desired(pts)
+
+    def on_desired(self, points: np.ndarray) -> None:
+        try:
+            pts = self.guard.check(points)
         except InputError as exc:
             self.get_logger().warning(f"ignored: {exc}", throttle_duration_sec=2.0)
             return

@@ -22,7 +22,7 @@ from typing import Any, ClassVar, TypeVar
 import rclpy
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from rclpy._rclpy_pybind11 import RCLError
-from rclpy.clock import Clock, ClockType
+from rclpy.clock import Clock, ClockType, ROSClock
 from rclpy.exceptions import (
     InvalidHandle,
     InvalidParameterTypeException,
@@ -384,6 +384,29 @@ def run(factory: Callable[[], N], args: list[str] | None = None, *, executor_kin
     return run_nodes([("", factory)], args, executor_kind=kind)
 
 
+def share_clocks(nodes: Sequence[Node]) -> int:
+    """Let the nodes of one process that follow the same ``/clock`` topic share one
+    subscription to it: the first node's time source sets every such node's clock, and the
+    others' own subscriptions are destroyed. Nine composed finger controllers each took every
+    /clock message (900 a second at 100 Hz), about as many callbacks as their states. Nodes on
+    a remapped clock topic keep theirs. Returns how many nodes now share another's."""
+    first: dict[str, Node] = {}
+    shared = 0
+    for node in nodes:
+        source = getattr(node, "_time_source", None)
+        sub = getattr(source, "_clock_sub", None)
+        if source is None or sub is None:
+            continue
+        clock = node.get_clock()
+        owner = first.setdefault(sub.topic_name, node)
+        if owner is node or not isinstance(clock, ROSClock):
+            continue
+        source.detach_node()  # destroys this node's own /clock subscription
+        owner._time_source.attach_clock(clock)
+        shared += 1
+    return shared
+
+
 def run_nodes(factories: Sequence[tuple[str, Callable[[], PliantNode]]], args: list[str] | None = None, *,
               executor_kind: str = "single") -> int:
     """Create several nodes in this process (``(label, factory)`` each: a container, or one
@@ -420,6 +443,10 @@ def run_nodes(factories: Sequence[tuple[str, Callable[[], PliantNode]]], args: l
         except ValueError as exc:  # a bad PLIANT_EXECUTOR
             print(f"[FATAL] cannot start: {exc}", file=sys.stderr, flush=True)
             return 2
+        shared = share_clocks(nodes)
+        if shared:
+            print(f"[INFO] container: {shared} of {len(nodes)} nodes take sim time from another node's /clock "
+                  "subscription (one per topic in this process)", flush=True)
         for node in nodes:
             executor.add_node(node)
         live = list(nodes)
