@@ -6,6 +6,7 @@ import re
 
 import numpy as np
 import pytest
+from geometry_msgs.msg import PolygonStamped
 from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
@@ -59,6 +60,36 @@ def test_serialized_finger_commands_equal_built_ones(fingers: list[int], mode: s
         assert got_mode == mode and ids == sorted(fingers) and np.array_equal(back, vals[order])
     with pytest.raises(ValueError, match="2 values expected, got 4"):
         cv.FingerCommandWriter([1], "force", "world").serialize(cv.stamp_from_seconds(0.0), np.zeros((2, 2)))
+
+
+@pytest.mark.parametrize(("n", "frame"), [(1, "world"), (3, "w"), (36, "a_much_longer_frame_name")])
+def test_serialized_finger_states_equal_built_ones(n: int, frame: str) -> None:
+    """The simulator's raw fingers/state decodes to exactly the JointState finger_state builds,
+    each time (no value of an earlier state survives); NaN and infinities pass as they are."""
+    writer = cv.FingerStateWriter(range(n), frame)
+    for t in (0.0, 1.25, 2.0**31 - 1.5):
+        stamp = cv.stamp_from_seconds(t)
+        p, v, f = (RNG.normal(size=(n, 2)) for _ in range(3))
+        f[0, 0] = np.inf
+        got = deserialize_message(writer.serialize(stamp, p, v, f), JointState)
+        want = cv.finger_state(cv.header(stamp, frame), p, v, f)
+        assert got == want
+    with pytest.raises(ValueError, match=f"{2 * n} values expected, got {2 * n + 2}"):
+        writer.serialize(cv.stamp_from_seconds(0.0), np.zeros((n + 1, 2)), np.zeros((n, 2)), np.zeros((n, 2)))
+
+
+@pytest.mark.parametrize(("n", "frame"), [(1, ""), (36, "world"), (144, "odd")])
+def test_serialized_polygons_equal_built_ones(n: int, frame: str) -> None:
+    writer = cv.PolygonWriter(n, frame)
+    for t in (0.0, 7.5, 2.0**31 - 1.5):
+        stamp = cv.stamp_from_seconds(t)
+        pts = RNG.normal(scale=0.05, size=(n, 2))
+        got = deserialize_message(writer.serialize(stamp, pts), PolygonStamped)
+        want = deserialize_message(serialize_message(cv.polygon_stamped(pts, cv.header(stamp, frame))), PolygonStamped)
+        assert got == want  # (both rounded to float32 on the wire)
+        assert np.allclose(cv.points_from_polygon(got), pts, atol=1e-8)  # float32 on the wire
+    with pytest.raises(ValueError, match=rf"\({n}, 2\) points expected"):
+        writer.serialize(cv.stamp_from_seconds(0.0), np.zeros((n + 1, 2)))
 
 
 def test_finger_motion_reads_only_the_wanted_fingers() -> None:

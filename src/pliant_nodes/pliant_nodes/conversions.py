@@ -221,10 +221,88 @@ class FingerCommandWriter:
         return bytes(self._buf)
 
 
+class FingerStateWriter:
+    """Serialized finger states (``fingers/state``: position, velocity and effort of every
+    finger) for a fixed set of fingers and frame, as :class:`FingerCommandWriter` writes
+    commands: the names are serialized once, each state writes its stamp and its three arrays
+    into the template. Building the 72-joint JointState and having rclpy convert it took
+    ~390 us per state on a 2 GHz core, at the simulator's 100 Hz."""
+
+    _SEC, _NSEC = 0x1A2B3C4D, 0x0A1B2C3D
+
+    def __init__(self, fingers: Sequence[int], frame_id: str) -> None:
+        from rclpy.serialization import serialize_message
+
+        n = 2 * len(fingers)
+        if n == 0:
+            raise ValueError("FingerStateWriter needs at least one finger")
+        marks = [[float.fromhex(f"0x1.{j + 1:01x}{i + 1:03x}5a5a5a5p-1011") for i in range(n)] for j in range(3)]
+        pos, vel, eff = (np.array(m).reshape(-1, 2) for m in marks)
+        msg = finger_state(header(Time(sec=self._SEC, nanosec=self._NSEC), frame_id), pos, vel, eff,
+                           fingers=list(fingers))
+        raw = serialize_message(msg)
+        order = "<" if raw[1] == 1 else ">"
+        self._stamp_fmt = f"{order}iI"
+        self._stamp_at = _find_once(raw, struct.pack(self._stamp_fmt, self._SEC, self._NSEC), "stamp")
+        self._buf = bytearray(raw)
+        self._arrays = [np.frombuffer(self._buf, dtype=np.dtype(f"{order}f8"), count=n,
+                                      offset=_find_once(raw, struct.pack(f"{order}{n}d", *m), "values"))
+                        for m in marks]
+        self.n_values = n
+
+    def serialize(self, stamp: Time | RawStamp, positions: FloatArray, velocities: FloatArray,
+                  forces: FloatArray) -> bytes:
+        """The state stamped ``stamp`` with (k, 2) positions (m), velocities (m/s) and forces (N)."""
+        for arr, values in zip(self._arrays, (positions, velocities, forces), strict=True):
+            flat = np.asarray(values, dtype=float).reshape(-1)
+            if flat.size != self.n_values:
+                raise ValueError(f"FingerStateWriter: {self.n_values} values expected, got {flat.size}")
+            arr[:] = flat
+        struct.pack_into(self._stamp_fmt, self._buf, self._stamp_at, stamp.sec, stamp.nanosec)
+        return bytes(self._buf)
+
+
+class PolygonWriter:
+    """Serialized ``PolygonStamped`` messages of a fixed number of points and frame (the
+    simulator's ``object/boundary``), written into a template as :class:`FingerStateWriter`
+    writes states: building 36 Point32 objects and having rclpy convert them took ~680 us per
+    message on a 2 GHz core, at 100 Hz. Points are float32 on the wire, z = 0."""
+
+    _SEC, _NSEC = 0x1A2B3C4D, 0x0A1B2C3D
+
+    def __init__(self, n_points: int, frame_id: str) -> None:
+        from rclpy.serialization import serialize_message
+
+        if n_points < 1:
+            raise ValueError("PolygonWriter needs at least one point")
+        marks = np.array([[1000.25 + 2 * i, 1001.25 + 2 * i, -1.5 - i] for i in range(n_points)], dtype=np.float32)
+        msg = PolygonStamped(header=header(Time(sec=self._SEC, nanosec=self._NSEC), frame_id), polygon=Polygon(
+            points=[Point32(x=float(x), y=float(y), z=float(z)) for x, y, z in marks]))
+        raw = serialize_message(msg)
+        order = "<" if raw[1] == 1 else ">"
+        self._stamp_fmt = f"{order}iI"
+        self._stamp_at = _find_once(raw, struct.pack(self._stamp_fmt, self._SEC, self._NSEC), "stamp")
+        at = _find_once(raw, marks.astype(f"{order}f4").tobytes(), "points")
+        self._buf = bytearray(raw)
+        self._points = np.frombuffer(self._buf, dtype=np.dtype(f"{order}f4"), count=3 * n_points,
+                                     offset=at).reshape(n_points, 3)
+        self._points[:, 2] = 0.0
+        self.n_points = n_points
+
+    def serialize(self, stamp: Time | RawStamp, points: FloatArray) -> bytes:
+        """The polygon stamped ``stamp`` through (n, 2) ``points`` (m)."""
+        pts = np.asarray(points, dtype=float)
+        if pts.shape != (self.n_points, 2):
+            raise ValueError(f"PolygonWriter: ({self.n_points}, 2) points expected, got {pts.shape}")
+        self._points[:, :2] = pts
+        struct.pack_into(self._stamp_fmt, self._buf, self._stamp_at, stamp.sec, stamp.nanosec)
+        return bytes(self._buf)
+
+
 def _find_once(raw: bytes, pattern: bytes, what: str) -> int:
     at = raw.find(pattern)
     if at < 0 or raw.find(pattern, at + 1) >= 0:
-        raise RuntimeError(f"FingerCommandWriter: the {what} marker is not found exactly once in the template")
+        raise RuntimeError(f"finger message writer: the {what} marker is not found exactly once in the template")
     return at
 
 

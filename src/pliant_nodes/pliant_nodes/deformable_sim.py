@@ -76,6 +76,8 @@ class DeformableSim(PliantNode):
         self.sim_params = declare_table(self, SIM_PARAMS)
         self.sim = build_simulator(self.sim_params)  # ConfigError → clear message, exit code 2
         self.frame = str(self.p["frame_id"])
+        self.state_writer: cv.FingerStateWriter | None = None  # fingers/state, serialized from a template
+        self.boundary_writer: cv.PolygonWriter | None = None  # object/boundary, likewise
         self.rtf = float(self.p["real_time_factor"])
         nominal = self.rtf / float(self.p["publish_rate_hz"]) / self.sim.cfg.dt
         # A stalled process must not integrate a long stretch on one stale command (it would
@@ -223,14 +225,19 @@ class DeformableSim(PliantNode):
         # Topics nobody subscribes to (object/nodes without a recorder, say) are not built:
         # a PoseArray of every point each tick was a tenth of this node's time.
         if self.pub_boundary.get_subscription_count():
-            self.pub_boundary.publish(cv.polygon_stamped(self.sim.boundary(), h))
+            boundary = self.sim.boundary()
+            if self.boundary_writer is None or self.boundary_writer.n_points != len(boundary):
+                self.boundary_writer = cv.PolygonWriter(len(boundary), self.frame)
+            self.pub_boundary.publish(self.boundary_writer.serialize(stamp, boundary))
         if self.pub_nodes.get_subscription_count():
             self.pub_nodes.publish(cv.pose_array(self.sim.positions(), h))
         if self.sim.target_tri >= 0 and self.pub_target.get_subscription_count():
             self.pub_target.publish(cv.point_stamped(self.sim.target_position(), h))
         if self.sim.nf:
-            self.pub_fingers.publish(cv.finger_state(
-                h, self.sim.finger_positions(), self.sim.finger_velocities(), self.sim.contact_forces()))
+            if self.state_writer is None or self.state_writer.n_values != 2 * self.sim.nf:
+                self.state_writer = cv.FingerStateWriter(range(self.sim.nf), self.frame)  # (fingers placed anew)
+            self.pub_fingers.publish(self.state_writer.serialize(
+                stamp, self.sim.finger_positions(), self.sim.finger_velocities(), self.sim.contact_forces()))
             self.latency.sent(cv.seconds_from_stamp(stamp), self.wall_s())
 
     def publish_markers(self) -> None:
