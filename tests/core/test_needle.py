@@ -402,6 +402,17 @@ def test_closed_loop_insertion_beats_open_loop_and_the_ekf_is_consistent() -> No
     assert 2.0 < np.mean(nees) < 12.0
 
 
+def test_experiment_mode_feeds_the_filter_as_the_node_does_and_stops_when_it_is_not_seen() -> None:
+    """The experiment drives the same EkfSequencer as needle_ekf: once the tip leaves the
+    tracker's volume (40 mm deep) its estimates are withheld and the controller stops the
+    needle, instead of inserting on to the 80 mm target on predictions alone."""
+    res = run_needle_experiment({}, {"volume_max": [0.25, 0.25, 0.04]}, {}, {"max_insertion": 0.1}, {})
+    assert res.stop == "time_limit" and "tip estimate is" in res.message and "needle stopped" in res.message
+    assert 0.035 < res.metrics["insertion_length_m"] < 0.05, res.metrics["insertion_length_m"]
+    seen = run_needle_experiment({}, {}, {}, {"max_insertion": 0.1}, {})
+    assert seen.stop == "reached" and seen.metrics["tip_error_m"] < 1e-3
+
+
 def test_a_filter_started_away_from_the_tip_reacquires_and_confirms_before_acting() -> None:
     # A respawned EKF starts at the entry pose while the tip is 60 mm in: it must not track on
     # inputs alone (every measurement gated out), but re-initialise on the measurements.

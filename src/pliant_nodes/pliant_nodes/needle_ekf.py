@@ -37,22 +37,14 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from pliant_core.errors import InputError
-from pliant_core.needle.sequencer import EkfSequencer
-from pliant_core.needle.task import EKF_PARAMS, entry_pose, make_ekf
+from pliant_core.needle.task import EKF_PARAMS, SEQUENCER_PARAMS, make_ekf, make_sequencer
 from pliant_core.params import Param
 from pliant_nodes import conversions as cv
 from pliant_nodes.interfaces import publisher, subscription
 from pliant_nodes.params import declare_table
 from pliant_nodes.runtime import PliantNode, run
 
-NODE_PARAMS: dict[str, Param] = {
-    "tracker_rate_hz": Param(40.0, "expected tracker rate (predictions are published when it falls silent), Hz",
-                             0.1, 1000.0),
-    "input_wait_s": Param(0.5, "joint states silent this long (wall time) → waiting measurements use the last "
-                          "known speeds, s", 0.0, 10.0),
-    "stale_timeout_s": Param(0.25, "no measurement for this long → no estimate published, diagnostics WARN, s",
-                             1e-3, 100.0),
-}
+NODE_PARAMS: dict[str, Param] = SEQUENCER_PARAMS  # how the filter is fed: the experiment's too
 NOTE_THROTTLE_S = 2.0  # a repeating note of one kind is logged at most this often
 MODE_MESSAGES = {"stale": "tracker data stale: no estimate published", "predicting": "drop-out: predicting",
                  "tracking": "tracking", "waiting": "waiting for data",
@@ -65,11 +57,9 @@ class NeedleEkfNode(PliantNode):
         self.p = declare_table(self, EKF_PARAMS)
         self.node_p = declare_table(self, NODE_PARAMS)
         self.ekf = make_ekf(self.p)
-        self.seq = EkfSequencer(self.ekf, entry_pose(self.p), tracker_rate_hz=float(self.node_p["tracker_rate_hz"]),
-                                input_wait_s=float(self.node_p["input_wait_s"]),
-                                stale_timeout_s=float(self.node_p["stale_timeout_s"]),
-                                speed_sanity=(cv.NEEDLE_STATE_SANITY["insertion speed m/s"],
-                                              cv.NEEDLE_STATE_SANITY["rotation speed rad/s"]))
+        self.seq = make_sequencer(self.ekf, self.p, self.node_p,
+                                  speed_sanity=(cv.NEEDLE_STATE_SANITY["insertion speed m/s"],
+                                                cv.NEEDLE_STATE_SANITY["rotation speed rad/s"]))
         self.noted: dict[str, float] = {}  # note kind → steady time it was last logged
         self.pub_est = publisher(self, "needle_estimate")
         self.pub_state = publisher(self, "needle_ekf_state")

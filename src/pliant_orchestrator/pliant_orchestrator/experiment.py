@@ -118,7 +118,8 @@ def needle_parameters(scenario: Scenario) -> dict[str, dict[str, Any]]:
     from pliant_core.needle import task as nt
 
     tables = {"needle_actuator": nt.ACTUATOR_PARAMS, "magnetic_tracker": nt.TRACKER_PARAMS,
-              "needle_ekf": nt.EKF_PARAMS, "needle_controller": nt.CONTROLLER_PARAMS, "needle_target": nt.TARGET_PARAMS}
+              "needle_ekf": {**nt.EKF_PARAMS, **nt.SEQUENCER_PARAMS}, "needle_controller": nt.CONTROLLER_PARAMS,
+              "needle_target": nt.TARGET_PARAMS}
     return {exe: _pick(_needle_node(scenario, exe), table) for exe, table in tables.items()}
 
 

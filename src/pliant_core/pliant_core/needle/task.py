@@ -24,8 +24,9 @@ from pliant_core.needle.devices import (
     TrackerSim,
     dropout_start_probability,
 )
-from pliant_core.needle.ekf import EkfConfig, NeedleEKF, nees, reacquire_hint
+from pliant_core.needle.ekf import EkfConfig, NeedleEKF, nees
 from pliant_core.needle.kinematics import pose_from_q, step_pose
+from pliant_core.needle.sequencer import EkfSequencer
 from pliant_core.needle.supervisor import NeedleSupervisor
 from pliant_core.params import Param, resolve_table
 
@@ -92,6 +93,16 @@ EKF_PARAMS: dict[str, Param] = {
     "reacquire_position_std": Param(2e-3, "position uncertainty after a re-initialisation, m", 1e-7, 1.0),
     "reacquire_angle_std": Param(0.1, "angle uncertainty after a re-initialisation (heading along the chord from "
                                  "the entry, γ from the stage's rotation), rad", 1e-7, 3.0),
+}
+# How the EKF is fed (pliant_core.needle.sequencer.EkfSequencer): the needle_ekf node's and
+# experiment mode's alike.
+SEQUENCER_PARAMS: dict[str, Param] = {
+    "tracker_rate_hz": Param(40.0, "expected tracker rate (predictions are published when it falls silent), Hz",
+                             0.1, 1000.0),
+    "input_wait_s": Param(0.5, "joint states silent this long (wall time) → waiting measurements use the last "
+                          "known speeds, s", 0.0, 10.0),
+    "stale_timeout_s": Param(0.25, "no measurement for this long → no estimate published, diagnostics WARN, s",
+                             1e-3, 100.0),
 }
 CONTROLLER_PARAMS: dict[str, Param] = {
     "curvature": EKF_PARAMS["curvature"],
@@ -161,6 +172,15 @@ def make_ekf(p: Mapping[str, Any]) -> NeedleEKF:
     return NeedleEKF(None, P0, cfg, g0=entry_pose(p))
 
 
+
+def make_sequencer(ekf: NeedleEKF, p: Mapping[str, Any], sp: Mapping[str, Any],
+                   speed_sanity: tuple[float, float] = (math.inf, math.inf)) -> EkfSequencer:
+    """The sequencer feeding ``ekf`` (EKF_PARAMS ``p`` for the entry pose, SEQUENCER_PARAMS ``sp``;
+    joint states implying speeds beyond ``speed_sanity``, m/s and rad/s, are ignored)."""
+    return EkfSequencer(ekf, entry_pose(p), tracker_rate_hz=float(sp["tracker_rate_hz"]),
+                        input_wait_s=float(sp["input_wait_s"]), stale_timeout_s=float(sp["stale_timeout_s"]),
+                        speed_sanity=speed_sanity)
+
 def make_steering(p: Mapping[str, Any]) -> NeedleSteering:
     return NeedleSteering(SteeringConfig(
         kappa=p["curvature"], insertion_speed=p["insertion_speed"], max_rotation_speed=p["max_rotation_speed"],
@@ -220,10 +240,13 @@ def run_needle_experiment(actuator: Mapping[str, Any], tracker: Mapping[str, Any
     are played open loop (insertion without feedback)."""
     ap = resolve_table(ACTUATOR_PARAMS, actuator, "needle_actuator")
     tp = resolve_table(TRACKER_PARAMS, tracker, "magnetic_tracker")
-    ep = resolve_table(EKF_PARAMS, ekf, "needle_ekf")
+    ep = resolve_table({**EKF_PARAMS, **SEQUENCER_PARAMS}, ekf, "needle_ekf")
     cp = resolve_table(CONTROLLER_PARAMS, controller, "needle_controller")
     gp = resolve_table(TARGET_PARAMS, target, "needle_target")
     act, trk, filt, steer = make_actuator(ap), make_tracker(tp), make_ekf(ep), make_steering(cp)
+    # The EKF is fed as the needle_ekf node feeds it: joint states as they come, each tracker
+    # pose latency_s after its capture, the sequencer ticked at the tracker's rate.
+    seq = make_sequencer(filt, ep, ep)
     g = entry_pose(ap)
     kappa = ap["true_curvature"]
     t0_target = np.asarray(gp["target"], float)
@@ -240,25 +263,23 @@ def run_needle_experiment(actuator: Mapping[str, Any], tracker: Mapping[str, Any
     nees_v: list[float] = []
     nis_v: list[float] = []
     inputs: list[tuple[float, float, float]] = []
-    stop, message = "max_depth", ""
-    u_hist: list[tuple[float, float]] = []    # applied speeds since the last tracker sample
+    stop, message = "time_limit", ""
     replay_i = 0
     t = 0.0
     k = 0
-    # As in the graph: an estimate reaches the controller latency_s after its capture (only a
-    # confirmed one: the EKF node publishes nothing else), and the controller's supervisor (the
-    # node's own code) carries it forward over the stage's motion since (its joint states).
+    # As in the graph: the controller acts on the estimates the EKF publishes (confirmed ones
+    # only), and its supervisor (the node's own code) carries each forward over the stage's
+    # motion since (its joint states).
     sup = NeedleSupervisor(steer, cp)
     sup.on_joints(t, act.speed, (act.position, act.angle))
-    in_flight: deque[tuple[float, float, FloatArray, bool]] = deque()  # (due, capture time, pose, confirmed)
-    entry = entry_pose(ep)
+    seq.on_joints(t, (act.speed, act.rotation_speed), (act.position, act.angle), t)
+    arriving: deque[tuple[float, float, FloatArray]] = deque()  # tracker poses on their way: (due, capture, z)
+    truth: dict[float, FloatArray] = {}  # the true pose at each capture time, until its estimate is judged
+    latest = np.full(3, np.nan)  # the newest estimate published (for the trace)
+    filtered = 0  # measurements the filter has taken (accepted or rejected)
     limit_t = 3.0 * cp["max_insertion"] / cp["insertion_speed"] + 10.0
     while t < limit_t:
         target_now = t0_target + drift * t
-        while in_flight and in_flight[0][0] <= t + 1e-12:
-            _, seen_t, seen_g, seen_ok = in_flight.popleft()
-            if seen_ok:
-                sup.on_estimate(seen_t, seen_g)
         if k % n_ctrl == 0:
             if feedback:
                 sup.on_target(target_now)
@@ -268,6 +289,8 @@ def run_needle_experiment(actuator: Mapping[str, Any], tracker: Mapping[str, Any
                     break
                 if d.state == "error":
                     raise InputError(f"needle controller at t = {t:.3f} s: {d.message}")
+                if d.state == "stale":
+                    message = d.message  # what held the needle, should the time limit end the run
                 u1, u2 = d.u1, d.u2
             else:
                 assert replay is not None
@@ -280,35 +303,47 @@ def run_needle_experiment(actuator: Mapping[str, Any], tracker: Mapping[str, Any
             act.set_command(u1, u2, t)
         v, w = act.step(dt, t)
         g = step_pose(g, v, w, kappa, dt)
-        u_hist.append((v, w))
         t += dt
         k += 1
         sup.on_joints(t, act.speed, (act.position, act.angle))
+        seq.on_joints(t, (act.speed, act.rotation_speed), (act.position, act.angle), t)
         if k % n_track == 0:
-            # EKF: predict over the sample interval with the applied speeds, then update.
-            for v_i, w_i in u_hist:
-                filt.predict(dt, v_i, w_i)
-            u_hist.clear()
             s = trk.sample(g)
             samples += 1
             lost += 0 if s.visible else 1
             if s.visible:
-                upd = filt.update(s.position, reacquire_hint(entry, s.position, act.angle))
-                nis_v.append(upd.nis)
+                arriving.append((t + tp["latency_s"], t, s.position))
+                truth[t] = g.copy()
                 trace.measured.append(s.position)
             else:
                 trace.measured.append(np.full(3, np.nan))
-            in_flight.append((t + tp["latency_s"], t, filt.g, filt.confirmed))
-            est = filt.g
-            errs_pos.append(float(np.linalg.norm(est[:3, 3] - g[:3, 3])))
-            errs_ang.append(orientation_error(g[:3, :3], est[:3, :3]))
-            nees_v.append(nees(g, est, filt.P))
+        while arriving and arriving[0][0] <= t + 1e-12:
+            _, seen_t, z = arriving.popleft()
+            seq.on_measurement(seen_t, z)
+        if k % n_track == 0:
+            seq.tick(t, t)
+        if filt.accepted + filt.rejected > filtered:
+            filtered = filt.accepted + filt.rejected
+            nis_v.append(filt.last_nis)
+        for e in seq.take()[0]:
+            sup.on_estimate(e.t, e.g)
+            latest = e.g[:3, 3].copy()
+            true_g = truth.pop(e.t, None) if not e.predicted else None
+            if true_g is not None:  # the filter's error at its measurement times
+                errs_pos.append(float(np.linalg.norm(e.g[:3, 3] - true_g[:3, 3])))
+                errs_ang.append(orientation_error(true_g[:3, :3], e.g[:3, :3]))
+                nees_v.append(nees(true_g, e.g, e.P))
+        for old in [c for c in truth if c < t - 1.0]:
+            del truth[old]  # (measurements rejected or still unconfirmed: never judged)
+        if k % n_track == 0:
             trace.t.append(t)
             trace.true.append(g[:3, 3].copy())
-            trace.estimate.append(est[:3, 3].copy())
+            trace.estimate.append(latest.copy())
             trace.depth.append(act.position)
             if progress is not None and len(trace.t) % round(tp["rate_hz"]) == 0:
                 progress(t, float(np.linalg.norm(g[:3, 3] - target_now)))
+    if stop == "time_limit":
+        message = f"no stop within {limit_t:.0f} s" + (f" (last held: {message})" if message else "")
     # The stage brakes to rest after the last command, as a real one does; the tip error counts there.
     act.set_command(0.0, 0.0, t)
     while (act.speed or act.rotation_speed) and t < limit_t + 10.0:
