@@ -443,11 +443,15 @@ class Hosts:
     follower: bool = False  # the run ends when another host's orchestrator says it ended
     grace_s: float = 3.0
     missing_since: dict[str, float] = field(default_factory=dict)
+    graph_every_s: float = 0.5  # the node list is asked for at most this often (a graph query each)
+    _present: tuple[float, set[str]] | None = None
 
     def lost(self, monitor: Any, now: float) -> str | None:
         """Why the run must end: an external node gone from the graph, or silent on its
         periodic topic, for longer than the grace (None while all are there)."""
-        present = monitor.node_names()
+        if self._present is None or now - self._present[0] >= self.graph_every_s:
+            self._present = (now, set(monitor.node_names()))
+        present = self._present[1]
         why = []
         for fqn in self.external:
             gone = fqn not in present

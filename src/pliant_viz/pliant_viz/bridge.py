@@ -70,7 +70,7 @@ class _Listener(ServerListener):
             return len(set().union(*self.subscribed.values())) if self.subscribed else 0
 
 
-class _OutboxCounter(logging.Handler):
+class _ServerLogWatch(logging.Handler):
     """The server reports through Python logging. A client whose queue is full (the server
     then drops its oldest messages): counted. A client that subscribed to a channel the
     server did not know yet (foxglove-sdk 0.30 can send a new channel's advertisement before
@@ -113,10 +113,10 @@ class FoxgloveBridge(PliantNode):
         self.sim_time = bool(p["sim_time"])
         self.sim_ns = 0  # the newest /clock time (with sim_time)
         self.listener = _Listener()
-        self.outbox = _OutboxCounter(self)
+        self.server_log = _ServerLogWatch(self)
         sdk_log = logging.getLogger("foxglove")
         sdk_log.setLevel(logging.INFO)
-        sdk_log.addHandler(self.outbox)
+        sdk_log.addHandler(self.server_log)
         sdk_log.propagate = False
         self.fx_context = foxglove.Context()
         try:
@@ -269,7 +269,7 @@ class FoxgloveBridge(PliantNode):
     def report(self) -> None:
         clients = self.listener.clients()
         self.publish_metrics({"foxglove_clients": clients, "foxglove_channels": len(self.channels),
-                              "foxglove_relayed": self.relayed, "foxglove_outbox_full": self.outbox.full})
+                              "foxglove_relayed": self.relayed, "foxglove_outbox_full": self.server_log.full})
 
     def destroy_node(self) -> None:
         if not self.closed:
@@ -277,9 +277,9 @@ class FoxgloveBridge(PliantNode):
             self.server.stop()
             for channel in self.channels.values():
                 channel.close()
-            logging.getLogger("foxglove").removeHandler(self.outbox)
+            logging.getLogger("foxglove").removeHandler(self.server_log)
             print(f"[foxglove_bridge] relayed {self.relayed} messages on {len(self.channels)} channels; "
-                  f"a client's queue was full {self.outbox.full} times", flush=True)
+                  f"a client's queue was full {self.server_log.full} times", flush=True)
         super().destroy_node()
 
 
