@@ -144,7 +144,14 @@ def test_a_foxglove_client_watches_a_real_run(graph: Graph, tmp_path: Path) -> N
     # The relayed bytes are the graph's own: they decode to values the graph published.
     published = {m.data for m in rms}
     relayed = [store.deserialize_cdr(d, "std_msgs/msg/Float64").data for _, d in client.messages["/shape/rms_error"]]
-    assert relayed and all(v in published for v in relayed), "a relayed rms_error was never published"
+    # The planner's first values can reach the bridge before this test's own subscriber has
+    # matched the planner: under load discovery completes in any order, and a volatile topic
+    # does not resend them. A suite with five busy loops beside it relayed four such values
+    # (the initial error) first. From the first value both have on, every relayed one must be
+    # the graph's own.
+    first = next((i for i, v in enumerate(relayed) if v in published), None)
+    assert first is not None and len(relayed) - first >= 20, (first, len(relayed))
+    assert all(v in published for v in relayed[first:]), "a relayed rms_error was never published"
     by_stamp = {(m.header.stamp.sec, m.header.stamp.nanosec): m for m in outlines}
     matched = 0
     for _, d in client.messages["/object/boundary"]:
