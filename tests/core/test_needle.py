@@ -26,7 +26,7 @@ from pliant_core.needle.kinematics import (
     so3_log,
     step_pose,
 )
-from pliant_core.needle.task import feasible_target, run_needle_experiment
+from pliant_core.needle.task import TruthHistory, feasible_target, run_needle_experiment
 
 RNG = np.random.default_rng(21)
 
@@ -484,3 +484,43 @@ def test_a_dropout_fraction_between_the_sentinel_and_zero_is_refused() -> None:
 
     with pytest.raises(ConfigError, match="dropout_fraction must be -1"):
         make_tracker(resolve_table(TRACKER_PARAMS, {"dropout_fraction": -0.5}, "tracker"))
+
+
+def test_truth_history_judges_only_where_the_truth_is_known() -> None:
+    def pose(x: float, yaw: float = 0.0) -> np.ndarray:
+        g = np.eye(4)
+        g[:3, :3] = [[math.cos(yaw), -math.sin(yaw), 0], [math.sin(yaw), math.cos(yaw), 0], [0, 0, 1]]
+        g[0, 3] = x
+        return g
+
+    h = TruthHistory(max_gap_s=0.05)
+    assert not h and h.newest == -math.inf and h.at(0.0) is None and h.at(0.0, final=True) is None
+    for k in range(11):  # 100 Hz, x = 5 mm/s × t
+        h.append(k * 0.01, pose(0.005 * k * 0.01, yaw=0.1 * k))
+    h.append(0.40, pose(0.002, yaw=4.0))  # then a 0.3 s gap, as when truth samples are lost
+    h.append(0.41, pose(0.00205, yaw=4.1))
+    g = h.at(0.05)
+    assert g is not None and g[0, 3] == pytest.approx(2.5e-4, abs=1e-15)  # a sample at the stamp
+    g = h.at(0.053)
+    assert g is not None and g[0, 3] == pytest.approx(2.65e-4, abs=1e-12)  # interpolated
+    assert np.allclose(g[:3, :3], pose(0, yaw=0.5)[:3, :3])  # orientation of the nearer sample
+    g = h.at(0.058)
+    assert g is not None and np.allclose(g[:3, :3], pose(0, yaw=0.6)[:3, :3])
+    # Inside the gap the old code used the sample before it (0.75 mm away at 5 mm/s): now no truth.
+    assert h.at(0.20) is None and h.at(0.39) is None
+    assert h.at(-0.01) is None  # older than every sample
+    assert h.at(0.405) is not None
+    # Past the newest: wait, unless this is the final judgement and the newest is close enough.
+    assert h.at(0.42) is None and h.at(0.42, final=True) is not None and h.at(0.5, final=True) is None
+    with pytest.raises(InputError, match="older than the newest"):
+        h.append(0.3, pose(0.0))
+    with pytest.raises(ConfigError, match="max_gap_s"):
+        TruthHistory(max_gap_s=0.0)
+
+
+def test_truth_history_keeps_a_bounded_window() -> None:
+    h = TruthHistory(max_gap_s=0.05, keep=100)
+    for k in range(1000):
+        h.append(k * 0.01, np.eye(4))
+    assert 100 <= len(h.t) <= 200 and h.newest == pytest.approx(9.99)
+    assert h.at(9.985) is not None and h.at(0.5) is None

@@ -23,23 +23,37 @@ def test_needle_insertion_graph_agrees_with_experiment_mode(tmp_path: Path, ros_
     assert code == 0, out[-3000:]
     assert len(graph["nodes"]) == 6
     assert graph["contract"]["violations"] == [] and graph["contract"]["endpoints_checked"] > 20
+    # Should the filter's numbers fail, say what the nodes said (a loaded run once gave 0.98 mm).
+    why = warnings_in(tmp_path / "graph" / "logs")
     for run in (graph, exp):
         m = run["metrics"]
         assert set(KEYS) <= set(m), f"missing {set(KEYS) - set(m)}"
         assert m["tip_error_m"] < 1.5e-3
-        assert m["ekf_position_rmse_m"] < 0.4e-3
+        assert m["ekf_position_rmse_m"] < 0.4e-3, (m, why)
         # Roll is seen only through the bending; 0.012 rad in experiment mode, 0.013-0.04 rad
         # through DDS (also with two busy processes beside it), once the EKF waits for the
         # joint states covering each pose (it had been 0.1-1.1 rad when it did not).
-        assert m["ekf_orientation_rmse_rad"] < 0.1
+        assert m["ekf_orientation_rmse_rad"] < 0.1, (m, why)
         assert 0.07 < m["insertion_length_m"] < 0.09, "the target is 80 mm deep"
-        assert 2.0 < m["nees_mean"] < 15.0
+        assert 2.0 < m["nees_mean"] < 15.0, (m, why)
         assert {"needle_path.png", "needle_error.png", "needle_trace.npz"} <= set(run["artefacts"])
+    # Every estimate had truth around its stamp: none was left out of the errors above.
+    assert graph["metrics"]["ekf_estimates_unjudged"] <= 5, why
     assert exp["metrics"]["tip_error_open_loop_m"] > 2 * exp["metrics"]["tip_error_m"]
     # The controller's stop message is its estimate; the truth is said beside it (it was not).
     assert "by the estimate" in graph["reason"] and "true tip" in graph["reason"], graph["reason"]
     assert "true tip" in out
     assert abs(graph["metrics"]["insertion_length_m"] - exp["metrics"]["insertion_length_m"]) < 3e-3
+
+
+def warnings_in(logs: Path, keep: int = 30) -> str:
+    """The last ``keep`` warnings and errors of the EKF, controller and monitor logs."""
+    lines = []
+    for name in ("needle_ekf", "needle_controller", "needle_monitor", "magnetic_tracker"):
+        f = logs / f"{name}.log"
+        if f.exists():
+            lines += [f"{name}: {ln}" for ln in f.read_text().splitlines() if "WARN" in ln or "ERROR" in ln]
+    return "\n".join(lines[-keep:])
 
 
 def depth_of(line: str) -> float | None:

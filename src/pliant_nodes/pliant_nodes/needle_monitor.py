@@ -8,7 +8,9 @@ writes ``needle_trace.npz`` into the run directory and reports completion itself
 
 Each estimate is judged against the truth at its own stamp: it waits until the truth up to
 that stamp has arrived (the topics come from different processes, and under a backlog the
-estimate can overtake the truth it is about). For the same reason the final tip error waits,
+estimate can overtake the truth it is about), and is not judged where no two truth samples
+at most ``truth_gap_s`` apart surround its stamp (``ekf_estimates_unjudged`` counts those: a
+gap in the truth is not an EKF error). For the same reason the final tip error waits,
 after the controller's completion, until this node's own joint states show the stage at rest
 and its truth has come up to that time and to the newest estimate (at most ``settle_timeout_s``
 of wall time; then it judges with what it has and says so): with 100 Hz truth and joint states
@@ -33,7 +35,7 @@ from std_msgs.msg import Float64MultiArray
 
 from pliant_core.errors import InputError
 from pliant_core.needle.ekf import nees
-from pliant_core.needle.task import NeedleTrace, orientation_error
+from pliant_core.needle.task import NeedleTrace, TruthHistory, orientation_error
 from pliant_core.params import Param
 from pliant_nodes import conversions as cv
 from pliant_nodes.interfaces import subscription
@@ -44,6 +46,8 @@ NODE_PARAMS: dict[str, Param] = {
     "controller": Param("needle_controller", "name of the controller whose completion ends the run"),
     "settle_timeout_s": Param(5.0, "after the completion, the longest wait (wall time) for the truth to catch up "
                               "with the stage at rest, s", 0.0, 600.0),
+    "truth_gap_s": Param(0.05, "an estimate is judged only where truth samples at most this far apart surround "
+                         "its stamp, s", 1e-4, 10.0),
 }
 
 
@@ -51,7 +55,8 @@ class NeedleMonitor(PliantNode):
     def __init__(self, **node_options: Any) -> None:
         super().__init__("needle_monitor", **node_options)
         self.p = declare_table(self, NODE_PARAMS)
-        self.truth: deque[tuple[float, np.ndarray]] = deque(maxlen=2000)
+        self.truth = TruthHistory(self.p["truth_gap_s"])
+        self.unjudged = 0  # estimates with no truth around their stamp (a gap in the truth)
         self.target: np.ndarray | None = None
         self.insertion = 0.0
         self.trace: NeedleTrace | None = None
@@ -75,14 +80,6 @@ class NeedleMonitor(PliantNode):
                      subscription(self, "needle_joint_states", self.on_joints),
                      subscription(self, "run_status", self.on_status)]
 
-    def truth_at(self, t: float) -> np.ndarray | None:
-        best = None
-        for tk, g in reversed(self.truth):
-            if tk <= t + 1e-9:
-                return g
-            best = g
-        return best
-
     def refused(self, msg: Any, topic_id: str, what: str, newest: float, reorder_s: float = 1e-9) -> bool:
         """A message the judge must not use: another frame, a stamp that is no time or far
         ahead, or one more than ``reorder_s`` older than the newest of its kind."""
@@ -94,10 +91,10 @@ class NeedleMonitor(PliantNode):
         return False
 
     def on_truth(self, msg: PoseStamped) -> None:
-        if self.refused(msg, "needle_tip_truth", "true tip pose", self.truth[-1][0] if self.truth else -math.inf):
+        if self.refused(msg, "needle_tip_truth", "true tip pose", self.truth.newest):
             return
         try:
-            self.truth.append((cv.seconds_from_stamp(msg.header.stamp), cv.matrix_from_pose(msg.pose)))
+            self.truth.append(cv.seconds_from_stamp(msg.header.stamp), cv.matrix_from_pose(msg.pose))
         except InputError:
             return
         self.judge()
@@ -105,11 +102,12 @@ class NeedleMonitor(PliantNode):
 
     def judge(self, everything: bool = False) -> None:
         """Compare the waiting estimates with the truth at their stamps, once it is here."""
-        newest = self.truth[-1][0] if self.truth else -math.inf
+        newest = self.truth.newest
         while self.waiting and (everything or self.waiting[0][0] <= newest + 1e-9):
             t, g, state = self.waiting.popleft()
-            g_true = self.truth_at(t)
+            g_true = self.truth.at(t, final=everything)
             if g_true is None:
+                self.unjudged += 1
                 continue
             if g is not None and self.trace is not None:
                 self.pos_err.append(float(np.linalg.norm(g[:3, 3] - g_true[:3, 3])))
@@ -200,7 +198,7 @@ class NeedleMonitor(PliantNode):
         """This node's data describe the end: the stage at rest and the truth up to then."""
         if self.at_rest_since is None or not self.truth:
             return False
-        return self.truth[-1][0] >= max(self.at_rest_since, self.newest_estimate) - 1e-9
+        return self.truth.newest >= max(self.at_rest_since, self.newest_estimate) - 1e-9
 
     def try_finish(self) -> None:
         if self.done or self.completion is None:
@@ -209,7 +207,7 @@ class NeedleMonitor(PliantNode):
         if not self.caught_up():
             if waited < float(self.p["settle_timeout_s"]):
                 return
-            newest = self.truth[-1][0] if self.truth else math.nan
+            newest = self.truth.newest
             self.get_logger().warning(f"the truth did not catch up with the stage at rest within {waited:.1f} s "
                                       f"(newest truth {newest:.3f} s, joint states {self.joint_t:.3f} s): judged "
                                       "with what is here")
@@ -218,12 +216,16 @@ class NeedleMonitor(PliantNode):
     def finish(self, msg: DiagnosticStatus) -> None:
         self.judge(everything=True)
         self.done = True
-        g = self.truth[-1][1] if self.truth else None
+        g = self.truth.last
         tip = float(np.linalg.norm(g[:3, 3] - self.target)) if g is not None and self.target is not None else math.nan
         rms = lambda v: float(np.sqrt(np.mean(np.square(v)))) if v else math.nan
         metrics = {"tip_error_m": tip, "ekf_position_rmse_m": rms(self.pos_err),
                    "ekf_orientation_rmse_rad": rms(self.ang_err), "insertion_length_m": self.insertion,
-                   "nees_mean": float(np.mean(self.nees)) if self.nees else math.nan}
+                   "nees_mean": float(np.mean(self.nees)) if self.nees else math.nan,
+                   "ekf_estimates_unjudged": float(self.unjudged)}
+        if self.unjudged:
+            self.get_logger().warning(f"{self.unjudged} estimate(s) not judged: no truth samples within "
+                                      f"{self.p['truth_gap_s']:g} s around their stamps")
         self.publish_metrics({k: v for k, v in metrics.items() if math.isfinite(v)})
         run_dir = os.environ.get("PLIANT_RUN_DIR")
         if run_dir and self.trace is not None:

@@ -5,6 +5,7 @@ true needle, tracker, EKF and controller stepped in one process, deterministic p
 from __future__ import annotations
 
 import math
+from bisect import bisect_right
 from collections import deque
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
@@ -194,6 +195,64 @@ def orientation_error(R_true: FloatArray, R_est: FloatArray) -> float:
     """Angle of R_trueᵀ R_est, rad."""
     c = (float(np.trace(R_true.T @ R_est)) - 1.0) / 2.0
     return math.acos(max(-1.0, min(1.0, c)))
+
+
+class TruthHistory:
+    """The true tip poses of a run, by stamp, for judging estimates at their own stamps.
+
+    :meth:`at` gives the truth at ``t`` only where it is known there: a sample at ``t``, or two
+    samples at most ``max_gap_s`` apart around it (position interpolated, orientation of the
+    nearer one). Across a longer gap in the truth (samples lost, a subscription matched late)
+    it gives None rather than a pose from another time: a loaded run once judged estimates
+    against a truth 0.27 s away and reported 1 mm of "EKF error"."""
+
+    def __init__(self, max_gap_s: float, keep: int = 4000) -> None:
+        if not (math.isfinite(max_gap_s) and max_gap_s > 0):
+            raise ConfigError(f"max_gap_s must be a positive finite number, got {max_gap_s!r}")
+        self.max_gap_s = float(max_gap_s)
+        self.keep = int(keep)
+        self.t: list[float] = []
+        self.g: list[FloatArray] = []
+
+    def __bool__(self) -> bool:
+        return bool(self.t)
+
+    @property
+    def newest(self) -> float:
+        """Stamp of the newest sample (−inf when there is none)."""
+        return self.t[-1] if self.t else -math.inf
+
+    @property
+    def last(self) -> FloatArray | None:
+        return self.g[-1] if self.g else None
+
+    def append(self, t: float, g: FloatArray) -> None:
+        """A sample stamped ``t``, not older than the newest (InputError otherwise)."""
+        if self.t and t < self.t[-1]:
+            raise InputError(f"truth stamped {t:.6f} s is older than the newest, {self.t[-1]:.6f} s")
+        self.t.append(float(t))
+        self.g.append(np.asarray(g, dtype=float))
+        if len(self.t) > 2 * self.keep:
+            del self.t[:self.keep], self.g[:self.keep]
+
+    def at(self, t: float, final: bool = False) -> FloatArray | None:
+        """The true pose at ``t``, or None where the truth is not known there. Past the newest
+        sample it waits (None) unless ``final``: then the newest within ``max_gap_s`` serves."""
+        i = bisect_right(self.t, t + 1e-9) - 1
+        if i < 0:
+            return None
+        t0, g0 = self.t[i], self.g[i]
+        if t - t0 <= 1e-9:
+            return g0
+        if i + 1 == len(self.t):
+            return g0 if final and t - t0 <= self.max_gap_s else None
+        t1, g1 = self.t[i + 1], self.g[i + 1]
+        if t1 - t0 > self.max_gap_s:
+            return None
+        w = (t - t0) / (t1 - t0)
+        g = (g0 if w <= 0.5 else g1).copy()
+        g[:3, 3] = (1.0 - w) * g0[:3, 3] + w * g1[:3, 3]
+        return g
 
 
 @dataclass
