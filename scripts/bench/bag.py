@@ -14,6 +14,7 @@
 
 from __future__ import annotations
 
+import argparse
 import json
 import os
 import resource
@@ -142,6 +143,8 @@ def pacing_baseline(n: int = 3000, period_s: float = 0.002) -> np.ndarray:
 
 
 def main() -> None:
+    argparse.ArgumentParser(prog="pliant bench bag", description=__doc__,
+                            formatter_class=argparse.RawDescriptionHelpFormatter).parse_args()
     rclpy.init(domain_id=int(DOMAIN))
     node = rclpy.create_node("bag_bench")
     ex = SingleThreadedExecutor()

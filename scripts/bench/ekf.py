@@ -7,6 +7,7 @@ for four, and the ratio of each to the goal, measured side by side in this run.
 
 from __future__ import annotations
 
+import argparse
 import time
 
 import numpy as np
@@ -35,6 +36,8 @@ def measure(max_substep: float, n: int = 5000) -> np.ndarray:
 
 
 def main() -> None:
+    argparse.ArgumentParser(prog="pliant bench ekf", description=__doc__,
+                            formatter_class=argparse.RawDescriptionHelpFormatter).parse_args()
     print(f"EKF step = predict 25 ms + update, 5,000 steps; goal ≤ {GOAL_MS} ms")
     for sub in (0.025, 0.00625):
         ms = measure(sub)

@@ -79,7 +79,8 @@ def step_response() -> dict[str, float]:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(prog="bench ekf_noise")
+    ap = argparse.ArgumentParser(prog="pliant bench ekf_noise", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--runs", type=int, default=30, help="seeded runs per cell (default 30)")
     args = ap.parse_args()
     m = args.runs

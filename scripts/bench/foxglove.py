@@ -15,6 +15,7 @@ to both runs (``scripts/pliant bench foxglove --set foxglove_bridge.scan_period_
 
 from __future__ import annotations
 
+import argparse
 import json
 import socket
 import subprocess
@@ -101,7 +102,9 @@ def run(with_client: bool, out: Path, extra: list[str], *, record: bool = False)
 
 def main() -> int:
     with tempfile.TemporaryDirectory(prefix="pliant-bench-foxglove-") as tmp:
-        extra = sys.argv[1:]  # e.g. --set foxglove_bridge.scan_period_s=2 (both runs)
+        # The rest goes to both runs' `pliant run`, e.g. --set foxglove_bridge.scan_period_s=2.
+        _, extra = argparse.ArgumentParser(prog="pliant bench foxglove", description=__doc__,
+                                           formatter_class=argparse.RawDescriptionHelpFormatter).parse_known_args()
         rows = [("no client", run(False, Path(tmp), extra)), ("every channel", run(True, Path(tmp), extra)),
                 ("recorder", run(False, Path(tmp), extra, record=True))]
     print("Foxglove bridge, default scenario (shape_ellipse), side by side:")

@@ -9,6 +9,7 @@ joined by a veth, as the multi-host tests do). Side by side in one run, DDS over
 
 from __future__ import annotations
 
+import argparse
 import json
 import os
 import subprocess
@@ -54,6 +55,8 @@ def needle(parts: list[tuple[Host, Host, tuple[str, ...], tuple[str, ...]]], out
 
 
 def main() -> int:
+    argparse.ArgumentParser(prog="pliant bench hosts", description=__doc__,
+                            formatter_class=argparse.RawDescriptionHelpFormatter).parse_args()
     why = unavailable()
     if why:
         print(f"bench hosts: {why}", file=sys.stderr)

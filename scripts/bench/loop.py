@@ -23,6 +23,7 @@ Options: ``--quick`` (skip the SingleThreadedExecutor comparison and the scaling
 
 from __future__ import annotations
 
+import argparse
 import json
 import os
 import subprocess
@@ -154,7 +155,11 @@ def fmt(v: Any, scale: float = 1.0, spec: str = ".2f") -> str:
 
 
 def main(argv: list[str]) -> int:
-    quick = "--quick" in argv
+    ap = argparse.ArgumentParser(prog="pliant bench loop", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--quick", action="store_true", help="only the default loops (no single-process or "
+                    "n_boundary 72/144 rows)")
+    quick = ap.parse_args(argv).quick
     base = 80 + (os.getpid() % 10)  # a domain id per run of this benchmark
     cases: list[tuple[str, str, str, list[str]]] = [
         ("shape_ellipse", "shape_ellipse", "events", []),

@@ -51,7 +51,8 @@ def tip_error(mode: str, k: int, run_dir: Path) -> float:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog="pliant bench needle", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seeds", type=int, default=10)
     a = ap.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix="pliant-needle-bench-"))

@@ -8,6 +8,7 @@
 
 from __future__ import annotations
 
+import argparse
 import json
 import math
 import sys
@@ -70,6 +71,8 @@ def comparison() -> None:
 
 
 def main() -> int:
+    argparse.ArgumentParser(prog="pliant bench planner", description=__doc__,
+                            formatter_class=argparse.RawDescriptionHelpFormatter).parse_args()
     timing()
     comparison()
     return 0

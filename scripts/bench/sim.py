@@ -9,6 +9,7 @@ disc's, so the default dt is stable for every size.
 
 from __future__ import annotations
 
+import argparse
 import math
 import sys
 import time
@@ -69,6 +70,8 @@ def make(nb: int, rings: int, fingers: bool) -> Simulator:
 
 
 def main() -> int:
+    argparse.ArgumentParser(prog="pliant bench sim", description=__doc__,
+                            formatter_class=argparse.RawDescriptionHelpFormatter).parse_args()
     print(f"deformable-object core benchmark: semi-implicit Euler, dt = {DT * 1e3:g} ms (the default)")
     print(f"numpy {np.__version__}; each figure is the best of 5 runs\n")
     per_spring = []

@@ -48,7 +48,8 @@ def moves(n: int, control: str, preload: float | None) -> dict[str, float]:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(prog="bench target_path")
+    ap = argparse.ArgumentParser(prog="pliant bench target_path", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--moves", type=int, default=24, help="seeded moves per cell (default 24)")
     n = ap.parse_args().moves
     shipped = float(scenario_params()[2][0].get("preload", CONTROL_PARAMS["preload"].default))

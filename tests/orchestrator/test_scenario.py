@@ -272,3 +272,27 @@ def test_the_topics_table_has_a_row_per_topic() -> None:
     table = topics_markdown(c)
     for t in c.topics.values():
         assert f"| `{t.name}` | `{t.type}` |" in table
+
+
+def test_every_benchmark_says_what_it_measures_and_refuses_unknown_options() -> None:
+    # `bench loop --help` once ran the whole four-minute benchmark: no bench parsed its options.
+    import subprocess
+    import sys
+
+    from pliant_orchestrator.cli import bench_names
+    from pliant_orchestrator.scenario import project_root
+
+    names = bench_names()
+    assert {"loop", "sim", "bag", "needle"} <= set(names)
+
+    def bench(*args: str) -> subprocess.CompletedProcess[str]:
+        return subprocess.run([sys.executable, "-m", "pliant_orchestrator.cli", "bench", *args], cwd=project_root(),
+                              capture_output=True, text=True, timeout=120, check=False)
+
+    for name in names:
+        res = bench(name, "--help")
+        assert res.returncode == 0 and f"usage: pliant bench {name}" in res.stdout, (name, res.stderr[-500:])
+    res = bench("loop", "--quik")
+    assert res.returncode == 2 and "unrecognized arguments: --quik" in res.stderr
+    res = bench("nosuch")
+    assert res.returncode != 0 and "unknown benchmark 'nosuch'; available: " in res.stderr

@@ -262,14 +262,18 @@ def cmd_test(args: argparse.Namespace) -> int:
     return 0
 
 
+def bench_names() -> list[str]:
+    from pliant_orchestrator.scenario import project_root
+
+    return sorted(p.stem for p in (project_root() / "scripts" / "bench").glob("*.py") if not p.stem.startswith("_"))
+
+
 def cmd_bench(args: argparse.Namespace) -> int:
     from pliant_orchestrator.scenario import project_root
 
-    bench_dir = project_root() / "scripts" / "bench"
-    script = bench_dir / f"{args.name}.py"
-    if not script.is_file():
-        names = sorted(p.stem for p in bench_dir.glob("*.py"))
-        raise PliantError(f"unknown benchmark {args.name!r}; available: {', '.join(names)}")
+    script = project_root() / "scripts" / "bench" / f"{args.name}.py"
+    if args.name not in bench_names():
+        raise PliantError(f"unknown benchmark {args.name!r}; available: {', '.join(bench_names())}")
     return subprocess.run([sys.executable, str(script), *args.bench_args], check=False).returncode
 
 
@@ -400,7 +404,8 @@ def build_parser() -> argparse.ArgumentParser:
     g.set_defaults(func=cmd_docs)
 
     b = sub.add_parser("bench", help="run a benchmark from scripts/bench (e.g. sim)")
-    b.add_argument("name")
+    b.add_argument("name", help=f"the benchmark: one of {', '.join(bench_names())} "
+                   "(`bench NAME --help` says what it measures and its options)")
     b.add_argument("bench_args", nargs=argparse.REMAINDER)
     b.set_defaults(func=cmd_bench)
 
