@@ -87,12 +87,12 @@ class Player(PliantNode):
         except re.error as exc:
             raise ConfigError(f"player: include/exclude is not a valid regular expression: {exc}") from None
         self.remap: dict[str, str] = {}
-        for item in filter(None, (r.strip() for r in str(p["remap"]).split(","))):
+        for item in filter(None, (r.strip() for r in p.remap.split(","))):
             src, sep, dst = item.partition(":=")
             if not sep or not src or not dst:
                 raise ConfigError(f"player: remap entries are FROM:=TO, got {item!r}")
             self.remap[src] = dst
-        self.only = {t.strip() for t in str(p["topics"]).split(",") if t.strip()}
+        self.only = {t.strip() for t in p.topics.split(",") if t.strip()}
         self.p = p
         self.path = Path(p["bag"])
         self.bag = Bag(self.path)  # BagError (a ConfigError-like ValueError) → exit 2
@@ -123,19 +123,19 @@ class Player(PliantNode):
         last_ts = max((ts for _, ts, _ in read_messages(self.reader, self.conns)), default=0) if first else 0
         if first is None:
             raise BagError(f"{self.path}: the selected topics hold no message")
-        self.t0 = first[1] + int(float(p["start_offset_s"]) * 1e9)
+        self.t0 = first[1] + int(p.start_offset_s * 1e9)
         end = last_ts
-        if float(p["duration_s"]) > 0:
-            end = min(end, self.t0 + int(float(p["duration_s"]) * 1e9))
+        if p.duration_s > 0:
+            end = min(end, self.t0 + int(p.duration_s * 1e9))
         self.t_end = end
-        self.rate = float(p["rate"])
+        self.rate = p.rate
         self.stream: Iterator[tuple[Connection, int, bytes]] = self.open_stream()
         self.pending: tuple[Connection, int, bytes] | None = None
-        self.paused = bool(p["start_paused"])
+        self.paused = p.start_paused
         self.wall0: int | None = None   # node time (ns) at which bag time t0 plays
         self.pause_at: int | None = None
         self.created = self.now_ns()
-        self.start_after = self.created + int(float(p["delay_s"]) * 1e9)
+        self.start_after = self.created + int(p.delay_s * 1e9)
         self.played = 0
         self.loops = 0
         self.bag_now = self.t0
@@ -143,7 +143,7 @@ class Player(PliantNode):
         self.pub_clock = publisher(self, "clock") if p["clock"] else None
         if self.pub_clock is not None:
             self.pub_names[self.pub_clock.topic_name] = self.pub_clock
-        self.wait_for = [t.strip() for t in str(p["wait_for"]).split(",") if t.strip()]
+        self.wait_for = [t.strip() for t in p.wait_for.split(",") if t.strip()]
         unknown = [t for t in self.wait_for if t not in self.pub_names]
         if unknown:
             raise ConfigError(f"player: wait_for names topic(s) {unknown} that are not played; played: "
@@ -156,9 +156,9 @@ class Player(PliantNode):
         self.wake = threading.Event()
         self.stopping = False
         self.thread = threading.Thread(target=self.play_loop, name="player", daemon=True)
-        self.clock_timer = self.create_timer(1.0 / float(p["clock_rate_hz"]), self.tick_clock) \
+        self.clock_timer = self.create_timer(1.0 / p.clock_rate_hz, self.tick_clock) \
             if self.pub_clock is not None else None
-        period = float(p["progress_period_s"])
+        period = p.progress_period_s
         self.progress_timer = self.create_timer(period, self.progress) if period > 0 else None
         self.thread.start()
         self.get_logger().info(f"playing {self.path}: {len(self.pubs)} topics, {(end - self.t0) * 1e-9:.3f} s "
@@ -213,10 +213,10 @@ class Player(PliantNode):
         if self.wall0 is None:
             waiting = self.still_waiting(now)
             if waiting:
-                if (now - self.start_after) * 1e-9 < float(self.p["wait_timeout_s"]):
+                if (now - self.start_after) * 1e-9 < self.p.wait_timeout_s:
                     return 0.02
                 self.get_logger().warning(f"playing without: {'; '.join(waiting)} (wait_timeout_s "
-                                          f"{float(self.p['wait_timeout_s']):g} s passed)")
+                                          f"{self.p.wait_timeout_s:g} s passed)")
             matched = {n: p.get_subscription_count() for n, p in sorted(self.pub_names.items())}
             self.get_logger().info(f"starting after {(now - self.created) * 1e-9:.2f} s; matched subscribers: "
                                    + ", ".join(f"{n} {c}" for n, c in matched.items()))
@@ -226,7 +226,7 @@ class Player(PliantNode):
             self.publish_one(m)
         m = self.next_message()
         if m is None:
-            if self.p["loop"]:
+            if self.p.loop:
                 self.loops += 1
                 self.stream = self.open_stream()
                 self.wall0 = now
@@ -247,18 +247,18 @@ class Player(PliantNode):
         for name in self.wait_for:
             if self.pub_names[name].get_subscription_count() < 1:
                 out.append(f"a subscriber on {name}")
-        need = int(self.p["wait_for_subscribers"])
+        need = self.p.wait_for_subscribers
         for name, pub in sorted(self.pub_names.items()):
             if need and pub.get_subscription_count() < need:
                 out.append(f"{need} subscribers on {name}")
-        if self.p["match_existing"]:
-            young = (now - self.created) * 1e-9 < float(self.p["discovery_s"])
+        if self.p.match_existing:
+            young = (now - self.created) * 1e-9 < self.p.discovery_s
             for (matched, listed), name in zip(state, sorted(self.pub_names), strict=True):
                 if matched < listed:
                     out.append(f"{listed - matched} listed subscriber(s) of {name} to match")
                 elif listed == 0 and young:
                     out.append(f"discovery of subscribers on {name}")
-            if not out and (now - self.match_since) * 1e-9 < float(self.p["settle_s"]):
+            if not out and (now - self.match_since) * 1e-9 < self.p.settle_s:
                 out.append("matching to settle")
         return out
 

@@ -99,12 +99,12 @@ class Recorder(PliantNode):
         except (ValueError, re.error) as exc:
             raise ConfigError(f"recorder: custom_data must be a JSON object and include/exclude valid regular "
                               f"expressions ({exc})") from None
-        self.explicit = {t.strip() for t in str(p["topics"]).split(",") if t.strip()}
-        self.all_topics = bool(p["all_topics"])
+        self.explicit = {t.strip() for t in p.topics.split(",") if t.strip()}
+        self.all_topics = p.all_topics
         self.contract = contract_matcher()
-        self.depth = int(p["depth"])
-        self.take_batch = int(p["take_batch"])
-        out = str(p["output"])
+        self.depth = p.depth
+        self.take_batch = p.take_batch
+        out = p.output
         if not out:
             run_dir = os.environ.get("PLIANT_RUN_DIR")
             out = str(Path(run_dir) / "bag") if run_dir else f"bag_{datetime.now():%Y%m%d-%H%M%S}"
@@ -118,7 +118,7 @@ class Recorder(PliantNode):
         self.skipped: set[str] = set()
         self.closed = False
         self.subscribe_contract()
-        self.scan_timer = self.create_timer(float(p["scan_period_s"]), self.scan)
+        self.scan_timer = self.create_timer(p.scan_period_s, self.scan)
         self.report_timer = self.create_timer(5.0, self.report)
         self.flush_timer = self.create_timer(1.0, self.writer.flush)
         which = ", ".join(sorted(self.explicit)) if self.explicit else (

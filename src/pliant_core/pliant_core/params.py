@@ -10,13 +10,13 @@ the same :class:`Param`.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NoReturn
 
 from pliant_core.errors import ConfigError
 
-__all__ = ["Param", "check_value", "resolve_table"]
+__all__ = ["Param", "Values", "check_value", "resolve_table"]
 
 
 @dataclass(frozen=True)
@@ -26,6 +26,50 @@ class Param:
     lo: float | None = None
     hi: float | None = None
     choices: tuple[str, ...] = ()
+
+
+class Values(Mapping[str, Any]):
+    """A table's checked values, read-only: by attribute (``p.kp``) or by name (``p["kp"]``).
+
+    Each value already has its parameter's type (a float parameter given as 1 is 1.0), so a
+    reader needs no cast. A live parameter's new value reaches the code that uses it through
+    its ``apply`` callback, never by writing here; :meth:`with_values` gives a changed copy.
+    """
+
+    __slots__ = ("_values",)
+
+    def __init__(self, values: Mapping[str, Any]) -> None:
+        object.__setattr__(self, "_values", dict(values))
+
+    def __getitem__(self, name: str) -> Any:
+        return self._values[name]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._values)
+
+    def __len__(self) -> int:
+        return len(self._values)
+
+    def __getattr__(self, name: str) -> Any:
+        try:
+            return self._values[name]
+        except KeyError:
+            raise AttributeError(f"no parameter {name!r}; known: {', '.join(self._values)}") from None
+
+    def __setattr__(self, name: str, value: Any) -> NoReturn:
+        raise AttributeError(f"parameter values are read-only (setting {name!r})")
+
+    def __repr__(self) -> str:
+        return f"Values({self._values!r})"
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, Mapping) and dict(self.items()) == dict(other.items())
+
+    __hash__ = None  # type: ignore[assignment]
+
+    def with_values(self, more: Mapping[str, Any]) -> Values:
+        """A copy with ``more``'s values added or replacing these (not checked again)."""
+        return Values({**self._values, **more})
 
 
 def check_value(name: str, p: Param, value: Any) -> Any:
@@ -59,12 +103,12 @@ def check_value(name: str, p: Param, value: Any) -> Any:
     return value
 
 
-def resolve_table(table: Mapping[str, Param], params: Mapping[str, Any], what: str) -> dict[str, Any]:
+def resolve_table(table: Mapping[str, Param], params: Mapping[str, Any], what: str) -> Values:
     """Defaults of ``table`` overlaid with ``params``; unknown names and bad values raise ConfigError."""
     unknown = set(params) - set(table)
     if unknown:
         raise ConfigError(f"unknown {what} parameter(s) {sorted(unknown)}; known: {', '.join(table)}")
-    out = {k: p.default for k, p in table.items()}
+    out = {k: list(p.default) if isinstance(p.default, list) else p.default for k, p in table.items()}
     for k, v in params.items():
         out[k] = check_value(k, table[k], v)
-    return out
+    return Values(out)

@@ -23,7 +23,7 @@ class SimNeedleActuator:
         known = {k: v for k, v in params.items() if k in ACTUATOR_PARAMS}
         p = resolve_table(ACTUATOR_PARAMS, known, "needle actuator backend sim")
         self.g = entry_pose(p)
-        self.kappa = float(p["true_curvature"])
+        self.kappa = p.true_curvature
         self.insertion = 0.0
         self.rotation = 0.0
         self.enabled = False

@@ -75,22 +75,22 @@ class DeformableSim(PliantNode):
         self.p = declare_table(self, NODE_PARAMS)
         self.sim_params = declare_table(self, SIM_PARAMS)
         self.sim = build_simulator(self.sim_params)  # ConfigError → clear message, exit code 2
-        self.frame = str(self.p["frame_id"])
+        self.frame = self.p.frame_id
         self.state_writer: cv.FingerStateWriter | None = None  # fingers/state, serialized from a template
         self.boundary_writer: cv.PolygonWriter | None = None  # object/boundary, likewise
-        self.rtf = float(self.p["real_time_factor"])
-        nominal = self.rtf / float(self.p["publish_rate_hz"]) / self.sim.cfg.dt
+        self.rtf = self.p.real_time_factor
+        nominal = self.rtf / self.p.publish_rate_hz / self.sim.cfg.dt
         # A stalled process must not integrate a long stretch on one stale command (it would
         # open a closed loop): past two nominal ticks, sim time slows down instead.
-        max_steps = int(self.p["max_steps_per_tick"]) or max(1, math.ceil(2 * nominal))
-        lag = float(self.p["lockstep_max_lag_s"])
-        if lag > 0 and not self.p["publish_clock"]:
+        max_steps = self.p.max_steps_per_tick or max(1, math.ceil(2 * nominal))
+        lag = self.p.lockstep_max_lag_s
+        if lag > 0 and not self.p.publish_clock:
             self.get_logger().info(f"lockstep_max_lag_s {lag:g} s ignored: without /clock the other nodes "
                                    "follow wall time, which cannot wait")
             lag = 0.0
         self.pacer = Pacer(self.sim.cfg.dt, self.rtf, max_steps, lag,
-                           float(self.p["lockstep_release_s"]), wall_origin=self.wall_s())
-        tick = self.rtf / float(self.p["publish_rate_hz"])
+                           self.p.lockstep_release_s, wall_origin=self.wall_s())
+        tick = self.rtf / self.p.publish_rate_hz
         if self.pacer.lockstep and self.pacer.max_lag_s < tick + 2 * self.sim.cfg.dt:
             self.get_logger().warning(
                 f"lockstep_max_lag_s {self.pacer.max_lag_s:g} s is below one publish interval of sim time "
@@ -99,7 +99,7 @@ class DeformableSim(PliantNode):
         self.latency = LoopLatency()  # wall time from a finger state to the command answering it
         self.lag_max = 0.0  # the oldest command (sim time behind its stamp) since the last status
         self.status_t = (self.wall_s(), self.sim.t)  # achieved real-time factor since the last status
-        self.paused = bool(self.p["start_paused"])
+        self.paused = self.p.start_paused
         # (wall, sim) when sim time started running: the run's achieved real-time factor.
         self.run_origin: tuple[float, float] | None = None if self.paused else (self.wall_s(), self.sim.t)
         if self.paused:
@@ -112,19 +112,19 @@ class DeformableSim(PliantNode):
         self.pub_fingers = publisher(self, "finger_state")
         self.pub_markers = publisher(self, "object_markers")
         self.pub_status = publisher(self, "sim_status")
-        self.pub_clock = publisher(self, "clock") if self.p["publish_clock"] else None
+        self.pub_clock = publisher(self, "clock") if self.p.publish_clock else None
         # Raw: read by a JointStateReader (the decentralized graph sends 3,600 commands/s).
         self.reader = cv.JointStateReader()
         self.sub_cmd = subscription(self, "finger_command", self.on_command_raw, raw=True)
-        self.guard = CommanderGuard(self, self.sub_cmd.topic_name, str(self.p["commanders"]), "fingers",
+        self.guard = CommanderGuard(self, self.sub_cmd.topic_name, self.p.commanders, "fingers",
                                     recheck_s=0.05)
         self.holding_for_stranger = False
         self.rejected_calls = 0
         self.sub_place = subscription(self, "finger_placement", self.on_placement)
         self.srv = [service(self, "sim_reset", self.on_reset), service(self, "sim_pause", self.on_pause),
                     service(self, "sim_resume", self.on_resume)]
-        self.timer = self.create_timer(1.0 / float(self.p["publish_rate_hz"]), self.tick)
-        rate = float(self.p["marker_rate_hz"])
+        self.timer = self.create_timer(1.0 / self.p.publish_rate_hz, self.tick)
+        rate = self.p.marker_rate_hz
         self.marker_timer = self.create_timer(1.0 / rate, self.publish_markers) if rate > 0 else None
         # Status and metrics once per simulated second (at most 10 Hz of wall time).
         self.status_timer = self.create_timer(max(0.1, 1.0 / self.rtf), self.publish_status)
@@ -136,7 +136,7 @@ class DeformableSim(PliantNode):
             f"real-time factor {self.rtf:g}"
             + (f", lockstep within {self.pacer.max_lag_s:g} s of the commands" if self.pacer.lockstep else "")
         )
-        self.checkpoint_period = float(self.p["checkpoint_period_s"])
+        self.checkpoint_period = self.p.checkpoint_period_s
         self.last_checkpoint = -math.inf
         if self.checkpoint_period > 0:
             self.resume()
@@ -167,7 +167,7 @@ class DeformableSim(PliantNode):
             # (one checkpoint period and two ticks after this checkpoint), not by the whole
             # outage: the world stood still meanwhile, and a 7 s restart on a loaded machine
             # had jumped every clock (and the planners' tasks) 7 s ahead.
-            ahead = self.checkpoint_period + 2.0 / float(self.p["publish_rate_hz"])
+            ahead = self.checkpoint_period + 2.0 / self.p.publish_rate_hz
             t = float(snap["t"]) + (0.0 if paused else min(outage, ahead) * self.rtf)
             sim.restore(snap, t)
             accepted, rejected = int(state["accepted"]), int(state["rejected"])
@@ -353,18 +353,18 @@ class DeformableSim(PliantNode):
             self.get_logger().warning(f"rejected finger placement {nodes}: {exc}")
             return
         self.pacer.forget()
-        self.get_logger().info(f"fingers placed at boundary points {nodes} ({self.sim_params['finger_mode']}), "
+        self.get_logger().info(f"fingers placed at boundary points {nodes} ({self.sim_params.finger_mode}), "
                                f"holding, at sim time {self.sim.t:.3f} s")
         self.publish_state()
 
     def refused_call(self, service_id: str, res: Trigger.Response) -> bool:
         name = self.srv[("sim_reset", "sim_pause", "sim_resume").index(service_id)].service_name
-        strangers = foreign_clients(self, name, str(self.p["service_clients"]))
+        strangers = foreign_clients(self, name, self.p.service_clients)
         if not strangers:
             return False
         self.rejected_calls += 1
         res.success = False
-        res.message = (f"refused: {', '.join(strangers)} also call(s) {name} (allowed: {self.p['service_clients']}); "
+        res.message = (f"refused: {', '.join(strangers)} also call(s) {name} (allowed: {self.p.service_clients}); "
                        "nothing changed")
         self.get_logger().error(res.message)
         return True

@@ -49,22 +49,22 @@ class FingerControllerNode(PliantNode):
         sim_params = declare_table(self, SIM_PARAMS)
         self.ctrl, self.ids, self.p = make_controller(p, sim_params)
         self.ids_arr = np.asarray(self.ids)
-        self.model = object_model(sim_params, self.p["model_stiffness_scale"]) if self.p["feedforward"] else None
+        self.model = object_model(sim_params, self.p.model_stiffness_scale) if self.p.feedforward else None
         self.guard = contact_guard(sim_params)
         self.desired: np.ndarray | None = None
-        self.gate = AnswerGate(1.0 / float(self.p["control_rate_hz"]))
+        self.gate = AnswerGate(1.0 / self.p.control_rate_hz)
         self.writer = cv.FingerCommandWriter(self.ids, "position" if self.ctrl.mode == "position" else "force", "world")
         self.reader = cv.JointStateReader()  # raw: 36 nodes each read every 72-joint state
         self.sub_s = subscription(self, "finger_state", self.on_state_raw, raw=True, latest_only=True)
         self.contacts_reader = cv.PosePointsReader()  # raw: 36 nodes each read the 36 desired contacts
         self.sub_d = subscription(self, "shape_desired_contacts", self.on_desired_raw, raw=True)
         self.get_logger().info(f"{self.ctrl.mode} control of fingers {self.ids[0]}..{self.ids[-1]} "
-                               f"({len(self.ids)} fingers) at {self.p['control_rate_hz']:g} Hz")
+                               f"({len(self.ids)} fingers) at {self.p.control_rate_hz:g} Hz")
 
     def shape_gain_setter(self, name: str) -> Callable[[Any], None]:
         def apply(value: Any) -> None:
             self.ctrl.set_gains(**{name: value})
-            self.p[name] = value
+            self.p = self.p.with_values({name: value})
         return apply
 
     def on_state_raw(self, raw: bytes) -> None:

@@ -42,9 +42,9 @@ class FingerDriver(PliantNode):
     def __init__(self, **node_options: Any) -> None:
         super().__init__("finger_driver", **node_options)
         self.p = declare_table(self, DRIVER_PARAMS)
-        self.device: FingerBackend = load_device(self, "finger", str(self.p["backend"]), self.p)
+        self.device: FingerBackend = load_device(self, "finger", self.p.backend, self.p)
         self.n = int(self.device.n_fingers)
-        self.dt = 1.0 / float(self.p["rate_hz"])
+        self.dt = 1.0 / self.p.rate_hz
         self.device.enable()
         self.reading: FingerReading = self.device.step(0.0)
         self.start = self.reading.positions.copy()
@@ -53,9 +53,9 @@ class FingerDriver(PliantNode):
         self.rejected = 0
         self.pub = publisher(self, "finger_state")
         self.sub = subscription(self, "finger_command", self.on_command)
-        self.guard = CommanderGuard(self, self.sub.topic_name, str(self.p["commanders"]), "fingers")
+        self.guard = CommanderGuard(self, self.sub.topic_name, self.p.commanders, "fingers")
         self.timer = self.create_timer(self.dt, self.tick)
-        self.get_logger().info(f"finger driver ({self.p['backend']}): {self.n} fingers, holding until commanded")
+        self.get_logger().info(f"finger driver ({self.p.backend}): {self.n} fingers, holding until commanded")
 
     def now_s(self) -> float:
         return float(self.get_clock().now().nanoseconds) * 1e-9
@@ -70,13 +70,13 @@ class FingerDriver(PliantNode):
             ids, values, mode = cv.parse_finger_joints(msg, self.n)
             if mode == "position":
                 far = np.linalg.norm(values - self.start[ids], axis=1)
-                if np.any(far > float(self.p["finger_reach"])):
+                if np.any(far > self.p.finger_reach):
                     raise InputError(f"a target is {far.max():.4g} m from its start; reach is "
-                                     f"{self.p['finger_reach']} m")
+                                     f"{self.p.finger_reach} m")
             else:
                 mag = np.linalg.norm(values, axis=1)
-                if np.any(mag > float(self.p["finger_force_limit"])):
-                    raise InputError(f"a force is {mag.max():.4g} N; limit {self.p['finger_force_limit']} N")
+                if np.any(mag > self.p.finger_force_limit):
+                    raise InputError(f"a force is {mag.max():.4g} N; limit {self.p.finger_force_limit} N")
             self.device.command(list(ids), values, mode)
         except InputError as exc:
             self.rejected += 1
@@ -87,7 +87,7 @@ class FingerDriver(PliantNode):
 
     def tick(self) -> None:
         now = self.now_s()
-        if not self.holding and (self.last_cmd is None or now - self.last_cmd > float(self.p["command_timeout_s"])):
+        if not self.holding and (self.last_cmd is None or now - self.last_cmd > self.p.command_timeout_s):
             self.device.hold()
             self.holding = True
         try:
@@ -98,7 +98,7 @@ class FingerDriver(PliantNode):
             self.get_logger().error(f"finger device failed, fingers held: {exc}", throttle_duration_sec=2.0)
             return
         r = self.reading
-        self.pub.publish(cv.finger_state(cv.header(self.get_clock().now().to_msg(), str(self.p["frame_id"])),
+        self.pub.publish(cv.finger_state(cv.header(self.get_clock().now().to_msg(), self.p.frame_id),
                                          r.positions, r.velocities, r.forces))
 
     def destroy_node(self) -> None:

@@ -47,7 +47,7 @@ class Fuzzer(PliantNode):
     def __init__(self, **node_options: Any) -> None:
         super().__init__("pliant_fuzzer", **node_options)
         self.p = declare_table(self, FUZZ_PARAMS)
-        self.targets = [_Target(n, i) for n, i in parse_targets(str(self.p["topics"]))]
+        self.targets = [_Target(n, i) for n, i in parse_targets(self.p.topics)]
         for t in self.targets:
             qos = qos_profile(topic(t.id).qos)
             qos.depth = 1
@@ -63,7 +63,7 @@ class Fuzzer(PliantNode):
         self.unsendable = 0
         self.unmatched: list[str] = []
         self.skipped: list[str] = []
-        self.timer = self.create_timer(float(self.p["gap_s"]), self.tick, clock=self.steady)
+        self.timer = self.create_timer(self.p.gap_s, self.tick, clock=self.steady)
         self.get_logger().info(f"fuzzing {len(self.targets)} topics once samples arrive: "
                                f"{', '.join(t.name for t in self.targets) or 'none'}")
 
@@ -80,12 +80,12 @@ class Fuzzer(PliantNode):
             first = min((t.sample_s for t in self.targets if t.sample is not None), default=None)
             up = first is not None and now - first >= DISCOVERY_S
             have = all(t.sample is not None or (up and self.count_publishers(t.name) == 0) for t in self.targets)
-            if have or now - self.t0 >= float(self.p["wait_s"]):
+            if have or now - self.t0 >= self.p.wait_s:
                 missing = [t.name for t in self.targets if t.sample is None]
                 if missing:
-                    self.get_logger().warning(f"no genuine sample within {self.p['wait_s']:g} s on "
+                    self.get_logger().warning(f"no genuine sample within {self.p.wait_s:g} s on "
                                               f"{', '.join(missing)}: fuzzing their default message")
-                self.phase, self.go_at = "armed", now + float(self.p["start_after_s"])
+                self.phase, self.go_at = "armed", now + self.p.start_after_s
         elif self.phase == "armed" and now >= self.go_at:
             self.phase = "topics"
             self.begin_topic(now)
@@ -105,11 +105,11 @@ class Fuzzer(PliantNode):
             self.begin_topic(now)
             return
         sample = cv.to_plain(t.sample if t.sample is not None else t.cls())
-        rng = random.Random(int(self.p["seed"]) * 7919 + self.current)
-        limit = int(self.p["per_topic"]) or None
+        rng = random.Random(self.p.seed * 7919 + self.current)
+        limit = self.p.per_topic or None
         self.queue = variants(sample, rng, limit)
         self.pub = self.create_publisher(t.cls, t.name, t.qos)
-        self.match_until = now + float(self.p["match_s"])
+        self.match_until = now + self.p.match_s
 
     def step(self, now: float) -> None:
         t = self.targets[self.current]
@@ -117,7 +117,7 @@ class Fuzzer(PliantNode):
             return
         if self.pub.get_subscription_count() == 0 and t.name not in self.unmatched:
             self.unmatched.append(t.name)
-            self.get_logger().warning(f"{t.name}: no subscriber matched within {self.p['match_s']:g} s; "
+            self.get_logger().warning(f"{t.name}: no subscriber matched within {self.p.match_s:g} s; "
                                       "publishing anyway")
         if self.queue:
             v = self.queue.pop(0)

@@ -41,20 +41,20 @@ class MagneticTracker(PliantNode):
     def __init__(self, **node_options: Any) -> None:
         super().__init__("magnetic_tracker", **node_options)
         self.p = declare_table(self, TRACKER_PARAMS)
-        self.backend = str(self.p["backend"])
+        self.backend = self.p.backend
         self.device: TrackerBackend = load_device(self, "tracker", self.backend, self.p)
         self.truth: Any = None
         self.last_sample_t: float | None = None
         self.queue: deque[tuple[float, Any, TrackerSample, str]] = deque()
         self.samples = self.lost = 0  # samples taken, and those not visible: tracker_lost_fraction
-        self.latency = float(self.p["latency_s"]) if self.device.needs_truth else 0.0
+        self.latency = self.p.latency_s if self.device.needs_truth else 0.0
         self.pub_pose = publisher(self, "tracker_pose")
         self.pub_status = publisher(self, "tracker_status")
         if self.device.needs_truth:
             self.sub = subscription(self, "needle_tip_truth", self.on_truth)
-        self.timer = self.create_timer(1.0 / float(self.p["rate_hz"]), self.tick)
+        self.timer = self.create_timer(1.0 / self.p.rate_hz, self.tick)
         self.release = self.create_timer(0.002, self.publish_due) if self.latency > 0 else None
-        self.get_logger().info(f"magnetic tracker ({self.backend}) at {self.p['rate_hz']:g} Hz")
+        self.get_logger().info(f"magnetic tracker ({self.backend}) at {self.p.rate_hz:g} Hz")
 
     def on_truth(self, msg: PoseStamped) -> None:
         # A truth stamped far ahead once became last_sample_t: no sample was taken again until
@@ -79,7 +79,7 @@ class MagneticTracker(PliantNode):
             t = cv.seconds_from_stamp(stamp)
             # One sample per period of the truth's own time: a sim-time timer can fire twice on
             # one clock step, and two noisy samples of one instant would be double-counted.
-            if self.last_sample_t is not None and t - self.last_sample_t < 0.999 / float(self.p["rate_hz"]):
+            if self.last_sample_t is not None and t - self.last_sample_t < 0.999 / self.p.rate_hz:
                 return
             self.last_sample_t = t
         else:
@@ -94,7 +94,7 @@ class MagneticTracker(PliantNode):
             error = f"not visible: driver error: {exc}"
         self.samples += 1
         self.lost += 0 if sample.visible else 1
-        if self.samples % max(1, round(float(self.p["rate_hz"]))) == 0:  # about once a second
+        if self.samples % max(1, round(self.p.rate_hz)) == 0:  # about once a second
             self.publish_metrics({"tracker_lost_fraction": self.lost / self.samples})
         self.queue.append((now.nanoseconds * 1e-9 + self.latency, stamp, sample, error))
         if self.release is None:

@@ -41,37 +41,37 @@ class NeedleActuator(PliantNode):
         super().__init__("needle_actuator", **node_options)
         self.p = declare_table(self, {**ACTUATOR_PARAMS, **PACING_PARAMS})
         self.act = make_actuator(self.p)  # ConfigError → exit 2 with the reason
-        self.device: NeedleActuatorBackend = load_device(self, "needle_actuator", str(self.p["backend"]), self.p)
-        self.kappa = float(self.p["true_curvature"])
+        self.device: NeedleActuatorBackend = load_device(self, "needle_actuator", self.p.backend, self.p)
+        self.kappa = self.p.true_curvature
         self.reading = ActuatorReading(0.0, 0.0, 0.0, 0.0)
         self.fault: str | None = None
-        self.dt = 1.0 / float(self.p["rate_hz"])
-        self.rtf = float(self.p["real_time_factor"])
+        self.dt = 1.0 / self.p.rate_hz
+        self.rtf = self.p.real_time_factor
         self.sim_t = 0.0
-        self.publish_every = max(1, round(float(self.p["rate_hz"]) / float(self.p["publish_rate_hz"])))
-        lag = float(self.p["lockstep_max_lag_s"])
-        if lag > 0 and (self.p["backend"] != "sim" or not self.p["publish_clock"]):
+        self.publish_every = max(1, round(self.p.rate_hz / self.p.publish_rate_hz))
+        lag = self.p.lockstep_max_lag_s
+        if lag > 0 and (self.p.backend != "sim" or not self.p.publish_clock):
             # The same parameter files serve a real device: it cannot wait for its controller.
-            self.get_logger().info(f"lockstep_max_lag_s {lag:g} s ignored: backend {self.p['backend']!r}"
-                                   f"{'' if self.p['publish_clock'] else ' without /clock'} runs in real time")
+            self.get_logger().info(f"lockstep_max_lag_s {lag:g} s ignored: backend {self.p.backend!r}"
+                                   f"{'' if self.p.publish_clock else ' without /clock'} runs in real time")
             lag = 0.0
         # A stalled process slows sim time rather than jumping on a stale command.
-        self.pacer = Pacer(self.dt, self.rtf, 2 * self.publish_every, lag, float(self.p["lockstep_release_s"]),
+        self.pacer = Pacer(self.dt, self.rtf, 2 * self.publish_every, lag, self.p.lockstep_release_s,
                            wall_origin=self.wall_s())
         self.pub_joints = publisher(self, "needle_joint_states")
         self.pub_status = publisher(self, "needle_actuator_status")
         self.pub_truth = publisher(self, "needle_tip_truth")
-        self.pub_clock = publisher(self, "clock") if self.p["publish_clock"] else None
+        self.pub_clock = publisher(self, "clock") if self.p.publish_clock else None
         self.sub = subscription(self, "needle_command", self.on_command)
-        self.guard = CommanderGuard(self, self.sub.topic_name, str(self.p["commanders"]), "axes")
+        self.guard = CommanderGuard(self, self.sub.topic_name, self.p.commanders, "axes")
         self.srv = [service(self, "needle_estop", self.on_estop), service(self, "needle_reset_estop", self.on_reset)]
         self.timer = self.create_timer(self.publish_every * self.dt / self.rtf, self.tick)
         self.status_timer = self.create_timer(0.5, self.publish_status)
         try:
             self.device.enable()  # only now, after configuration; at rest until commanded
         except Exception as exc:
-            raise ConfigError(f"the {self.p['backend']} actuator cannot be enabled: {exc}") from None
-        self.get_logger().info(f"needle actuator ({self.p['backend']}): travel {self.act.lim.travel * 1e3:.0f} mm, "
+            raise ConfigError(f"the {self.p.backend} actuator cannot be enabled: {exc}") from None
+        self.get_logger().info(f"needle actuator ({self.p.backend}): travel {self.act.lim.travel * 1e3:.0f} mm, "
                                f"≤ {self.act.lim.max_speed * 1e3:.1f} mm/s, ≤ {self.act.lim.max_rotation_speed:.2f} "
                                f"rad/s; true curvature {self.kappa:g} 1/m; at rest until commanded")
 

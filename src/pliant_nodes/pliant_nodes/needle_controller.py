@@ -54,9 +54,9 @@ class NeedleController(PliantNode):
         self.sub_e = subscription(self, "needle_estimate", self.on_estimate)
         self.sub_t = subscription(self, "needle_target", self.on_target)
         self.sub_j = subscription(self, "needle_joint_states", self.on_joints)
-        self.timer = self.create_timer(1.0 / float(self.p["control_rate_hz"]), self.tick)
-        self.get_logger().info(f"needle controller: curvature {self.p['curvature']:g} 1/m (nominal), insertion "
-                               f"{self.p['insertion_speed'] * 1e3:g} mm/s; waiting for a target and an estimate")
+        self.timer = self.create_timer(1.0 / self.p.control_rate_hz, self.tick)
+        self.get_logger().info(f"needle controller: curvature {self.p.curvature:g} 1/m (nominal), insertion "
+                               f"{self.p.insertion_speed * 1e3:g} mm/s; waiting for a target and an estimate")
 
     def now_s(self) -> float:
         return float(self.get_clock().now().nanoseconds) * 1e-9

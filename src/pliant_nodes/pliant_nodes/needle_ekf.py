@@ -66,13 +66,13 @@ class NeedleEkfNode(PliantNode):
         self.pub_diag = publisher(self, "needle_ekf_diagnostics")
         self.sub_j = subscription(self, "needle_joint_states", self.on_joints)
         self.sub_m = subscription(self, "tracker_pose", self.on_measurement)
-        self.timer = self.create_timer(1.0 / float(self.node_p["tracker_rate_hz"]), self.tick)
+        self.timer = self.create_timer(1.0 / self.node_p.tracker_rate_hz, self.tick)
         self.diag_timer = self.create_timer(0.5, self.publish_diagnostics)
-        sigma = f"σ {self.p['measurement_sigma'] * 1e3:g} mm" + (
-            f" at the start, adapted in [{self.p['sigma_min'] * 1e3:g}, {self.p['sigma_max'] * 1e3:g}] mm "
-            f"(τ {self.p['noise_time_constant_s']:g} s)" if self.p["adaptive_noise"] else " (fixed)")
-        self.get_logger().info(f"needle EKF: curvature {self.p['curvature']:g} 1/m, {sigma}, "
-                               f"gate χ²(3) p={self.p['gate_probability']}")
+        sigma = f"σ {self.p.measurement_sigma * 1e3:g} mm" + (
+            f" at the start, adapted in [{self.p.sigma_min * 1e3:g}, {self.p.sigma_max * 1e3:g}] mm "
+            f"(τ {self.p.noise_time_constant_s:g} s)" if self.p.adaptive_noise else " (fixed)")
+        self.get_logger().info(f"needle EKF: curvature {self.p.curvature:g} 1/m, {sigma}, "
+                               f"gate χ²(3) p={self.p.gate_probability}")
 
     def now_s(self) -> float:
         return float(self.get_clock().now().nanoseconds) * 1e-9

@@ -55,7 +55,7 @@ class NeedleMonitor(PliantNode):
     def __init__(self, **node_options: Any) -> None:
         super().__init__("needle_monitor", **node_options)
         self.p = declare_table(self, NODE_PARAMS)
-        self.truth = TruthHistory(self.p["truth_gap_s"])
+        self.truth = TruthHistory(self.p.truth_gap_s)
         self.unjudged = 0  # estimates with no truth around their stamp (a gap in the truth)
         self.target: np.ndarray | None = None
         self.insertion = 0.0
@@ -184,7 +184,7 @@ class NeedleMonitor(PliantNode):
         self.judge()
 
     def on_status(self, msg: DiagnosticStatus) -> None:
-        if self.done or self.completion is not None or not msg.name.endswith(f"/{self.p['controller']}"):
+        if self.done or self.completion is not None or not msg.name.endswith(f"/{self.p.controller}"):
             return
         if not self.own_run(msg):
             self.get_logger().warning(f"ignored a completion from run {msg.hardware_id!r} (this run is "
@@ -205,7 +205,7 @@ class NeedleMonitor(PliantNode):
             return
         waited = self.steady_s() - self.completion_wall
         if not self.caught_up():
-            if waited < float(self.p["settle_timeout_s"]):
+            if waited < self.p.settle_timeout_s:
                 return
             newest = self.truth.newest
             self.get_logger().warning(f"the truth did not catch up with the stage at rest within {waited:.1f} s "
@@ -225,7 +225,7 @@ class NeedleMonitor(PliantNode):
                    "ekf_estimates_unjudged": float(self.unjudged)}
         if self.unjudged:
             self.get_logger().warning(f"{self.unjudged} estimate(s) not judged: no truth samples within "
-                                      f"{self.p['truth_gap_s']:g} s around their stamps")
+                                      f"{self.p.truth_gap_s:g} s around their stamps")
         self.publish_metrics({k: v for k, v in metrics.items() if math.isfinite(v)})
         run_dir = os.environ.get("PLIANT_RUN_DIR")
         if run_dir and self.trace is not None:

@@ -20,13 +20,13 @@ class NeedleTarget(PliantNode):
     def __init__(self, **node_options: Any) -> None:
         super().__init__("needle_target", **node_options)
         self.p = declare_table(self, TARGET_PARAMS)
-        self.target = np.asarray(self.p["target"], dtype=float)
-        self.drift = np.asarray(self.p["drift"], dtype=float)
+        self.target = np.asarray(self.p.target, dtype=float)
+        self.drift = np.asarray(self.p.drift, dtype=float)
         if self.target.shape != (3,) or self.drift.shape != (3,):
-            raise ConfigError(f"target and drift must be [x, y, z], got {self.p['target']} and {self.p['drift']}")
+            raise ConfigError(f"target and drift must be [x, y, z], got {self.p.target} and {self.p.drift}")
         self.t0: float | None = None
         self.pub = publisher(self, "needle_target")
-        self.timer = self.create_timer(1.0 / float(self.p["publish_rate_hz"]), self.tick)
+        self.timer = self.create_timer(1.0 / self.p.publish_rate_hz, self.tick)
         self.get_logger().info(f"target at {np.round(self.target * 1e3, 2).tolist()} mm, drift "
                                f"{np.round(self.drift * 1e3, 3).tolist()} mm/s")
 

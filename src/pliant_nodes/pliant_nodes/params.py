@@ -18,13 +18,13 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from pliant_core.errors import ConfigError
-from pliant_core.params import Param, check_value
+from pliant_core.params import Param, Values, check_value
 
 Apply = Callable[[Any], None]  # takes a checked new value into effect (ConfigError: refused)
 
 
 def declare_table(node: Node, table: Mapping[str, Param], live: Mapping[str, Apply] | None = None
-                  ) -> dict[str, Any]:
+                  ) -> Values:
     """Declare every parameter of ``table`` on ``node``; returns their checked values. Those
     named in ``live`` may be set while the node runs (``apply`` takes the new value into
     effect); the others are read-only.
@@ -52,7 +52,7 @@ def declare_table(node: Node, table: Mapping[str, Param], live: Mapping[str, App
         if unknown:
             raise ConfigError(f"live parameter(s) {sorted(unknown)} are not in the table")
         _handlers(node).update({name: (table[name], apply) for name, apply in live.items()})
-    return values
+    return Values(values)
 
 
 def _handlers(node: Node) -> dict[str, tuple[Param, Apply]]:
@@ -82,6 +82,9 @@ def set_live(node: Node, handlers: Mapping[str, tuple[Param, Apply]], params: Se
             apply(value)
         except ConfigError as exc:
             return SetParametersResult(successful=False, reason=f"{name}: {exc}")
+        except Exception as exc:  # a bug in apply: the set is refused, with a reason, not left unanswered
+            node.get_logger().error(f"applying parameter {name} = {value!r} failed: {exc!r}")
+            return SetParametersResult(successful=False, reason=f"{name}: not applied ({exc!r})")
         node.get_logger().info(f"parameter {name} set to {value!r}: in effect now")
     return SetParametersResult(successful=True)
 

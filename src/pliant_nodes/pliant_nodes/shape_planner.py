@@ -48,10 +48,11 @@ class ShapePlanner(PliantNode):
         super().__init__("shape_planner", **node_options)
         self.p = declare_table(self, PLANNER_PARAMS)
         # A plug-in planner's own parameters (ConfigError for an unknown planner: exit 2, installed ones named).
-        self.p.update(declare_table(self, {k: v for k, v in planner_table(self.p).items() if k not in self.p}))
+        self.p = self.p.with_values(declare_table(self, {k: v for k, v in planner_table(self.p).items()
+                                                         if k not in self.p}))
         node_p = declare_table(self, NODE_PARAMS)
-        self.prefix = str(node_p["metric_prefix"])
-        self.start_delay = float(node_p["start_delay_s"])
+        self.prefix = node_p.metric_prefix
+        self.start_delay = node_p.start_delay_s
         self.first_input_t: float | None = None
         # The object's description (the same parameter file as deformable_sim).
         self.sim_params = declare_table(self, SIM_PARAMS)
@@ -71,7 +72,7 @@ class ShapePlanner(PliantNode):
         self.pub_errors = publisher(self, "shape_contact_errors")
         self.sub_b = subscription(self, "object_boundary", self.on_boundary)
         self.sub_f = subscription(self, "finger_state", self.on_fingers)
-        self.timer = self.create_timer(1.0 / float(self.p["plan_rate_hz"]), self.tick)
+        self.timer = self.create_timer(1.0 / self.p.plan_rate_hz, self.tick)
         self.get_logger().info(f"{self.planner.name} planner for {self.planner.curve.description}")
         self.resume()
 
@@ -151,10 +152,10 @@ class ShapePlanner(PliantNode):
         self.pub_desired.publish(cv.pose_array(self.desired, h))
         self.pub_rms.publish(Float64(data=rms))
         self.pub_errors.publish(Float64MultiArray(data=self.metrics.errors.tolist()))
-        if len(self.metrics.t) % max(1, round(float(self.p["plan_rate_hz"]))) == 1:  # about once a second
+        if len(self.metrics.t) % max(1, round(self.p.plan_rate_hz)) == 1:  # about once a second
             self.publish_metrics({f"{self.prefix}rms_error_m": rms})
             self.save_checkpoint(self.checkpoint_state())
-        if self.t0 is not None and t - self.t0 >= float(self.p["task_duration_s"]):
+        if self.t0 is not None and t - self.t0 >= self.p.task_duration_s:
             self.finish()
 
     def finish(self) -> None:

@@ -62,14 +62,14 @@ class TargetFingerController(PliantNode):
 
     def init_target(self) -> None:
         self.tp = declare_table(self, CONTROL_PARAMS, live={k: self.target_gain_setter(k) for k in LIVE_GAINS})
-        self.k = int(self.tp["finger"])
+        self.k = self.tp.finger
         self.finger: TargetFinger | None = None
         self.u: np.ndarray | None = None
         self.x: tuple[float, np.ndarray] | None = None  # (stamp s, position m)
         self.ref: tuple[float, np.ndarray, np.ndarray] | None = None  # (stamp, x_d, v_d)
         self.pub_port = publisher(self, "target_port")
         self.pub_law = publisher(self, "target_law")
-        pattern = str(self.tp["finger_namespace"])
+        pattern = self.tp.finger_namespace
         if "{k}" not in pattern:
             raise ConfigError(f"finger_namespace must contain {{k}} (finger 0, 1, 2), got {pattern!r}")
         self.sub_laws = [subscription(self, "target_law", self.law_callback(j), namespace=pattern.format(k=j))
@@ -80,17 +80,17 @@ class TargetFingerController(PliantNode):
         # queue of old positions (each old one made a command the simulator applied late).
         self.sub_x = subscription(self, "object_target", self.on_target, latest_only=True)
         self.sub_r = subscription(self, "target_desired", self.on_reference, latest_only=True)
-        self.gate = AnswerGate(1.0 / float(self.tp["control_rate_hz"]))
+        self.gate = AnswerGate(1.0 / self.tp.control_rate_hz)
         self.answers = 0  # commands sent; the law's state is kept every CHECKPOINT_EVERY of them
         self.writer = cv.FingerCommandWriter([self.k], "force", "world")
-        self.get_logger().info(f"target task: finger {self.k}, {self.tp['target_control']} control at "
-                               f"{self.tp['control_rate_hz']:g} Hz; waiting for the contact plan")
+        self.get_logger().info(f"target task: finger {self.k}, {self.tp.target_control} control at "
+                               f"{self.tp.control_rate_hz:g} Hz; waiting for the contact plan")
 
     def target_gain_setter(self, name: str) -> Callable[[Any], None]:
         def apply(value: Any) -> None:
             if self.finger is not None:
                 self.finger.set_gains(**{LIVE_GAINS[name]: value})
-            self.tp[name] = value  # and for a law started later
+            self.tp = self.tp.with_values({name: value})  # and for a law started later
         return apply
 
     def on_contacts(self, msg: PoseArray) -> None:
@@ -192,7 +192,7 @@ class TargetFingerController(PliantNode):
             return
         t_x, x = self.x
         now = self.get_clock().now()
-        if now.nanoseconds * 1e-9 - t_x > float(self.node_p["input_timeout_s"]):
+        if now.nanoseconds * 1e-9 - t_x > self.node_p.input_timeout_s:
             self.get_logger().warning("target measurement is stale: no command", throttle_duration_sec=2.0)
             return
         if self.gate.answer(t_x) is None:

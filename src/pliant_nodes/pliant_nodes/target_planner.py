@@ -52,7 +52,7 @@ class TargetPlanner(PliantNode):
     def __init__(self, **node_options: Any) -> None:
         super().__init__("target_planner", **node_options)
         self.p = declare_table(self, PLANNER_PARAMS)
-        pattern = str(self.p["finger_namespace"])
+        pattern = self.p.finger_namespace
         if "{k}" not in pattern:
             raise ConfigError(f"finger_namespace must contain {{k}} (finger 0, 1, 2), got {pattern!r}")
         self.task = TargetTask(self.p)
@@ -68,9 +68,9 @@ class TargetPlanner(PliantNode):
         self.sub_f = subscription(self, "finger_state", self.on_fingers)
         self.sub_ports = [subscription(self, "target_port", self.port_callback(k), namespace=pattern.format(k=k))
                           for k in range(3)]
-        self.timer = self.create_timer(1.0 / float(self.p["reference_rate_hz"]), self.tick)
+        self.timer = self.create_timer(1.0 / self.p.reference_rate_hz, self.tick)
         self.get_logger().info(f"target task: to ({self.goal[0]:.4f}, {self.goal[1]:.4f}) m at "
-                               f"{self.p['speed']:g} m/s; waiting for the object")
+                               f"{self.p.speed:g} m/s; waiting for the object")
         self.resume()
 
     @property
@@ -168,7 +168,7 @@ class TargetPlanner(PliantNode):
         elif verdict == "timeout":
             self.fail(f"finger controller(s) {self.task.missing()} never reported the plan and a measurement "
                       f"within {self.task.waited_s(self.steady_s()):.1f} s (no target/port in "
-                      f"{self.p['finger_namespace']})")
+                      f"{self.p.finger_namespace})")
 
     def start_motion(self) -> None:
         assert self.target is not None and self.boundary is not None
@@ -193,7 +193,7 @@ class TargetPlanner(PliantNode):
         self.pub_desired.publish(cv.point_stamped(x_d, cv.header(self.get_clock().now().to_msg(), "world")))
         self.ticks += 1
         metrics = self.task.metrics
-        if metrics is not None and self.ticks % max(1, round(float(self.p["reference_rate_hz"]))) == 0:
+        if metrics is not None and self.ticks % max(1, round(self.p.reference_rate_hz)) == 0:
             self.publish_metrics({"target_error_m": metrics.error})  # about once a second
             self.save_checkpoint(self.task.state())
         if self.task.finished(t):

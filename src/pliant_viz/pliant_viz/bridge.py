@@ -107,10 +107,10 @@ class FoxgloveBridge(PliantNode):
             self.exclude = re.compile(p["exclude"]) if p["exclude"] else None
         except re.error as exc:
             raise ConfigError(f"foxglove_bridge: include / exclude must be valid regular expressions ({exc})") from None
-        self.explicit = {t.strip() for t in str(p["topics"]).split(",") if t.strip()}
-        self.depth = int(p["depth"])
-        self.take_batch = int(p["take_batch"])
-        self.sim_time = bool(p["sim_time"])
+        self.explicit = {t.strip() for t in p.topics.split(",") if t.strip()}
+        self.depth = p.depth
+        self.take_batch = p.take_batch
+        self.sim_time = p.sim_time
         self.sim_ns = 0  # the newest /clock time (with sim_time)
         self.listener = _Listener()
         self.server_log = _ServerLogWatch(self)
@@ -121,9 +121,9 @@ class FoxgloveBridge(PliantNode):
         self.fx_context = foxglove.Context()
         try:
             self.server = foxglove.start_server(
-                name=f"pliant {os.environ.get('PLIANT_RUN_ID', '')}".strip(), host=str(p["host"]), port=int(p["port"]),
+                name=f"pliant {os.environ.get('PLIANT_RUN_ID', '')}".strip(), host=p.host, port=p.port,
                 capabilities=[Capability.Time] if self.sim_time else [], server_listener=self.listener,
-                supported_encodings=["cdr"], context=self.fx_context, message_backlog_size=int(p["backlog"]))
+                supported_encodings=["cdr"], context=self.fx_context, message_backlog_size=p.backlog)
         except Exception as exc:  # the SDK raises its own error type for a port in use or a bad address
             raise ConfigError(f"foxglove_bridge: cannot listen on {p['host']}:{p['port']} ({exc})") from None
         self.url = f"ws://{p['host']}:{self.server.port}"
@@ -138,10 +138,10 @@ class FoxgloveBridge(PliantNode):
         self.closed = False
         self._write_address()
         self.get_logger().info(f"Foxglove: open {self.url} (Open connection → Foxglove WebSocket)")
-        self.scan_timer = self.create_timer(float(p["scan_period_s"]), self.scan)
+        self.scan_timer = self.create_timer(p.scan_period_s, self.scan)
         self.sub_timer = self.create_timer(0.1, self.follow_clients, clock=self.steady)
         self.report_timer = self.create_timer(5.0, self.report, clock=self.steady)
-        rate = float(p["time_rate_hz"])
+        rate = p.time_rate_hz
         self.time_timer = (self.create_timer(1.0 / rate, self.send_time, clock=self.steady)
                            if self.sim_time and rate > 0 else None)
         self.clock_sub = (subscription(self, "clock", self.on_clock, raw=True, latest_only=True)

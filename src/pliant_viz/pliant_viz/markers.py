@@ -66,15 +66,15 @@ class TaskMarkers(PliantNode):
     def __init__(self, **node_options: Any) -> None:
         super().__init__("task_markers", **node_options)
         p = declare_table(self, MARKER_PARAMS)
-        self.task = str(p["task"])
-        self.force_scale = float(p["force_scale"])
-        self.sigma = float(p["covariance_sigma"])
+        self.task = p.task
+        self.force_scale = p.force_scale
+        self.sigma = p.covariance_sigma
         goal = [float(v) for v in p["goal"]]
         if len(goal) not in (1, 2):
             raise ConfigError(f"task_markers: goal must be [x, y] m or [0.0] (none), got {goal}")
         self.goal = np.array(goal) if len(goal) == 2 else None
         self.curve = desired_curve(p["desired_shape"]).vertices if p["desired_shape"] else None
-        self.trails = {k: Trail(int(p["trail_points"]), float(p["trail_step"])) for k in
+        self.trails = {k: Trail(p.trail_points, p.trail_step) for k in
                        ("target", "truth", "measured", "estimate")}
         self.state: dict[str, Any] = {}
         self.bad = 0
@@ -99,7 +99,7 @@ class TaskMarkers(PliantNode):
                 subscription(self, "tracker_pose", g("tracker_pose", self.on_tip("measured"))),
                 subscription(self, "needle_estimate", g("needle_estimate", self.on_estimate)),
                 subscription(self, "needle_target", g("needle_target", self.on_needle_target), latest_only=last)]
-        self.timer = self.create_timer(1.0 / float(p["rate_hz"]), self.publish, clock=self.steady)
+        self.timer = self.create_timer(1.0 / p.rate_hz, self.publish, clock=self.steady)
         self.get_logger().info(f"drawing the {self.task} task on viz/markers")
 
     def guarded(self, topic_id: str, callback: Any) -> Any:

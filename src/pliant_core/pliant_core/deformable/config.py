@@ -16,7 +16,7 @@ import numpy as np
 from pliant_core.deformable.mesh import Mesh, Region, disc_mesh, polygon_mesh
 from pliant_core.deformable.model import FingerConfig, ModelConfig, Simulator
 from pliant_core.errors import ConfigError
-from pliant_core.params import Param, resolve_table
+from pliant_core.params import Param, Values, resolve_table
 
 SIM_PARAMS: dict[str, Param] = {
     # object
@@ -55,7 +55,7 @@ SIM_PARAMS: dict[str, Param] = {
 }
 
 
-def resolve(params: Mapping[str, Any]) -> dict[str, Any]:
+def resolve(params: Mapping[str, Any]) -> Values:
     """Simulator parameters: defaults overlaid with ``params``."""
     return resolve_table(SIM_PARAMS, params, "simulator")
 

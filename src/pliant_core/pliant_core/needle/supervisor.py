@@ -26,9 +26,8 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -36,6 +35,7 @@ from numpy.typing import NDArray
 from pliant_core.errors import InputError
 from pliant_core.needle.control import NeedleSteering, StageHistory, target_problem
 from pliant_core.pacing import LoopLatency
+from pliant_core.params import Values
 
 FloatArray = NDArray[np.float64]
 REORDER_S = 1.0  # an estimate this far behind the newest one is refused
@@ -56,11 +56,11 @@ class Decision:
 
 
 class NeedleSupervisor:
-    def __init__(self, steer: NeedleSteering, params: Mapping[str, Any]) -> None:
+    def __init__(self, steer: NeedleSteering, params: Values) -> None:
         self.steer = steer
-        self.curvature = float(params["curvature"])
-        self.stale_timeout_s = float(params["stale_timeout_s"])
-        self.start_delay_s = float(params["start_delay_s"])
+        self.curvature = params.curvature
+        self.stale_timeout_s = params.stale_timeout_s
+        self.start_delay_s = params.start_delay_s
         self.g: FloatArray | None = None
         self.t_est = 0.0
         self.target: FloatArray | None = None

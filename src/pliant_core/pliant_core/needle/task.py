@@ -29,7 +29,7 @@ from pliant_core.needle.ekf import EkfConfig, NeedleEKF, nees
 from pliant_core.needle.kinematics import pose_from_q, step_pose
 from pliant_core.needle.sequencer import EkfSequencer
 from pliant_core.needle.supervisor import NeedleSupervisor
-from pliant_core.params import Param, resolve_table
+from pliant_core.params import Param, Values, resolve_table
 
 FloatArray = NDArray[np.float64]
 
@@ -140,14 +140,14 @@ def entry_pose(p: Mapping[str, Any]) -> FloatArray:
     return pose_from_q(np.array(pos + ori))
 
 
-def make_actuator(p: Mapping[str, Any]) -> Actuator:
+def make_actuator(p: Values) -> Actuator:
     return Actuator(ActuatorLimits(travel=p["travel"], max_speed=p["max_speed"], max_accel=p["max_accel"],
                                    max_rotation_speed=p["max_rotation_speed"],
                                    max_rotation_accel=p["max_rotation_accel"],
                                    command_timeout_s=p["command_timeout_s"]))
 
 
-def make_tracker(p: Mapping[str, Any]) -> TrackerSim:
+def make_tracker(p: Values) -> TrackerSim:
     lo, hi = [float(v) for v in p["volume_min"]], [float(v) for v in p["volume_max"]]
     if len(lo) != 3 or len(hi) != 3 or any(a >= b for a, b in zip(lo, hi, strict=True)):
         raise ConfigError(f"volume_min {lo} must be below volume_max {hi} on every axis (3 numbers each)")
@@ -162,27 +162,27 @@ def make_tracker(p: Mapping[str, Any]) -> TrackerSim:
     return TrackerSim(cfg, np.random.default_rng(p["seed"]))
 
 
-def make_ekf(p: Mapping[str, Any]) -> NeedleEKF:
+def make_ekf(p: Values) -> NeedleEKF:
     cfg = EkfConfig(kappa=p["curvature"], sigma=p["measurement_sigma"], q_position=p["q_position"],
                     q_angle=p["q_angle"], gate_probability=p["gate_probability"], max_substep=p["max_substep"],
-                    reacquire_after=int(p["reacquire_after"]), confirm_after=int(p["confirm_after"]),
+                    reacquire_after=p.reacquire_after, confirm_after=p.confirm_after,
                     reacquire_position_std=p["reacquire_position_std"], reacquire_angle_std=p["reacquire_angle_std"],
-                    adaptive_noise=bool(p["adaptive_noise"]), noise_time_constant_s=p["noise_time_constant_s"],
+                    adaptive_noise=p.adaptive_noise, noise_time_constant_s=p["noise_time_constant_s"],
                     sigma_min=p["sigma_min"], sigma_max=p["sigma_max"])
     P0 = np.diag([p["initial_position_std"] ** 2] * 3 + [p["initial_angle_std"] ** 2] * 3)
     return NeedleEKF(None, P0, cfg, g0=entry_pose(p))
 
 
 
-def make_sequencer(ekf: NeedleEKF, p: Mapping[str, Any], sp: Mapping[str, Any],
+def make_sequencer(ekf: NeedleEKF, p: Values, sp: Values,
                    speed_sanity: tuple[float, float] = (math.inf, math.inf)) -> EkfSequencer:
     """The sequencer feeding ``ekf`` (EKF_PARAMS ``p`` for the entry pose, SEQUENCER_PARAMS ``sp``;
     joint states implying speeds beyond ``speed_sanity``, m/s and rad/s, are ignored)."""
-    return EkfSequencer(ekf, entry_pose(p), tracker_rate_hz=float(sp["tracker_rate_hz"]),
-                        input_wait_s=float(sp["input_wait_s"]), stale_timeout_s=float(sp["stale_timeout_s"]),
+    return EkfSequencer(ekf, entry_pose(p), tracker_rate_hz=sp.tracker_rate_hz,
+                        input_wait_s=sp.input_wait_s, stale_timeout_s=sp.stale_timeout_s,
                         speed_sanity=speed_sanity)
 
-def make_steering(p: Mapping[str, Any]) -> NeedleSteering:
+def make_steering(p: Values) -> NeedleSteering:
     return NeedleSteering(SteeringConfig(
         kappa=p["curvature"], insertion_speed=p["insertion_speed"], max_rotation_speed=p["max_rotation_speed"],
         pole=p["pole"], rho=p["rho"], epsilon=p["epsilon"], flip_band=p["flip_band"],

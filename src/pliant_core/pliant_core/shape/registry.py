@@ -23,7 +23,7 @@ from pliant_core.deformable.config import build_mesh, finger_nodes
 from pliant_core.deformable.config import resolve as resolve_sim
 from pliant_core.deformable.statics import StaticModel
 from pliant_core.errors import ConfigError
-from pliant_core.params import Param
+from pliant_core.params import Param, Values
 from pliant_core.shape.curves import Curve
 from pliant_core.shape.planners import EstimationPlanner, OptimizationPlanner, ShapePlanner, ShortestDistancePlanner
 
@@ -44,16 +44,17 @@ class PlannerContext:
     own table and the factory's ``PARAMS``, resolved and checked) and the object's."""
 
     curve: Curve
-    params: Mapping[str, Any]
+    params: Values
     sim_params: Mapping[str, Any]
 
     def model(self) -> StaticModel:
         """The object's static model at the planner's believed stiffness (``model_stiffness_scale``)."""
-        return object_model(self.sim_params, float(self.params["model_stiffness_scale"]))
+        return object_model(self.sim_params, self.params.model_stiffness_scale)
 
     def stiffness(self) -> float:
         """The believed spring stiffness, N/m."""
-        return float(resolve_sim(self.sim_params)["stiffness"]) * float(self.params["model_stiffness_scale"])
+        scale: float = self.params.model_stiffness_scale
+        return float(resolve_sim(self.sim_params)["stiffness"]) * scale
 
 
 PlannerFactory = Callable[[PlannerContext], ShapePlanner]

@@ -12,7 +12,7 @@ import numpy as np
 from pliant_core.deformable.config import build_mesh, finger_nodes
 from pliant_core.deformable.config import resolve as resolve_sim
 from pliant_core.errors import ConfigError, InputError
-from pliant_core.params import Param, resolve_table
+from pliant_core.params import Param, Values, resolve_table
 from pliant_core.shape.control import MODES, FingerController, FingerGains
 from pliant_core.shape.curves import Curve, curve_from_config
 from pliant_core.shape.planners import ShapePlanner
@@ -82,7 +82,7 @@ def planner_table(planner_params: Mapping[str, Any]) -> dict[str, Param]:
 def make_planner(planner_params: Mapping[str, Any], sim_params: Mapping[str, Any]) -> ShapePlanner:
     """The planner ``planner_params["planner"]`` names, built from its checked parameters."""
     p = resolve_table(planner_table(planner_params), planner_params, "shape_planner")
-    factory = planner_factory(str(p["planner"]))
+    factory = planner_factory(p.planner)
     return factory(PlannerContext(desired_curve(p["desired_shape"]), p, resolve_sim(sim_params)))
 
 
@@ -118,7 +118,7 @@ def contact_guard(sim_params: Mapping[str, Any]) -> ContactGuard:
 
 
 def make_controller(controller_params: Mapping[str, Any], sim_params: Mapping[str, Any]
-                    ) -> tuple[FingerController, list[int], dict[str, Any]]:
+                    ) -> tuple[FingerController, list[int], Values]:
     p = resolve_table(CONTROLLER_PARAMS, controller_params, "finger_controller")
     sim = resolve_sim(sim_params)
     n_all = len(finger_nodes(sim, build_mesh(sim).n_boundary))

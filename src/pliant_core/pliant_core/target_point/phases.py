@@ -28,6 +28,7 @@ from numpy.typing import NDArray
 
 from pliant_core import checkpoint
 from pliant_core.errors import ConfigError
+from pliant_core.params import Values
 from pliant_core.target_point.contacts import ContactPlan
 from pliant_core.target_point.control import LineTrajectory
 from pliant_core.target_point.task import TargetMetrics, TargetTrace, plan_contacts, plan_from_state, plan_state
@@ -37,7 +38,7 @@ PLACED_TOLERANCE_M = 1e-3  # a finger this close to its planned point is placed
 
 
 class TargetTask:
-    def __init__(self, params: Mapping[str, Any]) -> None:
+    def __init__(self, params: Values) -> None:
         """``params``: the target planner's (PLANNER_PARAMS, resolved)."""
         self.p = params
         self.goal = np.asarray(params["goal"], dtype=float)
@@ -64,7 +65,7 @@ class TargetTask:
     # ------------------------------------------------------------------ the sequence
     def make_plan(self, boundary: FloatArray, normals: FloatArray, target: FloatArray) -> ContactPlan:
         """Plan the contacts (PlanningError / ConfigError when there is none)."""
-        self.plan = plan_contacts(boundary, normals, target, self.goal, min_separation=int(self.p["min_separation"]))
+        self.plan = plan_contacts(boundary, normals, target, self.goal, min_separation=self.p.min_separation)
         return self.plan
 
     def placed(self, positions: FloatArray) -> bool:
@@ -89,7 +90,7 @@ class TargetTask:
             self.placed_at = steady
         if len(self.armed) == 3:
             return "start"
-        return "timeout" if steady - self.placed_at > float(self.p["arm_timeout_s"]) else "wait"
+        return "timeout" if steady - self.placed_at > self.p.arm_timeout_s else "wait"
 
     def missing(self) -> list[int]:
         """The fingers whose controller has not reported."""
@@ -102,10 +103,10 @@ class TargetTask:
         """Start the reference at time ``now`` from where the target is; returns when the
         motion begins (``now`` + settle_s)."""
         assert self.plan is not None
-        t0 = now + float(self.p["settle_s"])
+        t0: float = now + self.p.settle_s
         start = np.asarray(target, dtype=float).copy()
         self.traj = LineTrajectory(start=(float(start[0]), float(start[1])),
-                                   goal=(float(self.goal[0]), float(self.goal[1])), speed=float(self.p["speed"]),
+                                   goal=(float(self.goal[0]), float(self.goal[1])), speed=self.p.speed,
                                    t0=t0)
         self.metrics = TargetMetrics(goal=self.goal, t0=t0, start=start)
         self.trace = TargetTrace(label=label, boundary_initial=np.asarray(boundary, dtype=float),
@@ -120,7 +121,7 @@ class TargetTask:
         return np.asarray(x_d, dtype=float), np.asarray(v_d, dtype=float)
 
     def finished(self, t: float) -> bool:
-        return self.traj is not None and t - self.traj.t0 >= float(self.p["task_duration_s"])
+        return self.traj is not None and t - self.traj.t0 >= self.p.task_duration_s
 
     def finish(self) -> dict[str, float]:
         """End the task: its metrics."""

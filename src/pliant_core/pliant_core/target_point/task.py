@@ -148,9 +148,9 @@ class TargetFinger:
         self.t_prev: float | None = None
         self.x_prev: FloatArray | None = None
         self.force = 0.0
-        self.max_gap_s = 10.0 / float(p["control_rate_hz"])
+        self.max_gap_s = 10.0 / p.control_rate_hz
         self.gaps = 0
-        self.peer_timeout_s = float(p["peer_timeout_s"])
+        self.peer_timeout_s = p.peer_timeout_s
         self.law_period_s = self.peer_timeout_s / LAWS_PER_TIMEOUT
         self.law_sent: float | None = None  # measurement time of the last law sent
         self.peers: dict[int, tuple[float, FloatArray, bool]] = {}  # finger → (stamp, integral, agrees)
