@@ -35,7 +35,9 @@ from rclpy.signals import SignalHandlerOptions
 
 from pliant_core import checkpoint
 from pliant_core.contract import same_run
+from pliant_core.errors import InputError
 from pliant_core.stamps import time_problem
+from pliant_nodes import conversions as cv
 from pliant_nodes.interfaces import contract_frame, publisher
 
 N = TypeVar("N", bound="PliantNode")
@@ -142,6 +144,18 @@ class PliantNode(Node):
             return False
         self.get_logger().warning(f"ignored {what}: {problem}", throttle_duration_sec=2.0)
         return True
+
+    def checked_point(self, msg: Any, topic_id: str, what: str) -> tuple[float, Any] | None:
+        """A PointStamped's (stamp s, point) once its stamp, frame and values pass; else None,
+        with a throttled warning naming ``what`` and why."""
+        if self.stamp_refused(msg.header.stamp, what) or self.frame_refused(msg.header, topic_id, what):
+            return None
+        try:
+            point = cv.point_from_msg(msg)
+        except InputError as exc:
+            self.get_logger().warning(f"ignored {what}: {exc}", throttle_duration_sec=2.0)
+            return None
+        return cv.seconds_from_stamp(msg.header.stamp), point
 
     @property
     def steady(self) -> Clock:

@@ -140,30 +140,21 @@ class TargetFingerController(PliantNode):
         return on_law
 
     def on_target(self, msg: PointStamped) -> None:
-        if self.stamp_refused(msg.header.stamp, "target") or self.frame_refused(msg.header, "object_target", "target"):
-            return  # a far-future stamp would have been a PI step of 1e6 s
-        t = cv.seconds_from_stamp(msg.header.stamp)
-        if self.x is not None and t < self.x[0]:
-            self.get_logger().warning(f"ignored target stamped {t:.3f} s: older than {self.x[0]:.3f} s",
+        checked = self.checked_point(msg, "object_target", "target")  # a far-future stamp: a PI step of 1e6 s
+        if checked is None:
+            return
+        if self.x is not None and checked[0] < self.x[0]:
+            self.get_logger().warning(f"ignored target stamped {checked[0]:.3f} s: older than {self.x[0]:.3f} s",
                                       throttle_duration_sec=2.0)
             return
-        try:
-            self.x = (t, cv.point_from_msg(msg))
-        except InputError as exc:
-            self.get_logger().warning(f"ignored target: {exc}", throttle_duration_sec=2.0)
-            return
+        self.x = checked
         self.control_target()
 
     def on_reference(self, msg: PointStamped) -> None:
-        if self.stamp_refused(msg.header.stamp, "reference") or self.frame_refused(msg.header, "target_desired",
-                                                                                     "reference"):
+        checked = self.checked_point(msg, "target_desired", "reference")
+        if checked is None:
             return
-        try:
-            x_d = cv.point_from_msg(msg)
-        except InputError as exc:
-            self.get_logger().warning(f"ignored reference: {exc}", throttle_duration_sec=2.0)
-            return
-        t = cv.seconds_from_stamp(msg.header.stamp)
+        t, x_d = checked
         v_d = np.zeros(2)
         if self.ref is not None:
             if t <= self.ref[0]:

@@ -101,15 +101,11 @@ class TargetPlanner(PliantNode):
         self.boundary = cv.points_from_polygon(msg)
 
     def on_target(self, msg: PointStamped) -> None:
-        if self.stamp_refused(msg.header.stamp, "target") or self.frame_refused(msg.header, "object_target", "target"):
+        checked = self.checked_point(msg, "object_target", "target")
+        if checked is None:
             return
-        try:
-            x = cv.point_from_msg(msg)
-        except InputError as exc:
-            self.get_logger().warning(f"ignored target: {exc}", throttle_duration_sec=2.0)
-            return
-        self.target = x
-        self.task.observe_target(cv.seconds_from_stamp(msg.header.stamp), x)
+        t, self.target = checked
+        self.task.observe_target(t, self.target)
 
     def on_fingers(self, msg: JointState) -> None:
         if self.task.plan is None or self.done:
