@@ -1,6 +1,8 @@
-"""A node's state on disk, so that a respawned process carries on its run instead of starting
-it over (a restarted shape planner used to report its run from the restart: initial error
-1.8e-6 m instead of 7.1e-3 m, finger travel 1e-4 m instead of 0.34 m).
+"""A node's state on disk, so that a respawned process carries on its run.
+
+Without it a respawned process started its run over: a restarted shape planner used to
+report its run from the restart (initial error 1.8e-6 m instead of 7.1e-3 m, finger travel
+1e-4 m instead of 0.34 m).
 
 A checkpoint is one ``.npz`` file of named arrays plus the run id it belongs to. It is written
 to a temporary file in the same directory and renamed over the old one, so a process killed
@@ -67,4 +69,5 @@ def sub(state: Mapping[str, Any], prefix: str) -> dict[str, Any]:
 
 
 def nest(prefix: str, state: Mapping[str, Any]) -> dict[str, Any]:
+    """``state`` with each name prefixed ``prefix.`` (one part of a larger checkpoint)."""
     return {f"{prefix}.{k}": v for k, v in state.items()}

@@ -139,8 +139,10 @@ def _mutations(value: Any, key: str | int | None, rng: random.Random) -> Iterato
 
 
 def variants(sample: Any, rng: random.Random, limit: int | None = None) -> list[Variant]:
-    """Every bad variant of ``sample`` (see the module text), or a seeded choice of ``limit``
-    of them (in their order of discovery)."""
+    """Every bad variant of ``sample`` (see the module text).
+
+    With ``limit``, a seeded choice of that many of them, in their order of discovery.
+    """
     out: list[Variant] = []
 
     def walk(value: Any, path: Path) -> None:
@@ -162,8 +164,11 @@ def variants(sample: Any, rng: random.Random, limit: int | None = None) -> list[
 
 
 def shift_stamp(data: Any, dt: float) -> Any:
-    """``data`` with its header's stamp ``dt`` seconds later (a sample kept for a while is sent
-    as if fresh, so that only the variant's own fault is wrong with it)."""
+    """``data`` with its header's stamp ``dt`` seconds later.
+
+    A sample kept for a while is sent as if fresh, so that only the variant's own fault is
+    wrong with it.
+    """
     stamp = data.get("header", {}).get("stamp") if isinstance(data, dict) else None
     if stamp is None or not _is_time(stamp) or dt <= 0:
         return data

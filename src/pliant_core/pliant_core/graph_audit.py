@@ -1,5 +1,6 @@
-"""The running graph checked against the contract (no ROS: the orchestrator gathers the
-endpoints, this module judges them).
+"""The running graph checked against the contract.
+
+No ROS here: the orchestrator gathers the endpoints, this module judges them.
 
 An :class:`Endpoint` is one publisher, subscription or service server as the ROS graph
 reports it, with the names its node may be listed under in the contract (the scenario's node
@@ -27,6 +28,8 @@ INFRASTRUCTURE_SERVICES = ("describe_parameters", "get_parameter_types", "get_pa
 
 @dataclass(frozen=True)
 class Endpoint:
+    """One publisher, subscription or service server of the running graph."""
+
     kind: str                  # one of KINDS
     name: str                  # fully resolved ROS name
     type: str                  # pkg/msg/Name or pkg/srv/Name

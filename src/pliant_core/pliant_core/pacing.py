@@ -63,6 +63,7 @@ class Pacer:
 
     @property
     def lockstep(self) -> bool:
+        """Sim time waits for the commands (``max_lag_s`` > 0)."""
         return self.max_lag_s > 0
 
     @property
@@ -122,8 +123,9 @@ class Pacer:
 
 @dataclass
 class AnswerGate:
-    """Which measurements a measurement-driven controller answers, by the measurements' own
-    time (capture stamps, seconds): on average at most one per ``period_s``, every one when
+    """Which measurements a measurement-driven controller answers, by their own time.
+
+    By capture stamps, seconds: on average at most one per ``period_s``, every one when
     they come at that rate or slower (jitter of up to a quarter period included), ``dt`` the
     time between the measurements answered. Each answer has a slot: a measurement is answered
     from half a period before the slot on, and the next slot is one period after this one or
@@ -136,7 +138,8 @@ class AnswerGate:
 
     Why not a timer on the node clock: a simulator in lockstep holds its clock until the loop
     answers its newest state, and a clock-driven timer then never fires again — the loop
-    stood still until the simulator's release (3 s), several times a run on a loaded host."""
+    stood still until the simulator's release (3 s), several times a run on a loaded host.
+    """
 
     period_s: float
     last: float | None = None   # stamp of the last measurement answered
@@ -150,8 +153,10 @@ class AnswerGate:
             raise ConfigError(f"AnswerGate.period_s must be a finite number > 0, got {self.period_s!r}")
 
     def answer(self, t: float) -> float | None:
-        """``dt`` to use if the measurement stamped ``t`` is to be answered (it is then the
-        last one answered), else None."""
+        """``dt`` to use if the measurement stamped ``t`` is to be answered, else None.
+
+        An answered measurement becomes the last one answered.
+        """
         if not math.isfinite(t) or (self.last is not None and t <= self.last):
             return None
         if t < self.slot - 0.5 * self.period_s:
@@ -186,6 +191,7 @@ class LoopLatency:
     _sent: dict[float, float] = field(default_factory=dict)  # stamp → wall time published
 
     def sent(self, stamp: float, wall: float) -> None:
+        """The state stamped ``stamp`` was published at wall time ``wall``."""
         if stamp in self._sent:
             return  # the same state again (paused, or a heartbeat while held): first publication counts
         self._sent[stamp] = wall

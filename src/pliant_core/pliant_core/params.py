@@ -21,6 +21,12 @@ __all__ = ["Param", "Values", "check_value", "resolve_table"]
 
 @dataclass(frozen=True)
 class Param:
+    """One parameter: its default (whose type is the parameter's), meaning and bounds.
+
+    ``description`` is one clause ending in the unit; ``lo`` / ``hi`` bound a number,
+    ``choices`` a string.
+    """
+
     default: Any
     description: str
     lo: float | None = None

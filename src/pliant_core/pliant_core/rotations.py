@@ -1,5 +1,7 @@
-"""Rotations as unit quaternions (x, y, z, w) and 3 × 3 matrices, for message conversion and
-drawing."""
+"""Rotations as unit quaternions (x, y, z, w) and 3 × 3 matrices.
+
+For message conversion and drawing.
+"""
 
 from __future__ import annotations
 
@@ -34,6 +36,7 @@ def quaternion_from_matrix(R: FloatArray) -> tuple[float, float, float, float]:
 
 
 def matrix_from_quaternion(x: float, y: float, z: float, w: float) -> FloatArray:
+    """The rotation matrix of the unit quaternion (x, y, z, w)."""
     return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
                      [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
                      [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])

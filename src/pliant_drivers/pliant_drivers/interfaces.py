@@ -1,6 +1,8 @@
-"""The device interfaces a driver node talks to. No ROS here: a backend is plain Python, so a
-lab can write and test one without a graph, and ship it as its own pip package (entry-point
-groups ``pliant.drivers.tracker`` and ``pliant.drivers.needle_actuator``).
+"""The device interfaces a driver node talks to.
+
+No ROS here: a backend is plain Python, so a lab can write and test one without a graph, and
+ship it as its own pip package (entry-point groups ``pliant.drivers.tracker``,
+``pliant.drivers.needle_actuator`` and ``pliant.drivers.finger``).
 
 A backend class is constructed with the node's parameters (a mapping; each backend reads the
 keys it documents and ignores the rest) and raises ``ConfigError`` with the reason when it
@@ -40,11 +42,14 @@ class TrackerBackend(Protocol):
         ...
 
     def close(self) -> None:
+        """Release the device (port, socket); called once, at shutdown."""
         ...
 
 
 @dataclass(frozen=True)
 class ActuatorReading:
+    """The needle stage's measured state."""
+
     insertion: float          # m, stage position
     rotation: float           # rad
     insertion_speed: float    # m/s
@@ -53,8 +58,11 @@ class ActuatorReading:
 
 @runtime_checkable
 class NeedleActuatorBackend(Protocol):
-    """The needle's two axes. The node enforces every limit (speed, acceleration, travel,
-    timeout, e-stop) before calling :meth:`drive`; a backend only carries out safe speeds."""
+    """The needle's two axes: insertion and rotation.
+
+    The node enforces every limit (speed, acceleration, travel, timeout, e-stop) before
+    calling :meth:`drive`; a backend only carries out safe speeds.
+    """
 
     def enable(self) -> None:
         """Called once, after configuration: the device may move from now on (at rest)."""
@@ -69,6 +77,7 @@ class NeedleActuatorBackend(Protocol):
         ...
 
     def close(self) -> None:
+        """Release the device; called once, at shutdown, after :meth:`stop`."""
         ...
 
     def tip_pose(self) -> FloatArray | None:
@@ -78,6 +87,8 @@ class NeedleActuatorBackend(Protocol):
 
 @dataclass(frozen=True)
 class FingerReading:
+    """The fingers' measured state, one row per finger."""
+
     positions: FloatArray    # (n, 2) m
     velocities: FloatArray   # (n, 2) m/s
     forces: FloatArray       # (n, 2) N, applied on the object
@@ -85,12 +96,16 @@ class FingerReading:
 
 @runtime_checkable
 class FingerBackend(Protocol):
-    """A set of planar fingers. The node validates every command (finite, known fingers,
-    within force limit and reach) and holds the fingers on a command timeout."""
+    """A set of planar fingers.
+
+    The node validates every command (finite, known fingers, within force limit and reach)
+    and holds the fingers on a command timeout.
+    """
 
     n_fingers: int
 
     def enable(self) -> None:
+        """Called once, after configuration: the fingers may move from now on."""
         ...
 
     def command(self, fingers: list[int], values: FloatArray, mode: str) -> None:
@@ -106,4 +121,5 @@ class FingerBackend(Protocol):
         ...
 
     def close(self) -> None:
+        """Release the device; called once, at shutdown, after :meth:`hold`."""
         ...

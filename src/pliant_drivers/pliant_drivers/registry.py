@@ -12,17 +12,25 @@ KINDS = ("tracker", "needle_actuator", "finger")
 
 
 def group(kind: str) -> str:
+    """The entry-point group of device ``kind``'s backends."""
     return f"pliant.drivers.{kind}"
 
 
 def installed(kind: str) -> list[str]:
+    """The names of the installed backends of device ``kind``, sorted."""
     return sorted({ep.name for ep in entry_points(group=group(kind))})
 
 
 def backend_class(kind: str, name: str) -> Any:
-    """The class of backend ``name`` of device ``kind``; an unknown name is a ConfigError that
-    lists the installed ones. A class may declare ``PARAMS`` (name → Param), which the driver
-    node declares as ROS parameters before building it."""
+    """The class of backend ``name`` of device ``kind``.
+
+    A class may declare ``PARAMS`` (name → Param), which the driver node declares as ROS
+    parameters before building it.
+
+    Raises:
+        ConfigError: an unknown kind or name (listing the installed ones), or a package that
+            fails to load.
+    """
     if kind not in KINDS:
         raise ConfigError(f"unknown device kind {kind!r}; kinds: {', '.join(KINDS)}")
     found = [ep for ep in entry_points(group=group(kind)) if ep.name == name]

@@ -41,6 +41,8 @@ FloatArray = NDArray[np.float64]
 
 @dataclass
 class ShapeResult:
+    """One shape experiment: its metrics and its trace."""
+
     metrics: dict[str, float]
     trace: ShapeTrace
 
@@ -49,6 +51,12 @@ def run_shape_experiment(sim_params: Mapping[str, Any], planner_params: Mapping[
                          controller_params: Mapping[str, Any] | Sequence[Mapping[str, Any]], *, label: str = "shape",
                          progress: Callable[[float, float], None] | None = None,
                          command_delay_s: float = 0.0) -> ShapeResult:
+    """One shape-control run in one process: the object, the planner and the finger control.
+
+    ``controller_params`` is one table for all fingers or one per controller node (their
+    ``fingers`` split the object's); each command takes effect ``command_delay_s`` after the
+    state it answers (0–1 s).
+    """
     if not (math.isfinite(command_delay_s) and 0.0 <= command_delay_s <= 1.0):
         raise ConfigError(f"command_delay_s must be between 0 and 1 s, got {command_delay_s!r}")
     sim = build_simulator(sim_params)

@@ -33,6 +33,7 @@ def null_vector(u: FloatArray) -> FloatArray:
 
 
 def positively_spanning(u: FloatArray, tol: float = 1e-9) -> bool:
+    """Whether the three push directions ``u`` (3 × 2) positively span the plane."""
     n = null_vector(np.asarray(u, dtype=float))
     return bool(np.all(n > tol) or np.all(n < -tol))
 
@@ -72,6 +73,8 @@ def allocate(u: FloatArray, force: FloatArray, *, preload: float = 0.0) -> Float
 
 @dataclass(frozen=True)
 class ContactPlan:
+    """Where the three fingers push and how the force along the motion is shared."""
+
     indices: tuple[int, int, int]   # boundary point of each finger
     points: FloatArray               # (3, 2) m
     directions: FloatArray           # (3, 2) unit push directions (inward)
@@ -81,9 +84,9 @@ class ContactPlan:
 
 def optimal_contacts(boundary: FloatArray, normals: FloatArray, motion: FloatArray, *,
                      min_separation: int = 1) -> ContactPlan:
-    """The three boundary points whose inward pushes produce a unit force along ``motion``
-    with the least Σ λ², among the triples that positively span the plane.
+    """The three boundary points whose inward pushes best produce a force along ``motion``.
 
+    Best: a unit force with the least Σ λ², among the triples that positively span the plane.
     ``normals`` are the inward unit normals at ``boundary``; ``min_separation`` keeps the
     chosen points that many indices apart (fingers cannot share a point).
     """

@@ -1,5 +1,6 @@
-"""Experiment mode of the target-point task: plan three contacts, place pushing fingers
-there, push the target along a line — in one process, no DDS, deterministic.
+"""Experiment mode of the target-point task, in one process, no DDS, deterministic.
+
+Plan three contacts, place pushing fingers there, push the target along a line.
 
 The same core objects as the node graph: :func:`plan_contacts` (the ``target_planner``
 node), one :class:`TargetFinger` per finger (one ``finger_controller`` process each), the
@@ -31,6 +32,8 @@ from pliant_core.target_point.task import (
 
 @dataclass
 class TargetResult:
+    """One target-point experiment: its metrics, its trace and each integral's held time."""
+
     metrics: dict[str, float]
     trace: TargetTrace
     integral_held_s: tuple[float, ...] = ()  # per finger: measurement time its integral was held
