@@ -61,6 +61,7 @@ def resolve(params: Mapping[str, Any]) -> Values:
 
 
 def parse_regions(text: str) -> tuple[Region, ...]:
+    """The stiffness regions of the ``regions`` parameter (a JSON list; "" for none)."""
     try:
         raw = json.loads(text) if text.strip() else []
     except json.JSONDecodeError as exc:
@@ -87,6 +88,7 @@ def parse_regions(text: str) -> tuple[Region, ...]:
 
 
 def build_mesh(p: Mapping[str, Any]) -> Mesh:
+    """The object's mass-spring mesh from its resolved simulator parameters."""
     regions = parse_regions(p["regions"])
     outline = [float(v) for v in p["outline"]]
     if len(outline) > 1:
@@ -98,6 +100,7 @@ def build_mesh(p: Mapping[str, Any]) -> Mesh:
 
 
 def finger_nodes(p: Mapping[str, Any], n_boundary: int) -> list[int]:
+    """The boundary points the fingers hold: ``finger_nodes``, or ``n_fingers`` spread evenly."""
     nodes = [int(v) for v in p["finger_nodes"]]
     if nodes and nodes != [-1]:
         bad = [n for n in nodes if not 0 <= n < n_boundary]
@@ -111,6 +114,7 @@ def finger_nodes(p: Mapping[str, Any], n_boundary: int) -> list[int]:
 
 
 def build_simulator(params: Mapping[str, Any]) -> Simulator:
+    """The simulator of the object and fingers that ``params`` describe (checked)."""
     p = resolve(params)
     mesh = build_mesh(p)
     model = ModelConfig(
@@ -135,10 +139,12 @@ def build_simulator(params: Mapping[str, Any]) -> Simulator:
 
 
 def replace_fingers(sim: Simulator, params: Mapping[str, Any], nodes: list[int]) -> Simulator:
-    """A simulator of the same object with its fingers at boundary points ``nodes`` instead
-    (e.g. pushing fingers placed at planned contacts), continuing from ``sim``'s object state
+    """A simulator of the same object with its fingers at boundary points ``nodes`` instead.
+
+    E.g. pushing fingers placed at planned contacts. It continues from ``sim``'s object state
     and time: the fingers start at their nodes' current positions (less the configured gap),
-    at rest, holding there until their first command."""
+    at rest, holding there until their first command.
+    """
     p = resolve(params)
     if len(set(nodes)) != len(nodes):
         raise ConfigError(f"finger placement {nodes}: the boundary points must be distinct")

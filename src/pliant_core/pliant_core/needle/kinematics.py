@@ -77,6 +77,7 @@ def so3_log(R: FloatArray) -> FloatArray:
 
 
 def twist(u1: float, u2: float, kappa: float) -> FloatArray:
+    """The tip's body twist (v, ω) at insertion speed ``u1``, rotation speed ``u2``, curvature ``kappa``."""
     return np.array([0.0, 0.0, u1, kappa * u1, 0.0, u2])
 
 
@@ -86,6 +87,7 @@ def step_pose(g: FloatArray, u1: float, u2: float, kappa: float, dt: float) -> F
 
 
 def rotation(alpha: float, beta: float, gamma: float) -> FloatArray:
+    """R = Rx(α) Ry(β) Rz(γ)."""
     ca, sa, cb, sb, cg, sg = (math.cos(alpha), math.sin(alpha), math.cos(beta), math.sin(beta),
                               math.cos(gamma), math.sin(gamma))
     rx = np.array([[1, 0, 0], [0, ca, -sa], [0, sa, ca]])
@@ -95,6 +97,7 @@ def rotation(alpha: float, beta: float, gamma: float) -> FloatArray:
 
 
 def pose_from_q(q: FloatArray) -> FloatArray:
+    """The 4 × 4 pose of (x, y, z, α, β, γ)."""
     g = np.eye(4)
     g[:3, :3] = rotation(q[3], q[4], q[5])
     g[:3, 3] = q[:3]
@@ -111,6 +114,7 @@ def q_from_pose(g: FloatArray) -> FloatArray:
 
 
 def qdot(q: FloatArray, u1: float, u2: float, kappa: float) -> FloatArray:
+    """d(x, y, z, α, β, γ)/dt of the unicycle needle model at speeds ``u1``, ``u2``."""
     _, _, _, a, b, c = q
     ca, sa, cb, sb, cg, sg = math.cos(a), math.sin(a), math.cos(b), math.sin(b), math.cos(c), math.sin(c)
     return np.array([u1 * sb, -u1 * sa * cb, u1 * ca * cb,

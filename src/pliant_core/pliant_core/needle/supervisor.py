@@ -1,5 +1,6 @@
-"""What the needle controller decides around the steering law, shared by the
-``needle_controller`` node and the experiment mode.
+"""What the needle controller decides around the steering law.
+
+Shared by the ``needle_controller`` node and the experiment mode.
 
 :class:`NeedleSupervisor` takes the estimates, the target and the stage's joint states as they
 arrive (each with its stamp) and, on each control tick, gives the speeds to command and why:
@@ -43,9 +44,12 @@ REORDER_S = 1.0  # an estimate this far behind the newest one is refused
 
 @dataclass(frozen=True)
 class Decision:
-    """One tick's outcome. ``state``: ``moving``, ``waiting``, ``delay``, ``stale``, ``error``,
+    """One tick's outcome.
+
+    ``state``: ``moving``, ``waiting``, ``delay``, ``stale``, ``error``,
     ``stop`` (this tick stopped the insertion: ``stop`` names why) or ``stopped`` (latched).
-    ``message`` says why the needle does not move, where there is something to say."""
+    ``message`` says why the needle does not move, where there is something to say.
+    """
 
     u1: float = 0.0
     u2: float = 0.0
@@ -56,6 +60,8 @@ class Decision:
 
 
 class NeedleSupervisor:
+    """The stop / arm / stale logic around :class:`NeedleSteering` (see the module text)."""
+
     def __init__(self, steer: NeedleSteering, params: Values) -> None:
         self.steer = steer
         self.curvature = params.curvature

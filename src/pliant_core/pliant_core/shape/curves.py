@@ -89,15 +89,18 @@ class Curve:
 
     @property
     def length(self) -> float:
+        """Perimeter, m."""
         return float(self._s[-1])
 
     @property
     def area(self) -> float:
+        """Signed area (positive counter-clockwise), m²."""
         v = self.vertices
         return 0.5 * float(np.sum(_cross(v, np.roll(v, -1, axis=0))))
 
     @property
     def centroid(self) -> FloatArray:
+        """Centroid of the enclosed area, m."""
         v, w = self.vertices, np.roll(self.vertices, -1, axis=0)
         c = _cross(v, w)
         return np.asarray(((v + w) * c[:, None]).sum(axis=0) / (3.0 * c.sum()))
@@ -150,6 +153,7 @@ class Curve:
         return radial_distances(self.vertices, centre, angles)
 
     def sample(self, n: int) -> FloatArray:
+        """``n`` points evenly spaced by arc length from the start, (n, 2) m."""
         return self.point_at(np.linspace(0.0, self.length, n, endpoint=False))
 
 

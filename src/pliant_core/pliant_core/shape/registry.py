@@ -31,8 +31,10 @@ GROUP = "pliant.shape_planners"
 
 
 def object_model(sim_params: Mapping[str, Any], stiffness_scale: float) -> StaticModel:
-    """The linear static model of the object (uniform stiffness × ``stiffness_scale``) with
-    its fingers at their rest places: what planners and controllers believe of the object."""
+    """What planners and controllers believe of the object: its linear static model.
+
+    Uniform stiffness × ``stiffness_scale``, its fingers at their rest places.
+    """
     p = resolve_sim(sim_params)
     mesh = build_mesh({**p, "regions": "[]"})
     return StaticModel(mesh, p["stiffness"] * stiffness_scale, finger_nodes(p, mesh.n_boundary))
@@ -40,8 +42,11 @@ def object_model(sim_params: Mapping[str, Any], stiffness_scale: float) -> Stati
 
 @dataclass(frozen=True)
 class PlannerContext:
-    """What a planner factory is given: the desired curve, its parameters (the shape planner's
-    own table and the factory's ``PARAMS``, resolved and checked) and the object's."""
+    """What a planner factory is given: the desired curve, its parameters and the object's.
+
+    Its parameters are the shape planner's own table and the factory's ``PARAMS``, resolved
+    and checked.
+    """
 
     curve: Curve
     params: Values

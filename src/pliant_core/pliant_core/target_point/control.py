@@ -29,6 +29,8 @@ FloatArray = NDArray[np.float64]
 
 @dataclass(frozen=True)
 class LineTrajectory:
+    """The reference: from ``start`` to ``goal`` at ``speed``, starting at ``t0``."""
+
     start: tuple[float, float]
     goal: tuple[float, float]
     speed: float = 0.01      # m/s
@@ -40,6 +42,7 @@ class LineTrajectory:
 
     @property
     def duration(self) -> float:
+        """Time from start to goal, s."""
         return float(np.linalg.norm(np.subtract(self.goal, self.start))) / self.speed
 
     def at(self, t: float) -> tuple[FloatArray, FloatArray]:
@@ -56,6 +59,8 @@ class LineTrajectory:
 
 @dataclass(frozen=True)
 class TargetGains:
+    """Gains and limits of the target-point law."""
+
     kp: float = 25.0            # N/m
     ki: float = 50.0            # N/(m·s)
     # Off by default: the target velocity is differenced from positions, and a D term on it
@@ -79,8 +84,11 @@ class TargetPI:
 
     def update(self, x: FloatArray, v: FloatArray, x_d: FloatArray, v_d: FloatArray, dt: float, *,
                integrate: bool = True) -> FloatArray:
-        """Push forces (3,) N ≥ 0 for the three fingers. ``integrate`` False holds the integral
-        (conditional integration: the loop is open somewhere, e.g. a finger is not acting)."""
+        """Push forces (3,) N ≥ 0 for the three fingers.
+
+        ``integrate`` False holds the integral (conditional integration: the loop is open
+        somewhere, e.g. a finger is not acting).
+        """
         for name, a in (("target position", x), ("target velocity", v), ("desired", x_d)):
             if np.shape(a) != (2,) or not np.all(np.isfinite(a)):
                 raise InputError(f"target controller: {name} must be 2 finite numbers")
