@@ -26,8 +26,11 @@ RELIABILITIES = ("reliable", "best_effort")
 DURABILITIES = ("volatile", "transient_local")
 ANY_NODE = "*"
 def same_run(stamped: str, own: str) -> bool:
-    """Whether a metrics/status message stamped with run id ``stamped`` counts for run ``own``:
-    the same run, or either side stamps none (a lab's driver that is no PliantNode)."""
+    """Whether a metrics/status message stamped with run id ``stamped`` counts for run ``own``.
+
+    It does for the same run, or when either side stamps none (a lab's driver that is no
+    PliantNode).
+    """
     return not stamped or not own or stamped == own
 
 
@@ -82,10 +85,12 @@ class TopicSpec:
 
     @property
     def package(self) -> str:
+        """The message type's package, e.g. ``geometry_msgs``."""
         return self.type.split("/")[0]
 
     @property
     def type_name(self) -> str:
+        """The message type's own name, e.g. ``PoseArray``."""
         return self.type.split("/")[-1]
 
 
@@ -112,6 +117,7 @@ class Contract:
     path: Path | None = None
 
     def topic(self, topic_id: str) -> TopicSpec:
+        """The topic with id ``topic_id`` (ContractError naming the known ones)."""
         try:
             return self.topics[topic_id]
         except KeyError:
@@ -121,6 +127,7 @@ class Contract:
             ) from None
 
     def service(self, service_id: str) -> ServiceSpec:
+        """The service with id ``service_id`` (ContractError naming the known ones)."""
         try:
             return self.services[service_id]
         except KeyError:
@@ -138,9 +145,11 @@ class Contract:
         return _by_name(self.services.values(), name)
 
     def published_by(self, node: str) -> list[TopicSpec]:
+        """The topics contract node ``node`` publishes (any node's included)."""
         return [t for t in self.topics.values() if node in t.publishers or ANY_NODE in t.publishers]
 
     def subscribed_by(self, node: str) -> list[TopicSpec]:
+        """The topics contract node ``node`` subscribes to."""
         return [t for t in self.topics.values() if node in t.subscribers]
 
 

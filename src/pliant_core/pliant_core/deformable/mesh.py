@@ -57,6 +57,7 @@ class Region:
             raise ConfigError("region.normal must be non-zero for a half_plane")
 
     def contains(self, pts: FloatArray) -> NDArray[np.bool_]:
+        """Which of the points ``pts`` (n, 2) lie in this region."""
         if self.kind == "circle":
             c = np.asarray(self.centre)
             return np.asarray(np.hypot(*(pts - c).T) <= self.radius)
@@ -83,21 +84,26 @@ class Mesh:
 
     @property
     def n_points(self) -> int:
+        """Number of mass points (boundary first)."""
         return int(self.points.shape[0])
 
     @property
     def n_springs(self) -> int:
+        """Number of springs."""
         return int(self.springs.shape[0])
 
     @property
     def boundary(self) -> FloatArray:
+        """The boundary points at rest, counter-clockwise, (n_boundary, 2) m."""
         return self.points[: self.n_boundary]
 
     def rest_lengths(self) -> FloatArray:
+        """Each spring's rest length, m."""
         d = self.points[self.springs[:, 1]] - self.points[self.springs[:, 0]]
         return np.asarray(np.hypot(d[:, 0], d[:, 1]))
 
     def area(self) -> float:
+        """Area inside the boundary at rest, m²."""
         return polygon_area(self.boundary)
 
     def inward_normals(self) -> FloatArray:
@@ -122,6 +128,7 @@ class Mesh:
 
 
 def polygon_area(v: FloatArray) -> float:
+    """Signed area of the closed polygon ``v`` (positive counter-clockwise), m²."""
     x, y = v[:, 0], v[:, 1]
     return float(0.5 * (np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1))))
 
@@ -290,8 +297,10 @@ def _finish(points: FloatArray, n_boundary: int, tris: IntArray, diagonals: bool
 
 
 def inward_normals(boundary: FloatArray) -> FloatArray:
-    """Unit inward normals of a counter-clockwise closed polygon's vertices (mean of the
-    adjacent edge normals); also for a measured (deformed) boundary."""
+    """Unit inward normals of a counter-clockwise closed polygon's vertices.
+
+    Each is the mean of its two edges' normals; also for a measured (deformed) boundary.
+    """
     b = np.asarray(boundary, dtype=float)
     prev_edge = b - np.roll(b, 1, axis=0)
     next_edge = np.roll(b, -1, axis=0) - b

@@ -31,6 +31,8 @@ SCALAR_MAX_FINGERS = 4
 
 @dataclass(frozen=True)
 class FingerGains:
+    """Gains and limits of the finger law (PI with a damping and a robust term)."""
+
     kp: float = 150.0            # N/m
     ki: float = 300.0            # N/(m·s)
     kd: float = 6.0              # N·s/m
@@ -55,8 +57,11 @@ class FingerController:
 
     def __init__(self, n: int, gains: FingerGains | None = None, mode: str = "robust", *,
                  vectorised: bool | None = None) -> None:
-        """``vectorised``: compute with numpy (True) or finger by finger in plain Python (False);
-        by default numpy above ``SCALAR_MAX_FINGERS`` fingers."""
+        """The law for ``n`` fingers; ``mode`` one of MODES (``position``: position targets).
+
+        ``vectorised``: compute with numpy (True) or finger by finger in plain Python (False);
+        by default numpy above ``SCALAR_MAX_FINGERS`` fingers.
+        """
         if mode not in MODES:
             raise ConfigError(f"finger control mode {mode!r} not in {MODES}")
         self.n, self.mode = n, mode
@@ -66,12 +71,16 @@ class FingerController:
         self.saturated = np.zeros(n, dtype=bool)
 
     def reset(self) -> None:
+        """Clear the integral and the saturation flags."""
         self.integral[:] = 0.0
         self.saturated[:] = False
 
     def set_gains(self, **changes: float) -> None:
-        """New values of some gains (FingerGains field names), in effect from the next update;
-        ConfigError (and nothing changed) for a value the gains refuse."""
+        """New values of some gains (FingerGains field names), in effect from the next update.
+
+        Raises:
+            ConfigError: a value the gains refuse; nothing is changed then.
+        """
         self.g = replace(self.g, **{k: float(v) for k, v in changes.items()})
 
     def update(self, p: FloatArray, v: FloatArray, p_d: FloatArray, dt: float,

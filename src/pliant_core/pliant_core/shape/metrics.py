@@ -1,5 +1,8 @@
-"""Shape-control metrics: per-contact, total and RMS error; time to 5 % and 1 % of the
-initial RMS error (the earliest time after which it stays below); finger travel; peak force."""
+"""Shape-control metrics.
+
+Per-contact, total and RMS error; time to 5 % and 1 % of the initial RMS error (the earliest
+time after which it stays below); finger travel; peak force.
+"""
 
 from __future__ import annotations
 
@@ -17,6 +20,7 @@ def shape_errors(contacts: FloatArray, desired: FloatArray) -> FloatArray:
 
 
 def rms(errors: FloatArray) -> float:
+    """Root mean square of ``errors``."""
     return float(np.sqrt(np.mean(np.square(errors))))
 
 
@@ -43,6 +47,7 @@ class ShapeMetrics:
         self.errors = np.zeros(0)
 
     def update(self, t: float, contacts: FloatArray, desired: FloatArray, forces: FloatArray | None = None) -> float:
+        """Take the contacts and forces at ``t``; returns the RMS error then, m."""
         e = shape_errors(contacts, desired)
         self.errors = e
         self.t.append(float(t))
@@ -66,6 +71,7 @@ class ShapeMetrics:
 
     @classmethod
     def from_state(cls, state: dict[str, FloatArray]) -> ShapeMetrics:
+        """The metrics a :meth:`state` describes (a checkpoint's), checked."""
         m = cls(float(state["radius"]))
         m.t, m.rms, m.total = (np.asarray(state[k], dtype=float).tolist() for k in ("t", "rms", "total"))
         if not len(m.t) == len(m.rms) == len(m.total):
@@ -76,6 +82,7 @@ class ShapeMetrics:
         return m
 
     def summary(self) -> dict[str, float]:
+        """The run's metrics by name (the summary's ``metrics``)."""
         t, r = np.asarray(self.t), np.asarray(self.rms)
         r0 = float(r[0]) if len(r) else math.nan
         return {

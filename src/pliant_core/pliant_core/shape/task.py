@@ -1,5 +1,8 @@
-"""The shape-control task's flat parameters (shared by the nodes and the experiment mode)
-and the builders that turn them into a curve, a planner, a controller and a model."""
+"""The shape-control task's flat parameters and their builders.
+
+The parameters are shared by the nodes and the experiment mode; the builders turn them into
+a curve, a planner, a controller and a model.
+"""
 
 from __future__ import annotations
 
@@ -66,6 +69,7 @@ LIVE_GAINS = ("kp", "ki", "kd", "rho", "epsilon", "integral_limit")
 
 
 def desired_curve(text: str) -> Curve:
+    """The curve the ``desired_shape`` parameter's JSON describes (ConfigError why not)."""
     try:
         spec = json.loads(text)
     except json.JSONDecodeError as exc:
@@ -87,10 +91,13 @@ def make_planner(planner_params: Mapping[str, Any], sim_params: Mapping[str, Any
 
 
 class ContactGuard:
-    """The desired contacts a finger controller may act on: a finite point per finger, each
-    within ``reach`` (the object's ``finger_reach``) of its finger's rest point. A plan that
-    asks for more is garbage or a bug: it is refused whole and the fingers keep the last
-    accepted plan (in force mode nothing else would stop them chasing it)."""
+    """The desired contacts a finger controller may act on.
+
+    A finite point per finger, each within ``reach`` (the object's ``finger_reach``) of its
+    finger's rest point. A plan that asks for more is garbage or a bug: it is refused whole
+    and the fingers keep the last accepted plan (in force mode nothing else would stop them
+    chasing it).
+    """
 
     def __init__(self, rest: np.ndarray, reach: float) -> None:
         self.rest = np.asarray(rest, dtype=float)
@@ -112,6 +119,7 @@ class ContactGuard:
 
 
 def contact_guard(sim_params: Mapping[str, Any]) -> ContactGuard:
+    """The guard of the object's fingers: their rest points and ``finger_reach``."""
     p = resolve_sim(sim_params)
     mesh = build_mesh({**p, "regions": "[]"})
     return ContactGuard(mesh.points[finger_nodes(p, mesh.n_boundary)], p["finger_reach"])
@@ -119,6 +127,7 @@ def contact_guard(sim_params: Mapping[str, Any]) -> ContactGuard:
 
 def make_controller(controller_params: Mapping[str, Any], sim_params: Mapping[str, Any]
                     ) -> tuple[FingerController, list[int], Values]:
+    """The finger law, the fingers it drives and its resolved parameters."""
     p = resolve_table(CONTROLLER_PARAMS, controller_params, "finger_controller")
     sim = resolve_sim(sim_params)
     n_all = len(finger_nodes(sim, build_mesh(sim).n_boundary))

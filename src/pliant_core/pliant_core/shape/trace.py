@@ -1,5 +1,7 @@
-"""What a shape-control run leaves behind for figures: a small .npz written by the node
-graph (shape_planner) and by the experiment mode alike."""
+"""What a shape-control run leaves behind for figures.
+
+A small .npz written by the node graph (shape_planner) and by the experiment mode alike.
+"""
 
 from __future__ import annotations
 
@@ -16,6 +18,8 @@ FloatArray = NDArray[np.float64]
 
 @dataclass
 class ShapeTrace:
+    """One run's curves and errors over time, for the figures."""
+
     label: str
     desired_curve: FloatArray
     boundary_initial: FloatArray
@@ -36,17 +40,20 @@ class ShapeTrace:
 
     @classmethod
     def from_state(cls, d: Mapping[str, np.ndarray]) -> ShapeTrace:
+        """The trace a :meth:`state` (or a saved file's arrays) describes."""
         return cls(label=str(d["label"]), desired_curve=d["desired_curve"],
                    boundary_initial=d["boundary_initial"], t=np.asarray(d["t"]).tolist(),
                    rms=np.asarray(d["rms"]).tolist(), boundary_final=d["boundary_final"],
                    contacts_final=d["contacts_final"], desired_contacts=d["desired_contacts"])
 
     def save(self, path: Path) -> Path:
+        """Write the trace to ``path`` (.npz, folders made); returns it."""
         path.parent.mkdir(parents=True, exist_ok=True)
         np.savez(path, **self.state())
         return path
 
     @classmethod
     def load(cls, path: Path) -> ShapeTrace:
+        """The trace saved at ``path``."""
         with np.load(path) as d:
             return cls.from_state({k: d[k] for k in d.files})
