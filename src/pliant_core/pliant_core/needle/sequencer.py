@@ -1,6 +1,8 @@
-"""The needle EKF's input sequencing: which data the filter takes, in which order, and what it
-publishes when. The ``needle_ekf`` node runs it on what DDS delivers; its unit tests run it
-on made-up timelines, deterministically.
+"""The needle EKF's input sequencing.
+
+Which data the filter takes, in which order, and what it publishes when. The ``needle_ekf``
+node runs it on what DDS delivers; its unit tests run it on made-up timelines,
+deterministically.
 
 :class:`EkfSequencer` takes joint states and tracker positions with their stamps (and the
 caller's clocks: ``now``, a clock that may be sim time; ``wall``, a steady clock, s) and keeps:
@@ -40,8 +42,10 @@ MAX_INPUTS = 4000  # input history kept (about 20 s at 200 Hz); the oldest 1000 
 
 @dataclass(frozen=True)
 class Estimate:
-    """An estimate to publish: the pose ``g`` (4×4) and error covariance ``P`` (6×6) at ``t``;
-    ``predicted`` during a drop-out."""
+    """An estimate to publish: the pose ``g`` (4×4) and error covariance ``P`` (6×6) at ``t``.
+
+    ``predicted`` during a drop-out.
+    """
 
     t: float
     g: FloatArray
@@ -51,8 +55,11 @@ class Estimate:
 
 @dataclass(frozen=True)
 class Note:
-    """Something to log: ``level`` info | warning | error; ``kind`` names the event (a
-    caller throttles each kind on its own); ``throttle``: may repeat, log it throttled."""
+    """Something to log.
+
+    ``level`` info | warning | error; ``kind`` names the event (a caller throttles each kind
+    on its own); ``throttle``: may repeat, log it throttled.
+    """
 
     level: str
     kind: str
@@ -61,6 +68,8 @@ class Note:
 
 
 class EkfSequencer:
+    """Feeds a :class:`NeedleEKF` its joint states and tracker poses in time order (module text)."""
+
     def __init__(self, ekf: NeedleEKF, entry: FloatArray, *, tracker_rate_hz: float, input_wait_s: float,
                  stale_timeout_s: float, speed_sanity: tuple[float, float] = (math.inf, math.inf)) -> None:
         self.ekf = ekf
@@ -94,8 +103,11 @@ class EkfSequencer:
     # ------------------------------------------------------------------ inputs
     def on_joints(self, t: float, u: tuple[float, float], positions: tuple[float, float] | None,
                   wall: float) -> None:
-        """A joint state stamped ``t``: reported speeds ``u`` (m/s, rad/s) and, when given, the
-        joint positions (m, rad)."""
+        """A joint state stamped ``t``.
+
+        ``u``: the reported speeds (m/s, rad/s); ``positions``: the joint positions (m, rad),
+        when given.
+        """
         if self.last_joint is not None and t <= self.last_joint[0]:
             if t < self.last_joint[0]:
                 self._note("warning", "joint_order",
@@ -139,6 +151,7 @@ class EkfSequencer:
         self.drain()
 
     def joints_silent(self, wall: float) -> bool:
+        """No joint state for more than ``input_wait_s`` of wall time (or none yet)."""
         return self.joint_wall is None or wall - self.joint_wall > self.input_wait_s
 
     # ------------------------------------------------------------------ filtering
@@ -158,8 +171,10 @@ class EkfSequencer:
         ekf.predict(t1 - t, *self._speeds_at(t))
 
     def drain(self, force: bool = False) -> None:
-        """Filter the waiting measurements whose inputs have arrived; with ``force`` (the joint
-        states have stopped) the rest too."""
+        """Filter the waiting measurements whose inputs have arrived.
+
+        With ``force`` (the joint states have stopped) the rest too.
+        """
         while self.pending:
             t = self.pending[0][0]
             covered = bool(self.inputs_t) and self.inputs_t[-1] >= t
@@ -203,8 +218,11 @@ class EkfSequencer:
             self._estimates.append(Estimate(t, self.ekf.g.copy(), self.ekf.P.copy()))
 
     def tick(self, now: float, wall: float) -> None:
-        """Called at the tracker's rate: filters what waited too long, and during a drop-out
-        publishes a prediction (or, past ``stale_timeout_s``, withholds estimates)."""
+        """Called at the tracker's rate: filter what waited too long, predict in a drop-out.
+
+        During a drop-out it publishes a prediction (or, past ``stale_timeout_s``, withholds
+        estimates).
+        """
         if self.t_filter is None:
             return
         flowing = not self.joints_silent(wall)

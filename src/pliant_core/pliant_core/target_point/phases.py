@@ -1,5 +1,6 @@
-"""The target-point task's sequence, shared by the ``target_planner`` node and the experiment
-mode: plan → place → arm → settle → move → done.
+"""The target-point task's sequence: plan → place → arm → settle → move → done.
+
+Shared by the ``target_planner`` node and the experiment mode.
 
 :class:`TargetTask` holds the plan, the reference line, the metrics and the trace, and decides:
 
@@ -38,6 +39,8 @@ PLACED_TOLERANCE_M = 1e-3  # a finger this close to its planned point is placed
 
 
 class TargetTask:
+    """The task's plan, reference, metrics and trace, and its phase decisions (module text)."""
+
     def __init__(self, params: Values) -> None:
         """``params``: the target planner's (PLANNER_PARAMS, resolved)."""
         self.p = params
@@ -54,8 +57,11 @@ class TargetTask:
 
     @property
     def phase(self) -> str:
-        """``planning``, ``placing`` (planned; fingers not all placed and armed yet), ``moving``
-        (the reference runs: settling at the start, then along the line) or ``done``."""
+        """Where the task is: ``planning``, ``placing``, ``moving`` or ``done``.
+
+        ``placing``: planned, fingers not all placed and armed yet; ``moving``: the reference
+        runs (settling at the start, then along the line).
+        """
         if self.done:
             return "done"
         if self.plan is None:
@@ -82,8 +88,12 @@ class TargetTask:
         return True
 
     def start_check(self, positions: FloatArray, steady: float) -> str:
-        """With the fingers at ``positions`` at steady time ``steady``: ``start`` (placed and
-        all armed), ``wait`` or ``timeout`` (placed, not all armed within arm_timeout_s)."""
+        """Whether to start, with the fingers at ``positions`` at steady time ``steady``.
+
+        Returns:
+            ``start`` (placed and all armed), ``wait``, or ``timeout`` (placed, not all armed
+            within arm_timeout_s).
+        """
         if self.traj is not None or not self.placed(positions):
             return "wait"
         if self.placed_at is None:
@@ -97,11 +107,15 @@ class TargetTask:
         return sorted({0, 1, 2} - self.armed)
 
     def waited_s(self, steady: float) -> float:
+        """Steady time since the fingers were first seen placed, s (0 before)."""
         return 0.0 if self.placed_at is None else steady - self.placed_at
 
     def start(self, now: float, target: FloatArray, boundary: FloatArray, *, label: str = "target") -> float:
-        """Start the reference at time ``now`` from where the target is; returns when the
-        motion begins (``now`` + settle_s)."""
+        """Start the reference at time ``now`` from where the target is.
+
+        Returns:
+            When the motion begins: ``now`` + settle_s.
+        """
         assert self.plan is not None
         t0: float = now + self.p.settle_s
         start = np.asarray(target, dtype=float).copy()
@@ -121,6 +135,7 @@ class TargetTask:
         return np.asarray(x_d, dtype=float), np.asarray(v_d, dtype=float)
 
     def finished(self, t: float) -> bool:
+        """The task's duration has passed since the reference started."""
         return self.traj is not None and t - self.traj.t0 >= self.p.task_duration_s
 
     def finish(self) -> dict[str, float]:
@@ -141,6 +156,7 @@ class TargetTask:
         return err
 
     def observe_port(self, finger: int, t: float, energy: float, alpha: float, force: float) -> None:
+        """A finger's port report: its observer energy (J), damping ``alpha`` and force (N)."""
         if self.metrics is None or self.trace is None or self.done:
             return
         self.metrics.observe_port(energy, force)
@@ -163,8 +179,12 @@ class TargetTask:
         return state
 
     def restore(self, state: Mapping[str, Any]) -> None:
-        """Go on from :meth:`state` (KeyError / ValueError / TypeError / ConfigError when it is
-        not usable; then nothing is changed)."""
+        """Go on from :meth:`state`.
+
+        Raises:
+            KeyError, ValueError, TypeError, ConfigError: the state is not usable; nothing is
+                changed then.
+        """
         plan = plan_from_state(checkpoint.sub(state, "plan"))
         traj = metrics = trace = None
         if "traj.t0" in state:
