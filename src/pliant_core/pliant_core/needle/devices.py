@@ -1,6 +1,9 @@
-"""The needle's devices as plain objects: the 2-axis actuation unit (insertion stage and
-rotation motor) with its limits, and the simulated magnetic tracker. The ``needle_actuator``
-and ``magnetic_tracker`` nodes wrap them; the experiment mode steps them directly."""
+"""The needle's devices as plain objects.
+
+The 2-axis actuation unit (insertion stage and rotation motor) with its limits, and the
+simulated magnetic tracker. The ``needle_actuator`` and ``magnetic_tracker`` nodes wrap
+them; the experiment mode steps them directly.
+"""
 
 from __future__ import annotations
 
@@ -22,6 +25,8 @@ SANITY_FACTOR = 10.0
 
 @dataclass(frozen=True)
 class ActuatorLimits:
+    """The actuation unit's limits, enforced whatever drives it."""
+
     travel: float = 0.2                 # m, insertion stage travel from its home (0)
     max_speed: float = 0.01             # m/s, insertion
     max_accel: float = 0.05             # m/s², insertion
@@ -38,8 +43,11 @@ class ActuatorLimits:
 
 
 class Actuator:
-    """Velocity-commanded insertion and rotation axes; every limit is enforced here, whatever
-    drives the hardware (safe by default: at rest until enabled by a valid command)."""
+    """Velocity-commanded insertion and rotation axes.
+
+    Every limit is enforced here, whatever drives the hardware (safe by default: at rest
+    until enabled by a valid command).
+    """
 
     def __init__(self, limits: ActuatorLimits | None = None) -> None:
         self.lim = limits or ActuatorLimits()
@@ -55,9 +63,12 @@ class Actuator:
         self.status = "idle"
 
     def set_command(self, u1: float, u2: float, t: float) -> None:
-        """Velocity command (m/s, rad/s) at time t. Within ``SANITY_FACTOR`` times an axis'
-        speed limit it is clamped to the limit (a controller's saturation); NaN, infinite or
-        beyond that bound it is no command but garbage: InputError, and the axes stop."""
+        """Velocity command (m/s, rad/s) at time t.
+
+        Within ``SANITY_FACTOR`` times an axis' speed limit it is clamped to the limit (a
+        controller's saturation); NaN, infinite or beyond that bound it is no command but
+        garbage: InputError, and the axes stop.
+        """
         lim = self.lim
         if not (math.isfinite(u1) and math.isfinite(u2)):
             self.rejected += 1
@@ -81,12 +92,14 @@ class Actuator:
         self.last_command_t = t
 
     def estop(self) -> None:
+        """Stop both axes now and latch: no command moves them until :meth:`reset_estop`."""
         self.estopped = True
         self.command = (0.0, 0.0)
         self.speed = self.rotation_speed = 0.0
         self.status = "e-stopped"
 
     def reset_estop(self) -> None:
+        """Release the e-stop latch; the axes stay at rest until the next command."""
         self.estopped = False
         self.status = "idle"
 
@@ -119,8 +132,11 @@ class Actuator:
 
 
 def mean_dropout_length(mean_samples: float) -> float:
-    """Mean length of a drop-out burst, samples: max(1, round(X)) for X exponential with mean
-    ``mean_samples`` (a burst is at least one sample)."""
+    """Mean length of a drop-out burst, samples.
+
+    That of max(1, round(X)) for X exponential with mean ``mean_samples`` (a burst is at
+    least one sample).
+    """
     if not mean_samples >= 1:
         raise ConfigError(f"dropout_mean_samples must be >= 1, got {mean_samples!r}")
     k = np.arange(1, int(60 * mean_samples) + 2)
@@ -129,9 +145,11 @@ def mean_dropout_length(mean_samples: float) -> float:
 
 
 def dropout_start_probability(lost_fraction: float, mean_samples: float) -> float:
-    """The chance per visible sample that a burst starts, for a long-run lost fraction f of the
-    samples: a cycle is a geometric run of visible samples (mean (1 − p)/p) then a burst (mean
-    L), so f = L / (L + (1 − p)/p), p = f / (f + L (1 − f))."""
+    """The chance per visible sample that a burst starts, for a long-run lost fraction f.
+
+    A cycle is a geometric run of visible samples (mean (1 − p)/p) then a burst (mean
+    L), so f = L / (L + (1 − p)/p), p = f / (f + L (1 − f)).
+    """
     if not 0.0 <= lost_fraction < 1.0:
         raise ConfigError(f"dropout_fraction must be in [0, 1), got {lost_fraction!r}")
     L = mean_dropout_length(mean_samples)
@@ -148,6 +166,8 @@ def dropout_lost_fraction(start_probability: float, mean_samples: float) -> floa
 
 @dataclass(frozen=True)
 class TrackerConfig:
+    """The simulated tracker's noise, drop-outs and measurement volume."""
+
     sigma: float = 0.5e-3               # m, position noise per axis
     angle_sigma: float = 0.005          # rad, orientation noise
     dropout_probability: float = 0.02   # chance that a drop-out starts at a sample
@@ -164,6 +184,8 @@ class TrackerConfig:
 
 @dataclass(frozen=True)
 class TrackerSample:
+    """One tracker sample: the tool's pose when visible, and why not when not."""
+
     position: FloatArray        # m (NaN when not visible)
     rotation: FloatArray        # 3 × 3 (NaN when not visible)
     visible: bool
@@ -182,6 +204,7 @@ class TrackerSim:
         self.dropped = 0  # samples lost to drop-outs (``dropped / frame``: the realised fraction)
 
     def sample(self, g: FloatArray) -> TrackerSample:
+        """A noisy sample of the true tip pose ``g`` (4 × 4), or a drop-out."""
         c = self.cfg
         self.frame += 1
         nan3 = np.full(3, np.nan)

@@ -58,6 +58,8 @@ H = np.hstack([np.eye(3), np.zeros((3, 3))])
 
 @dataclass(frozen=True)
 class EkfConfig:
+    """The filter's model, noise, gate and re-acquisition settings."""
+
     kappa: float = 1.0 / 0.15            # 1/m, the model's curvature
     sigma: float = 0.5e-3                # m, tracker position noise (per axis)
     q_position: float = 3e-5             # m/√s, process noise of the position (per axis)
@@ -105,17 +107,21 @@ class EkfConfig:
 
 @dataclass(frozen=True)
 class Update:
+    """What one measurement did: accepted or gated out, its NIS, a re-initialisation."""
+
     accepted: bool
     nis: float
     reinitialized: bool = False
 
 
 def reacquire_hint(entry: FloatArray, z: FloatArray, rotation: float | None, min_chord: float = 5e-3) -> FloatArray:
-    """Angles (α, β, γ) for a filter re-initialised at measured tip position ``z``: the heading
-    along the chord from the entry pose's position to z (a needle steered to a target keeps
-    close to its line of sight; the entry heading for a chord shorter than ``min_chord``), and
-    γ = the entry's γ plus the stage's rotation since the start (``rotation``, rad; the
-    entry's γ when unknown)."""
+    """Angles (α, β, γ) for a filter re-initialised at measured tip position ``z``.
+
+    The heading is along the chord from the entry pose's position to z (a needle steered to a
+    target keeps close to its line of sight; the entry heading for a chord shorter than
+    ``min_chord``), and γ = the entry's γ plus the stage's rotation since the start
+    (``rotation``, rad; the entry's γ when unknown).
+    """
     q_entry = q_from_pose(np.asarray(entry, dtype=float))
     d = np.asarray(z, dtype=float) - q_entry[:3]
     alpha, beta = q_entry[3], q_entry[4]
@@ -130,8 +136,11 @@ def reacquire_hint(entry: FloatArray, z: FloatArray, rotation: float | None, min
 
 
 class NeedleEKF:
-    """The filter; ``q0`` = (x, y, z, α, β, γ) of the initial pose (or ``g0``, a 4 × 4 pose), ``P0``
-    the covariance of its error (δp, δθ) in world axes."""
+    """The continuous-discrete EKF of the tip pose.
+
+    ``q0`` = (x, y, z, α, β, γ) of the initial pose (or ``g0``, a 4 × 4 pose), ``P0`` the
+    covariance of its error (δp, δθ) in world axes.
+    """
 
     def __init__(self, q0: FloatArray | None, P0: FloatArray, config: EkfConfig | None = None, *,
                  g0: FloatArray | None = None) -> None:
@@ -178,8 +187,11 @@ class NeedleEKF:
 
     @property
     def P(self) -> FloatArray:
-        """Covariance of the error (δp m, δθ rad) in world axes — the convention of ROS's
-        PoseWithCovariance (position, then rotations about the fixed x, y, z axes)."""
+        """Covariance of the error (δp m, δθ rad) in world axes.
+
+        The convention of ROS's PoseWithCovariance: position, then rotations about the fixed
+        x, y, z axes.
+        """
         return np.asarray(self.kf.P)
 
     @property
@@ -231,13 +243,18 @@ class NeedleEKF:
 
     @property
     def confirmed(self) -> bool:
-        """``confirm_after`` measurements in a row agreed with the filter since its (re)start
-        (an outlier later does not undo it; a re-initialisation does)."""
+        """``confirm_after`` measurements in a row agreed with the filter since its (re)start.
+
+        An outlier later does not undo it; a re-initialisation does.
+        """
         return self._confirmed
 
     def update(self, z: FloatArray, angles_hint: FloatArray | None = None) -> Update:
-        """Gate and fuse a position measurement. The ``reacquire_after``-th rejection in a row
-        re-initialises the filter on ``z`` (angles from ``angles_hint``, else kept)."""
+        """Gate and fuse a position measurement.
+
+        The ``reacquire_after``-th rejection in a row re-initialises the filter on ``z``
+        (angles from ``angles_hint``, else kept).
+        """
         z = np.asarray(z, dtype=float).reshape(-1)
         if z.shape != (3,) or not np.all(np.isfinite(z)):
             raise InputError(f"EKF update: a measurement is 3 finite positions (m), got {z!r}")
@@ -288,8 +305,10 @@ class NeedleEKF:
         self.kf.x = np.zeros((6, 1))
 
     def reinitialize(self, z: FloatArray, angles: FloatArray | None = None) -> None:
-        """Restart on measured position ``z`` (orientation R_x(α) R_y(β) R_z(γ) of ``angles``, else
-        kept) with the re-acquisition uncertainty; unconfirmed."""
+        """Restart on measured position ``z`` with the re-acquisition uncertainty; unconfirmed.
+
+        The orientation is R_x(α) R_y(β) R_z(γ) of ``angles``, else kept.
+        """
         c = self.cfg
         g = self._g.copy()
         g[:3, 3] = np.asarray(z, dtype=float).reshape(3)
@@ -305,8 +324,10 @@ class NeedleEKF:
 
 
 def pose_error(g_true: FloatArray, g_est: FloatArray) -> FloatArray:
-    """The error ξ = (δp, δθ) of an estimate in the filter's convention: p_true = p_est + δp,
-    R_true = exp([δθ]×) R_est (world axes)."""
+    """The error ξ = (δp, δθ) of an estimate in the filter's convention.
+
+    p_true = p_est + δp, R_true = exp([δθ]×) R_est (world axes).
+    """
     g_true, g_est = np.asarray(g_true, dtype=float), np.asarray(g_est, dtype=float)
     return np.concatenate([g_true[:3, 3] - g_est[:3, 3], so3_log(g_true[:3, :3] @ g_est[:3, :3].T)])
 
