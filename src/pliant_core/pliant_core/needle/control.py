@@ -1,5 +1,7 @@
-"""Needle steering to a 3-D target: Kallem–Cowan plane holding in a rotated target
-frame, in-plane side selection, robust term, stop criteria.
+"""Needle steering to a 3-D target.
+
+Kallem–Cowan plane holding in a rotated target frame, in-plane side selection, robust term,
+stop criteria.
 
 Target frame T: its origin is the tip when the frame is (re)defined, z_T the tip heading,
 and the target lies in the y–z plane on the −y side (where the bevel bends the needle with
@@ -44,6 +46,8 @@ STOP_REASONS = ("reached", "unreachable", "max_depth")
 
 @dataclass(frozen=True)
 class SteeringConfig:
+    """The steering law's curvature, speeds, gains and stop criteria."""
+
     kappa: float = 1.0 / 0.1           # 1/m, the controller's (nominal) curvature
     insertion_speed: float = 0.005     # m/s
     max_rotation_speed: float = 2 * math.pi   # rad/s
@@ -75,8 +79,11 @@ TARGET_SANITY_M = 1.0  # no needle here reaches a target this far from the entry
 
 
 def target_problem(p: FloatArray, bound_m: float = TARGET_SANITY_M) -> str | None:
-    """Why a target point may not be steered to (not finite, or beyond the sanity bound, far
-    above any insertion depth: 1e300 used to end the controller in a singular solve)."""
+    """Why a target point may not be steered to, or None when it may.
+
+    Not finite, or beyond the sanity bound, far above any insertion depth (1e300 used to end
+    the controller in a singular solve).
+    """
     p = np.asarray(p, dtype=float)
     if p.shape != (3,) or not np.all(np.isfinite(p)):
         return f"target {p.tolist()} is not a finite point"
@@ -86,8 +93,11 @@ def target_problem(p: FloatArray, bound_m: float = TARGET_SANITY_M) -> str | Non
 
 
 def stop_distance(speed: float, braking_accel: float, command_latency_s: float) -> float:
-    """Insertion between the decision to stop and rest (m): what the stage travels while the
-    command is on its way (speed × latency) and while it brakes (speed² / (2 × deceleration))."""
+    """Insertion between the decision to stop and rest, m.
+
+    What the stage travels while the command is on its way (speed × latency) and while it
+    brakes (speed² / (2 × deceleration)).
+    """
     if not (speed >= 0 and braking_accel > 0 and command_latency_s >= 0):
         raise ConfigError(f"stop distance: speed {speed!r} m/s and latency {command_latency_s!r} s must be >= 0, "
                           f"braking_accel {braking_accel!r} m/s² > 0")
@@ -95,8 +105,11 @@ def stop_distance(speed: float, braking_accel: float, command_latency_s: float) 
 
 
 class StageHistory:
-    """The stage's joint positions (insertion s m, rotation θ rad) by time, the last
-    ``horizon_s`` of them, to carry a tip pose captured earlier forward to the newest sample."""
+    """The stage's joint positions (insertion s m, rotation θ rad) by time.
+
+    The last ``horizon_s`` of them, to carry a tip pose captured earlier forward to the newest
+    sample.
+    """
 
     def __init__(self, horizon_s: float = 2.0) -> None:
         if not (math.isfinite(horizon_s) and horizon_s > 0):
@@ -106,11 +119,11 @@ class StageHistory:
 
     @property
     def newest(self) -> float | None:
+        """Stamp of the newest sample, s (None when there is none)."""
         return self.samples[-1][0] if self.samples else None
 
     def add(self, t: float, s: float, theta: float) -> bool:
-        """Append a sample; a stamp not after the newest, or a non-finite value, is ignored
-        (False)."""
+        """Append a sample; returns False (ignored) for a stamp not after the newest or a non-finite value."""
         if not (math.isfinite(t) and math.isfinite(s) and math.isfinite(theta)):
             return False
         if self.samples and t <= self.samples[-1][0]:
@@ -121,6 +134,7 @@ class StageHistory:
         return True
 
     def covers(self, t: float) -> bool:
+        """``t`` lies within the samples held."""
         return bool(self.samples) and self.samples[0][0] <= t <= self.samples[-1][0]
 
     def _at(self, t: float) -> tuple[float, float]:
@@ -135,9 +149,11 @@ class StageHistory:
         return prev[1], prev[2]
 
     def propagate(self, g: FloatArray, t0: float, kappa: float) -> FloatArray:
-        """Tip pose ``g`` (at time t0) carried to the newest sample with curvature ``kappa``:
-        per interval between samples, insertion Δs bends by κΔs while the bevel turns Δθ. A t0
-        outside the history (too old, or ahead of it) returns ``g`` unchanged."""
+        """Tip pose ``g`` (at time t0) carried to the newest sample with curvature ``kappa``.
+
+        Per interval between samples, insertion Δs bends by κΔs while the bevel turns Δθ. A t0
+        outside the history (too old, or ahead of it) returns ``g`` unchanged.
+        """
         if not self.covers(t0):
             return np.asarray(g, dtype=float)
         s, th = self._at(t0)
@@ -153,6 +169,8 @@ class StageHistory:
 
 @dataclass(frozen=True)
 class Command:
+    """Speeds to command, whether they saturated, and why the insertion ends (if it does)."""
+
     u1: float                  # m/s
     u2: float                  # rad/s
     saturated: bool = False
@@ -161,8 +179,10 @@ class Command:
 
 
 def required_curvature(g: FloatArray, target: FloatArray) -> float:
-    """Curvature of the circle tangent to the tip heading through the target (1/m); inf when
-    the target is not ahead."""
+    """Curvature of the circle tangent to the tip heading through the target, 1/m.
+
+    Infinite when the target is not ahead.
+    """
     d = np.asarray(target, float) - g[:3, 3]
     ahead = float(d @ g[:3, 2])
     if ahead <= 0:
@@ -172,6 +192,8 @@ def required_curvature(g: FloatArray, target: FloatArray) -> float:
 
 
 class NeedleSteering:
+    """The steering law (module text): speeds from the estimated tip pose and the target."""
+
     def __init__(self, config: SteeringConfig | None = None) -> None:
         self.cfg = c = config or SteeringConfig()
         lam = c.pole
@@ -188,6 +210,7 @@ class NeedleSteering:
         self.done: str | None = None
 
     def reset(self) -> None:
+        """Forget the target frame, side, depth and stop: a new insertion."""
         self.frame, self.side, self.saturations, self.insertion, self.done = None, 1.0, 0, 0.0, None
 
     def _define_frame(self, g: FloatArray, target: FloatArray) -> None:
@@ -202,10 +225,12 @@ class NeedleSteering:
         self.frame = T
 
     def update(self, g: FloatArray, target: FloatArray, ds: float = 0.0, lead: float = 0.0) -> Command:
-        """Speeds for tip pose ``g`` (estimated) and ``target`` (m); ``ds`` = insertion since the
-        last call (m), for the depth limit; ``lead`` = insertion already made beyond ``g`` that
-        the caller knows of but ``g`` does not hold yet (m; e.g. its data's queueing lag times
-        the speed), added to the stop distance."""
+        """Speeds for tip pose ``g`` (estimated) and ``target`` (m).
+
+        ``ds`` = insertion since the last call (m), for the depth limit; ``lead`` = insertion
+        already made beyond ``g`` that the caller knows of but ``g`` does not hold yet (m; e.g.
+        its data's queueing lag times the speed), added to the stop distance.
+        """
         c = self.cfg
         target = np.asarray(target, dtype=float).reshape(-1)
         if target.shape != (3,) or not np.all(np.isfinite(target)):
@@ -273,8 +298,11 @@ class NeedleSteering:
 
 
 def fit_curvature(points: FloatArray) -> tuple[float, FloatArray]:
-    """Curvature (1/m) of tip points: best-fit plane (SVD), then the algebraic (Kåsa) circle
-    fit in it; returns (κ, plane normal). Straight points give κ ≈ 0."""
+    """Curvature (1/m) of tip points, and the normal of their plane.
+
+    Best-fit plane (SVD), then the algebraic (Kåsa) circle fit in it. Straight points give
+    κ ≈ 0.
+    """
     pts = np.asarray(points, dtype=float)
     if pts.ndim != 2 or pts.shape[1] != 3 or len(pts) < 3 or not np.all(np.isfinite(pts)):
         raise InputError("curvature fit needs at least 3 finite 3-D points")

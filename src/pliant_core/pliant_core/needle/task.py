@@ -1,6 +1,9 @@
-"""The needle-insertion task's flat parameters (one table per node; the nodes declare them and
-the experiment mode reads the same files), builders, and the experiment loop: actuator and
-true needle, tracker, EKF and controller stepped in one process, deterministic per seed."""
+"""The needle-insertion task's flat parameters, builders and experiment loop.
+
+One parameter table per node: the nodes declare them and the experiment mode reads the same
+files. The experiment loop steps actuator and true needle, tracker, EKF and controller in
+one process, deterministic per seed.
+"""
 
 from __future__ import annotations
 
@@ -134,6 +137,7 @@ TARGET_PARAMS: dict[str, Param] = {
 
 
 def entry_pose(p: Mapping[str, Any]) -> FloatArray:
+    """The 4 × 4 entry pose of ``entry_position`` and ``entry_orientation`` (α, β, γ)."""
     pos, ori = [float(v) for v in p["entry_position"]], [float(v) for v in p["entry_orientation"]]
     if len(pos) != 3 or len(ori) != 3:
         raise ConfigError("entry_position and entry_orientation must have 3 numbers each")
@@ -141,6 +145,7 @@ def entry_pose(p: Mapping[str, Any]) -> FloatArray:
 
 
 def make_actuator(p: Values) -> Actuator:
+    """The actuation unit with the limits of ACTUATOR_PARAMS ``p``."""
     return Actuator(ActuatorLimits(travel=p["travel"], max_speed=p["max_speed"], max_accel=p["max_accel"],
                                    max_rotation_speed=p["max_rotation_speed"],
                                    max_rotation_accel=p["max_rotation_accel"],
@@ -148,6 +153,7 @@ def make_actuator(p: Values) -> Actuator:
 
 
 def make_tracker(p: Values) -> TrackerSim:
+    """The simulated tracker of TRACKER_PARAMS ``p`` (seeded)."""
     lo, hi = [float(v) for v in p["volume_min"]], [float(v) for v in p["volume_max"]]
     if len(lo) != 3 or len(hi) != 3 or any(a >= b for a, b in zip(lo, hi, strict=True)):
         raise ConfigError(f"volume_min {lo} must be below volume_max {hi} on every axis (3 numbers each)")
@@ -163,6 +169,7 @@ def make_tracker(p: Values) -> TrackerSim:
 
 
 def make_ekf(p: Values) -> NeedleEKF:
+    """The EKF of EKF_PARAMS ``p``, started at the entry pose."""
     cfg = EkfConfig(kappa=p["curvature"], sigma=p["measurement_sigma"], q_position=p["q_position"],
                     q_angle=p["q_angle"], gate_probability=p["gate_probability"], max_substep=p["max_substep"],
                     reacquire_after=p.reacquire_after, confirm_after=p.confirm_after,
@@ -176,13 +183,17 @@ def make_ekf(p: Values) -> NeedleEKF:
 
 def make_sequencer(ekf: NeedleEKF, p: Values, sp: Values,
                    speed_sanity: tuple[float, float] = (math.inf, math.inf)) -> EkfSequencer:
-    """The sequencer feeding ``ekf`` (EKF_PARAMS ``p`` for the entry pose, SEQUENCER_PARAMS ``sp``;
-    joint states implying speeds beyond ``speed_sanity``, m/s and rad/s, are ignored)."""
+    """The sequencer feeding ``ekf``.
+
+    EKF_PARAMS ``p`` give the entry pose, SEQUENCER_PARAMS ``sp`` the rest; joint states
+    implying speeds beyond ``speed_sanity`` (m/s, rad/s) are ignored.
+    """
     return EkfSequencer(ekf, entry_pose(p), tracker_rate_hz=sp.tracker_rate_hz,
                         input_wait_s=sp.input_wait_s, stale_timeout_s=sp.stale_timeout_s,
                         speed_sanity=speed_sanity)
 
 def make_steering(p: Values) -> NeedleSteering:
+    """The steering law of CONTROLLER_PARAMS ``p``."""
     return NeedleSteering(SteeringConfig(
         kappa=p["curvature"], insertion_speed=p["insertion_speed"], max_rotation_speed=p["max_rotation_speed"],
         pole=p["pole"], rho=p["rho"], epsilon=p["epsilon"], flip_band=p["flip_band"],
@@ -204,7 +215,8 @@ class TruthHistory:
     samples at most ``max_gap_s`` apart around it (position interpolated, orientation of the
     nearer one). Across a longer gap in the truth (samples lost, a subscription matched late)
     it gives None rather than a pose from another time: a loaded run once judged estimates
-    against a truth 0.27 s away and reported 1 mm of "EKF error"."""
+    against a truth 0.27 s away and reported 1 mm of "EKF error".
+    """
 
     def __init__(self, max_gap_s: float, keep: int = 4000) -> None:
         if not (math.isfinite(max_gap_s) and max_gap_s > 0):
@@ -224,6 +236,7 @@ class TruthHistory:
 
     @property
     def last(self) -> FloatArray | None:
+        """The newest sample's pose (None when there is none)."""
         return self.g[-1] if self.g else None
 
     def append(self, t: float, g: FloatArray) -> None:
@@ -236,8 +249,11 @@ class TruthHistory:
             del self.t[:self.keep], self.g[:self.keep]
 
     def at(self, t: float, final: bool = False) -> FloatArray | None:
-        """The true pose at ``t``, or None where the truth is not known there. Past the newest
-        sample it waits (None) unless ``final``: then the newest within ``max_gap_s`` serves."""
+        """The true pose at ``t``, or None where the truth is not known there.
+
+        Past the newest sample it waits (None) unless ``final``: then the newest within
+        ``max_gap_s`` serves.
+        """
         i = bisect_right(self.t, t + 1e-9) - 1
         if i < 0:
             return None
@@ -257,6 +273,8 @@ class TruthHistory:
 
 @dataclass
 class NeedleTrace:
+    """One insertion's true, estimated and measured tip paths, for the figures."""
+
     label: str
     target: FloatArray
     t: list[float] = field(default_factory=list)
@@ -267,6 +285,7 @@ class NeedleTrace:
     open_loop: FloatArray | None = None                           # true path without feedback
 
     def save(self, path: Path) -> Path:
+        """Write the trace to ``path`` (.npz, folders made); returns it."""
         path.parent.mkdir(parents=True, exist_ok=True)
         np.savez(path, label=np.array(self.label), target=self.target, t=np.asarray(self.t),
                  true=np.asarray(self.true).reshape(-1, 3), estimate=np.asarray(self.estimate).reshape(-1, 3),
@@ -276,6 +295,7 @@ class NeedleTrace:
 
     @classmethod
     def load(cls, path: Path) -> NeedleTrace:
+        """The trace saved at ``path``."""
         with np.load(path) as d:
             return cls(label=str(d["label"]), target=d["target"], t=d["t"].tolist(), true=list(d["true"]),
                        estimate=list(d["estimate"]), measured=list(d["measured"]), depth=d["depth"].tolist(),
@@ -284,6 +304,8 @@ class NeedleTrace:
 
 @dataclass
 class NeedleResult:
+    """One insertion: its metrics, trace, why it stopped and the inputs it commanded."""
+
     metrics: dict[str, float]
     trace: NeedleTrace
     stop: str
@@ -295,8 +317,11 @@ def run_needle_experiment(actuator: Mapping[str, Any], tracker: Mapping[str, Any
                           controller: Mapping[str, Any], target: Mapping[str, Any], *, feedback: bool = True,
                           replay: list[tuple[float, float, float]] | None = None, label: str = "needle",
                           progress: Callable[[float, float], None] | None = None) -> NeedleResult:
-    """One insertion. ``feedback`` False with ``replay``: the commanded inputs of another run
-    are played open loop (insertion without feedback)."""
+    """One insertion in one process, as the graph runs it.
+
+    ``feedback`` False with ``replay``: the commanded inputs of another run are played open
+    loop (insertion without feedback).
+    """
     ap = resolve_table(ACTUATOR_PARAMS, actuator, "needle_actuator")
     tp = resolve_table(TRACKER_PARAMS, tracker, "magnetic_tracker")
     ep = resolve_table({**EKF_PARAMS, **SEQUENCER_PARAMS}, ekf, "needle_ekf")
