@@ -1,5 +1,6 @@
-"""What the live view draws, per task, as plain geometry (no ROS): the ``task_markers`` node
-turns each :class:`Glyph` into a ``visualization_msgs/Marker``.
+"""What the live view draws, per task, as plain geometry (no ROS).
+
+The ``task_markers`` node turns each :class:`Glyph` into a ``visualization_msgs/Marker``.
 
 Every glyph is in the world frame, in metres; planar tasks sit at z = 0. A glyph keeps its
 namespace and id from one update to the next, so a viewer replaces it instead of adding
@@ -43,9 +44,12 @@ IDENTITY = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0)  # position x, y, z, orientation 
 
 @dataclass(frozen=True)
 class Glyph:
-    """One marker. ``points`` (n, 3) for lists and strips, (2, 3) start → end for an arrow;
+    """One marker.
+
+    ``points`` (n, 3) for lists and strips, (2, 3) start → end for an arrow;
     a sphere is placed by ``pose`` and sized by ``scale`` (its three diameters). For lines
-    ``scale[0]`` is the line width; for an arrow (shaft diameter, head diameter, head length)."""
+    ``scale[0]`` is the line width; for an arrow (shaft diameter, head diameter, head length).
+    """
 
     ns: str
     id: int
@@ -69,8 +73,10 @@ def as_points(values: ArrayLike, what: str) -> FloatArray:
 
 
 class Trail:
-    """The last ``max_points`` positions of something moving, one kept per ``min_step`` metres
-    of travel (a still point adds nothing)."""
+    """The last ``max_points`` positions of something moving.
+
+    One is kept per ``min_step`` metres of travel (a still point adds nothing).
+    """
 
     def __init__(self, max_points: int = 500, min_step: float = 1e-4) -> None:
         if max_points < 2:
@@ -81,15 +87,18 @@ class Trail:
         self._points: deque[tuple[float, float, float]] = deque(maxlen=int(max_points))
 
     def add(self, point: ArrayLike) -> None:
+        """Take the newest position (kept if it moved ``min_step`` since the last kept)."""
         p = as_points(point, "trail point")[0]
         if self._points and float(np.linalg.norm(p - np.asarray(self._points[-1]))) < self.min_step:
             return
         self._points.append((float(p[0]), float(p[1]), float(p[2])))
 
     def clear(self) -> None:
+        """Forget every position."""
         self._points.clear()
 
     def points(self) -> FloatArray:
+        """The kept positions, oldest first, (n, 3) m."""
         return np.array(self._points, dtype=float).reshape(-1, 3)
 
     def __len__(self) -> int:
@@ -98,9 +107,12 @@ class Trail:
 
 def covariance_ellipsoid(cov: ArrayLike, sigma: float = 3.0) -> tuple[tuple[float, float, float],
                                                                      tuple[float, float, float, float]]:
-    """The ``sigma``-σ ellipsoid of a 3 × 3 position covariance: its three diameters (m) along
-    the principal axes, and the rotation (quaternion x, y, z, w) taking the x, y, z axes onto
-    those axes. A covariance that is not symmetric positive semi-definite is refused."""
+    """The ``sigma``-σ ellipsoid of a 3 × 3 position covariance.
+
+    Its three diameters (m) along the principal axes, and the rotation (quaternion x, y, z,
+    w) taking the x, y, z axes onto those axes. A covariance that is not symmetric positive
+    semi-definite is refused.
+    """
     c = np.asarray(cov, dtype=float)
     if c.shape != (3, 3) or not np.all(np.isfinite(c)):
         raise InputError(f"covariance: expected a finite 3 × 3 matrix, got shape {c.shape}")
@@ -125,8 +137,11 @@ def _spheres(ns: str, gid: int, points: FloatArray, diameter: float, colour: str
 
 def _arrows(ns: str, starts: FloatArray, vectors: FloatArray, width: float, colour: str,
             min_length: float) -> list[Glyph]:
-    """One arrow per start point (ids 0, 1, …); an arrow shorter than ``min_length`` is drawn
-    as a zero-length one, so that a viewer removes the old one."""
+    """One arrow per start point (ids 0, 1, …).
+
+    An arrow shorter than ``min_length`` is drawn as a zero-length one, so that a viewer
+    removes the old one.
+    """
     out = []
     for i, (s, v) in enumerate(zip(starts, vectors, strict=True)):
         end = s + v if float(np.linalg.norm(v)) >= min_length else s
@@ -137,8 +152,11 @@ def _arrows(ns: str, starts: FloatArray, vectors: FloatArray, width: float, colo
 def shape_scene(boundary: ArrayLike | None, desired_curve: ArrayLike | None = None,
                 desired_contacts: ArrayLike | None = None, fingers: ArrayLike | None = None,
                 forces: ArrayLike | None = None, *, force_scale: float = 0.005) -> list[Glyph]:
-    """Shape control: the object's outline, the desired curve, the desired contact points, the
-    fingers and their forces on the object (arrows of ``force_scale`` m per N)."""
+    """The shape-control scene.
+
+    The object's outline, the desired curve, the desired contact points, the fingers and
+    their forces on the object (arrows of ``force_scale`` m per N).
+    """
     out: list[Glyph] = []
     if boundary is not None:
         out.append(Glyph("object", 0, "line_strip", (0.001, 0, 0), COLOURS["object"],
@@ -162,8 +180,11 @@ def shape_scene(boundary: ArrayLike | None, desired_curve: ArrayLike | None = No
 def target_scene(target: ArrayLike | None, path: ArrayLike | None = None, goal: ArrayLike | None = None,
                  reference: ArrayLike | None = None, contacts: ArrayLike | None = None,
                  directions: ArrayLike | None = None, *, push_length: float = 0.01) -> list[Glyph]:
-    """Target-point task: the target point and its path, the goal, the moving reference, the
-    contacts and their push directions (arrows ``push_length`` m long)."""
+    """The target-point scene.
+
+    The target point and its path, the goal, the moving reference, the contacts and their
+    push directions (arrows ``push_length`` m long).
+    """
     out: list[Glyph] = []
     if target is not None:
         out.append(_spheres("target_point", 0, as_points(target, "target point"), 0.003, "target"))
@@ -190,9 +211,12 @@ def target_scene(target: ArrayLike | None, path: ArrayLike | None = None, goal: 
 def needle_scene(tips: Mapping[str, ArrayLike | None], trails: Mapping[str, ArrayLike] | None = None,
                  target: ArrayLike | None = None, covariance: ArrayLike | None = None, *,
                  sigma: float = 3.0) -> list[Glyph]:
-    """Needle steering: the true, measured and estimated tip (``tips`` keys ``truth``,
-    ``measured``, ``estimate``; any may be None), their paths, the target, and the
-    ``sigma``-σ ellipsoid of the estimate's position covariance about the estimate."""
+    """The needle-steering scene.
+
+    The true, measured and estimated tip (``tips`` keys ``truth``, ``measured``,
+    ``estimate``; any may be None), their paths, the target, and the ``sigma``-σ ellipsoid of
+    the estimate's position covariance about the estimate.
+    """
     out: list[Glyph] = []
     for key in ("truth", "measured", "estimate"):
         tip = tips.get(key)
@@ -236,9 +260,12 @@ def target_values(target: ArrayLike | None, goal: ArrayLike | None, reference: A
 
 def needle_values(truth: FloatArray | None, estimate: FloatArray | None, covariance: FloatArray | None,
                   target: ArrayLike | None) -> list[float]:
-    """``TASK_VALUES["needle"]`` from 4 × 4 poses (truth: simulation only), the estimate's 6 × 6
-    covariance (position, then rotation) and the target point. The NEES is that of the pose
-    (6 degrees of freedom: its mean is 6 for a consistent filter)."""
+    """``TASK_VALUES["needle"]`` from the poses, the estimate's covariance and the target.
+
+    Poses 4 × 4 (truth: simulation only), the covariance 6 × 6 (position, then rotation). The
+    NEES is that of the pose
+    (6 degrees of freedom: its mean is 6 for a consistent filter).
+    """
     from pliant_core.needle.ekf import nees
 
     est = None if estimate is None else estimate[:3, 3]

@@ -147,6 +147,7 @@ class SimState:
         return self.xv[2:].T
 
     def copy(self) -> SimState:
+        """A deep copy (no array shared)."""
         return SimState(self.t, self.xv.copy(), self.q.copy(), self.inputs.copy(),
                         self.force_mode.copy(), self.last_command_t.copy(), self.held.copy())
 
@@ -241,6 +242,7 @@ class Simulator:
 
     # ---------------------------------------------------------------- set-up
     def initial_state(self) -> SimState:
+        """The object at rest at its mesh, each pushing finger its gap away from its point."""
         x = np.vstack([self.mesh.points, self.mesh.points[self.contact_nodes[self.push]]])
         if self.push.size:
             gaps = np.array([self.fingers[k].gap for k in self.push])
@@ -253,6 +255,7 @@ class Simulator:
                         last_command_t=np.zeros(nf), held=np.zeros(nf, dtype=bool))
 
     def reset(self) -> None:
+        """Back to the initial state, with no finger commanded."""
         self.state = self.initial_state()
         self.reset_inputs()
 
@@ -269,9 +272,11 @@ class Simulator:
                 "finger_nodes": np.array(self.finger_nodes, dtype=np.int64)}
 
     def restore(self, snap: Mapping[str, Any], t: float | None = None) -> None:
-        """Take a :meth:`snapshot` of this object with these fingers (shapes checked), at sim
-        time ``t`` (default: the snapshot's). The fingers hold where they are until their next
-        command: a restored simulator never acts on a command it did not receive."""
+        """Take a :meth:`snapshot` of this object with these fingers (shapes checked).
+
+        At sim time ``t`` (default: the snapshot's). The fingers hold where they are until their next
+        command: a restored simulator never acts on a command it did not receive.
+        """
         nodes = [int(v) for v in np.asarray(snap["finger_nodes"]).reshape(-1)]
         if nodes != self.finger_nodes:
             raise ValueError(f"snapshot fingers at {nodes}, this simulator's at {self.finger_nodes}")
@@ -384,8 +389,10 @@ class Simulator:
 
     # ---------------------------------------------------------------- forces
     def _actuation(self, g: FloatArray) -> tuple[FloatArray, NDArray[np.bool_]]:
-        """Finger actuator forces (2, nf) N from finger states ``g`` (4, nf), and which of them
-        are saturated (position servo: PD to the target; both limited to the force limit)."""
+        """Finger actuator forces (2, nf) N from finger states ``g`` (4, nf), and which saturate.
+
+        Position servo: PD to the target; both modes limited to the force limit.
+        """
         s = self.state
         u = self.kp * (self._inT - g[:2]) - self.kd * g[2:]
         if self._any_force:
@@ -459,6 +466,7 @@ class Simulator:
 
     # ---------------------------------------------------------------- stepping
     def step(self, n_steps: int = 1) -> None:
+        """Advance ``n_steps`` steps of dt with the integrator configured."""
         advance = self._step_implicit if self.cfg.integrator == "implicit" else self._step_explicit
         if self.command_timeout_s > 0 and self.nf:
             for _ in range(n_steps):
@@ -500,10 +508,12 @@ class Simulator:
         s.t += dt
 
     def _implicit_layout(self) -> dict[str, Any]:
-        """The Jacobians' sparsity, fixed for this object and its fingers: every 2×2 block a
-        spring, a pushing contact (open or closed) or a finger servo contributes, plus the
+        """The Jacobians' sparsity, fixed for this object and its fingers.
+
+        Every 2×2 block a spring, a pushing contact (open or closed) or a finger servo contributes, plus the
         diagonal, in one raw order; ``inv`` maps each raw entry onto its place in the CSR
-        arrays (duplicates summed). Built once: the step then only computes values."""
+        arrays (duplicates summed). Built once: the step then only computes values.
+        """
         lay: dict[str, Any] | None = getattr(self, "_layout", None)
         if lay is not None:
             return lay
@@ -535,8 +545,10 @@ class Simulator:
         return lay
 
     def _jacobian_data(self, x: FloatArray, v: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """∂F/∂x and ∂F/∂v as data arrays of :meth:`_implicit_layout` (Maxwell dashpots frozen
-        over the step)."""
+        """∂F/∂x and ∂F/∂v as data arrays of :meth:`_implicit_layout`.
+
+        Maxwell dashpots are frozen over the step.
+        """
         lay = self._implicit_layout()
         d = x[self.j] - x[self.i]
         L = np.sqrt(d[:, 0] ** 2 + d[:, 1] ** 2)
@@ -596,12 +608,14 @@ class Simulator:
         return closed.tobytes() + sat.tobytes() + self.state.force_mode.tobytes()
 
     def _step_implicit(self) -> None:
-        """Linearised backward Euler, (M − dt·D − dt²·K) Δv = dt·(F + dt·K·v), with K and D the
-        force Jacobians. They and the factorization of the matrix are reused for up to
+        """Linearised backward Euler, (M − dt·D − dt²·K) Δv = dt·(F + dt·K·v).
+
+        K and D are the force Jacobians. They and the factorization of the matrix are reused for up to
         ``IMPLICIT_REFRESH_STEPS`` steps while no contact opens or closes and no servo saturates
         or comes back (a linearly implicit "W" step: the Jacobian only shapes the step's
         stability, F is exact every step); at n_boundary 144 a fresh factorization is ~19 ms,
-        a solve ~1 ms."""
+        a solve ~1 ms.
+        """
         s, dt = self.state, self.cfg.dt
         F = self.forces(s.xv, s.q).reshape(-1)
         x, v2 = s.x, s.v
@@ -631,21 +645,27 @@ class Simulator:
     # ---------------------------------------------------------------- outputs
     @property
     def t(self) -> float:
+        """Sim time, s."""
         return self.state.t
 
     def positions(self) -> FloatArray:
+        """Every mass point's position (n, 2) m, boundary first (a copy)."""
         return np.array(self.state.x[: self.n])
 
     def velocities(self) -> FloatArray:
+        """Every mass point's velocity (n, 2) m/s (a copy)."""
         return np.array(self.state.v[: self.n])
 
     def boundary(self) -> FloatArray:
+        """The boundary points (n_boundary, 2) m, counter-clockwise (a copy)."""
         return np.array(self.state.x[: self.mesh.n_boundary])
 
     def finger_positions(self) -> FloatArray:
+        """Each finger's position (nf, 2) m."""
         return self.state.x[self.fp]
 
     def finger_velocities(self) -> FloatArray:
+        """Each finger's velocity (nf, 2) m/s."""
         return self.state.v[self.fp]
 
     def contact_forces(self) -> FloatArray:
@@ -661,6 +681,7 @@ class Simulator:
         return self._fc.copy()
 
     def target_position(self) -> FloatArray:
+        """The target point's position (2,) m, carried by its triangle (ConfigError without one)."""
         if self.target_tri < 0:
             raise ConfigError("no target point configured")
         tri = self.mesh.triangles[self.target_tri]

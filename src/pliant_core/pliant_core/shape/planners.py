@@ -46,19 +46,28 @@ class ShapePlanner(Protocol):
     boundary; it returns the desired contact points (n, 2), or raises PlanningError (the plan
     is then refused and the last one kept). ``reference`` gives the points the shape error is
     measured against. ``state`` / ``restore`` carry what the planner learnt (named arrays) to
-    a respawned node. ``solve_times`` collects each plan's compute time, s."""
+    a respawned node. ``solve_times`` collects each plan's compute time, s.
+    """
 
     name: str
     curve: Curve
     solve_times: list[float]
 
-    def plan(self, contacts: FloatArray, boundary: FloatArray | None = None) -> FloatArray: ...
+    def plan(self, contacts: FloatArray, boundary: FloatArray | None = None) -> FloatArray:
+        """Desired contact positions (n, 2) m from the current contacts (and boundary)."""
+        ...
 
-    def reference(self, contacts: FloatArray) -> FloatArray: ...
+    def reference(self, contacts: FloatArray) -> FloatArray:
+        """Where the contacts are judged against (the metrics' desired points), (n, 2) m."""
+        ...
 
-    def state(self) -> dict[str, FloatArray]: ...
+    def state(self) -> dict[str, FloatArray]:
+        """What the planner has accumulated, as named arrays (a checkpoint)."""
+        ...
 
-    def restore(self, state: dict[str, FloatArray]) -> None: ...
+    def restore(self, state: dict[str, FloatArray]) -> None:
+        """Carry on from a :meth:`state` (ConfigError when it does not fit)."""
+        ...
 
 
 def _points(a: FloatArray, name: str) -> FloatArray:
@@ -69,6 +78,7 @@ def _points(a: FloatArray, name: str) -> FloatArray:
 
 
 def check_reachable(targets: FloatArray, start: FloatArray, max_displacement: float) -> None:
+    """PlanningError naming the contact when a target is beyond ``max_displacement`` of its start."""
     dist = np.linalg.norm(targets - start, axis=1)
     k = int(np.argmax(dist))
     if dist[k] > max_displacement:
@@ -79,6 +89,8 @@ def check_reachable(targets: FloatArray, start: FloatArray, max_displacement: fl
 
 
 class ShortestDistancePlanner:
+    """Each contact to its nearest point of the desired curve (the baseline)."""
+
     name = "shortest_distance"
 
     def __init__(self, curve: Curve, *, max_displacement: float = math.inf) -> None:
@@ -88,6 +100,7 @@ class ShortestDistancePlanner:
         self.solve_times: list[float] = []
 
     def plan(self, contacts: FloatArray, boundary: FloatArray | None = None) -> FloatArray:
+        """Desired contact positions (n, 2) m; see :class:`ShapePlanner`."""
         if self.targets is None:
             t0 = time.perf_counter()
             self.targets = shortest_distance_targets(self.curve, contacts)
@@ -96,17 +109,22 @@ class ShortestDistancePlanner:
         return self.targets
 
     def reference(self, contacts: FloatArray) -> FloatArray:
+        """The contacts' reference points (n, 2) m; see :class:`ShapePlanner`."""
         return self.plan(contacts)
 
     def state(self) -> dict[str, FloatArray]:
+        """What this planner has accumulated (a checkpoint)."""
         return {} if self.targets is None else {"targets": self.targets}
 
     def restore(self, state: dict[str, FloatArray]) -> None:
+        """Carry on from :meth:`state`."""
         if "targets" in state:
             self.targets = _points(state["targets"], "targets")
 
 
 class OptimizationPlanner:
+    """Desired contacts by a quadratic programme (OSQP) along the desired curve."""
+
     name = "optimization"
 
     def __init__(self, curve: Curve, *, stiffness: float = 1.0, distance_weight: float = 0.2,
@@ -128,8 +146,11 @@ class OptimizationPlanner:
         self._n = 0
 
     def _structure(self, n: int) -> None:
-        """Fixed sparsity: P's upper triangle is cyclic tridiagonal; A holds the ordering
-        rows (s_{i+1} − s_i, the last wrapping to the first) and a trust region."""
+        """The QP's fixed sparsity.
+
+        P's upper triangle is cyclic tridiagonal; A holds the ordering rows (s_{i+1} − s_i,
+        the last wrapping to the first) and a trust region.
+        """
         entries = sorted({(min(i, j), max(i, j)) for i in range(n) for j in (i, (i + 1) % n)},
                          key=lambda rc: (rc[1], rc[0]))  # CSC order: by column, then row
         rows = np.array([r for r, _ in entries])
@@ -178,6 +199,7 @@ class OptimizationPlanner:
         return float(0.5 * self.k * np.sum((chord - rest) ** 2) + self.w * np.sum((C - p0) ** 2))
 
     def plan(self, contacts: FloatArray, boundary: FloatArray | None = None) -> FloatArray:
+        """Desired contact positions (n, 2) m; see :class:`ShapePlanner`."""
         if self.targets is not None:
             return self.targets
         t0 = time.perf_counter()
@@ -246,30 +268,35 @@ class OptimizationPlanner:
         return self.plan(contacts)
 
     def reference(self, contacts: FloatArray) -> FloatArray:
+        """The contacts' reference points (n, 2) m; see :class:`ShapePlanner`."""
         return self.plan(contacts)
 
     def state(self) -> dict[str, FloatArray]:
+        """What this planner has accumulated (a checkpoint)."""
         if self.targets is None or self.params is None:
             return {}
         return {"targets": self.targets, "params": self.params}
 
     def restore(self, state: dict[str, FloatArray]) -> None:
+        """Carry on from :meth:`state`."""
         if "targets" in state and "params" in state:
             self.targets = _points(state["targets"], "targets")
             self.params = np.asarray(state["params"], dtype=float)
 
 
 class EstimationPlanner:
-    """Shape-Jacobian planner. Features: radial distances of the boundary along rays from the
-    desired centroid, plus each contact's polar angle (times the mean radius, so in m) to hold
-    the contacts' angular places — without them, motion along the boundary is unobserved and
-    drifts.
+    """Shape-Jacobian planner: moves the contacts by the estimated Jacobian of shape features.
+
+    Features: radial distances of the boundary along rays from the desired centroid, plus
+    each contact's polar angle (times the mean radius, so in m) to hold the contacts' angular
+    places — without them, motion along the boundary is unobserved and drifts.
 
     The rays go through the fingers' rest angles (one each; ``n_features`` > 0: that many
     evenly spaced instead). Rays between the fingers measure the boundary's chords there,
     which no placement of the fingers can bring onto a square's corner: with 72 even rays the
     square ended 1.05-1.29 % of R off (model stiffness -30 %, 0, +30 %), with the rays through
-    the fingers 5-12e-6 R (the ellipse 0.25 % and 2e-6 R)."""
+    the fingers 5-12e-6 R (the ellipse 0.25 % and 2e-6 R).
+    """
 
     name = "estimation"
 
@@ -296,6 +323,7 @@ class EstimationPlanner:
         self.start: FloatArray | None = None
 
     def features(self, boundary: FloatArray, contacts: FloatArray) -> FloatArray:
+        """The feature vector of a boundary and its contacts (radii, then angles × mean radius), m."""
         rel = contacts - self.centre
         phi = np.arctan2(rel[:, 1], rel[:, 0])
         phi = self.phi0 + np.angle(np.exp(1j * (phi - self.phi0)))  # nearest branch to the start
@@ -342,9 +370,11 @@ class EstimationPlanner:
         return target
 
     def reference(self, contacts: FloatArray) -> FloatArray:
+        """The contacts' reference points (n, 2) m; see :class:`ShapePlanner`."""
         return shortest_distance_targets(self.curve, contacts)
 
     def state(self) -> dict[str, FloatArray]:
+        """What this planner has accumulated (a checkpoint)."""
         out: dict[str, FloatArray] = {"J": self.J}
         if self.start is not None:
             out["start"] = self.start
@@ -353,6 +383,7 @@ class EstimationPlanner:
         return out
 
     def restore(self, state: dict[str, FloatArray]) -> None:
+        """Carry on from :meth:`state`."""
         J = np.asarray(state.get("J", self.J), dtype=float)
         if J.shape != self.J.shape:
             raise ValueError(f"checkpoint J: shape {J.shape}, this planner's is {self.J.shape}")

@@ -1,6 +1,8 @@
-"""The target-point task's flat parameters (shared by the nodes and the experiment mode), the
-per-finger controller that a ``finger_controller`` process in target mode runs, the task
-metrics and the trace left behind for figures.
+"""The target-point task's parameters, per-finger controller, metrics and trace.
+
+The flat parameters are shared by the nodes and the experiment mode; the per-finger
+controller is what a ``target_finger_controller`` process runs; the trace is left behind for
+figures.
 
 Each finger's controller sees the target measurement, the reference and the contact plan (the
 three push directions). It runs the same target PI law as the other two — so all three compute
@@ -77,8 +79,12 @@ LAWS_PER_TIMEOUT = 2.5  # a finger sends its law (target/law) every peer_timeout
 
 def plan_contacts(boundary: FloatArray, normals: FloatArray, start: FloatArray, goal: FloatArray, *,
                   min_separation: int = 1) -> ContactPlan:
-    """The contact plan for moving the target from ``start`` to ``goal`` (a clear error when
-    the goal is not finite or equals the start)."""
+    """The contact plan for moving the target from ``start`` to ``goal``.
+
+    Raises:
+        ConfigError: the goal is not two finite numbers.
+        PlanningError: the goal is outside the object or where the target already is.
+    """
     s, g = np.asarray(start, dtype=float).reshape(-1), np.asarray(goal, dtype=float).reshape(-1)
     if g.size != 2 or not np.all(np.isfinite(g)):
         raise ConfigError(f"goal must be [x, y] with finite numbers (m), got {goal!r}")
@@ -97,6 +103,7 @@ def plan_state(plan: ContactPlan) -> dict[str, Any]:
 
 
 def plan_from_state(d: Mapping[str, Any]) -> ContactPlan:
+    """The plan a :func:`plan_state` describes (a checkpoint's), checked."""
     idx = [int(i) for i in np.asarray(d["indices"]).reshape(-1)]
     pts, dirs = np.asarray(d["points"], dtype=float), np.asarray(d["directions"], dtype=float)
     if len(idx) != 3 or pts.shape != (3, 2) or dirs.shape != (3, 2) or not np.all(np.isfinite(pts)):
@@ -162,17 +169,23 @@ class TargetFinger:
         self.held_s = 0.0  # measurement time held since the integral last ran
 
     def state(self) -> dict[str, Any]:
-        """What this finger's law has accumulated (a checkpoint): the plan's directions, the
-        integral, the observer's energy and the last force. The three fingers run the same law
-        on the same data, so they agree on the desired force only while their integrals agree:
-        a respawned controller that started its integral at zero pushed its share of another
-        force than the other two (a target fault run flung the target 47 mm off)."""
+        """What this finger's law has accumulated (a checkpoint).
+
+        The plan's directions, the integral, the observer's energy and the last force. The
+        three fingers run the same law on the same data, so they agree on the desired force
+        only while their integrals agree: a respawned controller that started its integral at
+        zero pushed its share of another force than the other two (a target fault run flung
+        the target 47 mm off).
+        """
         return {"u": self.u, "integral": self.law.integral.copy(), "energy": self.port.energy, "force": self.force,
                 "gaps": self.gaps}
 
     def restore(self, state: Mapping[str, Any]) -> None:
-        """Carry on from :meth:`state` of the same plan (else ConfigError). The first measurement
-        after it only primes the velocity, as after a gap: nothing is integrated across the outage."""
+        """Carry on from :meth:`state` of the same plan (else ConfigError).
+
+        The first measurement after it only primes the velocity, as after a gap: nothing is
+        integrated across the outage.
+        """
         u = np.asarray(state["u"], dtype=float)
         if u.shape != self.u.shape or not np.allclose(u, self.u, atol=1e-9):
             raise ConfigError("the checkpoint belongs to another contact plan")
@@ -193,15 +206,19 @@ class TargetFinger:
         return self.law.integral.copy(), self.agrees
 
     def set_gains(self, **changes: float) -> None:
-        """New values of some of the law's gains (TargetGains field names), in effect from the
-        next update. The integral is kept as ∫e (m·s), so a new ki scales its contribution."""
+        """New values of some of the law's gains (TargetGains field names), from the next update.
+
+        The integral is kept as ∫e (m·s), so a new ki scales its contribution.
+        """
         self.law.g = replace(self.law.g, **{k: float(v) for k, v in changes.items()})
 
     def law_due(self, t: float) -> bool:
-        """Whether the law answering measurement time ``t`` goes to the peers: the first answer,
-        then one every ``law_period_s`` of measurement time. By time, not by answers: laws sent
+        """Whether the law answering measurement time ``t`` goes to the peers.
+
+        The first answer does, then one every ``law_period_s`` of measurement time. By time, not by answers: laws sent
         every tenth answer came every 0.4 s from a controller answering at 25 Hz (a loaded host),
-        beyond the peers' 0.25 s timeout, and held their integral 3.2 s of an 8.3 s run."""
+        beyond the peers' 0.25 s timeout, and held their integral 3.2 s of an 8.3 s run.
+        """
         if self.law_sent is None or t < self.law_sent or t - self.law_sent >= self.law_period_s - 1e-9:
             self.law_sent = t
             return True
@@ -228,8 +245,11 @@ class TargetFinger:
         return not self.silent_peers(t)
 
     def silent_peers(self, t: float) -> dict[int, float]:
-        """The peers not heard within peer_timeout_s of measurement time t → how old their
-        latest law is, s (inf when none was heard)."""
+        """The peers not heard within peer_timeout_s of measurement time t.
+
+        Returns:
+            Each such peer → how old its latest law is, s (inf when none was heard).
+        """
         return {j: (t - self.peers[j][0]) if j in self.peers else math.inf
                 for j in range(3) if j != self.index and not (j in self.peers
                                                               and t - self.peers[j][0] <= self.peer_timeout_s)}
@@ -245,8 +265,11 @@ class TargetFinger:
         return found
 
     def join(self, t: float, e: FloatArray) -> None:
-        """Take the agreeing peers' integral (all three's mean when none agrees), carried from
-        their stamps to t (the previous sample: this one's interval is integrated next) at e."""
+        """Take the agreeing peers' integral (all three's mean when none agrees).
+
+        It is carried from their stamps to t (the previous sample: this one's interval is
+        integrated next) at e.
+        """
         others = [self.peers[j] for j in range(3) if j != self.index]
         agreeing = [(tj, v) for tj, v, ok in others if ok]
         if agreeing:
@@ -260,7 +283,9 @@ class TargetFinger:
 
     def agree(self) -> None:
         """A third of each new peer law's difference at its own stamp: the three go to their mean.
-        The kept history moves with the correction, so a late law is not counted twice."""
+
+        The kept history moves with the correction, so a late law is not counted twice.
+        """
         step = np.zeros(2)
         for j in sorted(self.unused):
             tj, value, ok = self.peers[j]
@@ -309,8 +334,11 @@ class TargetFinger:
 
 
 def share_laws(fingers: list[TargetFinger], t: float) -> None:
-    """Each finger hears the other two's law at measurement time t (what target/law carries in
-    the graph; the experiment mode calls it when :meth:`TargetFinger.law_due`, as the nodes publish)."""
+    """Each finger hears the other two's law at measurement time t.
+
+    What target/law carries in the graph; the experiment mode calls it when
+    :meth:`TargetFinger.law_due`, as the nodes publish.
+    """
     laws = [f.shared() for f in fingers]
     for f in fingers:
         for g, (integral, agrees) in zip(fingers, laws, strict=True):
@@ -319,8 +347,11 @@ def share_laws(fingers: list[TargetFinger], t: float) -> None:
 
 
 def line_offsets(x: FloatArray, a: FloatArray, b: FloatArray) -> tuple[float, float]:
-    """(sideways, beyond) of point ``x`` against the straight move a → b, m: its distance from the
-    line through a and b, and how far past b along it (0 short of b). (|x − a|, 0) when a = b."""
+    """(sideways, beyond) of point ``x`` against the straight move a → b, m.
+
+    Its distance from the line through a and b, and how far past b along it (0 short of b).
+    (|x − a|, 0) when a = b.
+    """
     x, a, b = (np.asarray(v, dtype=float) for v in (x, a, b))
     d = b - a
     length = float(np.linalg.norm(d))
@@ -334,10 +365,13 @@ def line_offsets(x: FloatArray, a: FloatArray, b: FloatArray) -> tuple[float, fl
 
 @dataclass
 class TargetMetrics:
-    """The run's numbers, fed as data arrives (in any order, from any finger). With ``start``
+    """The run's numbers, fed as data arrives (in any order, from any finger).
+
+    With ``start``
     (where the line to the goal begins), since the motion began (``t0``): ``path_deviation`` is
     the target's largest distance from the line start → goal (how straight it went), and
-    ``overshoot`` the farthest it went past the goal along it."""
+    ``overshoot`` the farthest it went past the goal along it.
+    """
 
     goal: FloatArray
     t0: float = 0.0
@@ -351,6 +385,7 @@ class TargetMetrics:
     overshoot: float = 0.0
 
     def observe_target(self, t: float, x: FloatArray) -> float:
+        """Take the target's position at ``t``; returns its distance from the goal, m."""
         if self.start is not None and t >= self.t0:
             sideways, beyond = line_offsets(x, self.start, self.goal)
             self.path_deviation = max(self.path_deviation, sideways)
@@ -364,6 +399,7 @@ class TargetMetrics:
         return self.error
 
     def observe_port(self, energy: float, force: float) -> None:
+        """Take a finger's observer energy (J) and force (N)."""
         self.min_energy = min(self.min_energy, energy)
         self.peak_force = max(self.peak_force, force)
 
@@ -381,6 +417,7 @@ class TargetMetrics:
 
     @classmethod
     def from_state(cls, d: Mapping[str, Any]) -> TargetMetrics:
+        """The metrics a :meth:`state` describes (a checkpoint's)."""
         within = float(d["within_since"])
         start = np.asarray(d.get("start", np.full(2, np.nan)), dtype=float)
         return cls(goal=np.asarray(d["goal"], dtype=float), t0=float(d["t0"]), error=float(d["error"]),
@@ -390,6 +427,7 @@ class TargetMetrics:
                    path_deviation=float(d.get("path_deviation", 0.0)), overshoot=float(d.get("overshoot", 0.0)))
 
     def summary(self) -> dict[str, float]:
+        """The run's metrics by name (the summary's ``metrics``)."""
         return {
             "target_error_final_m": self.error,
             "time_to_1mm_s": self.within_since - self.t0 if self.within_since is not None else math.nan,
@@ -417,6 +455,7 @@ class TargetTrace:
     ports: dict[int, list[tuple[float, float, float, float]]] = field(default_factory=dict)  # t, E, α, f
 
     def add_port(self, k: int, t: float, energy: float, alpha: float, force: float) -> None:
+        """Record finger ``k``'s port at ``t``: observer energy (J), damping and force (N)."""
         self.ports.setdefault(k, []).append((t, energy, alpha, force))
 
     def state(self) -> dict[str, Any]:
@@ -430,6 +469,7 @@ class TargetTrace:
 
     @classmethod
     def from_state(cls, d: Mapping[str, Any]) -> TargetTrace:
+        """The trace a :meth:`state` (or a saved file's arrays) describes."""
         ports = {int(k[4:]): [tuple(r) for r in np.asarray(d[k]).tolist()] for k in d if k.startswith("port")}
         return cls(label=str(d["label"]), boundary_initial=d["boundary_initial"], contacts=d["contacts"],
                    directions=d["directions"], start=d["start"], goal=d["goal"], t=np.asarray(d["t"]).tolist(),
@@ -437,11 +477,13 @@ class TargetTrace:
                    desired=list(np.asarray(d["desired"]).reshape(-1, 2)), ports=ports)
 
     def save(self, path: Path) -> Path:
+        """Write the trace to ``path`` (.npz, folders made); returns it."""
         path.parent.mkdir(parents=True, exist_ok=True)
         np.savez(path, **self.state())
         return path
 
     @classmethod
     def load(cls, path: Path) -> TargetTrace:
+        """The trace saved at ``path``."""
         with np.load(path) as d:
             return cls.from_state({k: d[k] for k in d.files})
