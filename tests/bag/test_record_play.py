@@ -172,6 +172,37 @@ def test_player_plays_a_real_bag_byte_for_byte_with_its_timing(graph: Graph, rea
     assert ended(proc, 10) == 0, "ends when played"
 
 
+def clock_bag(path: Path) -> Path:
+    """A bag that recorded /clock beside a topic, as a sim-time Pliant run's does."""
+    s = typestore()
+    w = BagWriter(path)
+    w.add("/clock", "rosgraph_msgs/msg/Clock")
+    w.add("/tick", "std_msgs/msg/String")
+    for k in range(20):
+        t = 5 * 10**9 + k * 10_000_000
+        w.write("/clock", t, bytes(s.serialize_cdr(s.types["rosgraph_msgs/msg/Clock"](
+            clock=s.types["builtin_interfaces/msg/Time"](sec=t // 10**9, nanosec=t % 10**9)),
+            "rosgraph_msgs/msg/Clock")))
+        w.write("/tick", t, bytes(s.serialize_cdr(s.types["std_msgs/msg/String"](data=str(k)), "std_msgs/msg/String")))
+    w.close()
+    return path
+
+
+def test_clock_on_a_bag_that_recorded_clock_is_refused_not_doubled(graph: Graph, tmp_path: Path) -> None:
+    # It used to publish the player's /clock beside the bag's: two clocks on one topic.
+    bag = clock_bag(tmp_path / "clocked")
+    proc = graph.start(NodeSpec(name="player", package="pliant_bag", executable="player",
+                                parameters={"bag": str(bag), "clock": True}))
+    assert ended(proc, 20) == 2
+    log = proc.log_path.read_text()
+    assert "the bag recorded /clock" in log and "--exclude '^/clock$'" in log, log[-1500:]
+    # Without the bag's /clock the player's own is the only one.
+    proc = graph.start(NodeSpec(name="player_own_clock", package="pliant_bag", executable="player",
+                                parameters={"bag": str(bag), "clock": True, "exclude": "^/clock$", "rate": 5.0}))
+    assert ended(proc, 20) == 0, proc.log_path.read_text()[-1500:]
+    assert "played 20 messages" in proc.log_path.read_text()
+
+
 def test_player_refuses_a_bag_with_nothing_it_can_play(graph: Graph, realbag: Callable[[str], Path]) -> None:
     proc = graph.start(player(realbag("mcap_cdr_test")))
     assert ended(proc, 20) == 2

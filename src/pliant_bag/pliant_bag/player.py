@@ -4,9 +4,10 @@ the recorded QoS (transient_local topics reach late joiners).
 
 Options: ``loop``, ``start_offset_s``, ``duration_s``, ``topics`` / ``include`` /
 ``exclude``, ``clock`` (publish /clock with bag time so that ``use_sim_time`` nodes follow
-the bag), ``start_paused``; services ``player/pause``, ``player/resume``, ``player/step``;
-progress logged every ``progress_period_s``. Plays bags written by the real ``ros2 bag``
-(sqlite3 and MCAP, split bags, older metadata versions, a bare .mcap / .db3 file); topics
+the bag; refused for a bag whose own /clock is played), ``start_paused``; services
+``player/pause``, ``player/resume``, ``player/step``; progress logged every
+``progress_period_s``. Plays bags written by the real ``ros2 bag`` (sqlite3 and MCAP, split
+bags, older metadata versions, a bare .mcap / .db3 file); topics
 whose type is not installed are skipped with a warning naming them.
 
 Playing starts only once subscribers can receive the first message: by default
@@ -40,7 +41,7 @@ from pliant_bag.reader import Bag, read_messages
 from pliant_core.errors import ConfigError
 from pliant_core.params import Param
 from pliant_nodes import conversions as cv
-from pliant_nodes.interfaces import message_class, publisher, service
+from pliant_nodes.interfaces import message_class, publisher, service, topic
 from pliant_nodes.params import declare_table
 from pliant_nodes.runtime import PliantNode, run
 
@@ -140,7 +141,13 @@ class Player(PliantNode):
         self.loops = 0
         self.bag_now = self.t0
         self.done = False
-        self.pub_clock = publisher(self, "clock") if p["clock"] else None
+        clock_name = topic("clock").name
+        if p.clock and clock_name in self.pub_names:
+            # Two publishers on /clock, each jumping the other's time back and forth.
+            raise ConfigError(f"player: the bag recorded {clock_name}, which is played with the rest: clock:=true "
+                              f"(--clock) would publish a second one; leave it out, or exclude {clock_name} "
+                              f"(--exclude '^{clock_name}$') to play the player's own")
+        self.pub_clock = publisher(self, "clock") if p.clock else None
         if self.pub_clock is not None:
             self.pub_names[self.pub_clock.topic_name] = self.pub_clock
         self.wait_for = [t.strip() for t in p.wait_for.split(",") if t.strip()]

@@ -7,7 +7,10 @@ import json
 import subprocess
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from pliant_bag.info import BagInfo
 
 
 def _ros_args(params: dict[str, Any]) -> list[str]:
@@ -67,12 +70,13 @@ def _play_with_bridge(a: argparse.Namespace, play: Callable[[], int]) -> int:
     check_port(a.foxglove_host, a.foxglove)
     from pliant_bag.info import info
 
+    about = info(Path(a.bag))  # read once: the clock and the markers
     # The clock: the player's (--clock), or the recorded run's own /clock, played with the rest.
-    has_clock = any(t.name == "/clock" for t in info(Path(a.bag)).topics)
+    has_clock = any(t.name == "/clock" for t in about.topics)
     params: dict[str, Any] = {"port": a.foxglove, "host": a.foxglove_host, "sim_time": bool(a.clock) or has_clock,
                               "scan_period_s": 0.2}
     procs = [_node("pliant_viz.bridge:main", "foxglove_bridge", params)]
-    markers = _bag_markers(Path(a.bag))
+    markers = _bag_markers(about)
     if markers is not None:
         procs.append(_node("pliant_viz.markers:main", "task_markers", markers))
     try:
@@ -95,14 +99,12 @@ def _node(target: str, name: str, params: dict[str, Any]) -> subprocess.Popen[by
                              "-r", f"__node:={name}"])
 
 
-def _bag_markers(bag: Path) -> dict[str, Any] | None:
+def _bag_markers(about: BagInfo) -> dict[str, Any] | None:
     """The task_markers parameters for a bag a Pliant run recorded (its ``pliant.scenario``),
     unless the bag holds the markers already; None for any other bag."""
-    from pliant_bag.info import info
     from pliant_orchestrator.liveview import markers_spec
     from pliant_orchestrator.scenario import load_scenario
 
-    about = info(bag)
     name = about.custom.get("pliant.scenario")
     if not name or any(t.name.endswith("/viz/markers") for t in about.topics):
         return None
