@@ -274,6 +274,11 @@ def run_scenario(scenario: Scenario, opts: RunOptions) -> RunResult:
     here = {n.fqn for p in procs for n in _members(p.spec)}
     liveness = liveness_topics(scenario, external, contract)
     externals: dict[str, dict[str, Any]] = {}
+
+    def see_externals() -> None:
+        """What was seen of the other hosts' nodes, once: at the end, or when the run ended early."""
+        if external and not externals:
+            externals.update({n.label: _external_entry(n, monitor, liveness) for n in external})
     monitor = None
     # The recorder and the Foxglove bridge subscribe to every topic by design, the fuzzer publishes on every one:
     # none is audited. Another host's nodes are audited by that host.
@@ -337,8 +342,7 @@ def run_scenario(scenario: Scenario, opts: RunOptions) -> RunResult:
         ok, reason, ready_after, elapsed = _supervise(scenario, procs, monitor, opts, say, stop_signal, t_start,
                                                       on_ready=on_ready, hosts=hosts)
         if external:
-            # What was seen of the other hosts' nodes at the end: before saying it ended (they then stop).
-            externals = {n.label: _external_entry(n, monitor, liveness) for n in external}
+            see_externals()  # before saying it ended: the other hosts' nodes then stop
             monitor.publish_run_state(ok, f"ended: {reason}")
         if ready_after is not None:
             seen.update(monitor.endpoints(audited))  # endpoints opened later (by a task, on a message)
@@ -351,8 +355,7 @@ def run_scenario(scenario: Scenario, opts: RunOptions) -> RunResult:
         ok = False
     finally:
         cpu = _cpu_use(procs, cpu_start)
-        if external and not externals:  # (the run ended early): before the monitor closes
-            externals = {n.label: _external_entry(n, monitor, liveness) for n in external}
+        see_externals()  # (the run ended early): before the monitor closes
         say("stopping nodes")
         stop_all(procs, sigint_timeout_s=opts.sigint_timeout_s, sigterm_timeout_s=opts.sigterm_timeout_s, log=say)
         metrics = monitor.flat_metrics() if monitor is not None else {}
