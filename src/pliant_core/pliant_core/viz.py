@@ -135,6 +135,18 @@ def _spheres(ns: str, gid: int, points: FloatArray, diameter: float, colour: str
     return Glyph(ns, gid, "sphere_list", (diameter, diameter, diameter), COLOURS[colour], points)
 
 
+def _strip(ns: str, points: FloatArray, width: float, colour: str) -> Glyph:
+    return Glyph(ns, 0, "line_strip", (width, 0, 0), COLOURS[colour], points)
+
+
+def _anchored(vectors: ArrayLike, anchors: FloatArray, what: str, of: str) -> FloatArray:
+    """``vectors`` as points, one per anchor (InputError naming both otherwise)."""
+    v = as_points(vectors, what)
+    if len(v) != len(anchors):
+        raise InputError(f"{what}: {len(v)} for {len(anchors)} {of}")
+    return v
+
+
 def _arrows(ns: str, starts: FloatArray, vectors: FloatArray, width: float, colour: str,
             min_length: float) -> list[Glyph]:
     """One arrow per start point (ids 0, 1, …).
@@ -159,20 +171,16 @@ def shape_scene(boundary: ArrayLike | None, desired_curve: ArrayLike | None = No
     """
     out: list[Glyph] = []
     if boundary is not None:
-        out.append(Glyph("object", 0, "line_strip", (0.001, 0, 0), COLOURS["object"],
-                         _closed(as_points(boundary, "boundary"))))
+        out.append(_strip("object", _closed(as_points(boundary, "boundary")), 0.001, "object"))
     if desired_curve is not None:
-        out.append(Glyph("desired_shape", 0, "line_strip", (0.0008, 0, 0), COLOURS["desired"],
-                         _closed(as_points(desired_curve, "desired curve"))))
+        out.append(_strip("desired_shape", _closed(as_points(desired_curve, "desired curve")), 0.0008, "desired"))
     if desired_contacts is not None:
         out.append(_spheres("desired_contacts", 0, as_points(desired_contacts, "desired contacts"), 0.003, "desired"))
     if fingers is not None:
         f = as_points(fingers, "fingers")
         out.append(_spheres("fingers", 0, f, 0.004, "finger"))
         if forces is not None:
-            v = as_points(forces, "finger forces")
-            if len(v) != len(f):
-                raise InputError(f"finger forces: {len(v)} for {len(f)} fingers")
+            v = _anchored(forces, f, "finger forces", "fingers")
             out.extend(_arrows("finger_forces", f, v * force_scale, 0.0008, "force", 1e-5))
     return out
 
@@ -189,8 +197,7 @@ def target_scene(target: ArrayLike | None, path: ArrayLike | None = None, goal: 
     if target is not None:
         out.append(_spheres("target_point", 0, as_points(target, "target point"), 0.003, "target"))
     if path is not None and len(np.asarray(path)) >= 2:
-        out.append(Glyph("target_path", 0, "line_strip", (0.0005, 0, 0), COLOURS["target"],
-                         as_points(path, "target path")))
+        out.append(_strip("target_path", as_points(path, "target path"), 0.0005, "target"))
     if goal is not None:
         out.append(_spheres("goal", 0, as_points(goal, "goal"), 0.004, "goal"))
     if reference is not None:
@@ -199,9 +206,7 @@ def target_scene(target: ArrayLike | None, path: ArrayLike | None = None, goal: 
         c = as_points(contacts, "contacts")
         out.append(_spheres("contacts", 0, c, 0.004, "contact"))
         if directions is not None:
-            d = as_points(directions, "push directions")
-            if len(d) != len(c):
-                raise InputError(f"push directions: {len(d)} for {len(c)} contacts")
+            d = _anchored(directions, c, "push directions", "contacts")
             norms = np.linalg.norm(d, axis=1, keepdims=True)
             unit = np.divide(d, norms, out=np.zeros_like(d), where=norms > 0)
             out.extend(_arrows("push_directions", c, unit * push_length, 0.0008, "contact", 1e-9))
@@ -224,8 +229,7 @@ def needle_scene(tips: Mapping[str, ArrayLike | None], trails: Mapping[str, Arra
             out.append(_spheres(f"tip_{key}", 0, as_points(tip, f"{key} tip"), 0.0015, key))
         trail = (trails or {}).get(key)
         if trail is not None and len(np.asarray(trail)) >= 2:
-            out.append(Glyph(f"path_{key}", 0, "line_strip", (0.0004, 0, 0), COLOURS[key],
-                             as_points(trail, f"{key} path")))
+            out.append(_strip(f"path_{key}", as_points(trail, f"{key} path"), 0.0004, key))
     if target is not None:
         out.append(_spheres("needle_target", 0, as_points(target, "needle target"), 0.003, "goal"))
     estimate = tips.get("estimate")
