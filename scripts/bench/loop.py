@@ -4,6 +4,8 @@ In one run on this machine, side by side:
 
 1. the raw hop: a JointState of 6 fingers (what the loops carry) echoed by a second process
    (raw bytes back, no conversion), one-way time = round trip / 2, 2,000 samples at 200 Hz;
+   and the same fan-out as each loop without nodes: as many echo processes as the loop has
+   processes answering each state, at 100 Hz (``ovh/fan``);
 2. each closed loop as a real graph run (``pliant run``), free-running at 1.0x: the loop
    latency deformable_sim measures (wall time from publishing a finger state to receiving the
    command that answers it), the achieved real-time factor, the busiest node's CPU and the
@@ -60,7 +62,7 @@ from sensor_msgs.msg import JointState
 rclpy.init(domain_id=int(sys.argv[1]))
 node = Node("bench_echo")
 qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
-pub = node.create_publisher(JointState, "/bench/back", qos)
+pub = node.create_publisher(JointState, "/bench/back" + sys.argv[2], qos)
 node.create_subscription(JointState, "/bench/out", lambda raw: pub.publish(raw), qos, raw=True)
 ex = EventsExecutor()
 ex.add_node(node)
@@ -72,8 +74,12 @@ except Exception:  # terminated by the benchmark: the context is shut down under
 """
 
 
-def raw_hop(domain: int, n: int = 2000) -> dict[str, float]:
-    """One-way latency of a 6-finger JointState between two processes, s."""
+def raw_hop(domain: int, n: int = 2000, echoers: int = 1, period_s: float = 0.005) -> dict[str, float]:
+    """One-way latency of a 6-finger JointState between two processes, s (half the round trip).
+
+    With ``echoers`` > 1, that many processes echo each message, as that many controller
+    processes answer each finger state: every reply is a sample.
+    """
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
@@ -83,33 +89,41 @@ def raw_hop(domain: int, n: int = 2000) -> dict[str, float]:
     from pliant_core.pacing import LoopLatency
 
     env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
-    echo = subprocess.Popen([sys.executable, "-c", ECHO, str(domain)], env=env)
+    echoes = [subprocess.Popen([sys.executable, "-c", ECHO, str(domain), str(i)], env=env) for i in range(echoers)]
     ctx = rclpy.Context()
     rclpy.init(context=ctx, domain_id=domain, args=[])
     node = Node("bench_hop", context=ctx)
     qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
     pub = node.create_publisher(JointState, "/bench/out", qos)
     sent: dict[int, float] = {}
+    answers: dict[int, int] = {}
     rtt: list[float] = []
 
     def back(msg: JointState) -> None:
-        t0 = sent.pop(msg.header.stamp.nanosec, None)
-        if t0 is not None:
-            rtt.append(time.perf_counter() - t0)
+        k = msg.header.stamp.nanosec
+        t0 = sent.get(k)
+        if t0 is None:
+            return
+        rtt.append(time.perf_counter() - t0)
+        answers[k] = answers.get(k, 0) + 1
+        if answers[k] == echoers:
+            del sent[k], answers[k]
 
-    node.create_subscription(JointState, "/bench/back", back, qos)
+    for i in range(echoers):
+        node.create_subscription(JointState, f"/bench/back{i}", back, qos)
     ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(node)
     names = [f"finger_{k}/{a}" for k in range(6) for a in "xy"]
     try:
         deadline = time.monotonic() + 20.0
-        while pub.get_subscription_count() == 0 or node.count_publishers("/bench/back") == 0:
+        while pub.get_subscription_count() < echoers or \
+                any(node.count_publishers(f"/bench/back{i}") == 0 for i in range(echoers)):
             ex.spin_once(timeout_sec=0.05)
             if time.monotonic() > deadline:
-                raise RuntimeError("the echo process was not discovered within 20 s")
+                raise RuntimeError("the echo processes were not discovered within 20 s")
         k = 0
         next_t = time.perf_counter()
-        while len(rtt) < n and k < 2 * n:
+        while len(rtt) < n * echoers and k < 2 * n:
             now = time.perf_counter()
             if now >= next_t:
                 msg = JointState(name=names, position=[0.0] * 12, velocity=[0.0] * 12, effort=[0.0] * 12)
@@ -117,14 +131,16 @@ def raw_hop(domain: int, n: int = 2000) -> dict[str, float]:
                 sent[k] = now
                 pub.publish(msg)
                 k += 1
-                next_t += 0.005
+                next_t += period_s
             ex.spin_once(timeout_sec=max(0.0, next_t - time.perf_counter()))
     finally:
         ex.shutdown()
         node.destroy_node()
         rclpy.try_shutdown(context=ctx)
-        echo.terminate()
-        echo.wait(timeout=10)
+        for echo in echoes:
+            echo.terminate()
+        for echo in echoes:
+            echo.wait(timeout=10)
     return LoopLatency.percentiles([r / 2 for r in rtt])
 
 
@@ -144,10 +160,13 @@ def graph_run(scenario: str, domain: int, executor: str, extra: list[str], tmp: 
     cpu = {name: n.get("cpu_core_fraction") for name, n in summary["nodes"].items()}
     busiest = max((v, k) for k, v in cpu.items() if v is not None) if any(cpu.values()) else (None, "")
     failed = [f"{e['metric']}={e['value']}" for e in summary.get("expectations", []) if not e["ok"]]
+    # The processes that answer each finger state (a container counts once).
+    answering = {n["pids"][0] for name, n in summary["nodes"].items() if "finger_controller" in name and n.get("pids")}
     return {"ok": summary["ok"], "p50_s": m.get("loop_latency_p50_s"), "p99_s": m.get("loop_latency_p99_s"),
             "rtf": m.get("sim_real_time_factor"), "cpu_max_core": busiest[0], "cpu_max_node": busiest[1],
             "cpu_orchestrator": summary.get("orchestrator_cpu_core_fraction"), "nodes": len(cpu),
-            "goal": ", ".join(failed) or "met", "wall_s": wall, "period_s": PERIODS.get(scenario, PERIOD_S)}
+            "goal": ", ".join(failed) or "met", "wall_s": wall, "period_s": PERIODS.get(scenario, PERIOD_S),
+            "answering_processes": len(answering)}
 
 
 def fmt(v: Any, scale: float = 1.0, spec: str = ".2f") -> str:
@@ -188,9 +207,22 @@ def main(argv: list[str]) -> int:
             print(f"[{i + 1}/{len(cases)}] {label} ...", flush=True)
             results[label] = graph_run(scenario, base + 1 + i, executor, extra, Path(tmp))
             results[label]["overhead_ratio"] = overhead_ratio(results[label], scenario, hop["p50_s"])
+            results[label]["scenario"] = scenario
+    # The same fan-out without nodes: as many echo processes as each loop has answering
+    # processes, at the loops' 100 Hz. On two cores most of a many-process loop's latency is
+    # the processes waiting for a core, which the two-process hop does not see.
+    fan: dict[int, dict[str, float]] = {}
+    for count in sorted({r.get("answering_processes", 0) for r in results.values()} - {0, 1}):
+        print(f"raw fan-out: each JointState echoed by {count} processes at 100 Hz ...", flush=True)
+        fan[count] = raw_hop(base + len(cases) + 1 + count, n=1000, echoers=count, period_s=PERIOD_S)
+        print(f"  one-way p50 {fan[count]['p50_s'] * 1e3:.3f} ms, p99 {fan[count]['p99_s'] * 1e3:.3f} ms")
+    fan[1] = hop
+    for r in results.values():
+        f_hop = fan.get(r.get("answering_processes", 0))
+        r["fanout_ratio"] = None if f_hop is None else overhead_ratio(r, r["scenario"], f_hop["p50_s"])
     print()
-    head = (f"{'loop':<36} {'p50 ms':>7} {'p99 ms':>7} {'p99/T':>6} {'ovh/hops':>8} {'rtf':>5} {'cpu max':>8} "
-            f"{'orch':>6}  goal")
+    head = (f"{'loop':<36} {'p50 ms':>7} {'p99 ms':>7} {'p99/T':>6} {'procs':>5} {'ovh/hops':>8} {'ovh/fan':>7} "
+            f"{'rtf':>5} {'cpu max':>8} {'orch':>6}  goal")
     print(head)
     print("─" * len(head))
     for label, r in results.items():
@@ -200,14 +232,17 @@ def main(argv: list[str]) -> int:
         ratio = None if r["p99_s"] is None else r["p99_s"] / r["period_s"]
         cpu, orch = fmt(r["cpu_max_core"], 100, ".0f"), fmt(r["cpu_orchestrator"], 100, ".0f")
         print(f"{label:<36} {fmt(r['p50_s'], 1e3):>7} {fmt(r['p99_s'], 1e3):>7} {fmt(ratio, 1, '.2f'):>6} "
-              f"{fmt(r.get('overhead_ratio'), 1, '.1f'):>8} {fmt(r['rtf']):>5} {cpu:>7}% {orch:>5}%  {r['goal']}")
+              f"{r.get('answering_processes', 0):>5} {fmt(r.get('overhead_ratio'), 1, '.1f'):>8} "
+              f"{fmt(r.get('fanout_ratio'), 1, '.1f'):>7} {fmt(r['rtf']):>5} {cpu:>7}% {orch:>5}%  {r['goal']}")
     print(f"raw hop one-way p99 {hop['p99_s'] * 1e3:.3f} ms; goal p99 ≤ 2 control periods "
           f"(finger loops {2 * PERIOD_S * 1e3:.0f} ms, needle {2 * PERIODS['needle_insertion'] * 1e3:.0f} ms); "
-          "p99/T = p99 over one period; ovh/hops = a finger loop's p50 over its two raw hops (goal ≤ 2; "
-          "the needle's sim-time latency moves in 10 ms steps: not rated)")
+          "p99/T = p99 over one period; procs = the processes answering each state; ovh/hops = a finger loop's "
+          "p50 over its two raw hops (goal ≤ 2; the needle's sim-time latency moves in 10 ms steps: not rated); "
+          "ovh/fan = the same over two raw hops with as many echo processes as the loop has answering")
     line = {"raw_hop_p50_s": hop["p50_s"], "raw_hop_p99_s": hop["p99_s"],
+            "raw_fanout_hop_p50_s": {str(c): h["p50_s"] for c, h in sorted(fan.items())},
             "loops": {k: {f: v.get(f) for f in ("p50_s", "p99_s", "period_s", "rtf", "cpu_max_core", "overhead_ratio",
-                                                "ok")}
+                                                "answering_processes", "fanout_ratio", "ok")}
                       for k, v in results.items()}}
     print(json.dumps(line))
     return 0 if all(r.get("ok") for r in results.values()) else 1
