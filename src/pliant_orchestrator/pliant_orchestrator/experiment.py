@@ -29,9 +29,9 @@ from pliant_core.target_point.task import CONTROL_PARAMS as TARGET_CONTROL_PARAM
 from pliant_core.target_point.task import PLANNER_PARAMS as TARGET_PLANNER_PARAMS
 from pliant_orchestrator.errors import ScenarioError
 from pliant_orchestrator.expectations import judge, judge_runs
-from pliant_orchestrator.reports import make_report
 from pliant_orchestrator.run import format_summary, resolved_parameters
 from pliant_orchestrator.scenario import NodeSpec, Scenario
+from pliant_orchestrator.tasks import ExperimentOptions, all_tasks, refused_options, task_of
 
 
 def _pick(params: dict[str, Any], table: dict[str, Any]) -> dict[str, Any]:
@@ -69,24 +69,19 @@ def run_experiment(scenario: Scenario, run_dir: Path, say: Callable[[str], None]
     ok, reason = True, "complete"
     if seeds < 0:
         raise ScenarioError(f"--seeds must be >= 0, got {seeds}")
-    if seeds and not any(n.executable == "needle_controller" for n in scenario.nodes):
-        raise ScenarioError("--seeds is for needle scenarios (a needle_controller)")
-    shape = not any(n.executable in ("needle_controller", "target_planner") for n in scenario.nodes)
-    if command_delay_s and not shape:
-        raise ScenarioError("--command-delay is for shape scenarios (shape_planner and finger_controllers)")
+    task = task_of(scenario)
+    options = ExperimentOptions(seeds=seeds, command_delay_s=command_delay_s)
+    for name in refused_options(task, options):
+        flag = "--" + name.removesuffix("_s").replace("_", "-")
+        owner = next((t for t in all_tasks() if name in t.options), None)
+        raise ScenarioError(f"{flag} is for {owner.what if owner else 'no task'}; {scenario.name} is a {task.name} "
+                            "scenario")
     if not (math.isfinite(command_delay_s) and 0.0 <= command_delay_s <= 1.0):
         raise ScenarioError(f"--command-delay must be between 0 and 1 s, got {command_delay_s!r}")
     per_run: list[dict[str, float]] = []
-    if any(n.executable == "needle_controller" for n in scenario.nodes):
-        metrics = _run_needle(scenario, run_dir, say, seeds, per_run)
-        kind, traces = "needle", ["needle_trace.npz"]
-    elif any(n.executable == "target_planner" for n in scenario.nodes):
-        metrics = _run_target(scenario, run_dir, say)
-        kind, traces = "target", ["target_trace.npz"]
-    else:
-        metrics = _run_shape(scenario, run_dir, say, command_delay_s)
-        kind, traces = "shape", [p.name for p in run_dir.glob("shape_trace*.npz")]
-    artefacts = [str(p.relative_to(run_dir)) for p in make_report(kind, run_dir)] if report else []
+    metrics = task.run(scenario, run_dir, say, options, per_run)
+    traces = task.traces(run_dir)
+    artefacts = [str(p.relative_to(run_dir)) for p in task.report(run_dir)] if report else []
     finite = {k: v for k, v in sorted(metrics.items()) if isinstance(v, float) and math.isfinite(v)}
     # With --seeds every seeded run is held to the scenario's expectations.
     expectations, unmet = judge_runs(scenario.expect, per_run) if per_run else judge(scenario.expect, finite)
@@ -123,8 +118,8 @@ def needle_parameters(scenario: Scenario) -> dict[str, dict[str, Any]]:
     return {exe: _pick(_needle_node(scenario, exe), table) for exe, table in tables.items()}
 
 
-def _run_needle(scenario: Scenario, run_dir: Path, say: Callable[[str], None], seeds: int,
-                per_run: list[dict[str, float]]) -> dict[str, float]:
+def run_needle_task(scenario: Scenario, run_dir: Path, say: Callable[[str], None], seeds: int,
+                    per_run: list[dict[str, float]]) -> dict[str, float]:
     """One insertion (the scenario's target), or ``seeds`` seeded feasible targets (each run's
     metrics appended to ``per_run``); each with the same inputs replayed open loop (the nominal
     plan without feedback) for comparison."""
@@ -201,7 +196,7 @@ def target_parameters(scenario: Scenario) -> tuple[dict[str, Any], dict[str, Any
     return sim_p, plan_p, controls
 
 
-def _run_target(scenario: Scenario, run_dir: Path, say: Callable[[str], None]) -> dict[str, float]:
+def run_target_task(scenario: Scenario, run_dir: Path, say: Callable[[str], None]) -> dict[str, float]:
     """The target task: a deformable_sim, a target_planner and three target_finger_controllers."""
     sim_p, plan_p, controls = target_parameters(scenario)
     say(f"experiment {scenario.name}: target to {plan_p.get('goal', TARGET_PLANNER_PARAMS['goal'].default)} m, "
@@ -215,8 +210,8 @@ def _run_target(scenario: Scenario, run_dir: Path, say: Callable[[str], None]) -
     return dict(result.metrics)
 
 
-def _run_shape(scenario: Scenario, run_dir: Path, say: Callable[[str], None],
-               command_delay_s: float = 0.0) -> dict[str, float]:
+def run_shape_task(scenario: Scenario, run_dir: Path, say: Callable[[str], None],
+                   command_delay_s: float = 0.0) -> dict[str, float]:
     metrics: dict[str, float] = {}
     for sim_spec, plan_spec, ctrl_specs in shape_groups(scenario):
         sim_p = _pick(resolved_parameters(sim_spec), SIM_PARAMS)

@@ -15,7 +15,6 @@ import numpy as np
 from pliant_core.needle.task import NeedleTrace
 from pliant_core.shape.trace import ShapeTrace
 from pliant_core.target_point.task import TargetTrace
-from pliant_orchestrator.scenario import REPORT_KINDS
 
 
 def _plan_view(ax: Any) -> None:
@@ -188,10 +187,7 @@ def needle_report(run_dir: Path) -> list[Path]:
 
 
 def make_report(kind: str, run_dir: Path) -> list[Path]:
-    if kind == "needle":
-        return needle_report(run_dir)
-    if kind == "shape":
-        return shape_report(run_dir)
-    if kind == "target":
-        return target_report(run_dir)
-    raise ValueError(f"unknown report {kind!r}; known: {REPORT_KINDS}")
+    """The figures of task ``kind`` from the traces in ``run_dir`` (ValueError for an unknown kind)."""
+    from pliant_orchestrator.tasks import by_name
+
+    return by_name(kind).report(run_dir)

@@ -21,6 +21,7 @@ import yaml
 from pliant_core.contract import Contract, load_contract
 from pliant_orchestrator.errors import ScenarioError
 from pliant_orchestrator.expectations import Expectation, parse_expectations
+from pliant_orchestrator.tasks import task_names
 
 CLOCKS = ("wall", "sim")
 _NODE_NAME_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
@@ -33,7 +34,6 @@ _NODE_KEYS = {
 PROCESS_SETTINGS = ("required", "respawn", "respawn_max", "respawn_delay_s")
 COMPONENT_GROUP = "pliant.components"  # node classes a container can create (pliant_nodes.container)
 _TOP_KEYS = {"name", "description", "nodes", "ready", "end", "record", "progress_metric", "report", "expect"}
-REPORT_KINDS = ("shape", "target", "needle")
 _READY_KEYS = {"timeout_s", "topics", "call"}
 _END_KEYS = {"duration_s", "clock", "on_complete", "timeout_s"}
 
@@ -455,8 +455,8 @@ def parse_scenario(data: Any, *, path: Path | None = None, cfg: Path | None = No
     if progress is not None:
         _type(progress, str, f"{where0}: progress_metric", "a metric name")
     report = data.get("report")
-    if report is not None and report not in REPORT_KINDS:
-        raise ScenarioError(f"{where0}: report must be one of {REPORT_KINDS}, got {report!r}")
+    if report is not None and report not in task_names():
+        raise ScenarioError(f"{where0}: report must be one of {task_names()}, got {report!r}")
     return Scenario(
         expect=parse_expectations(data.get("expect"), where0),
         report=report,

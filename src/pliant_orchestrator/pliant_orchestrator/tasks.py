@@ -1,0 +1,132 @@
+"""The tasks a scenario can run, each described once: which nodes make a scenario that task,
+how experiment mode runs it, which options it takes, the traces it leaves and its figures.
+
+``pliant experiment``, the run's report (``report:`` of a scenario) and the bag plots look a
+task up here instead of each testing for needle, target and shape nodes in its own if-chain.
+The three tasks of Pliant are built in; a package of a lab's own adds one with an entry point
+in group ``pliant.tasks`` naming a :class:`Task` (its runner and report are its own code).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, fields
+from importlib.metadata import entry_points
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from pliant_orchestrator.scenario import Scenario
+
+ENTRY_POINT_GROUP = "pliant.tasks"
+
+
+@dataclass(frozen=True)
+class ExperimentOptions:
+    """What ``pliant experiment`` may pass on to a task (each task names the ones it takes)."""
+
+    seeds: int = 0  # seeded runs instead of the scenario's own case (0: the scenario's)
+    command_delay_s: float = 0.0  # commands applied this long after the state they answer
+
+
+# (scenario, run directory, progress output, options, each seeded run's metrics appended) → metrics
+Runner = Callable[["Scenario", Path, Callable[[str], None], ExperimentOptions, list[dict[str, float]]],
+                  dict[str, float]]
+
+
+@dataclass(frozen=True)
+class Task:
+    """One task: how to recognise, run and draw it."""
+
+    name: str  # also its report kind (a scenario's ``report:``)
+    executables: tuple[str, ...]  # a scenario with any of these nodes is this task; () = any other
+    what: str  # the scenarios it means, for messages: "needle scenarios (a needle_controller)"
+    options: frozenset[str]  # the ExperimentOptions fields it takes beyond their defaults
+    run: Runner
+    report: Callable[[Path], list[Path]]  # figures from the traces in a run directory
+    traces: Callable[[Path], list[str]]  # the trace files it left in a run directory
+
+
+def _run_needle(scenario: Scenario, run_dir: Path, say: Callable[[str], None], o: ExperimentOptions,
+                per_run: list[dict[str, float]]) -> dict[str, float]:
+    from pliant_orchestrator.experiment import run_needle_task
+
+    return run_needle_task(scenario, run_dir, say, o.seeds, per_run)
+
+
+def _run_target(scenario: Scenario, run_dir: Path, say: Callable[[str], None], o: ExperimentOptions,
+                per_run: list[dict[str, float]]) -> dict[str, float]:
+    from pliant_orchestrator.experiment import run_target_task
+
+    return run_target_task(scenario, run_dir, say)
+
+
+def _run_shape(scenario: Scenario, run_dir: Path, say: Callable[[str], None], o: ExperimentOptions,
+               per_run: list[dict[str, float]]) -> dict[str, float]:
+    from pliant_orchestrator.experiment import run_shape_task
+
+    return run_shape_task(scenario, run_dir, say, o.command_delay_s)
+
+
+def _report(kind: str) -> Callable[[Path], list[Path]]:
+    def report(run_dir: Path) -> list[Path]:
+        from pliant_orchestrator import reports
+
+        return list(getattr(reports, f"{kind}_report")(run_dir))
+
+    return report
+
+
+BUILTIN: tuple[Task, ...] = (
+    Task("needle", ("needle_controller",), "needle scenarios (a needle_controller)", frozenset({"seeds"}),
+         _run_needle, _report("needle"), lambda d: ["needle_trace.npz"]),
+    Task("target", ("target_planner",), "target-point scenarios (a target_planner)", frozenset(),
+         _run_target, _report("target"), lambda d: ["target_trace.npz"]),
+    Task("shape", (), "shape scenarios (shape_planner and finger_controllers)", frozenset({"command_delay_s"}),
+         _run_shape, _report("shape"), lambda d: sorted(p.name for p in d.glob("shape_trace*.npz"))),
+)
+
+
+def all_tasks() -> tuple[Task, ...]:
+    """The built-in tasks, then those installed packages add (entry-point group ``pliant.tasks``)."""
+    found = list(BUILTIN)
+    for ep in entry_points(group=ENTRY_POINT_GROUP):
+        try:
+            task = ep.load()
+        except Exception as exc:  # a third-party package that fails to import: say which
+            raise ValueError(f"task plug-in {ep.name!r} ({ep.value}) cannot be loaded: {exc}") from None
+        if not isinstance(task, Task):
+            raise ValueError(f"task plug-in {ep.name!r} ({ep.value}) is not a pliant_orchestrator.tasks.Task")
+        if any(t.name == task.name for t in found):
+            raise ValueError(f"task plug-in {ep.name!r} ({ep.value}) names task {task.name!r}, which exists")
+        found.insert(len(found) - 1, task)  # before shape, which takes any scenario no other task claims
+    return tuple(found)
+
+
+def task_names() -> tuple[str, ...]:
+    return tuple(t.name for t in all_tasks())
+
+
+def by_name(name: str) -> Task:
+    """The task called ``name`` (ValueError naming the known ones)."""
+    for t in all_tasks():
+        if t.name == name:
+            return t
+    raise ValueError(f"unknown task {name!r}; known: {', '.join(task_names())}")
+
+
+def task_of(scenario: Scenario) -> Task:
+    """The task ``scenario`` runs: the first whose executables it has, else the catch-all."""
+    executables = {n.executable for n in scenario.nodes}
+    tasks = all_tasks()
+    for t in tasks:
+        if t.executables and executables & set(t.executables):
+            return t
+    return next(t for t in tasks if not t.executables)
+
+
+def refused_options(task: Task, options: ExperimentOptions) -> list[str]:
+    """The options given (not at their defaults) that ``task`` does not take."""
+    default = ExperimentOptions()
+    return [f.name for f in fields(options)
+            if getattr(options, f.name) != getattr(default, f.name) and f.name not in task.options]

@@ -1,0 +1,57 @@
+"""Tasks are described once and found by name or by a scenario's nodes, plug-ins included."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from pliant_orchestrator import tasks
+from pliant_orchestrator.scenario import load_scenario
+from pliant_orchestrator.tasks import BUILTIN, ExperimentOptions, Task, by_name, refused_options, task_of
+
+
+@pytest.mark.parametrize(("scenario", "task"), [("needle_insertion", "needle"), ("target_point", "target"),
+                                                 ("target_point_passivity", "target"), ("shape_ellipse", "shape"),
+                                                 ("shape_ellipse_decentralized", "shape")])
+def test_each_shipped_scenario_is_its_task(scenario: str, task: str) -> None:
+    assert task_of(load_scenario(scenario)).name == task
+
+
+def test_options_a_task_does_not_take_are_named() -> None:
+    needle, shape = by_name("needle"), by_name("shape")
+    assert refused_options(needle, ExperimentOptions(seeds=3)) == []
+    assert refused_options(needle, ExperimentOptions(command_delay_s=0.02)) == ["command_delay_s"]
+    assert refused_options(shape, ExperimentOptions(seeds=2, command_delay_s=0.02)) == ["seeds"]
+    with pytest.raises(ValueError, match="unknown task 'knot'; known: needle, target, shape"):
+        by_name("knot")
+
+
+class _EntryPoint:
+    def __init__(self, name: str, obj: Any) -> None:
+        self.name, self.value, self.obj = name, f"lab_pkg:{name}", obj
+
+    def load(self) -> Any:
+        if isinstance(self.obj, Exception):
+            raise self.obj
+        return self.obj
+
+
+def test_a_plug_in_task_is_found_before_the_catch_all_and_a_broken_one_is_named(monkeypatch: pytest.MonkeyPatch,
+                                                                                 tmp_path: Path) -> None:
+    suture = Task("suture", ("suture_planner",), "suture scenarios (a suture_planner)", frozenset(),
+                  run=lambda *a: {"stitches": 3.0}, report=lambda d: [], traces=lambda d: [])
+    monkeypatch.setattr(tasks, "entry_points", lambda group: [_EntryPoint("suture", suture)])
+    assert [t.name for t in tasks.all_tasks()] == ["needle", "target", "suture", "shape"]
+    scenario = load_scenario("shape_ellipse")
+    assert task_of(scenario).name == "shape"
+    planner = replace(scenario.nodes[0], executable="suture_planner")
+    assert task_of(replace(scenario, nodes=(planner, *scenario.nodes[1:]))).name == "suture"
+    for bad, why in ((ImportError("no module lab_pkg"), "cannot be loaded: no module lab_pkg"),
+                     (object(), "is not a pliant_orchestrator.tasks.Task"),
+                     (replace(BUILTIN[0]), "names task 'needle', which exists")):
+        monkeypatch.setattr(tasks, "entry_points", lambda group, bad=bad: [_EntryPoint("x", bad)])
+        with pytest.raises(ValueError, match=why):
+            tasks.all_tasks()
