@@ -55,3 +55,22 @@ def test_a_plug_in_task_is_found_before_the_catch_all_and_a_broken_one_is_named(
         monkeypatch.setattr(tasks, "entry_points", lambda group, bad=bad: [_EntryPoint("x", bad)])
         with pytest.raises(ValueError, match=why):
             tasks.all_tasks()
+
+
+def test_the_live_view_markers_come_from_each_task() -> None:
+    from pliant_orchestrator.liveview import markers_spec
+    from pliant_orchestrator.run import resolved_parameters
+
+    def planner(scenario: str, executable: str) -> dict[str, Any]:
+        return next(resolved_parameters(n) for n in load_scenario(scenario).nodes if n.executable == executable)
+
+    # What the markers draw is what the scenario's own planner is given.
+    shape = markers_spec(load_scenario("shape_ellipse"), False)
+    assert shape is not None and shape.parameters == {
+        "task": "shape", "use_sim_time": False,
+        "desired_shape": planner("shape_ellipse", "shape_planner")["desired_shape"]}
+    target = markers_spec(load_scenario("target_point"), True)
+    assert target is not None and target.parameters == {
+        "task": "target", "use_sim_time": True, "goal": list(planner("target_point", "target_planner")["goal"])}
+    needle = markers_spec(load_scenario("needle_insertion"), True)
+    assert needle is not None and needle.parameters == {"task": "needle", "use_sim_time": True}

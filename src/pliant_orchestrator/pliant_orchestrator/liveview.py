@@ -13,13 +13,11 @@ import socket
 from typing import Any
 
 from pliant_core.errors import ConfigError
-from pliant_core.shape.task import PLANNER_PARAMS as SHAPE_PLANNER_PARAMS
-from pliant_core.target_point.task import PLANNER_PARAMS as TARGET_PLANNER_PARAMS
 from pliant_orchestrator.run import resolved_parameters
 from pliant_orchestrator.scenario import NodeSpec, Scenario
 
 DEFAULT_PORT = 8765
-TASKS = ("shape", "target", "needle")
+MARKER_TASKS = ("shape", "target", "needle")  # the scenes task_markers draws (pliant_core.viz)
 
 
 def check_port(host: str, port: int) -> None:
@@ -45,25 +43,19 @@ def bridge_spec(port: int, host: str, sim_time: bool, **extra: Any) -> NodeSpec:
                     respawn=True, parameters={"port": port, "host": host, "sim_time": sim_time, **extra})
 
 
-def _first(scenario: Scenario, executable: str) -> dict[str, Any] | None:
-    for s in scenario.nodes:
-        if s.executable == executable:
-            return resolved_parameters(s)
-    return None
-
-
 def markers_spec(scenario: Scenario, sim_time: bool) -> NodeSpec | None:
     """The task's markers node, with what it draws taken from the scenario's own nodes."""
-    task = scenario.report
-    if task not in TASKS:
+    from pliant_orchestrator.tasks import by_name
+
+    if scenario.report is None:
         return None
-    params: dict[str, Any] = {"task": task, "use_sim_time": sim_time}
-    if task == "shape":
-        planner = _first(scenario, "shape_planner") or {}
-        params["desired_shape"] = str(planner.get("desired_shape", SHAPE_PLANNER_PARAMS["desired_shape"].default))
-    elif task == "target":
-        planner = _first(scenario, "target_planner") or {}
-        params["goal"] = [float(v) for v in planner.get("goal", TARGET_PLANNER_PARAMS["goal"].default)]
+    try:
+        task = by_name(scenario.report)
+    except ValueError:
+        return None
+    if task.markers is None or task.name not in MARKER_TASKS:
+        return None
+    params: dict[str, Any] = {"task": task.name, "use_sim_time": sim_time, **task.markers(scenario)}
     return NodeSpec(name="task_markers", package="pliant_viz", executable="task_markers", required=False,
                     parameters=params)
 

@@ -1,5 +1,6 @@
 """The tasks a scenario can run, each described once: which nodes make a scenario that task,
-how experiment mode runs it, which options it takes, the traces it leaves and its figures.
+how experiment mode runs it, which options it takes, the traces it leaves, its figures and
+what the live view's markers draw.
 
 ``pliant experiment``, the run's report (``report:`` of a scenario) and the bag plots look a
 task up here instead of each testing for needle, target and shape nodes in its own if-chain.
@@ -13,7 +14,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, fields
 from importlib.metadata import entry_points
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     from pliant_orchestrator.scenario import Scenario
@@ -45,6 +46,8 @@ class Task:
     run: Runner
     report: Callable[[Path], list[Path]]  # figures from the traces in a run directory
     traces: Callable[[Path], list[str]]  # the trace files it left in a run directory
+    # The live view's task_markers parameters drawn from the scenario (None: no markers).
+    markers: Callable[[Scenario], dict[str, Any]] | None = None
 
 
 def _run_needle(scenario: Scenario, run_dir: Path, say: Callable[[str], None], o: ExperimentOptions,
@@ -68,6 +71,26 @@ def _run_shape(scenario: Scenario, run_dir: Path, say: Callable[[str], None], o:
     return run_shape_task(scenario, run_dir, say, o.command_delay_s)
 
 
+def _first(scenario: Scenario, executable: str) -> dict[str, Any]:
+    from pliant_orchestrator.run import resolved_parameters
+
+    return next((resolved_parameters(s) for s in scenario.nodes if s.executable == executable), {})
+
+
+def _shape_markers(scenario: Scenario) -> dict[str, Any]:
+    from pliant_core.shape.task import PLANNER_PARAMS
+
+    planner = _first(scenario, "shape_planner")
+    return {"desired_shape": str(planner.get("desired_shape", PLANNER_PARAMS["desired_shape"].default))}
+
+
+def _target_markers(scenario: Scenario) -> dict[str, Any]:
+    from pliant_core.target_point.task import PLANNER_PARAMS
+
+    planner = _first(scenario, "target_planner")
+    return {"goal": [float(v) for v in planner.get("goal", PLANNER_PARAMS["goal"].default)]}
+
+
 def _report(kind: str) -> Callable[[Path], list[Path]]:
     def report(run_dir: Path) -> list[Path]:
         from pliant_orchestrator import reports
@@ -79,11 +102,11 @@ def _report(kind: str) -> Callable[[Path], list[Path]]:
 
 BUILTIN: tuple[Task, ...] = (
     Task("needle", ("needle_controller",), "needle scenarios (a needle_controller)", frozenset({"seeds"}),
-         _run_needle, _report("needle"), lambda d: ["needle_trace.npz"]),
+         _run_needle, _report("needle"), lambda d: ["needle_trace.npz"], lambda s: {}),
     Task("target", ("target_planner",), "target-point scenarios (a target_planner)", frozenset(),
-         _run_target, _report("target"), lambda d: ["target_trace.npz"]),
+         _run_target, _report("target"), lambda d: ["target_trace.npz"], _target_markers),
     Task("shape", (), "shape scenarios (shape_planner and finger_controllers)", frozenset({"command_delay_s"}),
-         _run_shape, _report("shape"), lambda d: sorted(p.name for p in d.glob("shape_trace*.npz"))),
+         _run_shape, _report("shape"), lambda d: sorted(p.name for p in d.glob("shape_trace*.npz")), _shape_markers),
 )
 
 
