@@ -59,13 +59,11 @@ PLAYER_PARAMS: dict[str, Param] = {
     "clock_rate_hz": Param(100.0, "/clock rate, Hz", 1.0, 10000.0),
     "start_paused": Param(False, "wait for player/resume (or player/step) before publishing"),
     "delay_s": Param(0.5, "wait at least this long after start-up before playing, s", 0.0, 3600.0),
-    "match_existing": Param(True, "before the first message, wait until every subscriber the graph shows on a "
-                            "played topic (or /clock) has matched its publisher and matching has been "
-                            "steady for settle_s"),
+    "match_existing": Param(True, "before the first message, wait until the subscribers the graph shows on the "
+                                  "played topics (or /clock) have matched, steady for settle_s"),
     "settle_s": Param(0.5, "matching must be unchanged this long before playing starts, s", 0.0, 60.0),
-    "discovery_s": Param(4.0, "with match_existing, a played topic that no subscriber in the graph lists yet "
-                         "waits until this long after start-up for one to be discovered (Fast DDS repeats a "
-                         "participant announcement missed at start every 3 s), s", 0.0, 600.0),
+    "discovery_s": Param(4.0, "with match_existing, how long after start-up a played topic that no subscriber "
+                              "lists yet waits for one to be discovered, s", 0.0, 600.0),
     "wait_for": Param("", "comma-separated topics (as played, after remap) that must each have a matched "
                       "subscriber before playing starts"),
     "wait_for_subscribers": Param(0, "also wait until every played topic has this many matched subscribers",

@@ -35,10 +35,11 @@ def same_run(stamped: str, own: str) -> bool:
 
 
 # The parameter text of every device node's ``commanders`` (who may command it).
-COMMANDERS_TEXT = ("comma-separated fully qualified names (fnmatch patterns allowed, e.g. /finger_*/finger_controller) "
-                   "of the nodes allowed to command (\"\" = any); while another node publishes on the command "
-                   "topic every command is refused and the device holds still (its messages cannot be told from "
-                   "the commander's)")
+# While another node publishes on its command topic every command is refused and the device
+# holds still (a stranger's messages cannot be told from the commander's): the README's
+# "Faults and bad input" says so, the one-clause text here is what ``ros2 param describe`` shows.
+COMMANDERS_TEXT = ("nodes allowed to command: comma-separated fully qualified names or fnmatch patterns, e.g. "
+                   "/finger_*/finger_controller (\"\" = any)")
 
 _TYPE_RE = re.compile(r"^[a-z][a-z0-9_]*/(msg|srv)/[A-Z][A-Za-z0-9]*$")
 _NAME_RE = re.compile(r"^/?[A-Za-z_~][A-Za-z0-9_]*(/[A-Za-z_][A-Za-z0-9_]*)*$")

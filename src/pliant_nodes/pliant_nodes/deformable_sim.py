@@ -54,10 +54,9 @@ NODE_PARAMS: dict[str, Param] = {
     "start_paused": Param(False, "hold sim time at 0 (state still published) until sim/resume: a scenario's "
                           "ready.call starts it once every node is up"),
     "frame_id": Param("world", "frame of every published position"),
-    "commanders": Param("", COMMANDERS_TEXT + "; checked at most every 50 ms"),
-    "service_clients": Param("", "comma-separated fully qualified names (fnmatch patterns) of the nodes allowed "
-                             "to call sim/reset, sim/pause and sim/resume (\"\" = any); while another node has a "
-                             "client on one, each call of it is refused"),
+    "commanders": Param("", COMMANDERS_TEXT),
+    "service_clients": Param("", "nodes allowed to call sim/reset, sim/pause and sim/resume: comma-separated "
+                             "fully qualified names or fnmatch patterns (\"\" = any)"),
     "checkpoint_period_s": Param(0.25, "wall time between checkpoints of the simulated world in the run directory; "
                                  "a respawned simulator resumes the last one (0 = never: it starts over)",
                                  0.0, 3600.0),

@@ -37,9 +37,8 @@ from pliant_nodes.runtime import PliantNode, run
 
 NODE_PARAMS = {
     "metric_prefix": Param("", "prefix of this planner's run metrics (e.g. 'proposed.')"),
-    "start_delay_s": Param(0.0, "sim time with the object at rest before the first plan (a recorder started "
-                           "with the run then holds the initial state, which the optimization planner's "
-                           "plan depends on), s", 0.0, 3600.0),
+    "start_delay_s": Param(0.0, "sim time with the object at rest before the first plan (a recorder started with "
+                                "the run holds the initial state), s", 0.0, 3600.0),
 }
 
 

@@ -15,8 +15,8 @@ BRIDGE_PARAMS: dict[str, Param] = {
     "scan_period_s": Param(0.5, "how often the graph is scanned for topics that appear or vanish, s", 0.01, 60.0),
     "backlog": Param(1024, "messages queued per client before the oldest is dropped", 1, 1000000),
     "depth": Param(10, "ROS subscription queue depth of a relayed topic", 1, 100000),
-    "take_batch": Param(0, "messages relayed per callback beyond the one delivered, from what is already queued on "
-                        "that topic (0 = none: the node's EventsExecutor delivers each message itself)", 0, 100000),
+    "take_batch": Param(0, "messages relayed per callback beyond the one delivered, from what is already queued "
+                           "on that topic (0 = none)", 0, 100000),
     "sim_time": Param(False, "the graph runs on /clock: send its time to clients (Foxglove's time capability) and "
                       "stamp every message with it"),
     "time_rate_hz": Param(20.0, "with sim_time: how often the clock's time is sent to clients, Hz "

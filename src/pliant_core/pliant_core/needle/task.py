@@ -65,10 +65,8 @@ TRACKER_PARAMS: dict[str, Param] = {
     "angle_sigma": Param(0.005, "sim: orientation noise, rad", 0.0, 1.0),
     "dropout_probability": Param(0.02, "sim: chance that a drop-out starts at a sample", 0.0, 0.99),
     "dropout_mean_samples": Param(4.0, "sim: mean drop-out length, samples", 1.0, 1e4),
-    "dropout_fraction": Param(-1.0, "sim: long-run fraction of the samples lost to drop-outs, in [0, 0.95]; when set "
-                              "it replaces dropout_probability (from dropout_mean_samples: p = f / (f + L (1 − f)), "
-                              "L the mean burst length); -1 = use dropout_probability (0.02 with 4-sample bursts "
-                              "loses 7.7 %, 0.10 loses 31 %)", -1.0, 0.95),
+    "dropout_fraction": Param(-1.0, "sim: long-run fraction of the samples lost to drop-outs, replacing "
+                                    "dropout_probability when set (-1 = use dropout_probability)", -1.0, 0.95),
     "latency_s": Param(0.01, "sim: delay between capture and publication, s", 0.0, 1.0),
     "volume_min": Param([-0.25, -0.25, -0.1], "sim: measurement volume, lower corner [x, y, z] m"),
     "volume_max": Param([0.25, 0.25, 0.4], "sim: measurement volume, upper corner [x, y, z] m"),

@@ -45,8 +45,7 @@ PLANNER_PARAMS: dict[str, Param] = {
                               "reads for the metrics ({k} = 0, 1, 2)"),
     "settle_s": Param(0.3, "wait this long after the fingers are placed before the motion starts, s", 0.0, 100.0),
     "arm_timeout_s": Param(30.0, "wall time to wait, once the fingers are placed, for every finger controller to "
-                           "report it holds the plan and a measurement (its first target/port); then the task "
-                           "fails naming the missing ones, s", 0.1, 3600.0),
+                                 "hold the plan and a measurement (then the task fails), s", 0.1, 3600.0),
 }
 
 CONTROL_PARAMS: dict[str, Param] = {
@@ -64,9 +63,8 @@ CONTROL_PARAMS: dict[str, Param] = {
     "target_integral_limit": Param(TargetGains.integral_limit, "largest integral contribution, N", 1e-6, 1e5),
     "velocity_floor": Param(1e-4, "passivity controller: low-velocity floor of α = −E/(ΔT v²), m/s", 1e-9, 10.0),
     "damping_cap": Param(200.0, "passivity controller: largest damping α, N·s/m", 1e-6, 1e7),
-    "peer_timeout_s": Param(0.25, "the integral stops while another finger's law (target/law) is older than this "
-                            "in measurement time; each finger sends its law every peer_timeout_s / 2.5 of "
-                            "measurement time, s", 0.01, 100.0),
+    "peer_timeout_s": Param(0.25, "the integral holds while another finger's law is older than this in "
+                                  "measurement time (laws go out every peer_timeout_s / 2.5), s", 0.01, 100.0),
     "finger_namespace": Param("/finger_{k}", "namespace of finger k's controller, whose target/law the other two "
                               "hear ({k} = 0, 1, 2)"),
 }
