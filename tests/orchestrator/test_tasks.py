@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -11,6 +12,15 @@ import pytest
 from pliant_orchestrator import tasks
 from pliant_orchestrator.scenario import load_scenario
 from pliant_orchestrator.tasks import BUILTIN, ExperimentOptions, Task, by_name, refused_options, task_of
+
+
+@pytest.fixture(autouse=True)
+def _fresh_task_list() -> Iterator[None]:
+    """The tasks are read once per process: each test here reads them afresh, and leaves none
+    of its fake plug-ins behind for the tests after it."""
+    tasks.all_tasks.cache_clear()
+    yield
+    tasks.all_tasks.cache_clear()
 
 
 @pytest.mark.parametrize(("scenario", "task"), [("needle_insertion", "needle"), ("target_point", "target"),
@@ -44,6 +54,7 @@ def test_a_plug_in_task_is_found_before_the_catch_all_and_a_broken_one_is_named(
     suture = Task("suture", ("suture_planner",), "suture scenarios (a suture_planner)", frozenset(),
                   run=lambda *a: {"stitches": 3.0}, report=lambda d: [], traces=lambda d: [])
     monkeypatch.setattr(tasks, "entry_points", lambda group: [_EntryPoint("suture", suture)])
+    tasks.all_tasks.cache_clear()  # read once per process: read again with the plug-in installed
     assert [t.name for t in tasks.all_tasks()] == ["needle", "target", "suture", "shape"]
     scenario = load_scenario("shape_ellipse")
     assert task_of(scenario).name == "shape"
@@ -53,6 +64,7 @@ def test_a_plug_in_task_is_found_before_the_catch_all_and_a_broken_one_is_named(
                      (object(), "is not a pliant_orchestrator.tasks.Task"),
                      (replace(BUILTIN[0]), "names task 'needle', which exists")):
         monkeypatch.setattr(tasks, "entry_points", lambda group, bad=bad: [_EntryPoint("x", bad)])
+        tasks.all_tasks.cache_clear()
         with pytest.raises(ValueError, match=why):
             tasks.all_tasks()
 

@@ -10,6 +10,7 @@ in group ``pliant.tasks`` naming a :class:`Task` (its runner and report are its 
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from dataclasses import dataclass, fields
 from importlib.metadata import entry_points
@@ -110,8 +111,12 @@ BUILTIN: tuple[Task, ...] = (
 )
 
 
+@functools.cache
 def all_tasks() -> tuple[Task, ...]:
-    """The built-in tasks, then those installed packages add (entry-point group ``pliant.tasks``)."""
+    """The built-in tasks, then those installed packages add (entry-point group ``pliant.tasks``).
+
+    Read once per process: every scenario check, task lookup and report asks for them.
+    """
     found = list(BUILTIN)
     for ep in entry_points(group=ENTRY_POINT_GROUP):
         try:
