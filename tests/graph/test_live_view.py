@@ -83,6 +83,14 @@ def hostile_clients(url: str) -> dict[str, object]:
     return answered
 
 
+def state(proc: subprocess.Popen[str], client: FoxClient, run_dir: Path, since: float) -> str:
+    """What a failed wait saw: the run's and the client's state, and the bridge's last lines."""
+    log = run_dir / "logs" / "foxglove_bridge.log"
+    lines = log.read_text(encoding="utf-8", errors="replace").splitlines()[-15:] if log.exists() else ["(no log)"]
+    return (f"after {time.monotonic() - since:.1f} s; run exit code {proc.poll()}; client closed {client.closed}; "
+            f"channels {sorted(client.topics())}\nbridge log:\n" + "\n".join(lines))
+
+
 def test_a_foxglove_client_watches_a_real_run(graph: Graph, tmp_path: Path) -> None:
     port = free_port()
     url = f"ws://127.0.0.1:{port}"
@@ -117,7 +125,9 @@ def test_a_foxglove_client_watches_a_real_run(graph: Graph, tmp_path: Path) -> N
                    for s in answered["status"]), answered["status"]  # type: ignore[union-attr]
 
         late = graph.publisher(String, LATE, 10)
-        assert client.wait(lambda: LATE in client.topics(), 20), "a topic that appeared later was not advertised"
+        t_late = time.monotonic()
+        assert client.wait(lambda: LATE in client.topics(), 20), (
+            "a topic that appeared later was not advertised: " + state(proc, client, run_dir, t_late))
         assert client.topics()[LATE]["schemaName"] == "std_msgs/msg/String"
         client.subscribe(LATE)
         sent = 0
@@ -128,7 +138,9 @@ def test_a_foxglove_client_watches_a_real_run(graph: Graph, tmp_path: Path) -> N
         assert client.count(LATE) >= 3
         with graph.lock:
             graph.node.destroy_publisher(late)
-        assert client.wait(lambda: LATE in client.unadvertised, 20), "a vanished topic was not unadvertised"
+        t_gone = time.monotonic()
+        assert client.wait(lambda: LATE in client.unadvertised, 20), (
+            "a vanished topic was not unadvertised: " + state(proc, client, run_dir, t_gone))
 
         assert client.wait(lambda: client.count("/viz/markers") >= 5 and client.count("/shape/rms_error") >= 20, 60)
         out, _ = proc.communicate(timeout=600)
