@@ -24,8 +24,7 @@ def test_a_gain_set_on_a_running_controller_takes_effect_and_a_rate_is_read_only
     from pliant_core.deformable.config import SIM_PARAMS
     from pliant_core.shape.task import contact_guard
     from pliant_nodes import conversions as cv
-    from pliant_orchestrator.run import resolved_parameters
-    from pliant_orchestrator.scenario import NodeSpec
+    from pliant_orchestrator.scenario import NodeSpec, resolved_parameters
     from pliant_orchestrator.testing import contract_qos, wait_until
 
     params = ROOT / "config" / "params"

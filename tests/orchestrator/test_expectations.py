@@ -70,7 +70,7 @@ def test_every_shipped_task_scenario_declares_its_goals() -> None:
 
 def test_the_console_summary_says_which_metrics_were_not_reached(tmp_path: Path) -> None:
     """A settling time the run never reached used to vanish from the console."""
-    from pliant_orchestrator.run import format_summary
+    from pliant_orchestrator.summary import format_summary
 
     summary = {"scenario": "s", "ok": False, "reason": "r", "wall_time_s": 1.0, "ready_after_s": 0.1, "nodes": {},
                "metrics": {"rms_error_final_m": 1e-3}, "metrics_not_reached": ["time_to_1pct_of_initial_s"],

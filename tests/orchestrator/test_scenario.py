@@ -14,7 +14,7 @@ from pliant_core.contract import load_contract
 from pliant_orchestrator.docs import render_readme
 from pliant_orchestrator.launcher import ros_args
 from pliant_orchestrator.paramcheck import check_scenario
-from pliant_orchestrator.run import resolved_parameters, with_recorder
+from pliant_orchestrator.run import with_recorder
 from pliant_orchestrator.scenario import (
     ScenarioError,
     apply_overrides,
@@ -22,6 +22,7 @@ from pliant_orchestrator.scenario import (
     load_scenario,
     parse_override,
     parse_scenario,
+    resolved_parameters,
 )
 
 ROOT = Path(__file__).resolve().parents[2]

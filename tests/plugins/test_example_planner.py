@@ -78,8 +78,7 @@ def test_an_unchanged_shape_planner_node_runs_the_plug_in(graph: Graph) -> None:
 
     from pliant_core.deformable.config import SIM_PARAMS
     from pliant_nodes import conversions as cv
-    from pliant_orchestrator.run import resolved_parameters
-    from pliant_orchestrator.scenario import NodeSpec
+    from pliant_orchestrator.scenario import NodeSpec, resolved_parameters
     from pliant_orchestrator.testing import contract_qos, wait_until
 
     params = ROOT / "config" / "params"

@@ -82,7 +82,8 @@ def _scenario(args: argparse.Namespace) -> Any:
 
 def cmd_run(args: argparse.Namespace) -> int:
     from pliant_orchestrator.paramcheck import check_scenario
-    from pliant_orchestrator.run import RunOptions, default_run_dir, run_scenario, with_recorder
+    from pliant_orchestrator.run import RunOptions, run_scenario, with_recorder
+    from pliant_orchestrator.rundir import default_run_dir
     from pliant_orchestrator.scenario import describe
 
     scenario = _scenario(args)
@@ -121,7 +122,8 @@ def cmd_run(args: argparse.Namespace) -> int:
 def cmd_fuzz(args: argparse.Namespace) -> int:
     from pliant_orchestrator.fuzz import fuzz_scenario
     from pliant_orchestrator.paramcheck import check_scenario
-    from pliant_orchestrator.run import RunOptions, default_run_dir, run_scenario
+    from pliant_orchestrator.run import RunOptions, run_scenario
+    from pliant_orchestrator.rundir import default_run_dir
 
     scenario = _scenario(args)
     if args.end_timeout is not None:
@@ -152,7 +154,7 @@ def cmd_fuzz(args: argparse.Namespace) -> int:
 
 def cmd_experiment(args: argparse.Namespace) -> int:
     from pliant_orchestrator.experiment import run_experiment
-    from pliant_orchestrator.run import default_run_dir
+    from pliant_orchestrator.rundir import default_run_dir
 
     scenario = _scenario(args)
     run_dir = Path(args.run_dir) if args.run_dir else default_run_dir(scenario)
@@ -204,7 +206,7 @@ def cmd_scenarios(_args: argparse.Namespace) -> int:
 
 def cmd_doctor(args: argparse.Namespace) -> int:
     from pliant_orchestrator.doctor import answer, check_peers, doctor
-    from pliant_orchestrator.run import discovery_env
+    from pliant_orchestrator.hosts import discovery_env
 
     domain = _domain(args.domain_id)
     peers = _peers(args.peers)

@@ -29,8 +29,8 @@ from pliant_core.target_point.task import CONTROL_PARAMS as TARGET_CONTROL_PARAM
 from pliant_core.target_point.task import PLANNER_PARAMS as TARGET_PLANNER_PARAMS
 from pliant_orchestrator.errors import ScenarioError
 from pliant_orchestrator.expectations import judge, judge_runs
-from pliant_orchestrator.run import format_summary, resolved_parameters
-from pliant_orchestrator.scenario import NodeSpec, Scenario
+from pliant_orchestrator.scenario import NodeSpec, Scenario, resolved_parameters
+from pliant_orchestrator.summary import format_summary
 from pliant_orchestrator.tasks import ExperimentOptions, all_tasks, refused_options, task_of
 
 

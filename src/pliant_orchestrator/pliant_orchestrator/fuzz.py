@@ -51,7 +51,7 @@ def _resolve(spec: NodeSpec, name: str) -> str:
 
 
 def _sim_time(spec: NodeSpec) -> bool:
-    from pliant_orchestrator.run import resolved_parameters
+    from pliant_orchestrator.scenario import resolved_parameters
 
     return bool(resolved_parameters(spec).get("use_sim_time", False))
 

@@ -13,8 +13,7 @@ import socket
 from typing import Any
 
 from pliant_core.errors import ConfigError
-from pliant_orchestrator.run import resolved_parameters
-from pliant_orchestrator.scenario import NodeSpec, Scenario
+from pliant_orchestrator.scenario import NodeSpec, Scenario, resolved_parameters
 
 DEFAULT_PORT = 8765
 MARKER_TASKS = ("shape", "target", "needle")  # the scenes task_markers draws (pliant_core.viz)

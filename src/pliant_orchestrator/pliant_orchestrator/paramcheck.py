@@ -201,7 +201,7 @@ def check_parameters(label: str, executable: str, resolved: Mapping[str, Any]) -
 
 def check_scenario(scenario: Any) -> None:
     """Check every node of ``scenario`` (its params files in order, then its overrides)."""
-    from pliant_orchestrator.run import resolved_parameters
+    from pliant_orchestrator.scenario import resolved_parameters
 
     for spec in scenario.nodes:
         check_parameters(spec.label, spec.executable, resolved_parameters(spec))
@@ -213,7 +213,7 @@ ROS_PARAMS = ("use_sim_time", "qos_overrides", "start_type_description_service")
 def check_override_names(scenario: Any, keys: list[tuple[str, str]], what: str = "--set") -> None:
     """Each (node, param) given explicitly (--set, a campaign's keys) names a parameter that
     node declares: a typo would otherwise be set, recorded and ignored by the node."""
-    from pliant_orchestrator.run import resolved_parameters
+    from pliant_orchestrator.scenario import resolved_parameters
 
     for node, name in keys:
         for spec in scenario.nodes:

@@ -91,6 +91,22 @@ class NodeSpec:
         return f"{ns}/{self.name}"
 
 
+def _matches(key: str, spec: NodeSpec) -> bool:
+    return key in ("/**", spec.name, "/" + spec.name, spec.fqn, spec.fqn.lstrip("/"))
+
+
+def resolved_parameters(spec: NodeSpec) -> dict[str, Any]:
+    """Parameters as the node will see them: its files in order, then the overrides."""
+    merged: dict[str, Any] = {}
+    for f in spec.params_files:
+        data = yaml.safe_load(f.read_text(encoding="utf-8")) or {}
+        for key, block in data.items():
+            if isinstance(block, dict) and _matches(str(key), spec):
+                merged.update(block.get("ros__parameters") or {})
+    merged.update(spec.parameters)
+    return merged
+
+
 @dataclass(frozen=True)
 class ContainerSpec:
     """One process hosting several nodes of the scenario (their ``container:`` name); it is

@@ -73,7 +73,7 @@ def _run_shape(scenario: Scenario, run_dir: Path, say: Callable[[str], None], o:
 
 
 def _first(scenario: Scenario, executable: str) -> dict[str, Any]:
-    from pliant_orchestrator.run import resolved_parameters
+    from pliant_orchestrator.scenario import resolved_parameters
 
     return next((resolved_parameters(s) for s in scenario.nodes if s.executable == executable), {})
 
