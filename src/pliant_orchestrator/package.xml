@@ -9,6 +9,7 @@
   <exec_depend>pliant_core</exec_depend>
   <exec_depend>pliant_nodes</exec_depend>
   <exec_depend>pliant_bag</exec_depend>
+  <exec_depend>pliant_viz</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <test_depend>python3-pytest</test_depend>

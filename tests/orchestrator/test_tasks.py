@@ -11,7 +11,7 @@ import pytest
 
 from pliant_orchestrator import tasks
 from pliant_orchestrator.scenario import load_scenario
-from pliant_orchestrator.tasks import BUILTIN, ExperimentOptions, Task, by_name, refused_options, task_of
+from pliant_orchestrator.tasks import BUILTIN, ExperimentOptions, Task, by_name, option_flag, refused_options, task_of
 
 
 @pytest.fixture(autouse=True)
@@ -37,6 +37,18 @@ def test_options_a_task_does_not_take_are_named() -> None:
     assert refused_options(shape, ExperimentOptions(seeds=2, command_delay_s=0.02)) == ["seeds"]
     with pytest.raises(ValueError, match="unknown task 'knot'; known: needle, target, shape"):
         by_name("knot")
+
+
+def test_every_experiment_option_names_the_flag_the_cli_takes() -> None:
+    from dataclasses import fields
+
+    from pliant_orchestrator.cli import build_parser
+
+    parser = build_parser()
+    for f in fields(ExperimentOptions):
+        flag = option_flag(f.name)
+        args = parser.parse_args(["experiment", "shape_ellipse", flag, "1"])
+        assert getattr(args, flag.removeprefix("--").replace("-", "_")) == 1, flag
 
 
 class _EntryPoint:
@@ -71,7 +83,7 @@ def test_a_plug_in_task_is_found_before_the_catch_all_and_a_broken_one_is_named(
 
 def test_the_live_view_markers_come_from_each_task() -> None:
     from pliant_orchestrator.liveview import markers_spec
-    from pliant_orchestrator.run import resolved_parameters
+    from pliant_orchestrator.scenario import resolved_parameters
 
     def planner(scenario: str, executable: str) -> dict[str, Any]:
         return next(resolved_parameters(n) for n in load_scenario(scenario).nodes if n.executable == executable)

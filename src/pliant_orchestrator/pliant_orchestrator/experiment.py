@@ -31,7 +31,7 @@ from pliant_orchestrator.errors import ScenarioError
 from pliant_orchestrator.expectations import judge, judge_runs
 from pliant_orchestrator.scenario import NodeSpec, Scenario, resolved_parameters
 from pliant_orchestrator.summary import format_summary
-from pliant_orchestrator.tasks import ExperimentOptions, all_tasks, refused_options, task_of
+from pliant_orchestrator.tasks import ExperimentOptions, all_tasks, option_flag, refused_options, task_of
 
 
 def _pick(params: dict[str, Any], table: dict[str, Any]) -> dict[str, Any]:
@@ -72,7 +72,7 @@ def run_experiment(scenario: Scenario, run_dir: Path, say: Callable[[str], None]
     task = task_of(scenario)
     options = ExperimentOptions(seeds=seeds, command_delay_s=command_delay_s)
     for name in refused_options(task, options):
-        flag = "--" + name.removesuffix("_s").replace("_", "-")
+        flag = option_flag(name)
         owner = next((t for t in all_tasks() if name in t.options), None)
         raise ScenarioError(f"{flag} is for {owner.what if owner else 'no task'}; {scenario.name} is a {task.name} "
                             "scenario")

@@ -14,9 +14,9 @@ from typing import Any
 
 from pliant_core.errors import ConfigError
 from pliant_orchestrator.scenario import NodeSpec, Scenario, resolved_parameters
+from pliant_viz.params import MARKER_PARAMS
 
 DEFAULT_PORT = 8765
-MARKER_TASKS = ("shape", "target", "needle")  # the scenes task_markers draws (pliant_core.viz)
 
 
 def check_port(host: str, port: int) -> None:
@@ -52,7 +52,7 @@ def markers_spec(scenario: Scenario, sim_time: bool) -> NodeSpec | None:
         task = by_name(scenario.report)
     except ValueError:
         return None
-    if task.markers is None or task.name not in MARKER_TASKS:
+    if task.markers is None or task.name not in MARKER_PARAMS["task"].choices:  # the scenes task_markers draws
         return None
     params: dict[str, Any] = {"task": task.name, "use_sim_time": sim_time, **task.markers(scenario)}
     return NodeSpec(name="task_markers", package="pliant_viz", executable="task_markers", required=False,

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import functools
 from collections.abc import Callable
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, field, fields
 from importlib.metadata import entry_points
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -27,8 +27,15 @@ ENTRY_POINT_GROUP = "pliant.tasks"
 class ExperimentOptions:
     """What ``pliant experiment`` may pass on to a task (each task names the ones it takes)."""
 
-    seeds: int = 0  # seeded runs instead of the scenario's own case (0: the scenario's)
-    command_delay_s: float = 0.0  # commands applied this long after the state they answer
+    # seeded runs instead of the scenario's own case (0: the scenario's)
+    seeds: int = field(default=0, metadata={"flag": "--seeds"})
+    # commands applied this long after the state they answer
+    command_delay_s: float = field(default=0.0, metadata={"flag": "--command-delay"})
+
+
+def option_flag(name: str) -> str:
+    """The command-line flag of ExperimentOptions field ``name``."""
+    return str(next(f.metadata["flag"] for f in fields(ExperimentOptions) if f.name == name))
 
 
 # (scenario, run directory, progress output, options, each seeded run's metrics appended) → metrics
@@ -92,22 +99,31 @@ def _target_markers(scenario: Scenario) -> dict[str, Any]:
     return {"goal": [float(v) for v in planner.get("goal", PLANNER_PARAMS["goal"].default)]}
 
 
-def _report(kind: str) -> Callable[[Path], list[Path]]:
-    def report(run_dir: Path) -> list[Path]:
-        from pliant_orchestrator import reports
+def _needle_report(run_dir: Path) -> list[Path]:
+    from pliant_orchestrator.reports import needle_report
 
-        return list(getattr(reports, f"{kind}_report")(run_dir))
+    return needle_report(run_dir)
 
-    return report
+
+def _target_report(run_dir: Path) -> list[Path]:
+    from pliant_orchestrator.reports import target_report
+
+    return target_report(run_dir)
+
+
+def _shape_report(run_dir: Path) -> list[Path]:
+    from pliant_orchestrator.reports import shape_report
+
+    return shape_report(run_dir)
 
 
 BUILTIN: tuple[Task, ...] = (
     Task("needle", ("needle_controller",), "needle scenarios (a needle_controller)", frozenset({"seeds"}),
-         _run_needle, _report("needle"), lambda d: ["needle_trace.npz"], lambda s: {}),
+         _run_needle, _needle_report, lambda d: ["needle_trace.npz"], lambda s: {}),
     Task("target", ("target_planner",), "target-point scenarios (a target_planner)", frozenset(),
-         _run_target, _report("target"), lambda d: ["target_trace.npz"], _target_markers),
+         _run_target, _target_report, lambda d: ["target_trace.npz"], _target_markers),
     Task("shape", (), "shape scenarios (shape_planner and finger_controllers)", frozenset({"command_delay_s"}),
-         _run_shape, _report("shape"), lambda d: sorted(p.name for p in d.glob("shape_trace*.npz")), _shape_markers),
+         _run_shape, _shape_report, lambda d: sorted(p.name for p in d.glob("shape_trace*.npz")), _shape_markers),
 )
 
 
