@@ -56,6 +56,9 @@ class Task:
     traces: Callable[[Path], list[str]]  # the trace files it left in a run directory
     # The live view's task_markers parameters drawn from the scenario (None: no markers).
     markers: Callable[[Scenario], dict[str, Any]] | None = None
+    # (bag, its topics with messages, folder) → the trace files rebuilt there from the bag
+    # ([] when the bag holds no run of this task; None: the task has no bag plots).
+    from_bag: Callable[[Path, set[str], Path], list[str]] | None = None
 
 
 def _run_needle(scenario: Scenario, run_dir: Path, say: Callable[[str], None], o: ExperimentOptions,
@@ -117,13 +120,41 @@ def _shape_report(run_dir: Path) -> list[Path]:
     return shape_report(run_dir)
 
 
+def _needle_from_bag(bag: Path, topics: set[str], out: Path) -> list[str]:
+    from pliant_bag.traces import needle_trace
+
+    return _saved(needle_trace(bag, topics), out / "needle_trace.npz")
+
+
+def _target_from_bag(bag: Path, topics: set[str], out: Path) -> list[str]:
+    from pliant_bag.traces import target_trace
+
+    return _saved(target_trace(bag, topics), out / "target_trace.npz")
+
+
+def _shape_from_bag(bag: Path, topics: set[str], out: Path) -> list[str]:
+    from pliant_bag.traces import shape_trace
+
+    return _saved(shape_trace(bag, topics), out / "shape_trace.npz")
+
+
+def _saved(trace: Any, path: Path) -> list[str]:
+    if trace is None:
+        return []
+    trace.save(path)
+    return [path.name]
+
+
 BUILTIN: tuple[Task, ...] = (
     Task("needle", ("needle_controller",), "needle scenarios (a needle_controller)", frozenset({"seeds"}),
-         _run_needle, _needle_report, lambda d: ["needle_trace.npz"], lambda s: {}),
+         _run_needle, _needle_report, lambda d: ["needle_trace.npz"], lambda s: {},
+         _needle_from_bag),
     Task("target", ("target_planner",), "target-point scenarios (a target_planner)", frozenset(),
-         _run_target, _target_report, lambda d: ["target_trace.npz"], _target_markers),
+         _run_target, _target_report, lambda d: ["target_trace.npz"], _target_markers,
+         _target_from_bag),
     Task("shape", (), "shape scenarios (shape_planner and finger_controllers)", frozenset({"command_delay_s"}),
-         _run_shape, _shape_report, lambda d: sorted(p.name for p in d.glob("shape_trace*.npz")), _shape_markers),
+         _run_shape, _shape_report, lambda d: sorted(p.name for p in d.glob("shape_trace*.npz")), _shape_markers,
+         _shape_from_bag),
 )
 
 
