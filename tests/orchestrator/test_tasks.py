@@ -72,9 +72,23 @@ def test_a_plug_in_task_is_found_before_the_catch_all_and_a_broken_one_is_named(
     assert task_of(scenario).name == "shape"
     planner = replace(scenario.nodes[0], executable="suture_planner")
     assert task_of(replace(scenario, nodes=(planner, *scenario.nodes[1:]))).name == "suture"
+    # its nodes' parameters are checked before any node starts, as the built-in ones are
+    from pliant_core.params import Param
+    from pliant_orchestrator.paramcheck import check_parameters
+    from pliant_orchestrator.scenario import ScenarioError
+
+    table = {"stitches": Param(3, "stitches to place", 1, 10)}
+    monkeypatch.setattr(tasks, "entry_points", lambda group: [_EntryPoint("suture", replace(
+        suture, node_tables={"suture_planner": lambda p: table}))])
+    tasks.all_tasks.cache_clear()
+    check_parameters("suture_planner", "suture_planner", {"stitches": 4})
+    with pytest.raises(ScenarioError, match=r"suture_planner\.stitches.*1.*10"):
+        check_parameters("suture_planner", "suture_planner", {"stitches": 0})
     for bad, why in ((ImportError("no module lab_pkg"), "cannot be loaded: no module lab_pkg"),
                      (object(), "is not a pliant_orchestrator.tasks.Task"),
-                     (replace(BUILTIN[0]), "names task 'needle', which exists")):
+                     (replace(BUILTIN[0]), "names task 'needle', which exists"),
+                     (replace(suture, node_tables={"needle_ekf": lambda p: {}}),
+                      "declares parameter tables of needle_ekf, which another task or Pliant itself declares")):
         monkeypatch.setattr(tasks, "entry_points", lambda group, bad=bad: [_EntryPoint("x", bad)])
         tasks.all_tasks.cache_clear()
         with pytest.raises(ValueError, match=why):

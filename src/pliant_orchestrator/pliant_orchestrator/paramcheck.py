@@ -2,7 +2,11 @@
 nodes declare: a wrong type, a value out of range or a choice not offered is refused with
 the node, the parameter and the allowed range named (exit 2), instead of five nodes starting
 before the sixth refuses — or a node running at its default while the run records the bad
-value as applied."""
+value as applied.
+
+Each task declares its own nodes' tables (``Task.node_tables``, ``Task.whole_checks``); the
+tables of nodes every task may use (simulator, finger driver, bag and live-view nodes) are
+here."""
 
 from __future__ import annotations
 
@@ -13,8 +17,10 @@ from pliant_core.errors import ConfigError
 from pliant_core.params import Param, check_value
 from pliant_orchestrator.errors import ScenarioError
 
+TableOf = Callable[[Mapping[str, Any]], dict[str, Param]]
 
-def _backend(kind: str, name: Any) -> Mapping[str, Param]:
+
+def backend_params(kind: str, name: Any) -> Mapping[str, Param]:
     """A device backend's own PARAMS (the node declares them too); none when unknown here —
     the node itself names the installed backends then."""
     try:
@@ -32,84 +38,10 @@ def _sim(p: Mapping[str, Any]) -> dict[str, Param]:
     return {**NODE_PARAMS, **SIM_PARAMS}
 
 
-def _shape_planner(p: Mapping[str, Any]) -> dict[str, Param]:
-    from pliant_core.deformable.config import SIM_PARAMS
-    from pliant_core.shape.task import PLANNER_PARAMS, planner_table
-    from pliant_nodes.shape_planner import NODE_PARAMS
-
-    try:
-        planner = planner_table(p)  # with a plug-in planner's own parameters
-    except ConfigError:  # an unknown planner: the whole-node check names the installed ones
-        planner = dict(PLANNER_PARAMS)
-    return {**planner, **NODE_PARAMS, **SIM_PARAMS}
-
-
-def _finger_controller(p: Mapping[str, Any]) -> dict[str, Param]:
-    from pliant_core.deformable.config import SIM_PARAMS
-    from pliant_core.shape.task import CONTROLLER_PARAMS
-
-    if "task" in p:  # the one executable of both tasks until it was cut in two
-        raise ConfigError("finger_controller has no parameter 'task': it is the shape task's controller; "
-                          "the target task's pushing finger is the executable target_finger_controller")
-    return {**CONTROLLER_PARAMS, **SIM_PARAMS}
-
-
-def _target_finger_controller(p: Mapping[str, Any]) -> dict[str, Param]:
-    from pliant_core.target_point.task import CONTROL_PARAMS
-    from pliant_nodes.target_finger_controller import NODE_PARAMS
-
-    return {**NODE_PARAMS, **CONTROL_PARAMS}
-
-
-def _target_planner(p: Mapping[str, Any]) -> dict[str, Param]:
-    from pliant_core.target_point.task import PLANNER_PARAMS
-
-    return dict(PLANNER_PARAMS)
-
-
 def _finger_driver(p: Mapping[str, Any]) -> dict[str, Param]:
     from pliant_nodes.finger_driver import DRIVER_PARAMS
 
-    return {**DRIVER_PARAMS, **_backend("finger", p.get("backend", DRIVER_PARAMS["backend"].default))}
-
-
-def _needle_actuator(p: Mapping[str, Any]) -> dict[str, Param]:
-    from pliant_core.needle.task import ACTUATOR_PARAMS
-    from pliant_core.pacing import PACING_PARAMS
-
-    own = {**ACTUATOR_PARAMS, **PACING_PARAMS}
-    return {**own, **_backend("needle_actuator", p.get("backend", own["backend"].default))}
-
-
-def _tracker(p: Mapping[str, Any]) -> dict[str, Param]:
-    from pliant_core.needle.task import TRACKER_PARAMS
-
-    return {**TRACKER_PARAMS, **_backend("tracker", p.get("backend", TRACKER_PARAMS["backend"].default))}
-
-
-def _needle_ekf(p: Mapping[str, Any]) -> dict[str, Param]:
-    from pliant_core.needle.task import EKF_PARAMS
-    from pliant_nodes.needle_ekf import NODE_PARAMS
-
-    return {**EKF_PARAMS, **NODE_PARAMS}
-
-
-def _needle_controller(p: Mapping[str, Any]) -> dict[str, Param]:
-    from pliant_core.needle.task import CONTROLLER_PARAMS
-
-    return dict(CONTROLLER_PARAMS)
-
-
-def _needle_target(p: Mapping[str, Any]) -> dict[str, Param]:
-    from pliant_core.needle.task import TARGET_PARAMS
-
-    return dict(TARGET_PARAMS)
-
-
-def _needle_monitor(p: Mapping[str, Any]) -> dict[str, Param]:
-    from pliant_nodes.needle_monitor import NODE_PARAMS
-
-    return dict(NODE_PARAMS)
+    return {**DRIVER_PARAMS, **backend_params("finger", p.get("backend", DRIVER_PARAMS["backend"].default))}
 
 
 def _recorder(p: Mapping[str, Any]) -> dict[str, Param]:
@@ -142,43 +74,34 @@ def _task_markers(p: Mapping[str, Any]) -> dict[str, Param]:
     return dict(MARKER_PARAMS)
 
 
-# executable → its parameter table, given the node's resolved parameters (task, backend)
-NODE_TABLES: dict[str, Callable[[Mapping[str, Any]], dict[str, Param]]] = {
-    "deformable_sim": _sim, "shape_planner": _shape_planner, "finger_controller": _finger_controller,
-    "target_finger_controller": _target_finger_controller,
-    "target_planner": _target_planner, "finger_driver": _finger_driver, "needle_actuator": _needle_actuator,
-    "magnetic_tracker": _tracker, "needle_ekf": _needle_ekf, "needle_controller": _needle_controller,
-    "needle_target": _needle_target, "needle_monitor": _needle_monitor, "recorder": _recorder,
-    "player": _player, "fuzzer": _fuzzer, "foxglove_bridge": _foxglove_bridge, "task_markers": _task_markers,
+# executable → its parameter table, for the nodes every task may use (each task names its own:
+# Task.node_tables)
+SHARED_TABLES: dict[str, TableOf] = {
+    "deformable_sim": _sim, "finger_driver": _finger_driver, "recorder": _recorder, "player": _player,
+    "fuzzer": _fuzzer, "foxglove_bridge": _foxglove_bridge, "task_markers": _task_markers,
 }
 
 
-def _needle_ekf_whole(p: Mapping[str, Any]) -> None:
-    from pliant_core.needle.task import EKF_PARAMS, make_ekf
-    from pliant_core.params import resolve_table
+def node_tables() -> dict[str, TableOf]:
+    """executable → its parameter table given the node's resolved parameters (task, backend)."""
+    from pliant_orchestrator.tasks import all_tasks
 
-    make_ekf(resolve_table(EKF_PARAMS, {k: v for k, v in p.items() if k in EKF_PARAMS}, "needle_ekf"))
-
-
-def _shape_planner_whole(p: Mapping[str, Any]) -> None:
-    """The planner built as the node will build it: a shape it refuses (the estimation
-    planner's feature rays must all meet it) is refused before any node starts, not by the
-    planner node after the others have (exit 2 mid-run)."""
-    from pliant_core.deformable.config import SIM_PARAMS
-    from pliant_core.shape.task import make_planner, planner_table
-
-    table = planner_table(p)
-    make_planner({k: v for k, v in p.items() if k in table}, {k: v for k, v in p.items() if k in SIM_PARAMS})
+    out = dict(SHARED_TABLES)
+    for task in all_tasks():
+        out.update(task.node_tables)
+    return out
 
 
-# executable → a check of values that bind each other (e.g. a start value inside its bounds)
-NODE_WHOLE_CHECKS: dict[str, Callable[[Mapping[str, Any]], None]] = {
-    "needle_ekf": _needle_ekf_whole, "shape_planner": _shape_planner_whole}
+def whole_checks() -> dict[str, Callable[[Mapping[str, Any]], None]]:
+    """executable → a check of values that bind each other (e.g. a start value inside its bounds)."""
+    from pliant_orchestrator.tasks import all_tasks
+
+    return {exe: check for task in all_tasks() for exe, check in task.whole_checks.items()}
 
 
 def check_parameters(label: str, executable: str, resolved: Mapping[str, Any]) -> None:
     """ScenarioError naming ``label.param`` for the first value its table refuses."""
-    table_of = NODE_TABLES.get(executable)
+    table_of = node_tables().get(executable)
     if table_of is None:  # a node this project does not ship: it checks its own
         return
     try:
@@ -191,7 +114,7 @@ def check_parameters(label: str, executable: str, resolved: Mapping[str, Any]) -
                 check_value(name, param, resolved[name])
             except ConfigError as exc:
                 raise ScenarioError(f"{label}.{exc}") from None
-    whole = NODE_WHOLE_CHECKS.get(executable)
+    whole = whole_checks().get(executable)
     if whole is not None:
         try:
             whole(resolved)
@@ -215,11 +138,12 @@ def check_override_names(scenario: Any, keys: list[tuple[str, str]], what: str =
     node declares: a typo would otherwise be set, recorded and ignored by the node."""
     from pliant_orchestrator.scenario import resolved_parameters
 
+    tables = node_tables()
     for node, name in keys:
         for spec in scenario.nodes:
             if node not in (spec.label, spec.name) or name.split(".", 1)[0] in ROS_PARAMS:
                 continue
-            table_of = NODE_TABLES.get(spec.executable)
+            table_of = tables.get(spec.executable)
             if table_of is None:
                 continue
             resolved = resolved_parameters(spec)
