@@ -23,13 +23,17 @@ import os
 import random
 import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from pliant_core.fuzz import FUZZ_PARAMS, Variant, parse_targets, shift_stamp, variants
 from pliant_nodes import conversions as cv
 from pliant_nodes.interfaces import message_class, qos_profile, topic
 from pliant_nodes.params import declare_table
 from pliant_nodes.runtime import PliantNode, fqn_of, run
+
+if TYPE_CHECKING:
+    from rclpy.publisher import Publisher
+    from rclpy.subscription import Subscription
 
 DISCOVERY_S = 3.0  # Fast DDS announces a participant again every 3 s: by then the graph is known
 
@@ -40,7 +44,7 @@ class _Target:
         self.name, self.id, self.cls, self.qos = name, topic_id, message_class(spec.type), qos_profile(spec.qos)
         self.sample: Any = None
         self.sample_s = 0.0
-        self.sub: Any = None
+        self.sub: Subscription | None = None
 
 
 class Fuzzer(PliantNode):
@@ -56,7 +60,7 @@ class Fuzzer(PliantNode):
         self.phase = "wait"
         self.go_at = 0.0
         self.current = 0
-        self.pub: Any = None
+        self.pub: Publisher | None = None
         self.queue: list[Variant] = []
         self.match_until = 0.0
         self.sent: list[dict[str, Any]] = []
@@ -112,10 +116,11 @@ class Fuzzer(PliantNode):
         self.match_until = now + self.p.match_s
 
     def step(self, now: float) -> None:
-        t = self.targets[self.current]
-        if self.pub.get_subscription_count() == 0 and now < self.match_until:
+        t, pub = self.targets[self.current], self.pub
+        assert pub is not None  # begin_topic made it for the current topic
+        if pub.get_subscription_count() == 0 and now < self.match_until:
             return
-        if self.pub.get_subscription_count() == 0 and t.name not in self.unmatched:
+        if pub.get_subscription_count() == 0 and t.name not in self.unmatched:
             self.unmatched.append(t.name)
             self.get_logger().warning(f"{t.name}: no subscriber matched within {self.p.match_s:g} s; "
                                       "publishing anyway")
@@ -124,7 +129,7 @@ class Fuzzer(PliantNode):
             data = v.data if v.stamp else shift_stamp(v.data, now - t.sample_s if t.sample is not None else 0.0)
             try:
                 msg = cv.from_plain(t.cls, data)
-                self.pub.publish(msg)
+                pub.publish(msg)
             except (TypeError, ValueError, AssertionError):
                 self.unsendable += 1
                 return
@@ -132,7 +137,7 @@ class Fuzzer(PliantNode):
             return
         n = sum(1 for s in self.sent if s["topic"] == t.name)
         self.get_logger().info(f"fuzzed {t.name}: {n} bad messages")
-        self.destroy_publisher(self.pub)
+        self.destroy_publisher(pub)
         self.pub = None
         self.current += 1
         self.begin_topic(now)
@@ -141,7 +146,8 @@ class Fuzzer(PliantNode):
         self.phase = "done"
         self.timer.cancel()
         for t in self.targets:
-            self.destroy_subscription(t.sub)
+            if t.sub is not None:
+                self.destroy_subscription(t.sub)
         self.get_logger().info(f"fuzzing done: {len(self.sent)} bad messages on {len(self.targets)} topics, "
                                f"{self.unsendable} variants the types cannot hold")
         self.publish_metrics({"fuzz_variants_sent": len(self.sent), "fuzz_variants_unsendable": self.unsendable,

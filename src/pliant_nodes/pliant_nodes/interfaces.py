@@ -6,8 +6,12 @@ import importlib
 from collections.abc import Callable
 from typing import Any
 
+from rclpy.client import Client
 from rclpy.node import Node
+from rclpy.publisher import Publisher
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.service import Service
+from rclpy.subscription import Subscription
 
 from pliant_core.contract import Contract, QosSpec, TopicSpec, load_contract
 
@@ -47,13 +51,13 @@ def contract_frame(topic_id: str) -> str | None:
     return frame if frame.isidentifier() else None
 
 
-def publisher(node: Node, topic_id: str) -> Any:
+def publisher(node: Node, topic_id: str) -> Publisher:
     spec = topic(topic_id)
     return node.create_publisher(message_class(spec.type), spec.name, qos_profile(spec.qos))
 
 
 def subscription(node: Node, topic_id: str, callback: Callable[[Any], None], *, raw: bool = False,
-                 namespace: str | None = None, latest_only: bool = False, **kwargs: Any) -> Any:
+                 namespace: str | None = None, latest_only: bool = False, **kwargs: Any) -> Subscription:
     """``namespace``: read a relative topic in another namespace (e.g. another node's port).
     ``latest_only``: keep only the newest sample (history depth 1) — a controller answering
     states never works through a backlog of old ones after a stall; the rest of the contract's
@@ -68,11 +72,11 @@ def subscription(node: Node, topic_id: str, callback: Callable[[Any], None], *, 
     return node.create_subscription(message_class(spec.type), name, callback, qos, raw=raw, **kwargs)
 
 
-def service(node: Node, service_id: str, callback: Callable[[Any, Any], Any]) -> Any:
+def service(node: Node, service_id: str, callback: Callable[[Any, Any], Any]) -> Service:
     spec = load_contract().service(service_id)
     return node.create_service(message_class(spec.type), spec.name, callback)
 
 
-def client(node: Node, service_id: str) -> Any:
+def client(node: Node, service_id: str) -> Client:
     spec = load_contract().service(service_id)
     return node.create_client(message_class(spec.type), spec.name)

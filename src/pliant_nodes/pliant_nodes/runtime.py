@@ -17,7 +17,7 @@ import threading
 import time
 from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
-from typing import Any, ClassVar, TypeVar
+from typing import TYPE_CHECKING, Any, ClassVar, TypeVar
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
@@ -32,6 +32,7 @@ from rclpy.exceptions import (
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
+from rclpy.subscription import Subscription
 
 from pliant_core import checkpoint
 from pliant_core.contract import same_run
@@ -39,6 +40,11 @@ from pliant_core.errors import InputError
 from pliant_core.stamps import time_problem
 from pliant_nodes import conversions as cv
 from pliant_nodes.interfaces import contract_frame, publisher
+
+if TYPE_CHECKING:
+    from builtin_interfaces.msg import Time
+    from geometry_msgs.msg import PointStamped
+    from std_msgs.msg import Header
 
 N = TypeVar("N", bound="PliantNode")
 # Set when any node of this process asks to exit: the spin loop then looks at which (looking at
@@ -125,7 +131,7 @@ class PliantNode(Node):
         sub.callback = guarded
         sub._pliant_guarded = True
 
-    def frame_refused(self, header: Any, topic_id: str, what: str) -> bool:
+    def frame_refused(self, header: Header, topic_id: str, what: str) -> bool:
         """True (and a throttled warning) when ``header.frame_id`` is not the frame the
         contract fixes for the topic: a pose in another frame must not be fused as if it
         were in this one (poses in ``map``, 1.5 mm off, were)."""
@@ -136,7 +142,7 @@ class PliantNode(Node):
                                   throttle_duration_sec=2.0)
         return True
 
-    def stamp_refused(self, stamp: Any, what: str) -> bool:
+    def stamp_refused(self, stamp: Time, what: str) -> bool:
         """True (and a throttled warning) when ``stamp`` may not be used: not a time, negative,
         or beyond the tolerance ahead of this node's clock (:mod:`pliant_core.stamps`)."""
         problem = time_problem(int(stamp.sec), int(stamp.nanosec), float(self.get_clock().now().nanoseconds) * 1e-9)
@@ -145,7 +151,7 @@ class PliantNode(Node):
         self.get_logger().warning(f"ignored {what}: {problem}", throttle_duration_sec=2.0)
         return True
 
-    def checked_point(self, msg: Any, topic_id: str, what: str) -> tuple[float, Any] | None:
+    def checked_point(self, msg: PointStamped, topic_id: str, what: str) -> tuple[float, Any] | None:
         """A PointStamped's (stamp s, point) once its stamp, frame and values pass; else None,
         with a throttled warning naming ``what`` and why."""
         if self.stamp_refused(msg.header.stamp, what) or self.frame_refused(msg.header, topic_id, what):
@@ -234,7 +240,7 @@ class PliantNode(Node):
         return same_run(msg.hardware_id, self.run_id)
 
 
-def take_queued(sub: Any, limit: int) -> Iterator[tuple[Any, Any]]:
+def take_queued(sub: Subscription, limit: int) -> Iterator[tuple[Any, Any]]:
     """What is already queued on subscription ``sub`` — (message or raw bytes, message info)
     each — up to ``limit`` messages, without waiting: rclpy's executor takes one message per
     topic per wait, and under load that wait, not the work, limits a node that forwards every
