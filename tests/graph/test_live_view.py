@@ -97,9 +97,13 @@ def test_a_foxglove_client_watches_a_real_run(graph: Graph, tmp_path: Path) -> N
     run_dir = tmp_path / "run"
     rms = graph.collect(Float64, "/shape/rms_error", contract_qos("shape_rms_error"))
     outlines = graph.collect(PolygonStamped, "/object/boundary", contract_qos("object_boundary"))
+    # backlog 200: small, so that the client that never reads fills its queue within the run,
+    # but 10 s of time messages (20 Hz), which a client's queue must hold: at backlog 16 this
+    # test's own client was disconnected by the server after a 0.8 s stall of its reader (in 2
+    # of 6 full suites; "client closed" then ended the wait for the late topic at once).
     cmd = [sys.executable, "-m", "pliant_orchestrator.cli", "run", "shape_ellipse", "--domain-id",
            str(graph.domain_id), "--run-dir", str(run_dir), "--quiet", "--foxglove", str(port),
-           "--set", "shape_planner.task_duration_s=15", "--set", "foxglove_bridge.backlog=16"]
+           "--set", "shape_planner.task_duration_s=15", "--set", "foxglove_bridge.backlog=200"]
     proc = subprocess.Popen(cmd, cwd=project_root(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     slow = None
     try:

@@ -92,11 +92,21 @@ def node_tables() -> dict[str, TableOf]:
     return out
 
 
+def _foxglove_bridge_whole(p: Mapping[str, Any]) -> None:
+    from pliant_viz.params import check_time_queue
+
+    check_time_queue(p)
+
+
+SHARED_WHOLE_CHECKS: dict[str, Callable[[Mapping[str, Any]], None]] = {"foxglove_bridge": _foxglove_bridge_whole}
+
+
 def whole_checks() -> dict[str, Callable[[Mapping[str, Any]], None]]:
     """executable → a check of values that bind each other (e.g. a start value inside its bounds)."""
     from pliant_orchestrator.tasks import all_tasks
 
-    return {exe: check for task in all_tasks() for exe, check in task.whole_checks.items()}
+    return {**SHARED_WHOLE_CHECKS,
+            **{exe: check for task in all_tasks() for exe, check in task.whole_checks.items()}}
 
 
 def check_parameters(label: str, executable: str, resolved: Mapping[str, Any]) -> None:

@@ -15,8 +15,10 @@ so plots follow sim time. Without it, messages are stamped with the wall clock.
 
 A slow client never stalls the graph: the server (foxglove-sdk) keeps at most ``backlog``
 messages per client and drops the oldest; the bridge counts the times a client's queue was
-full (metric ``foxglove_outbox_full``). Garbage from a client gets a protocol status error;
-the run goes on.
+full (metric ``foxglove_outbox_full``). The server queues time messages in a queue of the
+same size but disconnects a client whose time queue is full, so with ``sim_time`` the
+backlog must hold 10 s of them (:func:`pliant_viz.params.check_time_queue`). Garbage from a
+client gets a protocol status error; the run goes on.
 """
 
 from __future__ import annotations
@@ -35,6 +37,7 @@ from typing import Any
 import foxglove
 from foxglove.websocket import Capability, ChannelView, Client, ServerListener
 from rclpy.qos import QoSProfile
+from rclpy.subscription import Subscription
 
 from pliant_bag.qos import for_subscription
 from pliant_bag.types import typestore
@@ -42,7 +45,7 @@ from pliant_core.errors import ConfigError
 from pliant_nodes.interfaces import message_class, subscription
 from pliant_nodes.params import declare_table
 from pliant_nodes.runtime import PliantNode, run, take_queued
-from pliant_viz.params import BRIDGE_PARAMS
+from pliant_viz.params import BRIDGE_PARAMS, check_time_queue
 
 SKIP = ("/rosout", "/parameter_events")
 _UNKNOWN_CHANNEL = re.compile(r"subscribe to unknown channel: (\d+)")
@@ -102,6 +105,7 @@ class FoxgloveBridge(PliantNode):
     def __init__(self, **node_options: Any) -> None:
         super().__init__("foxglove_bridge", **node_options)
         p = declare_table(self, BRIDGE_PARAMS)
+        check_time_queue(p)
         try:
             self.include = re.compile(p["include"]) if p["include"] else None
             self.exclude = re.compile(p["exclude"]) if p["exclude"] else None
@@ -129,7 +133,7 @@ class FoxgloveBridge(PliantNode):
         self.url = f"ws://{p['host']}:{self.server.port}"
         self.channels: dict[str, foxglove.Channel] = {}
         self.types: dict[str, str] = {}
-        self.subs: dict[str, Any] = {}
+        self.subs: dict[str, Subscription] = {}
         self.absent: dict[str, int] = {}  # advertised topic → scans without a publisher
         self.raced: deque[int] = deque()  # channel ids a client could not subscribe to yet
         self.readvertised: dict[str, int] = {}

@@ -3,7 +3,17 @@ does not load the Foxglove server library)."""
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+from typing import Any
+
+from pliant_core.errors import ConfigError
 from pliant_core.params import Param
+
+# foxglove-sdk 0.30 queues a client's time messages (and channel advertisements) in a queue
+# of ``backlog`` entries too, but unlike data it disconnects the client when that queue is
+# full (measured: backlog 16, 20 time messages queued while the client did not read: dropped;
+# 100,000 data messages: only the oldest dropped). The queue must hold this long of time.
+TIME_QUEUE_S = 10.0
 
 BRIDGE_PARAMS: dict[str, Param] = {
     "port": Param(8765, "WebSocket port (0 = any free one; the URL is logged and written to "
@@ -13,7 +23,8 @@ BRIDGE_PARAMS: dict[str, Param] = {
     "include": Param("", "regular expression a topic name must match (\"\" = any)"),
     "exclude": Param("", "regular expression of topic names not to offer"),
     "scan_period_s": Param(0.5, "how often the graph is scanned for topics that appear or vanish, s", 0.01, 60.0),
-    "backlog": Param(1024, "messages queued per client before the oldest is dropped", 1, 1000000),
+    "backlog": Param(1024, "messages queued per client before the oldest is dropped (with sim_time at least "
+                     "10 s of time_rate_hz)", 1, 1000000),
     "depth": Param(10, "ROS subscription queue depth of a relayed topic", 1, 100000),
     "take_batch": Param(0, "messages relayed per callback beyond the one delivered, from what is already queued "
                            "on that topic (0 = none)", 0, 100000),
@@ -35,3 +46,17 @@ MARKER_PARAMS: dict[str, Param] = {
     "covariance_sigma": Param(3.0, "needle task: the covariance ellipsoid's size in standard deviations",
                               0.1, 10.0),
 }
+
+
+def check_time_queue(p: Mapping[str, Any]) -> None:
+    """ConfigError when, with ``sim_time``, ``backlog`` holds less than TIME_QUEUE_S of time
+    messages: a client that stops reading that long would be disconnected, not just lose
+    old data (a test's client reading in a busy process was, at backlog 16)."""
+    sim_time = bool(p.get("sim_time", BRIDGE_PARAMS["sim_time"].default))
+    rate = float(p.get("time_rate_hz", BRIDGE_PARAMS["time_rate_hz"].default))
+    backlog = int(p.get("backlog", BRIDGE_PARAMS["backlog"].default))
+    need = int(-(-TIME_QUEUE_S * rate // 1))
+    if sim_time and rate > 0 and backlog < need:
+        raise ConfigError(f"backlog {backlog} holds {backlog / rate:.2g} s of time messages at time_rate_hz {rate:g}: "
+                          f"a client that stops reading that long is disconnected by the server; use backlog >= "
+                          f"{need} (or time_rate_hz <= {backlog / TIME_QUEUE_S:g})")
