@@ -11,7 +11,6 @@ import pytest
 import yaml
 
 from pliant_core.contract import load_contract
-from pliant_orchestrator.docs import render_readme
 from pliant_orchestrator.launcher import ros_args
 from pliant_orchestrator.paramcheck import check_scenario
 from pliant_orchestrator.run import with_recorder
@@ -183,9 +182,10 @@ def test_malformed_containers_are_rejected(mutate: Any, message: str) -> None:
         parse_scenario(data)
 
 
-def test_readme_topics_table_is_current() -> None:
-    text = (ROOT / "README.md").read_text()
-    assert render_readme(text) == text, "README topics table is stale: run scripts/pliant docs"
+def test_readme_topics_and_parameter_tables_are_current() -> None:
+    from pliant_orchestrator.docs import update_readme
+
+    assert update_readme(check=True) == [], "README tables are stale: run scripts/pliant docs"
 
 
 def test_a_requested_recording_is_required_and_never_overwrites(tmp_path: Path) -> None:

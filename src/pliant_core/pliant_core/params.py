@@ -2,7 +2,7 @@
 
 The nodes declare their ROS parameters from these tables (with ranges, descriptions and
 which ones are live), the orchestrator checks a scenario against them before any node
-starts, the experiment mode resolves the same values, and the README's parameter tables are
+starts, the experiment mode resolves the same values, and the parameter tables of pliant_nodes' README are
 generated from them. A plug-in (a driver backend, a shape planner) declares its own table of
 the same :class:`Param`.
 """

@@ -16,7 +16,7 @@ next command — as a real object would still be there when its driver restarts.
 also keeps the endpoint GIDs of the commanders it had seen named: until discovery names them
 again (seconds, sometimes more than 10 s under load) they are trusted by GID, not refused.
 
-Simulator parameters: see :data:`pliant_core.deformable.config.SIM_PARAMS` (README lists
+Simulator parameters: see :data:`pliant_core.deformable.config.SIM_PARAMS` (pliant_nodes' README lists
 them); node parameters below.
 """
 

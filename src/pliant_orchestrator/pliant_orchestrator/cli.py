@@ -227,12 +227,14 @@ def cmd_docs(args: argparse.Namespace) -> int:
 
     changed = update_readme(check=args.check)
     layouts = write_layouts(project_root() / "config" / "foxglove", check=args.check)
+    root = project_root()
     if args.check and (changed or layouts):
-        stale = (["README.md"] if changed else []) + [str(p.name) for p in layouts]
+        stale = [str(p.relative_to(root)) for p in changed] + [str(p.name) for p in layouts]
         print(f"out of date with the code and msg_definitions/contract.yaml: {', '.join(stale)}: run scripts/pliant "
               f"docs", file=sys.stderr)
         return 1
-    print("README.md tables " + ("are current" if not changed else "updated") + "; Foxglove layouts "
+    updated = ", ".join(str(p.relative_to(root)) for p in changed)
+    print("README tables " + ("are current" if not changed else f"updated: {updated}") + "; Foxglove layouts "
           + ("are current" if not layouts else f"written: {', '.join(p.name for p in layouts)}"))
     return 0
 
@@ -401,7 +403,7 @@ def build_parser() -> argparse.ArgumentParser:
                    "(default: until Ctrl-C)")
     d.set_defaults(func=cmd_doctor)
 
-    g = sub.add_parser("docs", help="regenerate the README's topic and parameter tables and the Foxglove layouts")
+    g = sub.add_parser("docs", help="regenerate the READMEs' topic and parameter tables and the Foxglove layouts")
     g.add_argument("--check", action="store_true", help="only check; exit 1 if out of date")
     g.set_defaults(func=cmd_docs)
 

@@ -1,4 +1,5 @@
-"""Generated parts of the README (the topics table), so they cannot drift from the contract."""
+"""Generated parts of the READMEs, so they cannot drift from the code: the topics table (top
+README, from the contract) and the nodes' parameter tables (pliant_nodes' README)."""
 
 from __future__ import annotations
 
@@ -110,22 +111,36 @@ def parameters_markdown() -> str:
 
 def _replace(text: str, begin: str, end: str, body: str) -> str:
     if begin not in text or end not in text:
-        raise ValueError(f"README.md lacks the markers {begin!r} … {end!r}")
+        raise ValueError(f"the README lacks the markers {begin!r} … {end!r}")
     head, rest = text.split(begin, 1)
     _, tail = rest.split(end, 1)
     return f"{head}{begin}\n{body}{end}{tail}"
 
 
 def render_readme(text: str) -> str:
-    text = _replace(text, BEGIN, END, topics_markdown(load_contract()))
+    """The top README with its topics table regenerated."""
+    return _replace(text, BEGIN, END, topics_markdown(load_contract()))
+
+
+def render_nodes_readme(text: str) -> str:
+    """pliant_nodes' README with its parameter tables regenerated."""
     return _replace(text, PBEGIN, PEND, parameters_markdown())
 
 
-def update_readme(*, check: bool = False, path: Path | None = None) -> bool:
-    """Rewrite the table; returns whether it changed (with ``check``, only reports)."""
-    readme = path or project_root() / "README.md"
-    text = readme.read_text(encoding="utf-8")
-    new = render_readme(text)
-    if new != text and not check:
-        readme.write_text(new, encoding="utf-8")
-    return new != text
+def generated() -> list[tuple[Path, object]]:
+    """(file, its renderer) for every README with generated parts."""
+    root = project_root()
+    return [(root / "README.md", render_readme), (root / "src" / "pliant_nodes" / "README.md", render_nodes_readme)]
+
+
+def update_readme(*, check: bool = False) -> list[Path]:
+    """Rewrite the generated tables; returns the files that changed (with ``check``, only reports)."""
+    changed = []
+    for path, render in generated():
+        text = path.read_text(encoding="utf-8")
+        new = render(text)  # type: ignore[operator]
+        if new != text:
+            changed.append(path)
+            if not check:
+                path.write_text(new, encoding="utf-8")
+    return changed

@@ -244,5 +244,6 @@ def check_peers(domain_id: int, peers: list[str], *, count: int = 20, timeout_s:
             failed += 1
             print(f"  {peer:<15}: FAILED — no answer within {timeout_s:g} s. On that host run `scripts/pliant doctor "
                   f"--answer --peers <this host>` with ROS_DOMAIN_ID={domain_id}; DDS needs UDP 7400 + 250 × domain "
-                  f"(discovery) and the ports above it open both ways (see the README's \"Across machines\")")
+                  f"(discovery) and the ports above it open both ways (see \"Across machines\" in "
+                  f"src/pliant_orchestrator/README.md)")
     return 1 if failed else 0

@@ -100,7 +100,7 @@ class _ServerLogWatch(logging.Handler):
 
 
 class FoxgloveBridge(PliantNode):
-    executor_kind = "events"  # every message is a callback: see the measurement in the README's live-view section
+    executor_kind = "events"  # every message is a callback: see the measurement in pliant_viz's README
 
     def __init__(self, **node_options: Any) -> None:
         super().__init__("foxglove_bridge", **node_options)
