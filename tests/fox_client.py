@@ -1,5 +1,10 @@
 """A minimal Foxglove WebSocket protocol client for the tests (``foxglove.sdk.v1``): it keeps
-the advertised channels, subscribes by topic, and collects the messages, time and status."""
+the advertised channels, subscribes by topic, and collects the messages, time and status.
+
+Like Foxglove itself, it subscribes again to a topic it wants when that topic is advertised
+anew (a new channel id): the bridge re-advertises a channel whose subscription raced its
+advertisement (foxglove-sdk can advertise a channel before it accepts subscriptions to it),
+and a client that did not follow would never get that topic."""
 
 from __future__ import annotations
 
@@ -39,6 +44,9 @@ class FoxClient:
         self.times: list[int] = []
         self.messages: dict[str, list[tuple[int, bytes]]] = {}  # topic → (log time ns, CDR bytes)
         self.subscriptions: dict[int, str] = {}
+        self.subscribed: dict[str, int] = {}  # topic wanted → the channel id subscribed to
+        self.resubscribed: list[str] = []  # topics subscribed again after a new advertisement
+        self.send_lock = threading.Lock()
         self.next_id = 1
         self.closed = False
         self.thread = threading.Thread(target=self._read, daemon=True)
@@ -70,9 +78,15 @@ class FoxClient:
         if op == "serverInfo":
             self.server_info = msg
         elif op == "advertise":
+            again = []
             for c in msg["channels"]:
                 self.channels[c["id"]] = c
                 self.ever[c["topic"]] = c
+                if self.subscribed.get(c["topic"], c["id"]) != c["id"]:
+                    again.append(c["topic"])
+            if again:
+                self.resubscribed.extend(again)
+                self._send_subscribe(again)
         elif op == "unadvertise":
             for cid in msg["channelIds"]:
                 c = self.channels.pop(cid, None)
@@ -97,16 +111,22 @@ class FoxClient:
 
     def subscribe(self, *topics: str) -> None:
         with self.lock:
-            by_topic = {c["topic"]: cid for cid, c in self.channels.items()}
-            subs = []
-            for t in topics:
-                self.subscriptions[self.next_id] = t
-                subs.append({"id": self.next_id, "channelId": by_topic[t]})
-                self.next_id += 1
-        self.ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
+            self._send_subscribe(list(topics))
+
+    def _send_subscribe(self, topics: list[str]) -> None:
+        """Subscribe to each topic's current channel (the caller holds ``lock``)."""
+        by_topic = {c["topic"]: cid for cid, c in self.channels.items()}
+        subs = []
+        for t in topics:
+            self.subscriptions[self.next_id] = t
+            self.subscribed[t] = by_topic[t]
+            subs.append({"id": self.next_id, "channelId": by_topic[t]})
+            self.next_id += 1
+        self.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
 
     def send(self, data: str | bytes) -> None:
-        self.ws.send(data)
+        with self.send_lock:  # the reader thread sends too (subscribing again)
+            self.ws.send(data)
 
     def count(self, topic: str) -> int:
         with self.lock:

@@ -306,6 +306,8 @@ def test_bag_play_with_foxglove_relays_the_bags_bytes_and_draws_its_task(graph: 
     assert proc.returncode == 0, out[-3000:]
     relayed = [d for _, d in client.messages.get("/object/boundary", [])]
     assert len(relayed) >= 40 and all(d in sent for d in relayed), "relayed bytes differ from the bag's"
+    assert client.messages.get("/viz/markers"), (
+        f"no markers relayed (subscribed again: {client.resubscribed}); bag play said:\n{out[-3000:]}")
     markers = [store.deserialize_cdr(d, "visualization_msgs/msg/MarkerArray")
                for _, d in client.messages["/viz/markers"]]
     assert any(m.ns == "object" and len(m.points) == 37 for a in markers for m in a.markers)
