@@ -166,7 +166,9 @@ def test_a_foxglove_client_watches_a_real_run(graph: Graph, tmp_path: Path) -> N
     # (the initial error) first. From the first value both have on, every relayed one must be
     # the graph's own.
     first = next((i for i, v in enumerate(relayed) if v in published), None)
-    assert first is not None and len(relayed) - first >= 20, (first, len(relayed))
+    assert first is not None and len(relayed) - first >= 20, (
+        f"first relayed value this test's listener also got: {first}, of {len(relayed)} relayed; the listener got "
+        f"{len(rms)}")
     assert all(v in published for v in relayed[first:]), "a relayed rms_error was never published"
     by_stamp = {(m.header.stamp.sec, m.header.stamp.nanosec): m for m in outlines}
     matched = 0

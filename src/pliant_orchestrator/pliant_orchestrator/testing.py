@@ -115,9 +115,18 @@ class Graph:
         self._thread.start()
 
     def _spin(self) -> None:
+        from rclpy.exceptions import InvalidHandle
+
         while not self._stop.is_set() and self.context.ok():
             try:
                 self.executor.spin_once(timeout_sec=0.05)
+            except InvalidHandle:
+                # A publisher or subscription the test destroyed (from its own thread) while
+                # the executor was building its wait set: rclpy raises here, and the next spin
+                # builds one without it. Letting it end this thread stopped every callback of
+                # the test's listener for the rest of the test (a loaded suite's live-view test
+                # then had none of the graph's values to compare with).
+                continue
             except Exception:
                 if self._stop.is_set():
                     return
