@@ -3,7 +3,7 @@
 <package format="3">
   <name>pliant_bag</name>
   <version>0.1.0</version>
-  <description>Pliant bag tools on rosbags: recorder and player nodes (raw bytes, recorded QoS and timing), info, export, plot and recovery of rosbag2 bags (MCAP and sqlite3).</description>
+  <description>Pliant bag tools on rosbags: recorder and player nodes (raw bytes, recorded QoS and timing), info, export, conversion and recovery of rosbag2 bags (MCAP and sqlite3), and their command line (python -m pliant_bag).</description>
   <maintainer email="dev@pliant.invalid">Pliant developers</maintainer>
   <license>Apache-2.0</license>
   <exec_depend>pliant_core</exec_depend>

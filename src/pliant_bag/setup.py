@@ -17,7 +17,7 @@ setup(
     zip_safe=True,
     maintainer="Pliant developers",
     maintainer_email="dev@pliant.invalid",
-    description="Pliant bag tools: recorder and player nodes, info, export, plot, recovery",
+    description="Pliant bag tools: recorder and player nodes, info, export, convert, recovery, their CLI",
     license="Apache-2.0",
     entry_points={"console_scripts": ["recorder = pliant_bag.recorder:main", "player = pliant_bag.player:main"]},
 )

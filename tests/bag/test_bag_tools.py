@@ -153,11 +153,33 @@ def test_two_part_type_names_are_understood(realbags: Path, tmp_path: Path) -> N
         assert b.decode(c, next(d for _, _, d in b.messages(["/topic"]))).data.startswith("Hello")
 
 
-def test_info_json_into_a_closed_pipe_ends_quietly(realbags: Path) -> None:
+@pytest.mark.parametrize("cli", ["pliant_orchestrator.cli bag", "pliant_bag"])
+def test_info_json_into_a_closed_pipe_ends_quietly(realbags: Path, cli: str) -> None:
     root = Path(__file__).resolve().parents[2]
-    cmd = f"{sys.executable} -m pliant_orchestrator.cli bag info --json {realbags / 'mcap_wbag'} | head -1"
+    cmd = f"{sys.executable} -m {cli} info --json {realbags / 'mcap_wbag'} | head -1"
     p = subprocess.run(cmd, shell=True, capture_output=True, text=True, cwd=root, timeout=120, check=False)
     assert p.stdout.strip() == "{" and "Traceback" not in p.stderr
+
+
+def test_the_bag_package_runs_its_commands_alone(realbags: Path, tmp_path: Path) -> None:
+    """`python -m pliant_bag` (the bag package without the orchestrator) gives what
+    `scripts/pliant bag` gives; plot, which needs the tasks' reports, is only there."""
+    def run(*args: str) -> subprocess.CompletedProcess[str]:
+        return subprocess.run([sys.executable, "-m", *args], capture_output=True, text=True, timeout=120,
+                              check=False)
+
+    alone = run("pliant_bag", "info", "--json", str(realbags / "sqlite3_talker"))
+    full = run("pliant_orchestrator.cli", "bag", "info", "--json", str(realbags / "sqlite3_talker"))
+    assert alone.returncode == 0 and alone.stdout == full.stdout, alone.stderr
+    out = tmp_path / "talker.csv"
+    assert run("pliant_bag", "export", str(realbags / "mcap_talker"), "/topic", "--out", str(out)).returncode == 0
+    assert out.read_text().count("Hello, world!") == 10
+    missing = run("pliant_bag", "info", str(tmp_path / "nothing"))
+    assert missing.returncode == 2 and "no bag at" in missing.stderr and "Traceback" not in missing.stderr
+    plot = run("pliant_bag", "plot", str(realbags / "mcap_talker"))
+    assert plot.returncode == 2 and "invalid choice: 'plot'" in plot.stderr
+    assert "scripts/pliant bag" in run("pliant_bag", "--help").stdout
+    assert "plot" in run("pliant_orchestrator.cli", "bag", "--help").stdout
 
 
 def test_scripts_pliant_takes_paths_relative_to_where_it_runs(realbags: Path, tmp_path: Path) -> None:

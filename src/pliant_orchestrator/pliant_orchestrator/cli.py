@@ -440,12 +440,10 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     except KeyboardInterrupt:
         return 130
-    except BrokenPipeError:  # e.g. `bag info --json | head`: the reader left, as a pipe allows
-        try:
-            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
-        except OSError:
-            pass
-        return 141
+    except BrokenPipeError:  # e.g. `bag info --json | head`
+        from pliant_bag.cli import closed_pipe
+
+        return closed_pipe()
 
 
 if __name__ == "__main__":

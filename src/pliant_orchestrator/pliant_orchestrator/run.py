@@ -102,7 +102,7 @@ def with_recorder(scenario: Scenario, run_dir: Path, *, storage: str = "mcap") -
     scenario, git revision and every node's resolved parameters as custom metadata."""
     import dataclasses
 
-    from pliant_orchestrator.bagcli import git_revision
+    from pliant_bag.cli import git_revision
 
     rec = dict(scenario.record)
     params = {spec.label: resolved_parameters(spec) for spec in scenario.nodes}
