@@ -207,28 +207,29 @@ def main(argv: Sequence[str] | None = None) -> int:
                                      epilog="bag plot and bag play --foxglove: scripts/pliant bag (they need "
                                             "the rest of Pliant)")
     add_commands(parser.add_subparsers(dest="command", required=True))
-    args = parser.parse_args(argv)
+    return run_command(parser.parse_args(argv), "pliant_bag")
+
+
+def run_command(args: argparse.Namespace, prog: str) -> int:
+    """Run a parsed command (``args.func``) and give its exit code.
+
+    A PliantError is printed as ``PROG: error: …`` (exit 2), Ctrl-C exits 130, and output
+    whose reader left (``bag info --json | head``) ends quietly with 141, as a pipe allows:
+    later writes (at exit, the interpreter flushes stdout) go nowhere instead of raising again.
+    """
     try:
         return int(args.func(args))
     except PliantError as exc:
-        print(f"pliant_bag: error: {exc}", file=sys.stderr)
+        print(f"{prog}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         return 130
     except BrokenPipeError:
-        return closed_pipe()
-
-
-def closed_pipe() -> int:
-    """The exit code for output whose reader left (``bag info --json | head``), as a pipe allows.
-
-    Later writes (at exit, the interpreter flushes stdout) go nowhere instead of raising again.
-    """
-    try:
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
-    except OSError:
-        pass
-    return 141
+        try:
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        except OSError:
+            pass
+        return 141
 
 
 if __name__ == "__main__":

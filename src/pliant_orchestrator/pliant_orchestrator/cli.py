@@ -433,17 +433,9 @@ def main(argv: list[str] | None = None) -> int:
         if args.command != "test":
             parser.error(f"unrecognized arguments: {' '.join(extra)}")
         args.pytest_args = extra  # e.g. scripts/pliant test -k shape -x
-    try:
-        return int(args.func(args))
-    except PliantError as exc:
-        print(f"pliant: error: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        return 130
-    except BrokenPipeError:  # e.g. `bag info --json | head`
-        from pliant_bag.cli import closed_pipe
+    from pliant_bag.cli import run_command
 
-        return closed_pipe()
+    return run_command(args, "pliant")
 
 
 if __name__ == "__main__":
