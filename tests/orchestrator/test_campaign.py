@@ -171,7 +171,11 @@ def test_resume_runs_only_the_unfinished_cells(tmp_path: Path) -> None:
 
 
 def test_ctrl_c_stops_cleanly_and_keeps_the_finished_cells(tmp_path: Path) -> None:
-    data = small(repeats=6)
+    # 80 cells of about 0.3 s on 2 jobs: the signal comes after the first finished cell and
+    # must find the campaign still running. With 12 cells a loaded suite's test process read
+    # that first line late, and the last 11 cells were done (3 s) before its Ctrl-C.
+    total = 80
+    data = small(repeats=total // 2)
     path = write(tmp_path, data)
     out = tmp_path / "out"
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
@@ -185,13 +189,15 @@ def test_ctrl_c_stops_cleanly_and_keeps_the_finished_cells(tmp_path: Path) -> No
         seen.append(line)
         if "cells," in line or time.monotonic() > deadline:
             break
+    ended_first = proc.poll() is not None
     os.killpg(proc.pid, signal.SIGINT)  # as a terminal's Ctrl-C: the whole group
     rest, _ = proc.communicate(timeout=60)
     text = "".join(seen) + rest
+    assert not ended_first, f"the campaign ended before the test's Ctrl-C (exit {proc.returncode}):\n{text}"
     assert proc.returncode == 130, text
     assert "interrupted:" in text and "--resume" in text and "Traceback" not in text, text
     done = rows(out / "results.csv")
-    assert 1 <= len(done) < 12, text
+    assert 1 <= len(done) < total, text
     assert len(list((out / "cells").glob("*/row.json"))) == len(done)
     # No worker left behind (multiprocessing's resource tracker leaves once it sees the
     # campaign gone: give it a moment).
