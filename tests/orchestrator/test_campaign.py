@@ -170,11 +170,12 @@ def test_resume_runs_only_the_unfinished_cells(tmp_path: Path) -> None:
     assert main(["campaign", str(tmp_path / "c.yaml"), "--out", str(out)]) == 2, "no silent reuse of old runs"
 
 
-def test_ctrl_c_stops_cleanly_and_keeps_the_finished_cells(tmp_path: Path) -> None:
-    # 80 cells of about 0.3 s on 2 jobs: the signal comes after the first finished cell and
-    # must find the campaign still running. With 12 cells a loaded suite's test process read
-    # that first line late, and the last 11 cells were done (3 s) before its Ctrl-C.
-    total = 80
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+def test_ctrl_c_stops_cleanly_and_keeps_the_finished_cells(tmp_path: Path, signum: int) -> None:
+    """SIGINT (a terminal's Ctrl-C, to the whole group) or SIGTERM: exit 128 + the signal, the
+    finished cells kept. The campaign takes both itself, so this holds also where the test
+    runs with SIGINT ignored (a pytest started in the background of a script, `cmd &`)."""
+    total = 12
     data = small(repeats=total // 2)
     path = write(tmp_path, data)
     out = tmp_path / "out"
@@ -190,12 +191,13 @@ def test_ctrl_c_stops_cleanly_and_keeps_the_finished_cells(tmp_path: Path) -> No
         if "cells," in line or time.monotonic() > deadline:
             break
     ended_first = proc.poll() is not None
-    os.killpg(proc.pid, signal.SIGINT)  # as a terminal's Ctrl-C: the whole group
+    os.killpg(proc.pid, signum)
     rest, _ = proc.communicate(timeout=60)
     text = "".join(seen) + rest
     assert not ended_first, f"the campaign ended before the test's Ctrl-C (exit {proc.returncode}):\n{text}"
-    assert proc.returncode == 130, text
-    assert "interrupted:" in text and "--resume" in text and "Traceback" not in text, text
+    assert proc.returncode == 128 + signum, text
+    assert f"interrupted ({signal.Signals(signum).name}):" in text and "--resume" in text, text
+    assert "Traceback" not in text, text
     done = rows(out / "results.csv")
     assert 1 <= len(done) < total, text
     assert len(list((out / "cells").glob("*/row.json"))) == len(done)

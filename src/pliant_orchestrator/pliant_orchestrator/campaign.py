@@ -54,6 +54,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field, replace
@@ -370,6 +371,28 @@ def run_cell_graph(campaign: Campaign, cell: Cell, cell_dir: Path) -> dict[str, 
     return _row(cell, summary, "" if code in (0, 1) else f"pliant run exited {code}")
 
 
+class _StopSignals:
+    """SIGINT and SIGTERM end a campaign (tables written for the cells done), however it was
+    started: like ``pliant run``, it takes both itself, so a campaign started from a script in
+    the background (where SIGINT comes ignored) still stops on it. Main thread only."""
+
+    def __init__(self) -> None:
+        self.signum: int | None = None
+        self.previous: dict[int, Any] = {}
+        if threading.current_thread() is threading.main_thread():
+            self.previous = {s: signal.signal(s, self._on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+
+    def _on_signal(self, signum: int, _frame: Any) -> None:
+        if self.signum is None:
+            self.signum = signum
+            raise KeyboardInterrupt
+
+    def restore(self) -> None:
+        for s, handler in self.previous.items():
+            signal.signal(s, handler)
+        self.previous = {}
+
+
 def _worker_init() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and ends the pool
 
@@ -436,7 +459,7 @@ def _hms(s: float) -> str:
 def run_campaign(campaign: Campaign, out_dir: Path, *, jobs: int = 1, graph: bool = False, figures: bool = False,
                  say: Callable[[str], None] = print) -> tuple[int, dict[str, Any]]:
     """Run every cell not yet finished in ``out_dir`` and write the tables; (exit code, info).
-    Exit 0 when every cell passed, 1 when some failed, 130 when interrupted (tables written
+    Exit 0 when every cell passed, 1 when some failed, 130 / 143 when ended by SIGINT / SIGTERM (tables written
     for the cells done)."""
     cells = campaign.cells()
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -447,7 +470,7 @@ def run_campaign(campaign: Campaign, out_dir: Path, *, jobs: int = 1, graph: boo
         f"{campaign.repeats} repeats), {'graph runs, one at a time' if graph else f'experiment mode, {jobs} jobs'}"
         f"; {len(done)} already done, in {out_dir}")
     progress = Progress(len(cells), len(done), say)
-    interrupted = False
+    interrupted: int | None = None  # the stop signal
 
     def finish(row: dict[str, Any]) -> None:
         done[int(row["cell"])] = row
@@ -457,6 +480,7 @@ def run_campaign(campaign: Campaign, out_dir: Path, *, jobs: int = 1, graph: boo
     def cell_dir(c: Cell) -> Path:
         return out_dir / "cells" / str(c.index)
 
+    stop = _StopSignals()
     try:
         if graph or jobs <= 1 or len(todo) <= 1:
             for c in todo:
@@ -473,8 +497,11 @@ def run_campaign(campaign: Campaign, out_dir: Path, *, jobs: int = 1, graph: boo
                     pool.terminate()
                     raise
     except KeyboardInterrupt:
-        interrupted = True
-        say(f"interrupted: {len(done)} of {len(cells)} cells done; go on with --resume {out_dir}")
+        interrupted = stop.signum or signal.SIGINT
+        say(f"interrupted ({signal.Signals(interrupted).name}): {len(done)} of {len(cells)} cells done; go on with "
+            f"--resume {out_dir}")
+    finally:
+        stop.restore()
     rows = [done[c.index] for c in cells if c.index in done]
     write_results(out_dir, campaign, rows)
     metrics = list(campaign.metrics) or _expectation_metrics(rows)
@@ -483,7 +510,7 @@ def run_campaign(campaign: Campaign, out_dir: Path, *, jobs: int = 1, graph: boo
     failed = sum(not r["ok"] for r in rows)
     say(f"campaign {campaign.name}: {len(rows)} of {len(cells)} runs, {len(rows) - failed} passed, {failed} failed; "
         f"{out_dir / 'results.csv'}, {out_dir / 'summary.md'}, {len(plots)} plots")
-    code = 130 if interrupted else (0 if failed == 0 else 1)
+    code = 128 + interrupted if interrupted else (0 if failed == 0 else 1)
     return code, {"rows": rows, "cells": len(cells), "failed": failed, "out_dir": out_dir}
 
 
