@@ -106,7 +106,10 @@ def test_the_server_drops_a_client_whose_time_queue_overflows_but_only_old_data_
     """What check_time_queue rests on (foxglove-sdk 0.30): data beyond the backlog drops the
     oldest messages, time messages beyond it disconnect the client."""
     assert _unread_client_after(20_000, 16, "data") == "connected"
-    assert _unread_client_after(100, 16, "time") == "disconnected"
+    # 100,000 time messages (1.3 MB) are more than the socket buffers of a client that reads
+    # nothing take, so the server's writer blocks and the queue must overflow. With 100 (1.3 kB)
+    # the overflow depended on the burst outrunning the writer: a loaded suite saw them drained.
+    assert _unread_client_after(100_000, 16, "time") == "disconnected"
     assert _unread_client_after(100, 1024, "time") == "connected"
 
 
