@@ -213,6 +213,31 @@ def test_ctrl_c_stops_cleanly_and_keeps_the_finished_cells(tmp_path: Path, signu
     assert np.isfinite([float(r["target_error_final_m"]) for r in done]).all()
 
 
+def test_a_stop_signal_while_a_cell_is_recorded_waits_for_the_record(tmp_path: Path,
+                                                                     monkeypatch: pytest.MonkeyPatch) -> None:
+    """A signal that lands while a finished cell is being written (the window CI once hit: the
+    row in results.csv, its row.json missing) takes effect once the cell is recorded whole."""
+    import pliant_orchestrator.campaign as campaign_module
+
+    data = small(repeats=2, grid={"finger_controller.target_control": ["pi"]})
+    real = campaign_module._save_row
+
+    def signalled_save(out_dir: Path, row: dict[str, Any]) -> None:
+        os.kill(os.getpid(), signal.SIGTERM)  # the handler runs here, before the row is written
+        real(out_dir, row)
+
+    monkeypatch.setattr(campaign_module, "_save_row", signalled_save)
+    before = signal.getsignal(signal.SIGTERM)
+    out = tmp_path / "out"
+    lines: list[str] = []
+    code, info = run_campaign(parse_campaign(data, write(tmp_path, data)), out, say=lines.append)
+    assert code == 128 + signal.SIGTERM, lines
+    assert signal.getsignal(signal.SIGTERM) is before, "the campaign gives the handler back"
+    assert len(info["rows"]) == len(rows(out / "results.csv")) == 1, lines
+    assert [p.parent.name for p in (out / "cells").glob("*/row.json")] == [str(info["rows"][0]["cell"])]
+    assert sum("cells," in line for line in lines) == 1 and any("interrupted (SIGTERM)" in x for x in lines), lines
+
+
 @pytest.mark.graph
 def test_a_graph_campaign_runs_each_cell_through_dds_on_its_own_domain(tmp_path: Path) -> None:
     """--graph: each cell is a `pliant run` (a probe graph here, seconds each) on a free domain;

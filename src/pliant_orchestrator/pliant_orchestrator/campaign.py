@@ -44,6 +44,7 @@ runs only the cells not yet finished there.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import io
 import itertools
@@ -379,13 +380,31 @@ class _StopSignals:
     def __init__(self) -> None:
         self.signum: int | None = None
         self.previous: dict[int, Any] = {}
+        self._held = False  # in a step that must not be cut in two (a finished cell being recorded)
+        self._pending = False
         if threading.current_thread() is threading.main_thread():
             self.previous = {s: signal.signal(s, self._on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
 
     def _on_signal(self, signum: int, _frame: Any) -> None:
         if self.signum is None:
             self.signum = signum
+            if self._held:
+                self._pending = True
+                return
             raise KeyboardInterrupt
+
+    @contextlib.contextmanager
+    def held(self) -> Iterator[None]:
+        """A stop signal arriving inside waits for the end of the block: a finished cell is
+        either recorded whole (its row.json and its row in the tables) or not at all."""
+        self._held = True
+        try:
+            yield
+        finally:
+            self._held = False
+            if self._pending:
+                self._pending = False
+                raise KeyboardInterrupt
 
     def restore(self) -> None:
         for s, handler in self.previous.items():
@@ -473,9 +492,10 @@ def run_campaign(campaign: Campaign, out_dir: Path, *, jobs: int = 1, graph: boo
     interrupted: int | None = None  # the stop signal
 
     def finish(row: dict[str, Any]) -> None:
-        done[int(row["cell"])] = row
-        _save_row(out_dir, row)
-        progress.step(row)
+        with stop.held():
+            _save_row(out_dir, row)
+            done[int(row["cell"])] = row
+            progress.step(row)
 
     def cell_dir(c: Cell) -> Path:
         return out_dir / "cells" / str(c.index)
