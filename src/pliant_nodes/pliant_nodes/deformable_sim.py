@@ -44,7 +44,7 @@ from pliant_core.params import Param
 from pliant_nodes import conversions as cv
 from pliant_nodes.interfaces import publisher, service, subscription
 from pliant_nodes.params import declare_table
-from pliant_nodes.runtime import CommanderGuard, PliantNode, foreign_clients, run
+from pliant_nodes.runtime import CommanderGuard, PliantNode, call_refusal, run
 
 NODE_PARAMS: dict[str, Param] = {
     "publish_rate_hz": Param(50.0, "object and finger state publishing rate, Hz", 1.0, 1000.0),
@@ -56,7 +56,9 @@ NODE_PARAMS: dict[str, Param] = {
     "frame_id": Param("world", "frame of every published position"),
     "commanders": Param("", COMMANDERS_TEXT),
     "service_clients": Param("", "nodes allowed to call sim/reset, sim/pause and sim/resume: comma-separated "
-                             "fully qualified names or fnmatch patterns (\"\" = any)"),
+                             "fully qualified names or fnmatch patterns (\"\" = any). Checked by discovery: "
+                             "calls are refused while another node has a client there, or when no client of "
+                             "the service shows up within 1 s of the call"),
     "checkpoint_period_s": Param(0.25, "wall time between checkpoints of the simulated world in the run directory; "
                                  "a respawned simulator resumes the last one (0 = never: it starts over)",
                                  0.0, 3600.0),
@@ -358,13 +360,12 @@ class DeformableSim(PliantNode):
 
     def refused_call(self, service_id: str, res: Trigger.Response) -> bool:
         name = self.srv[("sim_reset", "sim_pause", "sim_resume").index(service_id)].service_name
-        strangers = foreign_clients(self, name, self.p.service_clients)
-        if not strangers:
+        why = call_refusal(self, name, self.p.service_clients)
+        if why is None:
             return False
         self.rejected_calls += 1
         res.success = False
-        res.message = (f"refused: {', '.join(strangers)} also call(s) {name} (allowed: {self.p.service_clients}); "
-                       "nothing changed")
+        res.message = f"refused: {why}; nothing changed"
         self.get_logger().error(res.message)
         return True
 

@@ -345,18 +345,14 @@ class CommanderGuard:
         return True
 
 
-def foreign_clients(node: Node, service_name: str, allowed: str) -> list[str]:
-    """The nodes with a client on ``service_name`` that are not in ``allowed`` (comma-separated
-    fully qualified names, fnmatch patterns; "" = any), as discovery sees them. Asks every node
-    of the graph (milliseconds): for a rarely called service, not a hot path."""
-    patterns = name_patterns(allowed)
-    if not patterns:
-        return []
+def service_clients_of(node: Node, service_name: str) -> list[str]:
+    """The other nodes with a client on ``service_name``, as discovery sees them. Asks every
+    node of the graph (milliseconds): for a rarely called service, not a hot path."""
     me = node.get_fully_qualified_name()
     out = []
     for name, ns in node.get_node_names_and_namespaces():
         fqn = fqn_of(name, ns)
-        if fqn == me or allowed_node(fqn, patterns):
+        if fqn == me:
             continue
         try:
             clients = node.get_client_names_and_types_by_node(name, ns)
@@ -365,6 +361,33 @@ def foreign_clients(node: Node, service_name: str, allowed: str) -> list[str]:
         if any(c == service_name for c, _ in clients):
             out.append(fqn)
     return sorted(set(out))
+
+
+def call_refusal(node: Node, service_name: str, allowed: str, settle_s: float = 1.0) -> str | None:
+    """Why a call of ``service_name`` is refused under ``allowed`` (comma-separated fully
+    qualified names, fnmatch patterns; "" = any caller), or None to serve it.
+
+    rclpy gives a service no caller identity, so the check is by discovery: while another node
+    than the allowed ones has a client there, every call is refused. A call that arrives before
+    discovery shows *any* client of the service (its caller's client is newer than the graph
+    this node sees: milliseconds, up to a second on a loaded host) waits up to ``settle_s`` for
+    it and is refused if it stays unseen — an unknown caller is never served. The wait blocks
+    this node's executor: for rarely called services only."""
+    patterns = name_patterns(allowed)
+    if not patterns:
+        return None
+    deadline = time.monotonic() + settle_s
+    clients = service_clients_of(node, service_name)
+    while not clients and time.monotonic() < deadline:
+        time.sleep(0.02)
+        clients = service_clients_of(node, service_name)
+    if not clients:
+        return (f"the caller of {service_name} is not in the graph this node sees after {settle_s:g} s, so it "
+                f"cannot be checked against {allowed}")
+    strangers = [c for c in clients if not allowed_node(c, patterns)]
+    if strangers:
+        return f"{', '.join(strangers)} also call(s) {service_name} (allowed: {allowed})"
+    return None
 
 
 EXECUTORS = ("events", "single")
