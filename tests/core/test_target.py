@@ -12,7 +12,13 @@ import pytest
 from pliant_core.deformable import disc_mesh
 from pliant_core.deformable.config import build_simulator, replace_fingers
 from pliant_core.errors import ConfigError, InputError, PlanningError
-from pliant_core.target_point.contacts import allocate, null_vector, optimal_contacts, positively_spanning
+from pliant_core.target_point.contacts import (
+    PushAllocator,
+    allocate,
+    null_vector,
+    optimal_contacts,
+    positively_spanning,
+)
 from pliant_core.target_point.control import LineTrajectory, PassivityPort, TargetGains, TargetPI
 from pliant_core.target_point.experiment import TargetResult, run_target_experiment
 from pliant_core.target_point.task import (
@@ -68,6 +74,28 @@ def test_allocation_is_push_only_exact_and_least_norm() -> None:
     assert pre.min() >= 0.2 - 1e-12 and np.abs(u.T @ pre - [1.0, 0.0]).max() < 1e-12
     with pytest.raises(PlanningError, match="do not positively span"):
         allocate(np.stack([unit(0), unit(0.5), unit(1.0)]), np.array([1.0, 0.0]))
+
+
+def test_a_kept_allocator_matches_the_least_norm_solution_of_each_force() -> None:
+    """The controller sets the allocation up once per plan (PushAllocator): every later force
+    gets what solving from scratch gives (lstsq's minimum-norm λ moved along n), preload too."""
+    u = np.stack([unit(0.3), unit(2.5), unit(4.4)])
+    alloc = PushAllocator(u)
+    n = null_vector(u)
+    n *= np.sign(n[0])
+    rng = np.random.default_rng(15)
+    for preload in (0.0, 0.05):
+        for _ in range(100):
+            f = rng.normal(size=2)
+            lam_p = np.linalg.lstsq(u.T, f, rcond=None)[0]
+            ref = lam_p + max(float(np.max(-lam_p / n)), 0.0) * n
+            if preload:
+                ref = ref + max(0.0, float(np.max((preload - ref) / n))) * n
+            assert np.abs(alloc(f, preload=preload) - ref).max() < 1e-12
+    with pytest.raises(PlanningError, match="do not positively span"):
+        PushAllocator(np.stack([unit(0), unit(0.5), unit(1.0)]))
+    with pytest.raises(InputError, match="contact plan: the three push directions do not positively span"):
+        TargetFinger(0, np.stack([unit(0), unit(0.5), unit(1.0)]), {})
 
 
 def test_optimal_contacts_are_feasible_and_best_over_all_triples() -> None:

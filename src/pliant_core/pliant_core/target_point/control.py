@@ -22,7 +22,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from pliant_core.errors import ConfigError, InputError
-from pliant_core.target_point.contacts import allocate
+from pliant_core.target_point.contacts import PushAllocator
 
 FloatArray = NDArray[np.float64]
 
@@ -79,6 +79,7 @@ class TargetPI:
 
     def __init__(self, directions: FloatArray, gains: TargetGains | None = None) -> None:
         self.u = np.asarray(directions, dtype=float)
+        self.allocate = PushAllocator(self.u)  # PlanningError for directions that cannot push every way
         self.g = gains or TargetGains()
         self.integral = np.zeros(2)
 
@@ -90,7 +91,7 @@ class TargetPI:
         somewhere, e.g. a finger is not acting).
         """
         for name, a in (("target position", x), ("target velocity", v), ("desired", x_d)):
-            if np.shape(a) != (2,) or not np.all(np.isfinite(a)):
+            if np.shape(a) != (2,) or not math.isfinite(a[0]) or not math.isfinite(a[1]):
                 raise InputError(f"target controller: {name} must be 2 finite numbers")
         g = self.g
         e = np.asarray(x_d) - np.asarray(x)
@@ -101,7 +102,7 @@ class TargetPI:
         if norm > lim:
             self.integral *= lim / norm
         force = g.kp * e + g.ki * self.integral + g.kd * (np.asarray(v_d) - np.asarray(v))
-        lam = allocate(self.u, force, preload=g.preload)
+        lam = self.allocate(force, preload=g.preload)
         top = float(lam.max())
         if top > g.force_limit:
             lam *= g.force_limit / top

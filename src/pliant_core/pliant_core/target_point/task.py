@@ -148,7 +148,10 @@ class TargetFinger:
         self.passivity = p["target_control"] == "passivity"
         gains = TargetGains(kp=p["target_kp"], ki=p["target_ki"], kd=p["target_kd"], preload=p["preload"],
                             force_limit=p["target_force_limit"], integral_limit=p["target_integral_limit"])
-        self.law = TargetPI(self.u, gains)
+        try:
+            self.law = TargetPI(self.u, gains)
+        except PlanningError as exc:
+            raise InputError(f"contact plan: {exc}") from None
         self.port = PassivityPort(0.01, velocity_floor=p["velocity_floor"], damping_cap=p["damping_cap"])
         self.t_prev: float | None = None
         self.x_prev: FloatArray | None = None
@@ -299,7 +302,7 @@ class TargetFinger:
         """Push force of this finger, N (≥ 0), along its direction ``u[index]``."""
         x = np.asarray(x, dtype=float)
         for name, a in (("target position", x), ("reference position", x_d), ("reference velocity", v_d)):
-            if np.shape(a) != (2,) or not np.all(np.isfinite(a)):
+            if np.shape(a) != (2,) or not math.isfinite(a[0]) or not math.isfinite(a[1]):
                 raise InputError(f"target controller: {name} must be 2 finite numbers, got {a!r}")
         if self.t_prev is None or self.x_prev is None:
             self.t_prev, self.x_prev = t, x
