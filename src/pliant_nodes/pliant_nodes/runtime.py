@@ -62,6 +62,72 @@ CLOCK_JUMP_S = 5.0  # a /clock this far ahead of the last one taken (or any behi
 CLOCK_SETTLE_S = 1.0  # wall time a jumped /clock must keep to its new timeline to be followed
 
 
+class ThrottledLogger:
+    """A node's logger whose ``throttle_duration_sec`` costs microseconds when it holds back.
+
+    rclpy's logger finds its caller's source line (``inspect``, several ``realpath`` calls) on
+    every call of an enabled severity, before a throttle may drop it: 1–4 ms per held-back
+    warning on the project's test machine. A node that warns per bad message (fuzzed input, a
+    stranger's commands, a stale estimate) spent that much per message and fell behind its own
+    loop. Here a throttled call is keyed by its call site (code object and line), checked
+    against a steady clock, and only a message that is logged reaches rclpy — saying how many
+    like it were held back since. Each severity reaches rclpy from its own line here, so the
+    location rclpy records (file and line, shown only by a custom console format) is this
+    class's. ``throttle_duration_sec`` is the only keyword taken (TypeError for another).
+    """
+
+    def __init__(self, inner: Any, clock: Callable[[], float] = time.monotonic) -> None:
+        self._inner, self._clock = inner, clock
+        self._last: dict[tuple[Any, int], float] = {}
+        self._held: dict[tuple[Any, int], int] = {}
+
+    def _text(self, message: str, kwargs: dict[str, Any]) -> str | None:
+        """The message to log now, or None when its call site's throttle holds it back."""
+        unknown = sorted(set(kwargs) - {"throttle_duration_sec"})
+        if unknown:
+            raise TypeError(f"log call: only throttle_duration_sec is taken, got {unknown}")
+        period = kwargs.get("throttle_duration_sec")
+        if period is None:
+            return message
+        caller = sys._getframe(2)  # _text ← warning (or another severity) ← the call site
+        key = (caller.f_code, caller.f_lineno)
+        now = self._clock()
+        last = self._last.get(key)
+        if last is not None and now - last < float(period):
+            self._held[key] = self._held.get(key, 0) + 1
+            return None
+        self._last[key] = now
+        held = self._held.pop(key, 0)
+        return f"{message} ({held} more like it held back in {float(period):g} s)" if held else message
+
+    def debug(self, message: str, **kwargs: Any) -> bool:
+        text = self._text(message, kwargs)
+        return text is not None and bool(self._inner.debug(text))
+
+    def info(self, message: str, **kwargs: Any) -> bool:
+        text = self._text(message, kwargs)
+        return text is not None and bool(self._inner.info(text))
+
+    def warning(self, message: str, **kwargs: Any) -> bool:
+        text = self._text(message, kwargs)
+        return text is not None and bool(self._inner.warning(text))
+
+    def warn(self, message: str, **kwargs: Any) -> bool:
+        text = self._text(message, kwargs)
+        return text is not None and bool(self._inner.warning(text))
+
+    def error(self, message: str, **kwargs: Any) -> bool:
+        text = self._text(message, kwargs)
+        return text is not None and bool(self._inner.error(text))
+
+    def fatal(self, message: str, **kwargs: Any) -> bool:
+        text = self._text(message, kwargs)
+        return text is not None and bool(self._inner.fatal(text))
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._inner, name)
+
+
 class PliantNode(Node):
     """A Node that can ask to end the process and report run metrics and completion.
 
@@ -78,6 +144,7 @@ class PliantNode(Node):
 
     def __init__(self, name: str, **kwargs: object) -> None:
         super().__init__(name, **kwargs)  # type: ignore[arg-type]
+        self._throttled_logger = ThrottledLogger(super().get_logger())
         self.exit_code: int | None = None
         # The run this node belongs to (the orchestrator sets it): stamped on every metrics and
         # status message (``hardware_id``), so that another run on the domain is not counted.
@@ -85,6 +152,10 @@ class PliantNode(Node):
         self._metrics_pub = publisher(self, "run_metrics")
         self._status_pub = publisher(self, "run_status")
         self._guard_clock()
+
+    def get_logger(self) -> Any:
+        """This node's logger; throttled calls are cheap when held back (:class:`ThrottledLogger`)."""
+        return getattr(self, "_throttled_logger", None) or super().get_logger()
 
     def _guard_clock(self) -> None:
         """A /clock message that is no time (negative seconds, nanoseconds ≥ 1e9) is dropped
