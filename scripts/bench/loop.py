@@ -20,7 +20,8 @@ answered on arrival: no rate quantization) at most twice its two raw hops (``ovh
 The needle loop's latency (tracker → EKF → controller) is what ``needle_controller``
 measures from the stamps: capture of the pose behind each moving command's estimate to the
 command (its period: 0.02 s at 50 Hz).
-Options: ``--quick`` (skip the SingleThreadedExecutor comparison and the scaling runs).
+Options: ``--quick`` (skip the SingleThreadedExecutor comparison and the scaling runs),
+``--only LABEL[,LABEL]`` (only those rows).
 """
 
 from __future__ import annotations
@@ -178,14 +179,17 @@ def main(argv: list[str]) -> int:
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="only the default loops (no single-process or "
                     "n_boundary 72/144 rows)")
-    quick = ap.parse_args(argv).quick
+    ap.add_argument("--only", metavar="LABEL[,LABEL]", default="",
+                    help="run only these rows (their labels as printed, e.g. target_point,target_point_passivity)")
+    args = ap.parse_args(argv)
+    quick = args.quick
     base = 80 + (os.getpid() % 10)  # a domain id per run of this benchmark
     cases: list[tuple[str, str, str, list[str]]] = [
         ("shape_ellipse", "shape_ellipse", "events", []),
         ("shape_ellipse_per_finger", "shape_ellipse_per_finger", "events", []),
         ("shape_ellipse_decentralized", "shape_ellipse_decentralized", "events", []),
         # The same 36 nodes with the default (stiff) gains, whose delay margin is ~10 ms.
-        ("decentralized, stiff gains", "shape_ellipse_decentralized", "events",
+        ("decentralized (stiff gains)", "shape_ellipse_decentralized", "events",
          [f"--set=finger_controller.{k}={v}" for k, v in STIFF_GAINS.items()]),
         ("target_point", "target_point", "events", []),
         ("target_point_passivity", "target_point_passivity", "events", []),
@@ -198,6 +202,12 @@ def main(argv: list[str]) -> int:
             obj = [f"--set={node}.{k}={v}" for node in ("deformable_sim", "shape_planner", "finger_controller")
                    for k, v in (("n_boundary", n), ("integrator", "implicit"))]
             cases.append((f"shape_ellipse n_boundary={n}", "shape_ellipse", "events", obj))
+    if args.only:
+        wanted = [w.strip() for w in args.only.split(",") if w.strip()]
+        unknown = sorted(set(wanted) - {c[0] for c in cases})
+        if unknown:
+            ap.error(f"--only: no row {', '.join(unknown)}; the rows: {', '.join(c[0] for c in cases)}")
+        cases = [c for c in cases if c[0] in wanted]
     print("raw hop: 6-finger JointState echoed by a second process ...", flush=True)
     hop = raw_hop(base)
     print(f"  one-way p50 {hop['p50_s'] * 1e3:.3f} ms, p99 {hop['p99_s'] * 1e3:.3f} ms ({hop['n']:.0f} samples)")
