@@ -55,10 +55,8 @@ NODE_PARAMS: dict[str, Param] = {
                           "ready.call starts it once every node is up"),
     "frame_id": Param("world", "frame of every published position"),
     "commanders": Param("", COMMANDERS_TEXT),
-    "service_clients": Param("", "nodes allowed to call sim/reset, sim/pause and sim/resume: comma-separated "
-                             "fully qualified names or fnmatch patterns (\"\" = any). Checked by discovery: "
-                             "calls are refused while another node has a client there, or when no client of "
-                             "the service shows up within 1 s of the call"),
+    "service_clients": Param("", "nodes allowed to call sim/reset, sim/pause, sim/resume: comma-separated full "
+                             "names or fnmatch patterns (\"\" = any); unseen callers refused"),
     "checkpoint_period_s": Param(0.25, "wall time between checkpoints of the simulated world in the run directory; "
                                  "a respawned simulator resumes the last one (0 = never: it starts over)",
                                  0.0, 3600.0),
