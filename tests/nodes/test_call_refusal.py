@@ -1,12 +1,13 @@
 """Who may call a restricted service (the simulator's reset/pause/resume): verdicts from what
-discovery shows, with a stand-in node (no DDS), including a caller discovery does not show yet."""
+discovery shows, with a stand-in node (no DDS), including a caller discovery does not show yet,
+and the caller's side: calling again while unseen."""
 
 from __future__ import annotations
 
-import time
 from typing import Any
 
-from pliant_nodes.runtime import call_refusal
+from pliant_nodes.runtime import UNSEEN_CALLER, call_refusal
+from pliant_orchestrator.monitor import call_while_unseen
 
 SERVICE = "/sim/resume"
 
@@ -48,21 +49,54 @@ def test_the_allowed_caller_is_served_and_a_stranger_refused_by_name() -> None:
     assert why == "/stranger also call(s) /sim/resume (allowed: /pliant_*)"
 
 
-def test_a_caller_not_yet_discovered_is_waited_for_then_judged() -> None:
-    """The call can arrive before the graph shows its client (CI saw a stranger served so): the
-    check waits for discovery instead of taking "no client seen" for "no stranger"."""
-    stranger = FakeGraph({}, later={"test_graph": [SERVICE]}, appear_after=3)
-    why = call_refusal(stranger, SERVICE, "/pliant_orchestrator", settle_s=5.0)  # type: ignore[arg-type]
+def test_a_caller_not_yet_discovered_is_refused_at_once_then_judged_once_seen() -> None:
+    """The call can arrive before the graph shows its client (CI saw a stranger served so): "no
+    client seen" is not taken for "no stranger" — the call is refused without waiting (one look
+    at discovery), saying to call again, and judged when it is."""
+    stranger = FakeGraph({}, later={"test_graph": [SERVICE]}, appear_after=1)
+    why = call_refusal(stranger, SERVICE, "/pliant_orchestrator")  # type: ignore[arg-type]
+    assert why is not None and why.startswith(UNSEEN_CALLER) and "/pliant_orchestrator" in why, why
+    assert stranger.lookups == 1
+    why = call_refusal(stranger, SERVICE, "/pliant_orchestrator")  # type: ignore[arg-type]
     assert why is not None and why.startswith("/test_graph also call(s)"), why
-    assert stranger.lookups == 4
-    friend = FakeGraph({}, later={"pliant_orchestrator": [SERVICE]}, appear_after=2)
-    assert call_refusal(friend, SERVICE, "/pliant_orchestrator", settle_s=5.0) is None  # type: ignore[arg-type]
+    friend = FakeGraph({}, later={"pliant_orchestrator": [SERVICE]}, appear_after=1)
+    assert call_refusal(friend, SERVICE, "/pliant_orchestrator") is not None  # type: ignore[arg-type]
+    assert call_refusal(friend, SERVICE, "/pliant_orchestrator") is None  # type: ignore[arg-type]
 
 
-def test_a_caller_that_stays_unseen_is_refused_after_the_settle_time() -> None:
-    graph = FakeGraph({"viewer": ["/other"]})
-    t0 = time.monotonic()
-    why = call_refusal(graph, SERVICE, "/pliant_orchestrator", settle_s=0.2)  # type: ignore[arg-type]
-    waited = time.monotonic() - t0
-    assert why is not None and "not in the graph this node sees after 0.2 s" in why and "/pliant_orchestrator" in why
-    assert 0.2 <= waited < 5.0 and graph.lookups >= 2
+class Server:
+    """A restricted service as its callers see it: refused as unseen for the first ``unseen``
+    calls, then ``answer``; time passes only by the caller's sleeps."""
+
+    def __init__(self, unseen: int, answer: tuple[bool, str]) -> None:
+        self.unseen, self.answer, self.calls, self.now = unseen, answer, 0, 0.0
+
+    def call(self) -> tuple[bool, str]:
+        self.calls += 1
+        if self.calls <= self.unseen:
+            return False, f"refused: {UNSEEN_CALLER}: no client of {SERVICE} is in the graph; nothing changed"
+        return self.answer
+
+    def sleep(self, dt: float) -> None:
+        self.now += dt
+
+
+def call(server: Server, timeout_s: float = 10.0) -> tuple[bool, str]:
+    return call_while_unseen(server.call, timeout_s, 0.1, clock=lambda: server.now, sleep=server.sleep)
+
+
+def test_the_caller_calls_again_while_unseen_and_says_so() -> None:
+    server = Server(3, (True, "running"))
+    assert call(server) == (True, "running (after 4 calls: the server did not see this client at first)")
+    assert server.calls == 4 and abs(server.now - 0.3) < 1e-9
+    first = Server(0, (True, "running"))
+    assert call(first) == (True, "running") and first.calls == 1
+
+
+def test_other_refusals_are_not_called_again_and_an_unseen_caller_gives_up_at_the_timeout() -> None:
+    stranger = Server(0, (False, "refused: /x also call(s) /sim/resume; nothing changed"))
+    assert call(stranger) == stranger.answer and stranger.calls == 1
+    never = Server(10**6, (True, "running"))
+    ok, message = call(never, timeout_s=2.0)
+    assert not ok and UNSEEN_CALLER in message and "after 20 calls" in message
+    assert never.now <= 2.0 and never.calls == 20

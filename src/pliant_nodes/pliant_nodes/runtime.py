@@ -434,27 +434,28 @@ def service_clients_of(node: Node, service_name: str) -> list[str]:
     return sorted(set(out))
 
 
-def call_refusal(node: Node, service_name: str, allowed: str, settle_s: float = 1.0) -> str | None:
+UNSEEN_CALLER = "caller not discovered yet"
+"""Opens the reason of a call refused because discovery showed no client of the service: the
+caller should call again (the orchestrator does, for a few seconds)."""
+
+
+def call_refusal(node: Node, service_name: str, allowed: str) -> str | None:
     """Why a call of ``service_name`` is refused under ``allowed`` (comma-separated fully
     qualified names, fnmatch patterns; "" = any caller), or None to serve it.
 
     rclpy gives a service no caller identity, so the check is by discovery: while another node
     than the allowed ones has a client there, every call is refused. A call that arrives before
     discovery shows *any* client of the service (its caller's client is newer than the graph
-    this node sees: milliseconds, up to a second on a loaded host) waits up to ``settle_s`` for
-    it and is refused if it stays unseen — an unknown caller is never served. The wait blocks
-    this node's executor: for rarely called services only."""
+    this node sees: milliseconds, up to a second on a loaded host) is refused at once, its
+    reason opening with :data:`UNSEEN_CALLER`, so that the caller calls again: an unknown caller
+    is never served, and the callback never waits."""
     patterns = name_patterns(allowed)
     if not patterns:
         return None
-    deadline = time.monotonic() + settle_s
     clients = service_clients_of(node, service_name)
-    while not clients and time.monotonic() < deadline:
-        time.sleep(0.02)
-        clients = service_clients_of(node, service_name)
     if not clients:
-        return (f"the caller of {service_name} is not in the graph this node sees after {settle_s:g} s, so it "
-                f"cannot be checked against {allowed}")
+        return (f"{UNSEEN_CALLER}: no client of {service_name} is in the graph this node sees, so the caller "
+                f"cannot be checked against {allowed}; call again")
     strangers = [c for c in clients if not allowed_node(c, patterns)]
     if strangers:
         return f"{', '.join(strangers)} also call(s) {service_name} (allowed: {allowed})"

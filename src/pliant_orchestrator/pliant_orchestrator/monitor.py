@@ -13,7 +13,7 @@ import os
 import socket
 import threading
 import time
-from collections.abc import Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from typing import Any
 
 import rclpy
@@ -27,9 +27,28 @@ from rclpy.serialization import deserialize_message
 from pliant_core.contract import Contract, TopicSpec, same_run
 from pliant_core.graph_audit import Endpoint
 from pliant_nodes.interfaces import message_class, qos_profile
+from pliant_nodes.runtime import UNSEEN_CALLER
 
 _RELIABILITY = {ReliabilityPolicy.RELIABLE: "reliable", ReliabilityPolicy.BEST_EFFORT: "best_effort"}
 _DURABILITY = {DurabilityPolicy.VOLATILE: "volatile", DurabilityPolicy.TRANSIENT_LOCAL: "transient_local"}
+
+
+def call_while_unseen(call: Callable[[], tuple[bool, str]], timeout_s: float, pause_s: float = 0.1,
+                      clock: Callable[[], float] = time.monotonic,
+                      sleep: Callable[[float], None] = time.sleep) -> tuple[bool, str]:
+    """``call()`` until it is not refused for a caller its server has not discovered yet
+    (a reason naming ``UNSEEN_CALLER``: a restricted service's check by discovery), at most
+    ``timeout_s`` in all, ``pause_s`` apart; the last answer, saying how long it was retried."""
+    deadline = clock() + timeout_s
+    tries = 1
+    ok, message = call()
+    while not ok and UNSEEN_CALLER in message and clock() + pause_s < deadline:
+        sleep(pause_s)
+        tries += 1
+        ok, message = call()
+    if tries > 1:
+        message = f"{message} (after {tries} calls: the server did not see this client at first)"
+    return ok, message
 
 
 class GraphMonitor:
@@ -239,22 +258,27 @@ class GraphMonitor:
 
     def call_trigger(self, name: str, timeout_s: float = 10.0) -> tuple[bool, str]:
         """Call the std_srvs/Trigger service ``name``: (success, message); (False, why) when it
-        is not there or does not answer within ``timeout_s``. The client lives as long as the
-        node (destroyed under the spinning executor, its writer would be deleted from that
-        thread)."""
+        is not there or does not answer within ``timeout_s``. A refusal because the server does
+        not see this client yet is called again (:func:`call_while_unseen`). The client lives as
+        long as the node (destroyed under the spinning executor, its writer would be deleted
+        from that thread)."""
         from std_srvs.srv import Trigger
 
         client = self._clients.get(name) or self._clients.setdefault(name, self.node.create_client(Trigger, name))
         if not client.wait_for_service(timeout_sec=timeout_s):
             return False, f"service {name} not available after {timeout_s:g} s"
-        future = client.call_async(Trigger.Request())
-        deadline = time.monotonic() + timeout_s
-        while not future.done() and time.monotonic() < deadline:
-            self.new_data.wait(0.01)  # the executor thread completes the future
-        result = future.result() if future.done() else None
-        if result is None:
-            return False, f"service {name} did not answer within {timeout_s:g} s"
-        return bool(result.success), str(result.message)
+
+        def once() -> tuple[bool, str]:
+            future = client.call_async(Trigger.Request())
+            deadline = time.monotonic() + timeout_s
+            while not future.done() and time.monotonic() < deadline:
+                self.new_data.wait(0.01)  # the executor thread completes the future
+            result = future.result() if future.done() else None
+            if result is None:
+                return False, f"service {name} did not answer within {timeout_s:g} s"
+            return bool(result.success), str(result.message)
+
+        return call_while_unseen(once, timeout_s)
 
     def topic_count(self, name: str) -> int:
         """Messages seen so far on the resolved topic ``name``."""

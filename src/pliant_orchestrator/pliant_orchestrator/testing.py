@@ -212,14 +212,25 @@ def contract_qos(topic_id: str) -> Any:
 
 
 def call_trigger(graph: Graph, name: str, timeout_s: float = 10.0) -> Any:
-    """Call a std_srvs/Trigger service and return its response (the test fails on a timeout)."""
+    """Call a std_srvs/Trigger service and return its response (the test fails on a timeout).
+    Like the orchestrator, it calls again while the server refuses for not seeing this client
+    yet (:func:`pliant_orchestrator.monitor.call_while_unseen`)."""
     from std_srvs.srv import Trigger
+
+    from pliant_orchestrator.monitor import call_while_unseen
 
     client = graph.node.create_client(Trigger, name)
     assert client.wait_for_service(timeout_sec=timeout_s), f"service {name} not available"
-    future = client.call_async(Trigger.Request())
-    assert wait_until(future.done, timeout_s), f"service {name} did not answer"
-    return future.result()
+    last: list[Any] = []
+
+    def once() -> tuple[bool, str]:
+        future = client.call_async(Trigger.Request())
+        assert wait_until(future.done, timeout_s), f"service {name} did not answer"
+        last[:] = [future.result()]
+        return bool(last[0].success), str(last[0].message)
+
+    call_while_unseen(once, timeout_s)
+    return last[0]
 
 
 def run_cli(*args: str, timeout: float = 600) -> tuple[int, dict[str, Any], str]:
