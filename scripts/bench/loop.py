@@ -12,7 +12,7 @@ In one run on this machine, side by side:
    orchestrator's, and the scenario's own goal — with every node on the EventsExecutor (the
    default) and, for the decentralised loops, on the SingleThreadedExecutor for comparison;
 3. the ellipse at ``n_boundary`` 36, 72 and 144 (implicit integrator above 36), and the
-   36-node decentralized ellipse with its delay-tolerant gains besides the default (stiff) ones.
+   36-node decentralized ellipse with its delay-tolerant gains besides the default ones.
 
 Prints a table and, last, one JSON line with the numbers. Goals: each loop's p99 at most two
 control periods (0.02 s at 100 Hz), and each finger loop's node overhead (its p50 latency,
@@ -36,6 +36,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+import yaml
+
 ROOT = Path(__file__).resolve().parents[2]
 PERIOD_S = 0.01  # the finger controllers' control period (100 Hz)
 PERIODS = {"needle_insertion": 0.02}  # needle_controller at 50 Hz
@@ -45,8 +47,11 @@ PERIODS = {"needle_insertion": 0.02}  # needle_controller at 50 Hz
 # moves in /clock steps of 10 ms, so it cannot resolve an overhead of a few ms: not rated.
 HOPS_PER_LOOP = 2
 UNRATED = ("needle_insertion",)
-# shape_control.yaml's finger gains, which shape_decentralized.yaml softens for the 36-node loop.
-STIFF_GAINS = {"kp": 150.0, "kd": 6.0, "ki": 300.0, "rho": 0.2, "epsilon": 0.001}
+# shape_control.yaml's finger gains (the defaults), which shape_decentralized.yaml softens for
+# the 36-node loop.
+GAINS = ("kp", "kd", "ki", "rho", "epsilon")
+DEFAULT_GAINS = {k: v for k, v in yaml.safe_load((ROOT / "config" / "params" / "shape_control.yaml").read_text())
+                 ["/**"]["ros__parameters"].items() if k in GAINS}
 
 
 def overhead_ratio(r: dict[str, Any], scenario: str, hop_s: float) -> float | None:
@@ -188,9 +193,9 @@ def main(argv: list[str]) -> int:
         ("shape_ellipse", "shape_ellipse", "events", []),
         ("shape_ellipse_per_finger", "shape_ellipse_per_finger", "events", []),
         ("shape_ellipse_decentralized", "shape_ellipse_decentralized", "events", []),
-        # The same 36 nodes with the default (stiff) gains, whose delay margin is ~10 ms.
-        ("decentralized (stiff gains)", "shape_ellipse_decentralized", "events",
-         [f"--set=finger_controller.{k}={v}" for k, v in STIFF_GAINS.items()]),
+        # The same 36 nodes with the default gains, whose delay margin is ~40 ms.
+        ("decentralized (default gains)", "shape_ellipse_decentralized", "events",
+         [f"--set=finger_controller.{k}={v}" for k, v in DEFAULT_GAINS.items()]),
         ("target_point", "target_point", "events", []),
         ("target_point_passivity", "target_point_passivity", "events", []),
         ("needle_insertion", "needle_insertion", "events", []),

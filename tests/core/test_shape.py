@@ -241,10 +241,12 @@ def test_shape_control_converges_with_the_model_stiffness_off_by_30_percent(spec
     assert m["time_to_1pct_of_initial_s"] < 4.0
 
 
-def test_the_default_gains_ring_beyond_a_short_delay_and_the_decentralized_gains_hold() -> None:
-    """The loop's delay margin, offline: commands taking effect 30 ms after their state make the
-    default gains ring, while the decentralized scenario's gains (its params file) still meet the
-    goal at 60 ms — and without delay."""
+def test_the_default_gains_hold_through_24_ms_of_delay_and_the_decentralized_ones_60() -> None:
+    """The loop's delay margin, offline: with commands taking effect 24 ms after their state
+    (beyond the latency goal of two control periods) the default gains meet the goal, and at
+    32 ms they ring; the decentralized scenario's gains (its params file) still meet it at 60 ms,
+    and without delay. The gains used before (kp 150, kd 6, ki 300, rho 0.2 N, eps 1 mm) rang
+    at 16 ms."""
     from pathlib import Path
 
     import yaml
@@ -252,11 +254,15 @@ def test_the_default_gains_ring_beyond_a_short_delay_and_the_decentralized_gains
     path = Path(__file__).resolve().parents[2] / "config" / "params" / "shape_decentralized.yaml"
     soft = yaml.safe_load(path.read_text())["/**"]["ros__parameters"]
     plan = {"task_duration_s": 6.0}
-    stiff = run_shape_experiment(SIM, plan, {}, command_delay_s=0.03).metrics
-    assert stiff["rms_error_final_rel"] > 0.03, stiff
+    held = run_shape_experiment(SIM, plan, {}, command_delay_s=0.024).metrics
+    assert held["rms_error_final_rel"] < 0.01, held
+    rang = run_shape_experiment(SIM, plan, {}, command_delay_s=0.032).metrics
+    assert rang["rms_error_final_rel"] > 0.03, rang
+    old = {"kp": 150.0, "kd": 6.0, "ki": 300.0, "rho": 0.2, "epsilon": 0.001}
+    assert run_shape_experiment(SIM, plan, old, command_delay_s=0.016).metrics["rms_error_final_rel"] > 0.03
     for delay in (0.0, 0.06):
-        held = run_shape_experiment(SIM, plan, soft, command_delay_s=delay).metrics
-        assert held["rms_error_final_rel"] < 0.01, (delay, held)
+        soft_run = run_shape_experiment(SIM, plan, soft, command_delay_s=delay).metrics
+        assert soft_run["rms_error_final_rel"] < 0.01, (delay, soft_run)
     with pytest.raises(ConfigError, match="command_delay_s must be between 0 and 1 s"):
         run_shape_experiment(SIM, plan, {}, command_delay_s=-0.01)
 
@@ -274,7 +280,7 @@ def test_experiment_is_deterministic_and_estimation_planner_converges() -> None:
 
 @pytest.mark.parametrize("k", [0.7, 1.3])
 def test_the_estimation_planner_reaches_the_square_under_a_wrong_model(k: float) -> None:
-    """Model stiffness 30 % low / high, square: < 0.1 % of R (1.05-1.29 % with 72 rays spread
+    """Model stiffness 30 % low / high, square: < 0.1 % of R (0.96-1.25 % with 72 rays spread
     evenly, which measure chords between the fingers that no finger can bring onto a corner)."""
     square = json.dumps({"kind": "square", "side": 0.0886})
     plan = {"planner": "estimation", "desired_shape": square, "model_stiffness_scale": k, "task_duration_s": 6.0}
@@ -352,8 +358,9 @@ def test_gains_set_while_running_take_effect_and_bad_ones_change_nothing() -> No
     ctrl = FingerController(1, FingerGains(ki=0.0, kd=0.0, rho=0.0), "pi")
     p, v, p_d = np.zeros((1, 2)), np.zeros((1, 2)), np.array([[0.001, 0.0]])
     before = ctrl.update(p, v, p_d, 0.01)
-    ctrl.set_gains(kp=300.0)
+    kp = FingerGains().kp
+    ctrl.set_gains(kp=2.0 * kp)
     assert np.allclose(ctrl.update(p, v, p_d, 0.01), 2.0 * before)
     with pytest.raises(ConfigError, match="epsilon"):
         ctrl.set_gains(epsilon=0.0)
-    assert ctrl.g.kp == 300.0 and ctrl.g.epsilon == FingerGains().epsilon
+    assert ctrl.g.kp == 2.0 * kp and ctrl.g.epsilon == FingerGains().epsilon

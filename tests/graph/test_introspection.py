@@ -67,7 +67,7 @@ def test_topic_node_and_param_commands_on_a_live_graph(graph: Graph) -> None:
     assert "    /probe/heartbeat: std_msgs/msg/Header" in out.split("  Publishers:")[1].split("  Service Servers:")[0]
 
     code, out, err = pliant(graph, "param", "get", "/finger_controller", "kp", "--spin-time", "0.5")
-    assert (code, out.strip()) == (0, "Double value is: 150.0"), err
+    assert (code, out.strip()) == (0, "Double value is: 60.0"), err
     code, out, err = pliant(graph, "param", "set", "/finger_controller", "kp", "30", "--spin-time", "0.5")
     assert (code, out.strip()) == (0, "Set parameter successful"), err
     code, out, _ = pliant(graph, "param", "set", "/finger_controller", "control_rate_hz", "50", "--spin-time", "0.5")

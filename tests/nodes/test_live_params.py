@@ -63,7 +63,7 @@ def test_a_gain_set_on_a_running_controller_takes_effect_and_a_rate_is_read_only
         assert ok, f"finger 0's force {force_of_finger_0()!r} N, expected {expected} N\n" + \
             proc.log_path.read_text()[-2000:]
 
-    wait_force(150.0 * 0.001)  # kp 150 N/m × 1 mm
+    wait_force(60.0 * 0.001)  # kp 60 N/m (shape_control.yaml) × 1 mm
     with graph.lock:
         client = AsyncParameterClient(graph.node, "/finger_controller")
     assert client.wait_for_services(timeout_sec=15.0)

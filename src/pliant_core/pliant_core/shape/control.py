@@ -33,11 +33,11 @@ SCALAR_MAX_FINGERS = 4
 class FingerGains:
     """Gains and limits of the finger law (PI with a damping and a robust term)."""
 
-    kp: float = 150.0            # N/m
-    ki: float = 300.0            # N/(m·s)
-    kd: float = 6.0              # N·s/m
-    rho: float = 0.2             # N, robust term magnitude
-    epsilon: float = 0.001       # m, boundary layer of the robust term
+    kp: float = 60.0             # N/m
+    ki: float = 150.0            # N/(m·s)
+    kd: float = 3.0              # N·s/m
+    rho: float = 0.05            # N, robust term magnitude
+    epsilon: float = 0.002       # m, boundary layer of the robust term
     force_limit: float = 10.0    # N
     integral_limit: float = 5.0  # N, largest integral contribution
 

@@ -294,8 +294,12 @@ class EstimationPlanner:
     The rays go through the fingers' rest angles (one each; ``n_features`` > 0: that many
     evenly spaced instead). Rays between the fingers measure the boundary's chords there,
     which no placement of the fingers can bring onto a square's corner: with 72 even rays the
-    square ended 1.05-1.29 % of R off (model stiffness -30 %, 0, +30 %), with the rays through
-    the fingers 5-12e-6 R (the ellipse 0.25 % and 2e-6 R).
+    square ended 0.96-1.25 % of R off (model stiffness -30 %, 0, +30 %), with the rays through
+    the fingers 1.3-3.5e-5 R (the ellipse 0.25 % and 1e-6 R).
+
+    Its loop runs around the fingers' (10 Hz): the fingers must follow a plan step well within
+    a planning interval. With finger gains soft enough for 40 ms of loop delay (kp 15, kd 2,
+    ki 90) it diverged on the ellipse with the model 30 % too stiff.
     """
 
     name = "estimation"
