@@ -3,6 +3,7 @@ results whatever --jobs, failing cells recorded, --resume and Ctrl-C (experiment
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import json
 import math
@@ -170,13 +171,43 @@ def test_resume_runs_only_the_unfinished_cells(tmp_path: Path) -> None:
     assert main(["campaign", str(tmp_path / "c.yaml"), "--out", str(out)]) == 2, "no silent reuse of old runs"
 
 
+def children_of(pid: int) -> list[int]:
+    """The processes whose parent is ``pid`` (from /proc)."""
+    out = []
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                stat = (d / "stat").read_text()
+            except OSError:  # gone meanwhile
+                continue
+            if int(stat.rsplit(")", 1)[1].split()[1]) == pid:
+                out.append(int(d.name))
+    return out
+
+
+def running(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    return True
+
+
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
-def test_ctrl_c_stops_cleanly_and_keeps_the_finished_cells(tmp_path: Path, signum: int) -> None:
+@pytest.mark.parametrize("controls, repeats, after", [(["pi", "passivity"], 6, 1), (["pi"], 3, 2)],
+                         ids=["workers-busy", "one-worker-idle"])
+def test_ctrl_c_stops_cleanly_and_keeps_the_finished_cells(tmp_path: Path, signum: int, controls: list[str],
+                                                           repeats: int, after: int) -> None:
     """SIGINT (a terminal's Ctrl-C, to the whole group) or SIGTERM: exit 128 + the signal, the
     finished cells kept. The campaign takes both itself, so this holds also where the test
-    runs with SIGINT ignored (a pytest started in the background of a script, `cmd &`)."""
-    total = 12
-    data = small(repeats=total // 2)
+    runs with SIGINT ignored (a pytest started in the background of a script, `cmd &`).
+
+    With 3 cells on 2 workers, after the second finished cell one worker is idle, waiting for a
+    task inside the pool's queue lock: a SIGTERM to the group that killed it there hung the
+    campaign in ``Pool.terminate`` every time (a loaded suite hit it with 12 cells). The workers
+    now leave the group; the campaign ends them."""
+    data = small(repeats=repeats, grid={"finger_controller.target_control": controls})
+    total = len(controls) * repeats
     path = write(tmp_path, data)
     out = tmp_path / "out"
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
@@ -188,28 +219,38 @@ def test_ctrl_c_stops_cleanly_and_keeps_the_finished_cells(tmp_path: Path, signu
     deadline = time.monotonic() + 120
     for line in proc.stdout:
         seen.append(line)
-        if "cells," in line or time.monotonic() > deadline:
+        if sum("cells," in s for s in seen) >= after or time.monotonic() > deadline:
             break
     ended_first = proc.poll() is not None
+    workers = children_of(proc.pid)
     os.killpg(proc.pid, signum)
-    rest, _ = proc.communicate(timeout=60)
+    try:
+        rest, _ = proc.communicate(timeout=60)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        for w in workers:
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(w, signal.SIGKILL)
+        raise AssertionError("the campaign did not end within 60 s of the signal:\n" + "".join(seen)) from None
     text = "".join(seen) + rest
     assert not ended_first, f"the campaign ended before the test's Ctrl-C (exit {proc.returncode}):\n{text}"
     assert proc.returncode == 128 + signum, text
     assert f"interrupted ({signal.Signals(signum).name}):" in text and "--resume" in text, text
     assert "Traceback" not in text, text
     done = rows(out / "results.csv")
-    assert 1 <= len(done) < total, text
+    assert after <= len(done) < total, text
     assert len(list((out / "cells").glob("*/row.json"))) == len(done)
-    # No worker left behind (multiprocessing's resource tracker leaves once it sees the
-    # campaign gone: give it a moment).
+    # No worker left behind, in the campaign's group or out of it (multiprocessing's resource
+    # tracker leaves once it sees the campaign gone: give it a moment).
+    assert len(workers) >= 2, f"the pool's workers were not found: {workers}"
     deadline = time.monotonic() + 10.0
     while True:
-        left = subprocess.run(["pgrep", "-g", str(proc.pid)], capture_output=True, text=True).stdout.split()
+        group = subprocess.run(["pgrep", "-g", str(proc.pid)], capture_output=True, text=True).stdout.split()
+        left = group + [str(w) for w in workers if running(w)]
         if not left or time.monotonic() > deadline:
             break
         time.sleep(0.1)
-    assert not left, f"processes of the campaign's group still running: {left}"
+    assert not left, f"processes of the campaign still running: {left}"
     assert np.isfinite([float(r["target_error_final_m"]) for r in done]).all()
 
 

@@ -413,6 +413,12 @@ class _StopSignals:
 
 
 def _worker_init() -> None:
+    """A pool worker leaves the campaign's process group, so that a signal to the group (a
+    terminal's Ctrl-C, ``kill -TERM -PGID``) reaches the parent alone, which then ends the pool.
+    A worker killed by it while idle died holding the pool's task-queue lock (an idle worker
+    waits for its next task inside that lock), and ``Pool.terminate`` then waited for the lock
+    for good: a SIGTERM to the group hung the campaign every time one worker was idle."""
+    os.setpgid(0, 0)
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and ends the pool
 
 
