@@ -68,16 +68,23 @@ def test_replayed_tracker_and_actuator_data_reproduce_the_ekf(graph: Graph, tmp_
         "wait_for_subscribers": 1}))
     assert wait_until(lambda: player.poll() is not None or player.last_exit_code is not None, 300), "player ended"
     assert player.last_exit_code == 0
-    # Estimates before the bag's first tracker pose cannot be reproduced: the recorder joins each
-    # publisher's stream once DDS discovery has matched them (up to seconds on a loaded machine).
+    # Estimates before the bag holds every input of the EKF (tracker poses, joint states, clock)
+    # cannot be reproduced: the recorder joins each publisher's stream once DDS discovery has
+    # matched them, up to seconds on a loaded machine (a loaded suite's bag began its joint states
+    # and clock 2.85 s after its first pose, and 64 of 451 estimates counted from that pose were
+    # missing — those before 3.1 s).
     poses = {round(cv.seconds_from_stamp(decode(c, d).header.stamp), 6) for c, _, d in messages(bag, ["/tracker/pose"])}
+    first_joints = min(cv.seconds_from_stamp(decode(c, d).header.stamp)
+                       for c, _, d in messages(bag, ["/needle/joint_states"]))
+    first_clock = min(cv.seconds_from_stamp(decode(c, d).clock) for c, _, d in messages(bag, ["/clock"]))
+    inputs_from = max(min(poses), first_joints, first_clock)
     # The player is done when it has published; a loaded EKF may still be working through its
     # queue (seconds behind, with two busy loops beside it): wait for the last pose's estimate.
     assert wait_until(lambda: max(list(got), default=0.0) >= max(poses) - 0.5, 120), \
         f"estimates up to {max(list(got), default=0.0):.3f} s of the bag's {max(poses):.3f} s"
     # Only the estimates of a measurement update are reproducible: during a drop-out the EKF
     # publishes predictions stamped with the newest joint state at its timer's tick (wall timing).
-    replayable = {t for t in recorded if t >= min(poses) + 0.1 and t in poses}
+    replayable = {t for t in recorded if t >= inputs_from + 0.1 and t in poses}
     common = sorted(replayable & set(got))
     assert len(common) > 0.9 * len(replayable), f"{len(common)} of {len(replayable)} estimates reproduced"
     diff = np.array([np.linalg.norm(recorded[t] - got[t]) for t in common])
