@@ -193,7 +193,7 @@ def main(argv: list[str]) -> int:
         ("shape_ellipse", "shape_ellipse", "events", []),
         ("shape_ellipse_per_finger", "shape_ellipse_per_finger", "events", []),
         ("shape_ellipse_decentralized", "shape_ellipse_decentralized", "events", []),
-        # The same 36 nodes with the default gains, whose delay margin is ~40 ms.
+        # The same 36 nodes with the default gains, whose delay margin is ~24 ms.
         ("decentralized (default gains)", "shape_ellipse_decentralized", "events",
          [f"--set=finger_controller.{k}={v}" for k, v in DEFAULT_GAINS.items()]),
         ("target_point", "target_point", "events", []),

@@ -38,7 +38,7 @@ def call_while_unseen(call: Callable[[], tuple[bool, str]], timeout_s: float, pa
                       sleep: Callable[[float], None] = time.sleep) -> tuple[bool, str]:
     """``call()`` until it is not refused for a caller its server has not discovered yet
     (a reason naming ``UNSEEN_CALLER``: a restricted service's check by discovery), at most
-    ``timeout_s`` in all, ``pause_s`` apart; the last answer, saying how long it was retried."""
+    ``timeout_s`` in all, ``pause_s`` apart; the last answer, saying how many calls it took."""
     deadline = clock() + timeout_s
     tries = 1
     ok, message = call()
