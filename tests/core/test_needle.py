@@ -155,6 +155,23 @@ def test_the_noise_estimate_learns_nothing_from_outliers_and_stays_in_its_bounds
     EkfConfig(sigma=5e-3, sigma_max=3e-3, adaptive_noise=False)  # the bounds only bind an adapted σ
 
 
+@pytest.mark.parametrize("seed", [5, 6, 7])
+def test_a_re_initialised_filter_keeps_its_noise_estimate_and_stays_consistent(seed: int) -> None:
+    """A filter started 30 mm from the tip (as a respawned EKF) re-initialises once, with a
+    position std of 2 mm ≫ the 0.5 mm tracker noise. Its first samples are then mostly the
+    filter's own uncertainty: unweighted, they drove σ̂ to its 0.05 mm floor at once, and the
+    overconfident filter gated out genuine poses (20–31), re-initialised again (seeds 5, 7) and
+    ran at a mean NEES of 13–39 (a graph run ended 1.09 mm from the target, NEES 84)."""
+    f = NeedleEKF(np.zeros(6), np.diag([0.5e-3**2] * 3 + [0.02**2] * 3), EkfConfig(kappa=10.0, sigma=0.5e-3))
+    g0 = np.eye(4)
+    g0[:3, 3] = [0.004, -0.003, 0.03]
+    _, sig, ne = insert_and_track(f, lambda _t: 0.5e-3, 10.0, seed=seed, g0=g0)
+    assert f.reinitialized == 1 and f.rejected == 10, "re-initialised once, on the 10th gated-out pose"
+    assert min(sig[10:]) > 0.35e-3, f"σ̂ fell to {min(sig[10:]) * 1e3:.3f} mm after the re-initialisation (true 0.5)"
+    assert abs(sig[-1] / 0.5e-3 - 1) < 0.1
+    assert 1.0 < float(np.mean(ne[40:])) < 9.0, f"mean NEES {np.mean(ne[40:]):.2f} from 1 s on (6 states)"
+
+
 def test_the_filter_tracks_a_needle_heading_through_the_euler_singularity() -> None:
     """β = ±π/2 (heading along world x) locks the angle coordinates; the filter works on the pose,
     so a needle there is tracked as well as one heading along z (the same insertion turned by

@@ -32,11 +32,16 @@ tracker degrades near metal), and a filter that assumes too little is overconfid
 out genuine poses. With the option on, the per-axis variance σ̂² is estimated from the
 innovations by covariance matching: E[y yᵀ] = H P⁻ Hᵀ + R, so each measurement gives the sample
 s = (yᵀy − tr(H P⁻ Hᵀ)) / 3, and σ̂² follows them with an exponential forgetting of time
-constant ``noise_time_constant_s`` (weight 1 − exp(−Δt/τ), Δt the time since the last sample,
-at most τ/5), clipped to [``sigma_min``², ``sigma_max``²]. R = σ̂² I then gates and fuses the
-next measurement. Outliers are kept out: a measurement implausible even under the largest noise
-allowed (its NIS with R = ``sigma_max``² I beyond the gate) teaches nothing, and one sample may
-raise σ̂² by a bounded factor (s is capped at the gate / 3 × σ̂²). ``sigma`` is the start value.
+constant ``noise_time_constant_s`` (weight (1 − exp(−Δt/τ)) w², Δt the time since the last sample,
+at most τ/5), clipped to [``sigma_min``², ``sigma_max``²]. w = σ̂² / (σ̂² + tr(H P⁻ Hᵀ)/3) is the
+noise's share of the innovation's variance: a variance estimated from one sample is worth less
+the more other variance the sample holds (its information falls with that variance squared), so
+a sample taken while the filter itself is unsure (a start or re-initialisation: P ≫ R, the
+sample near −tr(H P⁻ Hᵀ)/3) teaches almost nothing instead of pushing σ̂² to its floor.
+R = σ̂² I then gates and fuses the next measurement. Outliers are kept out: a measurement
+implausible even under the largest noise allowed (its NIS with R = ``sigma_max``² I beyond the
+gate) teaches nothing, and one sample may raise σ̂² by a bounded factor (s is capped at the
+gate / 3 × σ̂²). ``sigma`` is the start value.
 """
 
 from __future__ import annotations
@@ -288,10 +293,14 @@ class NeedleEKF:
         if float(y @ np.linalg.solve(hph + np.eye(3) * c.sigma_max**2, y)) > self.gate:
             return  # an outlier even for the noisiest tracker allowed
         var = float(self.kf.R[0, 0])
-        sample = min((float(y @ y) - float(np.trace(hph))) / 3.0, self.gate / 3.0 * var)
+        prior = float(np.trace(hph)) / 3.0
+        sample = min(float(y @ y) / 3.0 - prior, self.gate / 3.0 * var)
         dt = min(self._noise_dt, c.noise_time_constant_s / 5.0)
         self._noise_dt = 0.0
-        a = 1.0 - math.exp(-dt / c.noise_time_constant_s)
+        # The sample is worth (noise share of the innovation variance)²: with P ≫ R, as after a
+        # re-initialisation, it is mostly −tr(HPHᵀ)/3 and, unweighted, drove σ̂ to its floor.
+        share = var / (var + prior)
+        a = (1.0 - math.exp(-dt / c.noise_time_constant_s)) * share * share
         var = min(max((1.0 - a) * var + a * sample, c.sigma_min**2), c.sigma_max**2)
         self.kf.R = np.eye(3) * var
         self.noise_samples += 1
