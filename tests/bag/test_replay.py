@@ -5,8 +5,6 @@ object state into a shape_planner."""
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -21,7 +19,7 @@ from pliant_nodes import conversions as cv
 from pliant_nodes.interfaces import qos_profile
 from pliant_orchestrator.bagplot import plot_bag
 from pliant_orchestrator.scenario import NodeSpec
-from pliant_orchestrator.testing import Graph, contract_qos, run_cli, wait_until
+from pliant_orchestrator.testing import Graph, contract_qos, run_cli, run_pliant, wait_until
 
 pytestmark = [pytest.mark.graph, pytest.mark.slow]
 ROOT = Path(__file__).resolve().parents[2]
@@ -31,10 +29,8 @@ def test_replayed_tracker_and_actuator_data_reproduce_the_ekf(graph: Graph, tmp_
     run_dir = tmp_path / "run"
     # The recording run's own goal (tip < 1 mm) is test_needle_graph's to judge, not this
     # replay's: on a slow 2-core VM the recorder's load took a recorded run to 1.19 mm.
-    res = subprocess.run([sys.executable, "-m", "pliant_orchestrator.cli", "run", "needle_insertion", "--record",
-                          "--no-expect", "--quiet", "--domain-id", str(graph.domain_id),
-                          "--run-dir", str(run_dir)], cwd=ROOT, capture_output=True, text=True, timeout=600,
-                         check=False)
+    res = run_pliant(["run", "needle_insertion", "--record", "--no-expect", "--quiet", "--domain-id",
+                      str(graph.domain_id), "--run-dir", str(run_dir)], timeout=600)
     assert res.returncode == 0, (res.stdout + res.stderr)[-3000:]
     bag = run_dir / "bag"
     summary = json.loads((run_dir / "summary.json").read_text())

@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from pliant_orchestrator.scenario import NodeSpec
-from pliant_orchestrator.testing import Graph, exclusive_domain_id
+from pliant_orchestrator.testing import Graph, exclusive_domain_id, run_pliant
 
 pytestmark = pytest.mark.graph
 ROOT = Path(__file__).resolve().parents[2]
@@ -36,8 +36,7 @@ def test_domain_ids_are_exclusive_across_holders() -> None:
 
 
 def test_doctor_reports_a_working_loopback(ros_domain: int) -> None:
-    result = subprocess.run([sys.executable, "-m", "pliant_orchestrator.cli", "doctor", "--domain-id", str(ros_domain)],
-                            capture_output=True, text=True, cwd=ROOT, check=False, timeout=60)
+    result = run_pliant(["doctor", "--domain-id", str(ros_domain)], timeout=60)
     assert result.returncode == 0, result.stdout + result.stderr
     assert "RMW              : rmw_fastrtps_cpp" in result.stdout
     assert f"ROS_DOMAIN_ID    : {ros_domain}" in result.stdout

@@ -4,23 +4,20 @@ bad values refused with the reason, clear errors for what is not there."""
 
 from __future__ import annotations
 
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 import yaml
 
-from pliant_orchestrator.scenario import NodeSpec, project_root
-from pliant_orchestrator.testing import Graph
+from pliant_orchestrator.scenario import NodeSpec
+from pliant_orchestrator.testing import Graph, run_pliant
 
 pytestmark = pytest.mark.graph
 ROOT = Path(__file__).resolve().parents[2]
 
 
 def pliant(graph: Graph, *args: str) -> tuple[int, str, str]:
-    res = subprocess.run([sys.executable, "-m", "pliant_orchestrator.cli", *args, "--domain-id", str(graph.domain_id)],
-                         cwd=project_root(), capture_output=True, text=True, timeout=120, check=False)
+    res = run_pliant([*args, "--domain-id", str(graph.domain_id)], timeout=120)
     return res.returncode, res.stdout, res.stderr
 
 

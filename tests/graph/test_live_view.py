@@ -23,7 +23,7 @@ from std_msgs.msg import Float64, String
 from pliant_bag.types import typestore
 from pliant_core.contract import load_contract
 from pliant_orchestrator.scenario import project_root
-from pliant_orchestrator.testing import Graph, contract_qos, wait_until
+from pliant_orchestrator.testing import Graph, contract_qos, run_pliant, wait_until
 
 pytestmark = pytest.mark.graph
 
@@ -209,9 +209,7 @@ def test_a_port_in_use_is_refused_before_anything_starts(tmp_path: Path) -> None
         s.bind(("127.0.0.1", 0))
         s.listen()
         port = s.getsockname()[1]
-        res = subprocess.run([sys.executable, "-m", "pliant_orchestrator.cli", "run", "--foxglove", str(port),
-                              "--run-dir", str(tmp_path / "run")], cwd=project_root(), capture_output=True,
-                             text=True, timeout=120, check=False)
+        res = run_pliant(["run", "--foxglove", str(port), "--run-dir", str(tmp_path / "run")], timeout=120)
     assert res.returncode == 2, res.stdout + res.stderr
     assert f"cannot listen on 127.0.0.1:{port}" in res.stderr and "choose another port" in res.stderr
     assert not (tmp_path / "run" / "logs").exists()

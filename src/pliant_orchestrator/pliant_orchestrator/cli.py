@@ -427,6 +427,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    import faulthandler
+    import signal
+
+    # `kill -USR1 PID` writes every thread's stack to stderr and the command goes on: the
+    # evidence of a hang, taken without stopping it (the test harness asks for it on timeout).
+    faulthandler.register(signal.SIGUSR1, all_threads=True)
     parser = build_parser()
     args, extra = parser.parse_known_args(argv)
     if extra:

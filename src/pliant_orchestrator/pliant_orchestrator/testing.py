@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import fcntl
 import os
+import signal
+import subprocess
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -233,17 +235,49 @@ def call_trigger(graph: Graph, name: str, timeout_s: float = 10.0) -> Any:
     return last[0]
 
 
-def run_cli(*args: str, timeout: float = 600) -> tuple[int, dict[str, Any], str]:
-    """``pliant`` with ``args`` (which name ``--run-dir``): exit code, summary.json, output."""
-    import json
-    import subprocess
+def _ask_for_stacks(proc: subprocess.Popen[str], fired: threading.Event) -> None:
+    fired.set()
+    proc.send_signal(signal.SIGUSR1)
+    time.sleep(3.0)
+    proc.kill()
+
+
+def hung(proc: subprocess.Popen[str], what: str, timeout: float, output: str = "") -> str:
+    """What to fail with when ``proc`` (a ``pliant`` command) outlived ``timeout``: it is asked
+    for its threads' stacks (SIGUSR1, which the command line registers), then killed; its
+    stacks and last output."""
+    try:
+        proc.send_signal(signal.SIGUSR1)
+        out, err = proc.communicate(timeout=3.0)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        out, err = proc.communicate()
+    text = output + (out or "") + (err or "")
+    return f"{what} still ran after {timeout:.0f} s; its stacks (on SIGUSR1) and last output:\n{text[-8000:]}"
+
+
+def run_pliant(args: list[str], timeout: float = 600, cwd: Path | None = None) -> subprocess.CompletedProcess[str]:
+    """``python -m pliant_orchestrator.cli`` with ``args``, its output captured; one that outlives
+    ``timeout`` fails the test with its stacks (:func:`hung`) instead of a bare timeout."""
     import sys
 
     from pliant_orchestrator.scenario import project_root
 
+    cmd = [sys.executable, "-m", "pliant_orchestrator.cli", *args]
+    proc = subprocess.Popen(cmd, cwd=cwd or project_root(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        out, err = proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        pytest.fail(hung(proc, f"pliant {' '.join(args)}", timeout))
+    return subprocess.CompletedProcess(cmd, proc.returncode, out, err)
+
+
+def run_cli(*args: str, timeout: float = 600) -> tuple[int, dict[str, Any], str]:
+    """``pliant`` with ``args`` (which name ``--run-dir``): exit code, summary.json, output."""
+    import json
+
     run_dir = Path(args[args.index("--run-dir") + 1])
-    res = subprocess.run([sys.executable, "-m", "pliant_orchestrator.cli", *args], cwd=project_root(),
-                         capture_output=True, text=True, timeout=timeout, check=False)
+    res = run_pliant(list(args), timeout)
     summary = json.loads((run_dir / "summary.json").read_text()) if (run_dir / "summary.json").exists() else {}
     return res.returncode, summary, res.stdout + res.stderr
 
@@ -290,8 +324,6 @@ def run_with_kills(tmp_path: Path, domain: int, scenario_name: str, kills: list[
     order — each after the previous kill, on the first console line its ``when`` accepts.
     Returns (exit code, summary.json, console output); asserts every kill happened."""
     import json
-    import signal
-    import subprocess
     import sys
 
     import yaml
@@ -314,6 +346,10 @@ def run_with_kills(tmp_path: Path, domain: int, scenario_name: str, kills: list[
     proc = subprocess.Popen(args, cwd=root, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     lines: list[str] = []
     todo = list(kills)
+    fired = threading.Event()
+    overdue = threading.Timer(600.0, _ask_for_stacks, (proc, fired))  # a hung run would block the read below
+    overdue.daemon = True
+    overdue.start()
     try:
         assert proc.stdout is not None
         for line in proc.stdout:
@@ -324,11 +360,15 @@ def run_with_kills(tmp_path: Path, domain: int, scenario_name: str, kills: list[
                 assert len(pids) == 1, f"one {k.label} on domain {domain}: {pids}"
                 os.kill(pids[0], signal.SIGKILL)
                 k.line = line.strip()
-        code = proc.wait(timeout=600)
+        code = proc.wait()
     finally:
+        overdue.cancel()
         if proc.poll() is None:
             proc.kill()
     out = "".join(lines)
+    if fired.is_set():
+        pytest.fail(f"pliant run {scenario_name} still ran after 600 s; its stacks (on SIGUSR1) and last "
+                    f"output:\n{out[-8000:]}")
     assert not todo, f"never killed {[k.label for k in todo]}:\n{out[-3000:]}"
     summary = json.loads((run_dir / "summary.json").read_text()) if (run_dir / "summary.json").exists() else {}
     return code, summary, out
