@@ -86,6 +86,9 @@ def test_a_respawned_ekf_reacquires_the_tip_and_the_needle_waits_for_it(tmp_path
     # every later pose and the needle went on blind to 44.7 mm from the target, "OK".
     summary, _, _ = run_killing(tmp_path, ros_domain, "needle_ekf", 0.025)
     assert summary["metrics"]["ekf_reinitialized"] >= 1, "the new filter re-initialised on the measurements"
+    # Its noise estimate once learnt its own 2 mm start uncertainty (σ̂ at the 0.05 mm floor):
+    # NEES 16–84 and a 1.09 mm miss; 5.5–11.7 in 8 runs with two busy loops since.
+    assert summary["metrics"]["nees_mean"] < 25.0, summary["metrics"]
     log = (tmp_path / "run" / "logs" / "needle_ekf.log").read_text()
     assert log.index("re-initialised on the measurement") < log.rindex("track confirmed")
     # While the new filter was not confirmed there was no estimate: the controller held the needle.
