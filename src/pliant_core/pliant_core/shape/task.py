@@ -47,17 +47,18 @@ PLANNER_PARAMS: dict[str, Param] = {
     "task_duration_s": Param(10.0, "sim time after which the task is reported complete, s", 0.1, 1e6),
 }
 
+_GAINS = FingerGains()  # the finger law's defaults, in one place
 CONTROLLER_PARAMS: dict[str, Param] = {
     "control_mode": Param("robust", "pi | pd | robust (PI + robust term) | position (position-based)",
                           choices=MODES),
     "control_rate_hz": Param(100.0, "largest control rate, in the measurements' own time: one answered per 1/rate, Hz",
                              1.0, 10000.0),
-    "kp": Param(60.0, "position gain, N/m", 0.0, 1e7),
-    "ki": Param(150.0, "integral gain, N/(m·s)", 0.0, 1e7),
-    "kd": Param(3.0, "damping gain, N·s/m", 0.0, 1e6),
-    "rho": Param(0.05, "robust term magnitude, N", 0.0, 1e4),
-    "epsilon": Param(0.002, "robust term boundary layer, m", 1e-9, 1.0),
-    "integral_limit": Param(5.0, "largest integral contribution, N", 1e-6, 1e5),
+    "kp": Param(_GAINS.kp, "position gain, N/m", 0.0, 1e7),
+    "ki": Param(_GAINS.ki, "integral gain, N/(m·s)", 0.0, 1e7),
+    "kd": Param(_GAINS.kd, "damping gain, N·s/m", 0.0, 1e6),
+    "rho": Param(_GAINS.rho, "robust term magnitude, N", 0.0, 1e4),
+    "epsilon": Param(_GAINS.epsilon, "robust term boundary layer, m", 1e-9, 1.0),
+    "integral_limit": Param(_GAINS.integral_limit, "largest integral contribution, N", 1e-6, 1e5),
     "feedforward": Param(True, "add the model's static contact forces for the desired contacts"),
     "model_stiffness_scale": PLANNER_PARAMS["model_stiffness_scale"],
     "fingers": Param([-1], "finger ids this controller drives ([-1] = all)"),
