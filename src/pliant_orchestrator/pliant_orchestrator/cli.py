@@ -427,12 +427,6 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    import faulthandler
-    import signal
-
-    # `kill -USR1 PID` writes every thread's stack to stderr and the command goes on: the
-    # evidence of a hang, taken without stopping it (the test harness asks for it on timeout).
-    faulthandler.register(signal.SIGUSR1, all_threads=True)
     parser = build_parser()
     args, extra = parser.parse_known_args(argv)
     if extra:
@@ -445,4 +439,10 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
+    import faulthandler
+    import signal
+
+    # `kill -USR1 PID` writes every thread's stack to stderr and the command goes on: the
+    # evidence of a hang, taken without stopping it (the test harness asks for it on timeout).
+    faulthandler.register(signal.SIGUSR1, all_threads=True)
     sys.exit(main())
