@@ -13,6 +13,7 @@ not depend on it: a lab's driver may add topics of its own)."""
 
 from __future__ import annotations
 
+import faulthandler
 import json
 import math
 import os
@@ -69,6 +70,9 @@ class RunOptions:
     ends_run: bool = False  # with only: this host judges the end and announces it
     run_id: str = ""  # "" = a new one (a run on one host) or, with only, one all hosts derive alike
     external_grace_s: float = 3.0  # an external node may vanish / fall silent this long before the run fails
+
+
+MONITOR_CLOSE_HARD_S = 30.0  # s: a monitor teardown still stuck then ends the process (see _Run._close_monitor)
 
 
 @dataclass
@@ -220,7 +224,10 @@ class _Run:
             self._stop()
             for s, handler in previous.items():
                 signal.signal(s, handler)
-        return self._judge()
+        result = self._judge()
+        self._close_monitor()  # after the summary: a hung DDS teardown must not cost the results
+        result.clean_teardown = self.clean_teardown
+        return result
 
     def _see_externals(self) -> None:
         """What was seen of the other hosts' nodes, once: at the end, or when the run ended early."""
@@ -298,9 +305,26 @@ class _Run:
         self.metrics = monitor.flat_metrics() if monitor is not None else {}
         self.device_status = dict(monitor.device_status) if monitor is not None else {}
         self.metrics.update(final_bag_counts(self.procs))
-        if monitor is not None and not monitor.close():
-            self.clean_teardown = False
-            self.say("the orchestrator's DDS participant did not close within 10 s: left to the process exit")
+
+    def _close_monitor(self) -> None:
+        """Close the orchestrator's DDS participant, bounded twice.
+
+        ``GraphMonitor.close`` gives up after 10 s, but only if this thread gets the GIL
+        back: a Fast DDS deadlock inside an rclpy call that holds it (the participant's
+        teardown just after every node's exit) would outlast that bound. So faulthandler's
+        own C thread, which needs no GIL, bounds it as well: past ``MONITOR_CLOSE_HARD_S`` it
+        writes every thread's stack to stderr and ends the process (exit 1). The summary is
+        written before either can happen."""
+        monitor = self.monitor
+        if monitor is None:
+            return
+        faulthandler.dump_traceback_later(MONITOR_CLOSE_HARD_S, exit=True)
+        try:
+            if not monitor.close(timeout_s=10.0):
+                self.clean_teardown = False
+                self.say("the orchestrator's DDS participant did not close within 10 s: left to the process exit")
+        finally:
+            faulthandler.cancel_dump_traceback_later()
 
     def _judge(self) -> RunResult:
         """Figures, the contract audit, the exit codes and the expectations; summary.json."""
