@@ -318,13 +318,18 @@ class _Run:
         monitor = self.monitor
         if monitor is None:
             return
-        faulthandler.dump_traceback_later(MONITOR_CLOSE_HARD_S, exit=True)
+        try:  # the process's own stderr: a caller may have replaced sys.stderr by one without a descriptor
+            faulthandler.dump_traceback_later(MONITOR_CLOSE_HARD_S, exit=True, file=sys.__stderr__ or sys.stderr)
+            armed = True
+        except (OSError, ValueError, RuntimeError, AttributeError):  # no stderr at all: the 10 s bound alone
+            armed = False
         try:
             if not monitor.close(timeout_s=10.0):
                 self.clean_teardown = False
                 self.say("the orchestrator's DDS participant did not close within 10 s: left to the process exit")
         finally:
-            faulthandler.cancel_dump_traceback_later()
+            if armed:
+                faulthandler.cancel_dump_traceback_later()
 
     def _judge(self) -> RunResult:
         """Figures, the contract audit, the exit codes and the expectations; summary.json."""
