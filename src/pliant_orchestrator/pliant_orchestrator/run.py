@@ -393,5 +393,4 @@ class _Run:
         rundir.write_summary(run_dir, summary)
         for line in format_summary(summary, run_dir).splitlines():
             say(line)
-        return RunResult(ok=ok, exit_code=exit_code, reason=reason, summary=summary,
-                         clean_teardown=self.clean_teardown)
+        return RunResult(ok=ok, exit_code=exit_code, reason=reason, summary=summary)  # teardown: execute()
