@@ -324,13 +324,13 @@ topics:
   - id: needle_tip_truth
     name: needle/tip_truth
     type: geometry_msgs/msg/PoseStamped
-    qos: {reliability: reliable, durability: volatile, depth: 100}
+    qos: {reliability: reliable, durability: transient_local, depth: 1000}
     units: "m; orientation = tip frame (z = needle axis)"
     frame: "world"
     rate_hz: 100
     publishers: [needle_actuator]
     subscribers: [magnetic_tracker, needle_monitor, recorder, task_markers]
-    description: "Simulation only: the true tip pose. Reliable: needle_monitor judges every estimate against the truth at its stamp (best effort, depth 5, lost samples under load and paired estimates with older truth)."
+    description: "Simulation only: the true tip pose. Reliable: needle_monitor judges every estimate against the truth at its stamp (best effort, depth 5, lost samples under load and paired estimates with older truth). Transient local, the last 10 s at 100 Hz: a subscriber matched late (discovery under load once took 2.6 s for one pair of processes while the needle moved) still gets the truth from the start."
 
   - id: tracker_pose
     name: tracker/pose

@@ -57,11 +57,14 @@ def publisher(node: Node, topic_id: str) -> Publisher:
 
 
 def subscription(node: Node, topic_id: str, callback: Callable[[Any], None], *, raw: bool = False,
-                 namespace: str | None = None, latest_only: bool = False, **kwargs: Any) -> Subscription:
+                 namespace: str | None = None, latest_only: bool = False, volatile: bool = False,
+                 **kwargs: Any) -> Subscription:
     """``namespace``: read a relative topic in another namespace (e.g. another node's port).
     ``latest_only``: keep only the newest sample (history depth 1) — a controller answering
     states never works through a backlog of old ones after a stall; the rest of the contract's
-    QoS is kept."""
+    QoS is kept. ``volatile``: ask a transient-local topic for no history — for a node that
+    needs only what comes from now on (a late or respawned one would first work through the
+    publisher's kept samples)."""
     spec = topic(topic_id)
     name = spec.name
     if namespace is not None and not name.startswith("/"):
@@ -69,6 +72,8 @@ def subscription(node: Node, topic_id: str, callback: Callable[[Any], None], *, 
     qos = qos_profile(spec.qos)
     if latest_only:
         qos.depth = 1
+    if volatile:
+        qos.durability = DurabilityPolicy.VOLATILE
     return node.create_subscription(message_class(spec.type), name, callback, qos, raw=raw, **kwargs)
 
 

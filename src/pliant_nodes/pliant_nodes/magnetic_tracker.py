@@ -51,7 +51,9 @@ class MagneticTracker(PliantNode):
         self.pub_pose = publisher(self, "tracker_pose")
         self.pub_status = publisher(self, "tracker_status")
         if self.device.needs_truth:
-            self.sub = subscription(self, "needle_tip_truth", self.on_truth)
+            # The tracker samples the truth as it is now: no history (a respawned tracker would
+            # first sample the actuator's last 10 s of it).
+            self.sub = subscription(self, "needle_tip_truth", self.on_truth, volatile=True)
         self.timer = self.create_timer(1.0 / self.p.rate_hz, self.tick)
         self.release = self.create_timer(0.002, self.publish_due) if self.latency > 0 else None
         self.get_logger().info(f"magnetic tracker ({self.backend}) at {self.p.rate_hz:g} Hz")

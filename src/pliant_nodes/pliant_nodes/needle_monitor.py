@@ -10,7 +10,9 @@ Each estimate is judged against the truth at its own stamp: it waits until the t
 that stamp has arrived (the topics come from different processes, and under a backlog the
 estimate can overtake the truth it is about), and is not judged where no two truth samples
 at most ``truth_gap_s`` apart surround its stamp (``ekf_estimates_unjudged`` counts those: a
-gap in the truth is not an EKF error). For the same reason the final tip error waits,
+gap in the truth is not an EKF error). The truth topic keeps its last 10 s for late
+subscribers (transient local): a loaded run's monitor once matched the actuator 2.6 s after the
+needle began to move, and 178 estimates went unjudged. For the same reason the final tip error waits,
 after the controller's completion, until this node's own joint states show the stage at rest
 and its truth has come up to that time and to the newest estimate (at most ``settle_timeout_s``
 of wall time; then it judges with what it has and says so): with 100 Hz truth and joint states
