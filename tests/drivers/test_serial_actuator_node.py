@@ -30,9 +30,14 @@ def device() -> Iterator[ActuatorEmulator]:
 def test_serial_backend_moves_and_a_fault_stops_it_without_a_crash(graph: Graph, device: ActuatorEmulator) -> None:
     joints = graph.collect(JointState, "/needle/joint_states", contract_qos("needle_joint_states"))
     status = graph.collect(DiagnosticStatus, "/needle/actuator_status", contract_qos("needle_actuator_status"))
+    # The emulator is a thread of this test process, which also spins the listener and
+    # publishes the commands: with two busy loops on two cores its reply to the first V once
+    # took longer than 0.2 s (1 of 10 loaded runs; the device latched a fault and every command
+    # after was refused). It gets 0.5 s, as in the scenario test below; the timeout itself is
+    # tested against the emulator staying silent (test_serial_actuator.py).
     proc = graph.start(NodeSpec(name="needle_actuator", package="pliant_nodes", executable="needle_actuator",
                                 parameters={"backend": "serial", "serial_port": device.path, "publish_clock": False,
-                                            "rate_hz": 50.0, "publish_rate_hz": 25.0, "reply_timeout_s": 0.2}))
+                                            "rate_hz": 50.0, "publish_rate_hz": 25.0, "reply_timeout_s": 0.5}))
     graph.wait_for(joints, 1, timeout_s=20)
     assert device.commands[:2] == ["DIS", "EN"], "enabled after configuration, from rest"
     cmd = graph.publisher(JointState, "/needle/command", contract_qos("needle_command"))
