@@ -4,8 +4,9 @@ In one run on this machine, side by side:
 
 1. the raw hop: a JointState of 6 fingers (what the loops carry) echoed by a second process
    (raw bytes back, no conversion), one-way time = round trip / 2, 2,000 samples at 200 Hz;
-   and the same fan-out as each loop without nodes: as many echo processes as the loop has
-   processes answering each state, at 100 Hz (``ovh/fan``);
+   and the same fan-out as each loop without the nodes' work: as many echo processes as the
+   loop has processes answering each state, each with as many echoing nodes as the loop's
+   processes hold (a container's 9), at 100 Hz (``ovh/fan``);
 2. each closed loop as a real graph run (``pliant run``), free-running at 1.0x: the loop
    latency deformable_sim measures (wall time from publishing a finger state to receiving the
    command that answers it), the achieved real-time factor, the busiest node's CPU and the
@@ -66,12 +67,15 @@ from rclpy.experimental import EventsExecutor
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 rclpy.init(domain_id=int(sys.argv[1]))
-node = Node("bench_echo")
 qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
-pub = node.create_publisher(JointState, "/bench/back" + sys.argv[2], qos)
-node.create_subscription(JointState, "/bench/out", lambda raw: pub.publish(raw), qos, raw=True)
 ex = EventsExecutor()
-ex.add_node(node)
+# argv[3] nodes in this process, each with its own subscription and publisher, as a container's
+# controllers have: each answers every message.
+for j in range(int(sys.argv[3])):
+    node = Node(f"bench_echo_{j}")
+    pub = node.create_publisher(JointState, "/bench/back" + sys.argv[2], qos)
+    node.create_subscription(JointState, "/bench/out", lambda raw, pub=pub: pub.publish(raw), qos, raw=True)
+    ex.add_node(node)
 try:
     while rclpy.ok():
         ex.spin_once(timeout_sec=0.1)
@@ -80,11 +84,13 @@ except Exception:  # terminated by the benchmark: the context is shut down under
 """
 
 
-def raw_hop(domain: int, n: int = 2000, echoers: int = 1, period_s: float = 0.005) -> dict[str, float]:
+def raw_hop(domain: int, n: int = 2000, echoers: int = 1, period_s: float = 0.005,
+            per_process: int = 1) -> dict[str, float]:
     """One-way latency of a 6-finger JointState between two processes, s (half the round trip).
 
     With ``echoers`` > 1, that many processes echo each message, as that many controller
-    processes answer each finger state: every reply is a sample.
+    processes answer each finger state, and with ``per_process`` > 1 each of them holds that
+    many echoing nodes, as a container does: every reply is a sample.
     """
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
@@ -95,7 +101,9 @@ def raw_hop(domain: int, n: int = 2000, echoers: int = 1, period_s: float = 0.00
     from pliant_core.pacing import LoopLatency
 
     env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
-    echoes = [subprocess.Popen([sys.executable, "-c", ECHO, str(domain), str(i)], env=env) for i in range(echoers)]
+    echoes = [subprocess.Popen([sys.executable, "-c", ECHO, str(domain), str(i), str(per_process)], env=env)
+              for i in range(echoers)]
+    replies = echoers * per_process
     ctx = rclpy.Context()
     rclpy.init(context=ctx, domain_id=domain, args=[])
     node = Node("bench_hop", context=ctx)
@@ -112,7 +120,7 @@ def raw_hop(domain: int, n: int = 2000, echoers: int = 1, period_s: float = 0.00
             return
         rtt.append(time.perf_counter() - t0)
         answers[k] = answers.get(k, 0) + 1
-        if answers[k] == echoers:
+        if answers[k] == replies:
             del sent[k], answers[k]
 
     for i in range(echoers):
@@ -122,14 +130,14 @@ def raw_hop(domain: int, n: int = 2000, echoers: int = 1, period_s: float = 0.00
     names = [f"finger_{k}/{a}" for k in range(6) for a in "xy"]
     try:
         deadline = time.monotonic() + 20.0
-        while pub.get_subscription_count() < echoers or \
-                any(node.count_publishers(f"/bench/back{i}") == 0 for i in range(echoers)):
+        while pub.get_subscription_count() < replies or \
+                any(node.count_publishers(f"/bench/back{i}") < per_process for i in range(echoers)):
             ex.spin_once(timeout_sec=0.05)
             if time.monotonic() > deadline:
                 raise RuntimeError("the echo processes were not discovered within 20 s")
         k = 0
         next_t = time.perf_counter()
-        while len(rtt) < n * echoers and k < 2 * n:
+        while len(rtt) < n * replies and k < 2 * n:
             now = time.perf_counter()
             if now >= next_t:
                 msg = JointState(name=names, position=[0.0] * 12, velocity=[0.0] * 12, effort=[0.0] * 12)
@@ -166,17 +174,26 @@ def graph_run(scenario: str, domain: int, executor: str, extra: list[str], tmp: 
     cpu = {name: n.get("cpu_core_fraction") for name, n in summary["nodes"].items()}
     busiest = max((v, k) for k, v in cpu.items() if v is not None) if any(cpu.values()) else (None, "")
     failed = [f"{e['metric']}={e['value']}" for e in summary.get("expectations", []) if not e["ok"]]
-    # The processes that answer each finger state (a container counts once).
-    answering = {n["pids"][0] for name, n in summary["nodes"].items() if "finger_controller" in name and n.get("pids")}
+    # The processes that answer each finger state (a container counts once), and their nodes.
+    answering_nodes = [n["pids"][0] for name, n in summary["nodes"].items()
+                       if "finger_controller" in name and n.get("pids")]
+    answering = set(answering_nodes)
     return {"ok": summary["ok"], "p50_s": m.get("loop_latency_p50_s"), "p99_s": m.get("loop_latency_p99_s"),
             "rtf": m.get("sim_real_time_factor"), "cpu_max_core": busiest[0], "cpu_max_node": busiest[1],
             "cpu_orchestrator": summary.get("orchestrator_cpu_core_fraction"), "nodes": len(cpu),
             "goal": ", ".join(failed) or "met", "wall_s": wall, "period_s": PERIODS.get(scenario, PERIOD_S),
-            "answering_processes": len(answering)}
+            "answering_processes": len(answering),
+            "nodes_per_process": -(-len(answering_nodes) // len(answering)) if answering else 0}
 
 
 def fmt(v: Any, scale: float = 1.0, spec: str = ".2f") -> str:
     return "—" if v is None else format(v * scale, spec)
+
+
+def layout(r: dict[str, Any]) -> str:
+    """The answering processes, and their nodes each where a process holds more than one: 4x9."""
+    count, per = r.get("answering_processes", 0), r.get("nodes_per_process", 0)
+    return f"{count}x{per}" if per > 1 else str(count)
 
 
 def main(argv: list[str]) -> int:
@@ -223,17 +240,20 @@ def main(argv: list[str]) -> int:
             results[label] = graph_run(scenario, base + 1 + i, executor, extra, Path(tmp))
             results[label]["overhead_ratio"] = overhead_ratio(results[label], scenario, hop["p50_s"])
             results[label]["scenario"] = scenario
-    # The same fan-out without nodes: as many echo processes as each loop has answering
-    # processes, at the loops' 100 Hz. On two cores most of a many-process loop's latency is
-    # the processes waiting for a core, which the two-process hop does not see.
-    fan: dict[int, dict[str, float]] = {}
-    for count in sorted({r.get("answering_processes", 0) for r in results.values()} - {0, 1}):
-        print(f"raw fan-out: each JointState echoed by {count} processes at 100 Hz ...", flush=True)
-        fan[count] = raw_hop(base + len(cases) + 1 + count, n=1000, echoers=count, period_s=PERIOD_S)
-        print(f"  one-way p50 {fan[count]['p50_s'] * 1e3:.3f} ms, p99 {fan[count]['p99_s'] * 1e3:.3f} ms")
-    fan[1] = hop
+    # The same fan-out without the nodes' work: as many echo processes as each loop has
+    # answering processes, each with as many echoing nodes as the loop's have (9 in a
+    # container), at the loops' 100 Hz. On two cores most of a many-process loop's latency is
+    # the processes waiting for a core, and a container's nodes answer one after another:
+    # neither is seen by the two-process hop.
+    fan: dict[tuple[int, int], dict[str, float]] = {(1, 1): hop}
+    layouts = {(r.get("answering_processes", 0), r.get("nodes_per_process", 0)) for r in results.values()}
+    for count, per in sorted(layouts - {(0, 0), (1, 1)}):
+        print(f"raw fan-out: each JointState echoed by {count} processes of {per} node(s) at 100 Hz ...", flush=True)
+        fan[count, per] = raw_hop(base + len(cases) + 1 + len(fan), n=1000, echoers=count, period_s=PERIOD_S,
+                                  per_process=per)
+        print(f"  one-way p50 {fan[count, per]['p50_s'] * 1e3:.3f} ms, p99 {fan[count, per]['p99_s'] * 1e3:.3f} ms")
     for r in results.values():
-        f_hop = fan.get(r.get("answering_processes", 0))
+        f_hop = fan.get((r.get("answering_processes", 0), r.get("nodes_per_process", 0)))
         r["fanout_ratio"] = None if f_hop is None else overhead_ratio(r, r["scenario"], f_hop["p50_s"])
     print()
     head = (f"{'loop':<36} {'p50 ms':>7} {'p99 ms':>7} {'p99/T':>6} {'procs':>5} {'ovh/hops':>8} {'ovh/fan':>7} "
@@ -247,17 +267,20 @@ def main(argv: list[str]) -> int:
         ratio = None if r["p99_s"] is None else r["p99_s"] / r["period_s"]
         cpu, orch = fmt(r["cpu_max_core"], 100, ".0f"), fmt(r["cpu_orchestrator"], 100, ".0f")
         print(f"{label:<36} {fmt(r['p50_s'], 1e3):>7} {fmt(r['p99_s'], 1e3):>7} {fmt(ratio, 1, '.2f'):>6} "
-              f"{r.get('answering_processes', 0):>5} {fmt(r.get('overhead_ratio'), 1, '.1f'):>8} "
+              f"{layout(r):>5} {fmt(r.get('overhead_ratio'), 1, '.1f'):>8} "
               f"{fmt(r.get('fanout_ratio'), 1, '.1f'):>7} {fmt(r['rtf']):>5} {cpu:>7}% {orch:>5}%  {r['goal']}")
     print(f"raw hop one-way p99 {hop['p99_s'] * 1e3:.3f} ms; goal p99 ≤ 2 control periods "
           f"(finger loops {2 * PERIOD_S * 1e3:.0f} ms, needle {2 * PERIODS['needle_insertion'] * 1e3:.0f} ms); "
-          "p99/T = p99 over one period; procs = the processes answering each state; ovh/hops = a finger loop's "
+          "p99/T = p99 over one period; procs = the processes answering each state (x the nodes in each); "
+          "ovh/hops = a finger loop's "
           "p50 over its two raw hops (goal ≤ 2; the needle's sim-time latency moves in 10 ms steps: not rated); "
-          "ovh/fan = the same over two raw hops with as many echo processes as the loop has answering")
+          "ovh/fan = the same over two raw hops of the loop's own fan-out: as many echo processes, each with "
+          "as many echoing nodes, as the loop has answering")
     line = {"raw_hop_p50_s": hop["p50_s"], "raw_hop_p99_s": hop["p99_s"],
-            "raw_fanout_hop_p50_s": {str(c): h["p50_s"] for c, h in sorted(fan.items())},
+            "raw_fanout_hop_p50_s": {f"{c}x{per}": h["p50_s"] for (c, per), h in sorted(fan.items())},
             "loops": {k: {f: v.get(f) for f in ("p50_s", "p99_s", "period_s", "rtf", "cpu_max_core", "overhead_ratio",
-                                                "answering_processes", "fanout_ratio", "ok")}
+                                                "answering_processes", "nodes_per_process", "fanout_ratio",
+                                                "ok")}
                       for k, v in results.items()}}
     print(json.dumps(line))
     return 0 if all(r.get("ok") for r in results.values()) else 1
