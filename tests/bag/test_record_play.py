@@ -119,6 +119,33 @@ def test_recorder_takes_what_is_queued_before_it_closes(graph: Graph, tmp_path: 
     assert got == list(range(got[0], first_burst + 900)), "nothing lost before it either"
 
 
+def test_recorder_says_bag_ready_once_each_ready_topic_is_in_the_bag(graph: Graph, tmp_path: Path) -> None:
+    # The orchestrator resumes a paused simulator only on this word: a loaded run's recorder
+    # once matched the simulator 2.8 s after the resume, and its bag lacked the run's start.
+    from diagnostic_msgs.msg import DiagnosticStatus
+
+    from pliant_orchestrator.testing import contract_qos
+
+    metrics = graph.collect(DiagnosticStatus, "/pliant/metrics", contract_qos("run_metrics"))
+    qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+    first, second = (graph.node.create_publisher(Header, f"/ready/{n}", qos) for n in ("first", "second"))
+    rec = graph.start(recorder(tmp_path / "bag", topics="/ready/first,/ready/second,/other",
+                               ready_topics="/ready/first,/ready/second,/not/recorded"))
+
+    def said() -> list[float]:
+        return [float(kv.value) for m in list(metrics) if m.name == "/recorder" for kv in m.values
+                if kv.key == "bag_ready"]
+
+    assert wait_until(lambda: first.get_subscription_count() >= 1 and second.get_subscription_count() >= 1, 20)
+    first.publish(Header(frame_id="1"))
+    assert not wait_until(lambda: bool(said()), 1.5), "one ready topic has no message yet"
+    second.publish(Header(frame_id="2"))
+    assert wait_until(lambda: said() == [1.0], 15), "bag_ready once both are in (an unrecorded one is not waited for)"
+    rec.send(signal.SIGINT)
+    assert ended(rec, 15) == 0
+    assert beats(tmp_path / "bag", "/ready/first") == [1] and beats(tmp_path / "bag", "/ready/second") == [2]
+
+
 def committed(bag: Path) -> int:
     """Messages committed so far in a sqlite3 bag being written (read only, as another reader)."""
     total = 0

@@ -25,6 +25,7 @@ class FakeMonitor:
     last_seen: dict[str, float] = field(default_factory=dict)
     new_data: threading.Event = field(default_factory=threading.Event)
     elsewhere: tuple[str, bool, str] | None = None
+    metrics: dict[str, float] = field(default_factory=lambda: {"rms": 0.5})
 
     def node_names(self) -> set[str]:
         return set(self.nodes)
@@ -36,7 +37,7 @@ class FakeMonitor:
         return self.topics.get(name, 0)
 
     def flat_metrics(self) -> dict[str, float]:
-        return {"rms": 0.5}
+        return dict(self.metrics)
 
     def completed(self, node_fqn: str) -> tuple[bool, str] | None:
         return self.done.get(node_fqn)
@@ -82,14 +83,14 @@ def scenario(*nodes: NodeSpec, end: EndSpec | None = None, ready_timeout_s: floa
 
 
 def make(*nodes: NodeSpec, end: EndSpec | None = None, ready_topics: list[tuple[str, str]] | None = None,
-         stopped: int | None = None, hosts: Hosts | None = None,
-         ready_timeout_s: float = 10.0) -> tuple[Supervisor, FakeMonitor, list[FakeProcess], list[str]]:
+         stopped: int | None = None, hosts: Hosts | None = None, ready_timeout_s: float = 10.0,
+         ready_metrics: tuple[str, ...] = ()) -> tuple[Supervisor, FakeMonitor, list[FakeProcess], list[str]]:
     procs = [FakeProcess(n) for n in nodes]
     monitor = FakeMonitor()
     said: list[str] = []
     sup = Supervisor(scenario(*nodes, end=end, ready_timeout_s=ready_timeout_s), procs, monitor, say=said.append,
                      t_start=100.0, ready_topics=ready_topics or [], domain_id=7, hosts=hosts,
-                     stopped=lambda: stopped)
+                     stopped=lambda: stopped, ready_metrics=ready_metrics)
     return sup, monitor, procs, said
 
 
@@ -117,6 +118,25 @@ def test_not_ready_in_time_names_what_was_missing() -> None:
     assert sup.step(109.9) is None
     with pytest.raises(LaunchError, match=r"not ready after 10 s — nodes not in the graph: /b; "
                                           r"topics without messages: /object/state \(object_state\)"):
+        sup.step(110.1)
+
+
+def test_a_recording_run_is_ready_only_once_the_bag_holds_every_ready_topic() -> None:
+    # A loaded run's recorder matched the simulator 2.8 s after its resume: the bag lacked the
+    # state the planner planned from, and its replay planned something else.
+    readied: list[float] = []
+    sup, monitor, _, _ = make(A, ready_topics=[("object_state", "/object/state")], ready_metrics=("bag_ready",))
+    sup.on_ready = lambda: readied.append(1.0)
+    monitor.nodes, monitor.topics["/object/state"] = {"/a"}, 1
+    assert sup.step(101.0) is None and sup.phase is Phase.STARTING and not readied  # no word from the recorder
+    monitor.metrics["bag_ready"] = 0.0
+    assert sup.step(101.5) is None and sup.phase is Phase.STARTING
+    monitor.metrics["bag_ready"] = 1.0
+    assert sup.step(102.0) is None and sup.phase is Phase.RUNNING and readied == [1.0]
+    sup, monitor, _, _ = make(A, ready_metrics=("bag_ready",), ready_timeout_s=10.0)
+    monitor.nodes = {"/a"}
+    with pytest.raises(LaunchError, match=r"not ready after 10 s — not yet 1: bag_ready \(bag_ready: the recorder "
+                                          r"has not had a message on every ready topic"):
         sup.step(110.1)
 
 

@@ -24,7 +24,9 @@ Messages the middleware reports lost are counted per topic — apart from those 
 before the topic's first message, which were published before the recorder matched the
 publisher (see :mod:`pliant_bag.losses`); final counts are logged, stored in the bag (custom
 data ``pliant.counts``: recorded, lost, lost_before_first per topic) and published as run
-metrics.
+metrics. With ``ready_topics``, it says ``bag_ready`` 1 in its metrics once each of those topics
+has a message in the bag: the orchestrator holds a paused simulator until then, so the bag
+holds the run from sim time 0.
 """
 
 from __future__ import annotations
@@ -66,6 +68,8 @@ RECORDER_PARAMS: dict[str, Param] = {
     "split_duration_s": Param(0.0, "start a new file after this much time, s (0 = one file)", 0.0, 1e7),
     "take_batch": Param(200, "messages taken per callback beyond the executor's one, from what is already queued "
                         "on that topic (0 = one per executor wait, as rclpy does)", 0, 100000),
+    "ready_topics": Param("", "comma-separated topic names: metric bag_ready 1 once each has a message in the bag "
+                          "(the orchestrator holds a paused simulator until then)"),
 }
 
 
@@ -118,6 +122,13 @@ class Recorder(PliantNode):
         self.skipped: set[str] = set()
         self.closed = False
         self.subscribe_contract()
+        # The readiness topics this bag must hold from their first message on: once each has
+        # one, ``bag_ready`` (the orchestrator resumes a paused simulator only then — a loaded
+        # run's recorder once matched the simulator 2.8 s of wall time after its resume, and
+        # its bag lacked the state the planner planned from).
+        self.ready_wait = {t.strip() for t in p.ready_topics.split(",") if t.strip() and self.wanted(t.strip())}
+        self.ready_said = False
+        self._say_ready()
         self.scan_timer = self.create_timer(p.scan_period_s, self.scan)
         self.report_timer = self.create_timer(5.0, self.report)
         self.flush_timer = self.create_timer(1.0, self.writer.flush)
@@ -196,11 +207,19 @@ class Recorder(PliantNode):
     def lost_callback(self, topic: str) -> Callable[[Any], None]:
         return lambda info: self.on_lost(topic, info)
 
+    def _say_ready(self) -> None:
+        if not self.ready_wait and not self.ready_said:
+            self.ready_said = True
+            self.publish_metrics({"bag_ready": 1.0})
+
     def on_message(self, topic: str, data: bytes, info: dict[str, Any] | None = None) -> None:
         if self.closed:
             return
         if topic in self.pending:
             self.writer.add(topic, *self.pending.pop(topic))
+            if topic in self.ready_wait:
+                self.ready_wait.discard(topic)
+                self._say_ready()
         self.writer.write(topic, self.get_clock().now().nanoseconds, data)
         sequence = (info or {}).get("publication_sequence_number")
         self.losses.message(topic, int(sequence) if sequence else None)

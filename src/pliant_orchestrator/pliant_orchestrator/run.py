@@ -119,9 +119,13 @@ def with_recorder(scenario: Scenario, run_dir: Path, *, storage: str = "mcap") -
         raise ScenarioError(f"{run_dir / 'bag'} exists already: a bag is never overwritten (choose another run "
                             f"directory)")
     # A requested recording is part of the run: a recorder that fails fails the run.
+    # The readiness topics: the run becomes ready (and a paused simulator is resumed) only once
+    # the bag holds a message of each (the recorder's metric bag_ready).
+    ready = ",".join(name for _, name in scenario.ready_topics(load_contract()))
     spec = NodeSpec(name="recorder", package="pliant_bag", executable="recorder", required=True,
                     parameters={"output": str((run_dir / "bag").resolve()), "storage": str(rec.get("storage", storage)),
-                                "topics": ",".join(topics), "custom_data": json.dumps(custom)})
+                                "topics": ",".join(topics), "custom_data": json.dumps(custom),
+                                "ready_topics": ready})
     return dataclasses.replace(scenario, nodes=(spec, *scenario.nodes))
 
 
@@ -267,6 +271,7 @@ class _Run:
                       follower=bool(opts.only) and not opts.ends_run, grace_s=opts.external_grace_s)
         supervisor = Supervisor(scenario, procs, monitor, say=self.say, t_start=time.monotonic(),
                                 ready_topics=scenario.ready_topics(self.contract), domain_id=opts.domain_id,
+                                ready_metrics=("bag_ready",) if any(_is_recorder(p.spec) for p in procs) else (),
                                 progress_interval_s=opts.progress_interval_s, on_ready=self._on_ready,
                                 hosts=hosts, stopped=lambda: self.stop_signal)
         self.outcome = supervisor.run()

@@ -8,8 +8,10 @@ tested without a clock or a graph:
 - a process that exits is respawned after ``respawn_delay_s · 2^restarts`` while it has
   restarts left; otherwise a required one ends the run (not ok) and another is left out of
   readiness;
-- ready: every expected node in the graph and a message on every ready topic, within the
-  scenario's ``ready.timeout_s`` (else :class:`LaunchError`, naming what was missing);
+- ready: every expected node in the graph, a message on every ready topic and every
+  ``ready_metrics`` at 1 (a recording run: the recorder's ``bag_ready``, once its bag holds
+  each ready topic), within the scenario's ``ready.timeout_s`` (else :class:`LaunchError`,
+  naming what was missing);
 - running: the end rules in order — an external host lost, the run ended by another host,
   the ``on_complete`` nodes' verdicts, the ``duration_s`` reached (on the scenario's clock),
   the ``timeout_s`` of wall time; a progress line every ``progress_interval_s``;
@@ -148,13 +150,14 @@ class Supervisor:
                  say: Callable[[str], None], t_start: float, ready_topics: list[tuple[str, str]],
                  domain_id: int, progress_interval_s: float = 2.0,
                  on_ready: Callable[[], None] = lambda: None, hosts: Hosts | None = None,
-                 stopped: Callable[[], int | None] = lambda: None) -> None:
+                 stopped: Callable[[], int | None] = lambda: None, ready_metrics: Sequence[str] = ()) -> None:
         self.scenario = scenario
         self.procs = procs
         self.monitor = monitor
         self.say = say
         self.t_start = t_start
         self.ready_topics = ready_topics
+        self.ready_metrics = tuple(ready_metrics)  # metrics that must be 1 first (the recorder's bag_ready)
         self.domain_id = domain_id
         self.progress_interval_s = progress_interval_s
         self.on_ready = on_ready
@@ -240,7 +243,9 @@ class Supervisor:
     def _starting(self, now: float) -> None:
         missing = sorted(self.expected - self.monitor.node_names())
         silent = [f"{name} ({tid})" for tid, name in self.ready_topics if self.monitor.topic_count(name) == 0]
-        if not missing and not silent:
+        metrics = self.monitor.flat_metrics() if self.ready_metrics else {}
+        unmet = [m for m in self.ready_metrics if metrics.get(m) != 1.0]
+        if not missing and not silent and not unmet:
             self.ready_at = now
             self.phase = Phase.RUNNING
             live = f", topics {', '.join(n for _, n in self.ready_topics)} live" if self.ready_topics else ""
@@ -253,6 +258,9 @@ class Supervisor:
                     f"{m} (external: another host's)" if m in self.hosts.external else m for m in missing))
             if silent:
                 parts.append("topics without messages: " + ", ".join(silent))
+            if unmet:
+                parts.append("not yet 1: " + ", ".join(unmet) + " (bag_ready: the recorder has not had a message "
+                             "on every ready topic; see logs/recorder.log)")
             raise LaunchError(f"graph not ready after {self.scenario.ready.timeout_s:g} s — " + "; ".join(parts))
 
     def _running(self, now: float) -> tuple[bool, str] | None:
