@@ -51,7 +51,7 @@ from pliant_core.errors import ConfigError
 from pliant_core.params import Param
 from pliant_nodes.interfaces import message_class, qos_profile
 from pliant_nodes.params import declare_table
-from pliant_nodes.runtime import PliantNode, run, take_queued
+from pliant_nodes.runtime import PliantNode, name_patterns, run, take_queued
 
 RECORDER_PARAMS: dict[str, Param] = {
     "output": Param("", "bag directory to create (\"\" = <run dir>/bag, or ./bag_<time> outside a run)"),
@@ -103,7 +103,7 @@ class Recorder(PliantNode):
         except (ValueError, re.error) as exc:
             raise ConfigError(f"recorder: custom_data must be a JSON object and include/exclude valid regular "
                               f"expressions ({exc})") from None
-        self.explicit = {t.strip() for t in p.topics.split(",") if t.strip()}
+        self.explicit = set(name_patterns(p.topics))
         self.all_topics = p.all_topics
         self.contract = contract_matcher()
         self.depth = p.depth
@@ -126,7 +126,7 @@ class Recorder(PliantNode):
         # one, ``bag_ready`` (the orchestrator resumes a paused simulator only then — a loaded
         # run's recorder once matched the simulator 2.8 s of wall time after its resume, and
         # its bag lacked the state the planner planned from).
-        self.ready_wait = {t.strip() for t in p.ready_topics.split(",") if t.strip() and self.wanted(t.strip())}
+        self.ready_wait = {t for t in name_patterns(p.ready_topics) if self.wanted(t)}
         self.ready_said = False
         self._say_ready()
         self.scan_timer = self.create_timer(p.scan_period_s, self.scan)

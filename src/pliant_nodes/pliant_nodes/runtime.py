@@ -328,7 +328,8 @@ def take_queued(sub: Subscription, limit: int) -> Iterator[tuple[Any, Any]]:
 
 
 def name_patterns(text: str) -> list[str]:
-    """``/a,/b_*`` → ["/a", "/b_*"]: the allowed nodes of a ``commanders``-style parameter."""
+    """``/a,/b_*`` → ["/a", "/b_*"]: a comma-separated list parameter (a ``commanders``-style
+    one's allowed nodes, the recorder's topics), blanks dropped."""
     return [c.strip() for c in text.split(",") if c.strip()]
 
 
