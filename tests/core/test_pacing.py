@@ -173,3 +173,17 @@ def test_answer_gate_does_not_hand_out_a_gap_as_a_step() -> None:
     assert gate.answer(2.5) == 0.01, "a 1.41 s outage (a restarted simulator) is one period, not 1.41 s"
     assert gate.gaps == 1 and gate.last_gap_s == pytest.approx(1.41)
     assert gate.answer(2.51) == pytest.approx(0.01)
+
+
+def test_one_command_for_many_fingers_counts_for_each() -> None:
+    """heard_many (one command naming several fingers) holds sim time as heard() per finger:
+    the oldest finger decides, an older stamp never moves a finger back, NaN is ignored."""
+    p = Pacer(dt=0.01, real_time_factor=1.0, max_steps=1000, max_lag_s=0.05)
+    p.heard_many([0, 1, 2], 0.3, wall=0.0)
+    p.heard_many([1, 2], 0.1, wall=0.1)  # late and older: fingers 1 and 2 stay at 0.3
+    p.heard_many([0], math.nan, wall=0.1)
+    assert p.oldest_command(0.2) == pytest.approx(0.3)
+    p.heard_many([0, 1], 0.5, wall=0.2)
+    assert p.oldest_command(0.2) == pytest.approx(0.3), "finger 2 is still at 0.3"
+    p.heard_many(range(3), 0.6, wall=0.3)
+    assert p.oldest_command(0.3) == pytest.approx(0.6)

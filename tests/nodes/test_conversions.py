@@ -116,6 +116,9 @@ def test_finger_state_parses_by_field() -> None:
     ("msg", "message"),
     [
         (JointState(name=["finger_0/x", "finger_0/y"], position=[0.0, float("nan")]), "NaN"),
+        (JointState(name=["finger_0/x", "finger_0/y"], effort=[float("-inf"), 0.0]), "NaN or infinite"),
+        (JointState(name=["finger_0/x", "finger_0/y"], effort=[0.0, 2e4]), "effort 2e.04 beyond the sanity bound"),
+        (JointState(name=["finger_0/x", "finger_0/y"], position=[-1e300, 0.0]), "position 1e.300 beyond"),
         (JointState(name=["finger_0/x", "finger_0/y"], position=[0.0]), "2 names but 1 position"),
         (JointState(name=["finger_0/x"], position=[0.0]), r"missing finger_0/y"),
         (JointState(name=["finger_7/x", "finger_7/y"], position=[0.0, 0.0]), "finger 7 does not exist"),

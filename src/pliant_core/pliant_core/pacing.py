@@ -77,10 +77,19 @@ class Pacer:
 
     def heard(self, source: Hashable, stamp: float, wall: float) -> None:
         """A command from ``source`` computed from the measurement stamped ``stamp`` arrived."""
+        self.heard_many((source,), stamp, wall)
+
+    def heard_many(self, sources: Iterable[Hashable], stamp: float, wall: float) -> None:
+        """:meth:`heard` for each of ``sources``: one command for many fingers.
+
+        (36 calls of :meth:`heard` per command were a fifth of the simulator's time taking it.)
+        """
         if not math.isfinite(stamp):
             return
-        old = self._heard.get(source)
-        self._heard[source] = (max(stamp, old[0]) if old else stamp, wall)
+        heard = self._heard
+        for source in sources:
+            old = heard.get(source)
+            heard[source] = (stamp if old is None or stamp > old[0] else old[0], wall)
 
     def forget(self) -> None:
         """Drop every source (after a reset or when the fingers are re-placed)."""

@@ -173,11 +173,12 @@ def _field_values(msg: JointState | RawJointState, field: str, n_names: int, ind
     if len(values) != n_names:
         raise InputError(f"finger command: {n_names} names but {len(values)} {field} values")
     arr = values[index]
-    if not np.isfinite(arr).all():
-        raise InputError("finger command: NaN or infinite value")
     bound = FINGER_SANITY[field]
-    if arr.size and float(np.abs(arr).max()) > bound:
-        raise InputError(f"finger {field} {float(np.abs(arr).max()):.4g} beyond the sanity bound {bound:g}")
+    largest = float(np.abs(arr).max()) if arr.size else 0.0  # NaN when any value is NaN
+    if not largest <= bound:  # one test for both (this runs for every state and command)
+        if not np.isfinite(arr).all():
+            raise InputError("finger command: NaN or infinite value")
+        raise InputError(f"finger {field} {largest:.4g} beyond the sanity bound {bound:g}")
     return arr
 
 

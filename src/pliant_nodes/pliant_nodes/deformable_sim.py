@@ -331,8 +331,7 @@ class DeformableSim(PliantNode):
             stamp, wall = cv.seconds_from_stamp(msg.header.stamp), self.wall_s()
             self.lag_max = max(self.lag_max, self.sim.t - stamp)
             self.latency.answered(stamp, wall)
-            for i in ids:
-                self.pacer.heard(int(i), stamp, wall)
+            self.pacer.heard_many(ids, stamp, wall)
         except InputError as exc:
             # Rejected whole: the fingers keep their last safe command.
             self.rejected += 1
