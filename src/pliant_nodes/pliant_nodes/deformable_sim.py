@@ -219,8 +219,6 @@ class DeformableSim(PliantNode):
         self.last_publish = self.wall_s()
         stamp = self._stamp()
         h = cv.header(stamp, self.frame)
-        if self.pub_clock is not None:
-            self.pub_clock.publish(Clock(clock=stamp))
         # Topics nobody subscribes to (object/nodes without a recorder, say) are not built:
         # a PoseArray of every point each tick was a tenth of this node's time.
         if self.pub_boundary.get_subscription_count():
@@ -230,6 +228,10 @@ class DeformableSim(PliantNode):
             self.pub_boundary.publish(self.boundary_writer.serialize(stamp, boundary))
         if self.pub_nodes.get_subscription_count():
             self.pub_nodes.publish(cv.pose_array(self.sim.positions(), h))
+        # The closed loops' inputs last but one (the target point the pushing fingers answer,
+        # the finger states the shape controllers answer), the /clock of the step last: a
+        # controller takes its input before its clock message (it handled that first when the
+        # clock led), and this node has nothing left to do while the controllers answer.
         if self.sim.target_tri >= 0 and self.pub_target.get_subscription_count():
             self.pub_target.publish(cv.point_stamped(self.sim.target_position(), h))
         if self.sim.nf:
@@ -238,6 +240,8 @@ class DeformableSim(PliantNode):
             self.pub_fingers.publish(self.state_writer.serialize(
                 stamp, self.sim.finger_positions(), self.sim.finger_velocities(), self.sim.contact_forces()))
             self.latency.sent(cv.seconds_from_stamp(stamp), self.wall_s())
+        if self.pub_clock is not None:
+            self.pub_clock.publish(Clock(clock=stamp))
 
     def publish_markers(self) -> None:
         if not self.pub_markers.get_subscription_count():
