@@ -2,16 +2,18 @@
 
 In one run on this machine, side by side:
 
-1. the raw hop: a JointState of 6 fingers (what the loops carry) echoed by a second process
-   (raw bytes back, no conversion), one-way time = round trip / 2, 2,000 samples at 200 Hz;
-   and the same fan-out as each loop without the nodes' work: as many echo processes as the
-   loop has processes answering each state, each with as many echoing nodes as the loop's
-   processes hold (a container's 9), at 100 Hz (``ovh/fan``);
+1. the raw hop: a finger state as the loops carry it (a JointState of 36 fingers for the shape
+   loops, of 3 for the target loops) echoed by a second process at the controllers' 100 Hz,
+   raw bytes both ways and both processes on the EventsExecutor, one-way time = round trip /
+   2, 1,000 samples; and the same fan-out as each loop without the nodes' work: as many echo
+   processes as the loop has processes answering each state, each with as many echoing nodes
+   as the loop's processes hold (a container's 9) (``ovh/fan``);
 2. each closed loop as a real graph run (``pliant run``), free-running at 1.0x: the loop
    latency deformable_sim measures (wall time from publishing a finger state to receiving the
    command that answers it), the achieved real-time factor, the busiest node's CPU and the
-   orchestrator's, and the scenario's own goal — with every node on the EventsExecutor (the
-   default) and, for the decentralised loops, on the SingleThreadedExecutor for comparison;
+   orchestrator's, and the scenario's own goal — each node on the executor it ships with
+   (the loops' hot path on the EventsExecutor) and, for two loops, every node on the
+   SingleThreadedExecutor for comparison;
 3. the ellipse at ``n_boundary`` 36, 72 and 144 (implicit integrator above 36), and the
    36-node decentralized ellipse with its delay-tolerant gains besides the default ones.
 
@@ -30,6 +32,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import struct
 import subprocess
 import sys
 import tempfile
@@ -42,11 +45,16 @@ import yaml
 ROOT = Path(__file__).resolve().parents[2]
 PERIOD_S = 0.01  # the finger controllers' control period (100 Hz)
 PERIODS = {"needle_insertion": 0.02}  # needle_controller at 50 Hz
+# The raw hop carries a JointState of as many fingers as the loop's messages: every shape loop
+# carries the object's 36 fingers' state; the target loops a point in and 1-3 fingers back.
+HOP_FINGERS = 36
+LOOP_FINGERS = {"target_point": 3, "target_point_passivity": 3}
 # A finger loop's latency (wall time, measured by deformable_sim) holds its two DDS hops, state
 # out and command back, each answered on arrival: no rate quantization. Its node overhead is
 # compared with those two raw hops. The needle loop's latency is measured in sim time, which
 # moves in /clock steps of 10 ms, so it cannot resolve an overhead of a few ms: not rated.
 HOPS_PER_LOOP = 2
+SHIPPED = "shipped"  # each node on the executor its class names (the loops' hot path on events)
 UNRATED = ("needle_insertion",)
 # shape_control.yaml's finger gains (the defaults), which shape_decentralized.yaml softens for
 # the 36-node loop.
@@ -84,18 +92,25 @@ except Exception:  # terminated by the benchmark: the context is shut down under
 """
 
 
-def raw_hop(domain: int, n: int = 2000, echoers: int = 1, period_s: float = 0.005,
-            per_process: int = 1) -> dict[str, float]:
-    """One-way latency of a 6-finger JointState between two processes, s (half the round trip).
+def raw_hop(domain: int, n: int = 1000, echoers: int = 1, period_s: float = PERIOD_S,
+            per_process: int = 1, fingers: int = HOP_FINGERS) -> dict[str, float]:
+    """One-way latency of a finger state between two processes, s (half the round trip).
+
+    The loops' own message and rate — a JointState of ``fingers`` fingers at the controllers'
+    100 Hz — and both ends as lean as rclpy goes: raw bytes out and back, the stamp read from
+    the bytes, each process on the EventsExecutor. (Measured here: 200 Hz instead of 100 takes
+    0.1-0.2 ms off a hop, rclpy's conversion and the SingleThreadedExecutor in the measuring
+    process add about as much, 36 fingers instead of 6 0.03-0.1 ms.)
 
     With ``echoers`` > 1, that many processes echo each message, as that many controller
     processes answer each finger state, and with ``per_process`` > 1 each of them holds that
     many echoing nodes, as a container does: every reply is a sample.
     """
     import rclpy
-    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.experimental import EventsExecutor
     from rclpy.node import Node
     from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from rclpy.serialization import serialize_message
     from sensor_msgs.msg import JointState
 
     from pliant_core.pacing import LoopLatency
@@ -112,9 +127,17 @@ def raw_hop(domain: int, n: int = 2000, echoers: int = 1, period_s: float = 0.00
     sent: dict[int, float] = {}
     answers: dict[int, int] = {}
     rtt: list[float] = []
+    names = [f"finger_{k}/{a}" for k in range(fingers) for a in "xy"]
+    zeros = [0.0] * len(names)
+    template = JointState(name=names, position=zeros, velocity=zeros, effort=zeros)
+    # The stamp's nanoseconds, found in the serialized template rather than assumed.
+    template.header.stamp.sec, template.header.stamp.nanosec = 0x1A2B3C4D, 0x0A1B2C3D
+    out = bytearray(serialize_message(template))
+    order = "<" if out[1] == 1 else ">"
+    at = bytes(out).find(struct.pack(f"{order}iI", 0x1A2B3C4D, 0x0A1B2C3D)) + 4
 
-    def back(msg: JointState) -> None:
-        k = msg.header.stamp.nanosec
+    def back(raw: bytes) -> None:
+        k = struct.unpack_from(f"{order}I", raw, at)[0]
         t0 = sent.get(k)
         if t0 is None:
             return
@@ -124,10 +147,9 @@ def raw_hop(domain: int, n: int = 2000, echoers: int = 1, period_s: float = 0.00
             del sent[k], answers[k]
 
     for i in range(echoers):
-        node.create_subscription(JointState, f"/bench/back{i}", back, qos)
-    ex = SingleThreadedExecutor(context=ctx)
+        node.create_subscription(JointState, f"/bench/back{i}", back, qos, raw=True)
+    ex = EventsExecutor(context=ctx)
     ex.add_node(node)
-    names = [f"finger_{k}/{a}" for k in range(6) for a in "xy"]
     try:
         deadline = time.monotonic() + 20.0
         while pub.get_subscription_count() < replies or \
@@ -138,11 +160,10 @@ def raw_hop(domain: int, n: int = 2000, echoers: int = 1, period_s: float = 0.00
         k = 0
         next_t = time.perf_counter()
         while len(rtt) < n * replies and k < 2 * n:
-            now = time.perf_counter()
-            if now >= next_t:
-                msg = JointState(name=names, position=[0.0] * 12, velocity=[0.0] * 12, effort=[0.0] * 12)
-                msg.header.stamp.nanosec = k
-                sent[k] = now
+            if time.perf_counter() >= next_t:
+                struct.pack_into(f"{order}I", out, at, k)
+                msg = bytes(out)
+                sent[k] = time.perf_counter()
                 pub.publish(msg)
                 k += 1
                 next_t += period_s
@@ -159,8 +180,12 @@ def raw_hop(domain: int, n: int = 2000, echoers: int = 1, period_s: float = 0.00
 
 
 def graph_run(scenario: str, domain: int, executor: str, extra: list[str], tmp: Path) -> dict[str, Any]:
+    """One graph run; ``executor`` "shipped" runs each node on its own executor (what a user
+    runs), "single" every node on the SingleThreadedExecutor (``PLIANT_EXECUTOR``)."""
     run_dir = tmp / f"{scenario}-{executor}-{domain}"
-    env = {**os.environ, "PLIANT_EXECUTOR": executor}
+    env = {k: v for k, v in os.environ.items() if k != "PLIANT_EXECUTOR"}
+    if executor != SHIPPED:
+        env["PLIANT_EXECUTOR"] = executor
     t0 = time.monotonic()
     proc = subprocess.run([sys.executable, "-m", "pliant_orchestrator.cli", "run", scenario, "--quiet",
                            "--domain-id", str(domain), "--run-dir", str(run_dir), *extra],
@@ -207,15 +232,15 @@ def main(argv: list[str]) -> int:
     quick = args.quick
     base = 80 + (os.getpid() % 10)  # a domain id per run of this benchmark
     cases: list[tuple[str, str, str, list[str]]] = [
-        ("shape_ellipse", "shape_ellipse", "events", []),
-        ("shape_ellipse_per_finger", "shape_ellipse_per_finger", "events", []),
-        ("shape_ellipse_decentralized", "shape_ellipse_decentralized", "events", []),
+        ("shape_ellipse", "shape_ellipse", SHIPPED, []),
+        ("shape_ellipse_per_finger", "shape_ellipse_per_finger", SHIPPED, []),
+        ("shape_ellipse_decentralized", "shape_ellipse_decentralized", SHIPPED, []),
         # The same 36 nodes with the default gains, whose delay margin is ~24 ms.
-        ("decentralized (default gains)", "shape_ellipse_decentralized", "events",
+        ("decentralized (default gains)", "shape_ellipse_decentralized", SHIPPED,
          [f"--set=finger_controller.{k}={v}" for k, v in DEFAULT_GAINS.items()]),
-        ("target_point", "target_point", "events", []),
-        ("target_point_passivity", "target_point_passivity", "events", []),
-        ("needle_insertion", "needle_insertion", "events", []),
+        ("target_point", "target_point", SHIPPED, []),
+        ("target_point_passivity", "target_point_passivity", SHIPPED, []),
+        ("needle_insertion", "needle_insertion", SHIPPED, []),
     ]
     if not quick:
         cases += [(f"{name} (single)", name, "single", [])
@@ -223,37 +248,49 @@ def main(argv: list[str]) -> int:
         for n in (72, 144):
             obj = [f"--set={node}.{k}={v}" for node in ("deformable_sim", "shape_planner", "finger_controller")
                    for k, v in (("n_boundary", n), ("integrator", "implicit"))]
-            cases.append((f"shape_ellipse n_boundary={n}", "shape_ellipse", "events", obj))
+            cases.append((f"shape_ellipse n_boundary={n}", "shape_ellipse", SHIPPED, obj))
     if args.only:
         wanted = [w.strip() for w in args.only.split(",") if w.strip()]
         unknown = sorted(set(wanted) - {c[0] for c in cases})
         if unknown:
             ap.error(f"--only: no row {', '.join(unknown)}; the rows: {', '.join(c[0] for c in cases)}")
         cases = [c for c in cases if c[0] in wanted]
-    print("raw hop: 6-finger JointState echoed by a second process ...", flush=True)
-    hop = raw_hop(base)
-    print(f"  one-way p50 {hop['p50_s'] * 1e3:.3f} ms, p99 {hop['p99_s'] * 1e3:.3f} ms ({hop['n']:.0f} samples)")
+    fingers_of = {scenario: LOOP_FINGERS.get(scenario, HOP_FINGERS) for _, scenario, _, _ in cases}
+    hops: dict[int, dict[str, float]] = {}
+    for k, fingers in enumerate(sorted(set(fingers_of.values()) | {HOP_FINGERS}, reverse=True)):
+        print(f"raw hop: {fingers}-finger JointState echoed by a second process at 100 Hz ...", flush=True)
+        hops[fingers] = raw_hop(base + 50 + k, fingers=fingers)
+        print(f"  one-way p50 {hops[fingers]['p50_s'] * 1e3:.3f} ms, p99 {hops[fingers]['p99_s'] * 1e3:.3f} ms "
+              f"({hops[fingers]['n']:.0f} samples)")
+    hop = hops[HOP_FINGERS]
     results: dict[str, dict[str, Any]] = {}
     with tempfile.TemporaryDirectory(prefix="pliant-bench-loop-") as tmp:
         for i, (label, scenario, executor, extra) in enumerate(cases):
             print(f"[{i + 1}/{len(cases)}] {label} ...", flush=True)
             results[label] = graph_run(scenario, base + 1 + i, executor, extra, Path(tmp))
-            results[label]["overhead_ratio"] = overhead_ratio(results[label], scenario, hop["p50_s"])
             results[label]["scenario"] = scenario
+            results[label]["hop_fingers"] = fingers_of[scenario]
+            results[label]["overhead_ratio"] = overhead_ratio(results[label], scenario,
+                                                              hops[fingers_of[scenario]]["p50_s"])
     # The same fan-out without the nodes' work: as many echo processes as each loop has
     # answering processes, each with as many echoing nodes as the loop's have (9 in a
     # container), at the loops' 100 Hz. On two cores most of a many-process loop's latency is
     # the processes waiting for a core, and a container's nodes answer one after another:
     # neither is seen by the two-process hop.
-    fan: dict[tuple[int, int], dict[str, float]] = {(1, 1): hop}
-    layouts = {(r.get("answering_processes", 0), r.get("nodes_per_process", 0)) for r in results.values()}
-    for count, per in sorted(layouts - {(0, 0), (1, 1)}):
-        print(f"raw fan-out: each JointState echoed by {count} processes of {per} node(s) at 100 Hz ...", flush=True)
-        fan[count, per] = raw_hop(base + len(cases) + 1 + len(fan), n=1000, echoers=count, period_s=PERIOD_S,
-                                  per_process=per)
-        print(f"  one-way p50 {fan[count, per]['p50_s'] * 1e3:.3f} ms, p99 {fan[count, per]['p99_s'] * 1e3:.3f} ms")
+    fan: dict[tuple[int, int, int], dict[str, float]] = {(1, 1, f): h for f, h in hops.items()}
+    layouts = {(r.get("answering_processes", 0), r.get("nodes_per_process", 0), r["hop_fingers"])
+               for r in results.values()}
+    for count, per, fingers in sorted(layouts - set(fan)):
+        if not count:
+            continue
+        print(f"raw fan-out: each {fingers}-finger JointState echoed by {count} processes of {per} node(s) "
+              "at 100 Hz ...", flush=True)
+        fan[count, per, fingers] = raw_hop(base + len(cases) + 60 + len(fan), echoers=count, per_process=per,
+                                           fingers=fingers)
+        print(f"  one-way p50 {fan[count, per, fingers]['p50_s'] * 1e3:.3f} ms, "
+              f"p99 {fan[count, per, fingers]['p99_s'] * 1e3:.3f} ms")
     for r in results.values():
-        f_hop = fan.get((r.get("answering_processes", 0), r.get("nodes_per_process", 0)))
+        f_hop = fan.get((r.get("answering_processes", 0), r.get("nodes_per_process", 0), r["hop_fingers"]))
         r["fanout_ratio"] = None if f_hop is None else overhead_ratio(r, r["scenario"], f_hop["p50_s"])
     print()
     head = (f"{'loop':<36} {'p50 ms':>7} {'p99 ms':>7} {'p99/T':>6} {'procs':>5} {'ovh/hops':>8} {'ovh/fan':>7} "
@@ -277,7 +314,9 @@ def main(argv: list[str]) -> int:
           "ovh/fan = the same over two raw hops of the loop's own fan-out: as many echo processes, each with "
           "as many echoing nodes, as the loop has answering")
     line = {"raw_hop_p50_s": hop["p50_s"], "raw_hop_p99_s": hop["p99_s"],
-            "raw_fanout_hop_p50_s": {f"{c}x{per}": h["p50_s"] for (c, per), h in sorted(fan.items())},
+            "raw_hop_p50_s_by_fingers": {str(f): h["p50_s"] for f, h in sorted(hops.items())},
+            "raw_fanout_hop_p50_s": {f"{c}x{per} ({f} fingers)": h["p50_s"]
+                                     for (c, per, f), h in sorted(fan.items())},
             "loops": {k: {f: v.get(f) for f in ("p50_s", "p99_s", "period_s", "rtf", "cpu_max_core", "overhead_ratio",
                                                 "answering_processes", "nodes_per_process", "fanout_ratio",
                                                 "ok")}
