@@ -114,6 +114,7 @@ def raw_hop(domain: int, n: int = 1000, echoers: int = 1, period_s: float = PERI
     from sensor_msgs.msg import JointState
 
     from pliant_core.pacing import LoopLatency
+    from pliant_nodes.conversions import _find_once  # the message writers' own template search
 
     env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
     echoes = [subprocess.Popen([sys.executable, "-c", ECHO, str(domain), str(i), str(per_process)], env=env)
@@ -134,7 +135,7 @@ def raw_hop(domain: int, n: int = 1000, echoers: int = 1, period_s: float = PERI
     template.header.stamp.sec, template.header.stamp.nanosec = 0x1A2B3C4D, 0x0A1B2C3D
     out = bytearray(serialize_message(template))
     order = "<" if out[1] == 1 else ">"
-    at = bytes(out).find(struct.pack(f"{order}iI", 0x1A2B3C4D, 0x0A1B2C3D)) + 4
+    at = _find_once(bytes(out), struct.pack(f"{order}iI", 0x1A2B3C4D, 0x0A1B2C3D), "stamp") + 4
 
     def back(raw: bytes) -> None:
         k = struct.unpack_from(f"{order}I", raw, at)[0]
