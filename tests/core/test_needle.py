@@ -13,7 +13,7 @@ from scipy.integrate import solve_ivp
 
 from pliant_core.errors import ConfigError, InputError
 from pliant_core.needle.control import NeedleSteering, StageHistory, SteeringConfig, fit_curvature, stop_distance
-from pliant_core.needle.devices import Actuator, ActuatorLimits, TrackerConfig, TrackerSim
+from pliant_core.needle.devices import Actuator, ActuatorLimits, TrackerConfig, TrackerSim, new_sample_instant
 from pliant_core.needle.ekf import EkfConfig, NeedleEKF, nees, pose_error
 from pliant_core.needle.kinematics import (
     jacobian,
@@ -541,3 +541,26 @@ def test_truth_history_keeps_a_bounded_window() -> None:
         h.append(k * 0.01, np.eye(4))
     assert 100 <= len(h.t) <= 200 and h.newest == pytest.approx(9.99)
     assert h.at(9.985) is not None and h.at(0.5) is None
+
+
+@pytest.mark.parametrize("rate_hz", [40.0, 50.0, 30.0])
+def test_a_sim_time_tracker_timer_samples_at_its_rate_on_the_truths_10_ms_grid(rate_hz: float) -> None:
+    """A timer due every 1/rate of sim time fires on the clock steps (10 ms) that pass its due
+    time, sometimes twice on one step; it must take rate samples a second, each a new instant
+    (the rule before, one sample per whole period, took 20 a second at 40 Hz)."""
+    taken: list[float] = []
+    last: float | None = None
+    due = 1.0 / rate_hz
+    for step in range(1, 1001):  # 10 s of 10 ms clock steps
+        t = round(step * 0.01, 9)
+        fires = 0
+        while t >= due - 1e-12:
+            fires += 1
+            due += 1.0 / rate_hz
+        for _ in range(fires + (1 if fires and step % 7 == 0 else 0)):  # now and then twice on one step
+            if new_sample_instant(last, t, rate_hz):
+                taken.append(t)
+                last = t
+    assert len(taken) == pytest.approx(10 * rate_hz, abs=1)
+    assert len(set(taken)) == len(taken), "one instant sampled twice"
+    assert max(np.diff(taken)) <= 1.0 / rate_hz + 0.01 + 1e-9

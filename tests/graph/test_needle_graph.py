@@ -37,6 +37,11 @@ def test_needle_insertion_graph_agrees_with_experiment_mode(tmp_path: Path, ros_
         assert 0.07 < m["insertion_length_m"] < 0.09, "the target is 80 mm deep"
         assert 2.0 < m["nees_mean"] < 15.0, (m, why)
         assert {"needle_path.png", "needle_error.png", "needle_trace.npz"} <= set(run["artefacts"])
+    # The tracker samples at its 40 Hz on the actuator's 10 ms steps (it took every other
+    # sample, 20 Hz, when it kept one per whole period): the filter takes them all but the lost.
+    g = graph["metrics"]
+    seen = 40.0 * (1.0 - g["tracker_lost_fraction"]) * g["insertion_length_m"] / 0.005  # 5 mm/s insertion
+    assert g["ekf_accepted"] > 0.8 * seen, (g["ekf_accepted"], seen, why)
     # Every estimate had truth around its stamp: none was left out of the errors above.
     assert graph["metrics"]["ekf_estimates_unjudged"] <= 5, why
     assert exp["metrics"]["tip_error_open_loop_m"] > 2 * exp["metrics"]["tip_error_m"]

@@ -28,7 +28,7 @@ from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped
 
 from pliant_core.errors import InputError
-from pliant_core.needle.devices import TrackerSample
+from pliant_core.needle.devices import TrackerSample, new_sample_instant
 from pliant_core.needle.task import TRACKER_PARAMS
 from pliant_drivers.interfaces import TrackerBackend
 from pliant_nodes import conversions as cv
@@ -79,9 +79,7 @@ class MagneticTracker(PliantNode):
                 return
             stamp, g = self.truth
             t = cv.seconds_from_stamp(stamp)
-            # One sample per period of the truth's own time: a sim-time timer can fire twice on
-            # one clock step, and two noisy samples of one instant would be double-counted.
-            if self.last_sample_t is not None and t - self.last_sample_t < 0.999 / self.p.rate_hz:
+            if not new_sample_instant(self.last_sample_t, t, self.p.rate_hz):
                 return
             self.last_sample_t = t
         else:
@@ -103,7 +101,7 @@ class MagneticTracker(PliantNode):
             self.publish_due()
 
     def publish_due(self) -> None:
-        t = self.get_clock().now().nanoseconds * 1e-9
+        t = self.get_clock().now().nanoseconds * 1e-9 + 1e-6  # due on the clock step it falls on, not one after
         while self.queue and self.queue[0][0] <= t:
             _, stamp, s, error = self.queue.popleft()
             values = {"visible": "1" if s.visible else "0", "quality_m": repr(s.quality),

@@ -143,14 +143,16 @@ class NeedleActuator(PliantNode):
                     self.fail(str(exc))
             self.sim_t += self.dt
         stamp = cv.stamp_from_seconds(self.sim_t) if self.pub_clock is not None else self.get_clock().now().to_msg()
-        if self.pub_clock is not None:
-            self.pub_clock.publish(Clock(clock=stamp))
         h = cv.header(stamp, "world")
         r = self.reading
         self.pub_joints.publish(cv.needle_joints(h, [r.insertion_speed, r.rotation_speed], [r.insertion, r.rotation]))
         g = self.device.tip_pose()
         if g is not None:  # simulation only: the ground truth
             self.pub_truth.publish(cv.pose_stamped(g, h))
+        # /clock last: a node whose sim-time timer fires on it (the tracker sampling the
+        # truth) then finds the state of that instant already there, not the one before.
+        if self.pub_clock is not None:
+            self.pub_clock.publish(Clock(clock=stamp))
 
     def publish_status(self) -> None:
         self.publishers_seen = -1  # a full look twice a second (a publisher may replace another)

@@ -1,8 +1,11 @@
 """``needle_controller``: steers the needle tip to the target.
 
 From ``needle/estimate`` (the EKF) and ``needle/target`` (it may move during insertion) it
-runs :class:`pliant_core.needle.control.NeedleSteering` at ``control_rate_hz`` and publishes
-``needle/command`` (insertion and rotation speeds). No target, a NaN target or an estimate
+runs :class:`pliant_core.needle.control.NeedleSteering` and publishes ``needle/command``
+(insertion and rotation speeds): at once on each new estimate, and at ``control_rate_hz`` in
+between (the stale-estimate stop and the target's moves go on while no estimate comes). On its
+timer alone a 50 Hz loop added up to a period to every estimate: the loop's p99 was 50 ms, 2.5
+periods, free-running. No target, a NaN target or an estimate
 older than ``stale_timeout_s`` → zero speeds and a clear message. The estimate's age is
 measured against the newest joint state's stamp (the actuator's time) while joint states
 come, else against the node clock: under a backlog rclpy's clock (it keeps one /clock message)
@@ -23,8 +26,8 @@ time: the estimate may rightly stop during a tracker drop-out while this loop, a
 stale-estimate stop, must go on; a simulator in lockstep waits for this clock).
 The loop's latency is measured here, from the stamps: for each estimate, the node clock when
 the first command moving the needle on it is computed minus the capture stamp of the tracker
-pose behind it (the tracker's own latency, transport, the EKF and this node's wait for its
-timer; the command's hop to the actuator is one DDS hop more) — run metrics
+pose behind it (the tracker's own latency, transport and the EKF; the command's hop to the
+actuator is one DDS hop more) — run metrics
 ``loop_latency_p50_s`` / ``_p99_s`` / ``_max_s``.
 """
 
@@ -71,6 +74,8 @@ class NeedleController(PliantNode):
             refused = f"ignored estimate: {exc}"
         if refused:
             self.get_logger().warning(refused, throttle_duration_sec=2.0)
+            return
+        self.tick()  # answer it now
 
     def on_target(self, msg: PointStamped) -> None:
         if self.frame_refused(msg.header, "needle_target", "target"):

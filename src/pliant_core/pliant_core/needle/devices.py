@@ -164,6 +164,18 @@ def dropout_lost_fraction(start_probability: float, mean_samples: float) -> floa
     return L / (L + (1.0 - start_probability) / start_probability)
 
 
+def new_sample_instant(last_t: float | None, t: float, rate_hz: float) -> bool:
+    """Whether a tracker timer firing on the truth stamped ``t`` (s) takes a sample.
+
+    ``last_t`` is the stamp of the last one taken. A sim-time timer can fire twice on one clock step, and two
+    noisy samples of one instant would be counted twice by the filter — but the truth comes on
+    its own grid (the actuator's 10 ms steps), so a 40 Hz timer finds it 20 and 30 ms apart in
+    turn. Half a period apart is a new instant; "a whole period" (the rule before) kept every
+    other sample, 20 Hz, and the EKF predicted through the gaps.
+    """
+    return last_t is None or t - last_t >= 0.5 / rate_hz
+
+
 @dataclass(frozen=True)
 class TrackerConfig:
     """The simulated tracker's noise, drop-outs and measurement volume."""

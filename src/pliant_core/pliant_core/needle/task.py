@@ -117,7 +117,8 @@ CONTROLLER_PARAMS: dict[str, Param] = {
     "reachable_margin": Param(0.7, "targets needing more than this × the curvature are unreachable", 0.01, 1.0),
     "max_insertion": Param(0.15, "maximum insertion length, m", 1e-3, 10.0),
     "retarget_distance": Param(0.5e-3, "re-plan the plane when the target leaves it by this, m", 1e-7, 1.0),
-    "control_rate_hz": Param(50.0, "control rate, Hz", 1.0, 10000.0),
+    "control_rate_hz": Param(50.0, "control rate while no new estimate comes (each estimate is answered at once), "
+                                   "Hz", 1.0, 10000.0),
     "stale_timeout_s": Param(0.5, "estimate older than this (against the newest joint state's stamp, else the "
                              "node clock) → stop the needle, s", 1e-3, 100.0),
     "start_delay_s": Param(0.0, "wait this long (node clock) after the first estimate before inserting, s",
@@ -360,29 +361,34 @@ def run_needle_experiment(actuator: Mapping[str, Any], tracker: Mapping[str, Any
     latest = np.full(3, np.nan)  # the newest estimate published (for the trace)
     filtered = 0  # measurements the filter has taken (accepted or rejected)
     limit_t = 3.0 * cp["max_insertion"] / cp["insertion_speed"] + 10.0
+    answer = False  # a new estimate came: the controller answers it at once, as the node does
     while t < limit_t:
         target_now = t0_target + drift * t
-        if k % n_ctrl == 0:
-            if feedback:
-                sup.on_target(target_now)
-                d = sup.tick(t)
-                if d.state == "stop":
-                    stop, message = d.stop, d.message
-                    break
-                if d.state == "error":
-                    raise InputError(f"needle controller at t = {t:.3f} s: {d.message}")
-                if d.state == "stale":
-                    message = d.message  # what held the needle, should the time limit end the run
-                u1, u2 = d.u1, d.u2
-            else:
-                assert replay is not None
-                if replay_i >= len(replay):
-                    stop, message = "reached", "open-loop inputs played"
-                    break
+        if feedback and (k % n_ctrl == 0 or answer):
+            answer = False
+            sup.on_target(target_now)
+            d = sup.tick(t)
+            if d.state == "stop":
+                stop, message = d.stop, d.message
+                break
+            if d.state == "error":
+                raise InputError(f"needle controller at t = {t:.3f} s: {d.message}")
+            if d.state == "stale":
+                message = d.message  # what held the needle, should the time limit end the run
+            inputs.append((t, d.u1, d.u2))
+            act.set_command(d.u1, d.u2, t)
+        elif not feedback:  # each recorded command at its own time (they come at uneven times)
+            assert replay is not None
+            if replay_i >= len(replay) and (not replay or t >= replay[-1][0] + n_ctrl * dt - 1e-12):
+                stop, message = "reached", "open-loop inputs played"  # the last one held a control period
+                break
+            if replay_i < len(replay) and replay[replay_i][0] <= t + 1e-12:
+                while replay_i + 1 < len(replay) and replay[replay_i + 1][0] <= t + 1e-12:
+                    replay_i += 1
                 _, u1, u2 = replay[replay_i]
                 replay_i += 1
-            inputs.append((t, u1, u2))
-            act.set_command(u1, u2, t)
+                inputs.append((t, u1, u2))
+                act.set_command(u1, u2, t)
         v, w = act.step(dt, t)
         g = step_pose(g, v, w, kappa, dt)
         t += dt
@@ -408,7 +414,7 @@ def run_needle_experiment(actuator: Mapping[str, Any], tracker: Mapping[str, Any
             filtered = filt.accepted + filt.rejected
             nis_v.append(filt.last_nis)
         for e in seq.take()[0]:
-            sup.on_estimate(e.t, e.g)
+            answer = answer or sup.on_estimate(e.t, e.g) is None
             latest = e.g[:3, 3].copy()
             true_g = truth.pop(e.t, None) if not e.predicted else None
             if true_g is not None:  # the filter's error at its measurement times
