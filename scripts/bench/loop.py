@@ -11,9 +11,10 @@ In one run on this machine, side by side:
 2. each closed loop as a real graph run (``pliant run``), free-running at 1.0x: the loop
    latency deformable_sim measures (wall time from publishing a finger state to receiving the
    command that answers it), the achieved real-time factor, the busiest node's CPU and the
-   orchestrator's, and the scenario's own goal — each node on the executor it ships with
-   (the loops' hot path on the EventsExecutor) and, for two loops, every node on the
-   SingleThreadedExecutor for comparison;
+   orchestrator's, and what the row misses of its goals (the scenario's own expectations,
+   and the two below) — each node on the executor it ships with (the EventsExecutor, the
+   recorder aside) and, for two loops, every node on the SingleThreadedExecutor for
+   comparison;
 3. the ellipse at ``n_boundary`` 36, 72 and 144 (implicit integrator above 36), and the
    36-node decentralized ellipse with its delay-tolerant gains besides the default ones.
 
@@ -61,6 +62,17 @@ UNRATED = ("needle_insertion",)
 GAINS = ("kp", "kd", "ki", "rho", "epsilon")
 DEFAULT_GAINS = {k: v for k, v in yaml.safe_load((ROOT / "config" / "params" / "shape_control.yaml").read_text())
                  ["/**"]["ros__parameters"].items() if k in GAINS}
+
+
+def misses(r: dict[str, Any]) -> list[str]:
+    """What a row misses of its goals: the scenario's own expectations (accuracy), p99 ≤ 2
+    control periods, node overhead ≤ 2x its raw hops (where rated)."""
+    out = [] if r["goal"] == "met" else [r["goal"]]
+    if r.get("p99_s") is not None and r["p99_s"] > 2 * r["period_s"] + 1e-9:
+        out.append(f"p99 {r['p99_s'] / r['period_s']:.2f} periods")
+    if r.get("overhead_ratio") is not None and r["overhead_ratio"] > 2.0:
+        out.append(f"ovh {r['overhead_ratio']:.1f}x hops")
+    return out
 
 
 def overhead_ratio(r: dict[str, Any], scenario: str, hop_s: float) -> float | None:
@@ -293,6 +305,10 @@ def main(argv: list[str]) -> int:
     for r in results.values():
         f_hop = fan.get((r.get("answering_processes", 0), r.get("nodes_per_process", 0), r["hop_fingers"]))
         r["fanout_ratio"] = None if f_hop is None else overhead_ratio(r, r["scenario"], f_hop["p50_s"])
+    for r in results.values():
+        if "error" not in r:
+            r["misses"] = misses(r)
+            r["goals_met"] = not r["misses"]
     print()
     head = (f"{'loop':<36} {'p50 ms':>7} {'p99 ms':>7} {'p99/T':>6} {'procs':>5} {'ovh/hops':>8} {'ovh/fan':>7} "
             f"{'rtf':>5} {'cpu max':>8} {'orch':>6}  goal")
@@ -306,21 +322,23 @@ def main(argv: list[str]) -> int:
         cpu, orch = fmt(r["cpu_max_core"], 100, ".0f"), fmt(r["cpu_orchestrator"], 100, ".0f")
         print(f"{label:<36} {fmt(r['p50_s'], 1e3):>7} {fmt(r['p99_s'], 1e3):>7} {fmt(ratio, 1, '.2f'):>6} "
               f"{layout(r):>5} {fmt(r.get('overhead_ratio'), 1, '.1f'):>8} "
-              f"{fmt(r.get('fanout_ratio'), 1, '.1f'):>7} {fmt(r['rtf']):>5} {cpu:>7}% {orch:>5}%  {r['goal']}")
+              f"{fmt(r.get('fanout_ratio'), 1, '.1f'):>7} {fmt(r['rtf']):>5} {cpu:>7}% {orch:>5}%  "
+              f"{'; '.join(r['misses']) or 'met'}")
     print(f"raw hop one-way p99 {hop['p99_s'] * 1e3:.3f} ms; goal p99 ≤ 2 control periods "
           f"(finger loops {2 * PERIOD_S * 1e3:.0f} ms, needle {2 * PERIODS['needle_insertion'] * 1e3:.0f} ms); "
           "p99/T = p99 over one period; procs = the processes answering each state (x the nodes in each); "
           "ovh/hops = a finger loop's "
           "p50 over its two raw hops (goal ≤ 2; the needle's sim-time latency moves in 10 ms steps: not rated); "
           "ovh/fan = the same over two raw hops of the loop's own fan-out: as many echo processes, each with "
-          "as many echoing nodes, as the loop has answering")
+          "as many echoing nodes, as the loop has answering; goal = what a row misses of its scenario's "
+          "expectations, the p99 goal and the overhead goal, else met")
     line = {"raw_hop_p50_s": hop["p50_s"], "raw_hop_p99_s": hop["p99_s"],
             "raw_hop_p50_s_by_fingers": {str(f): h["p50_s"] for f, h in sorted(hops.items())},
             "raw_fanout_hop_p50_s": {f"{c}x{per} ({f} fingers)": h["p50_s"]
                                      for (c, per, f), h in sorted(fan.items())},
             "loops": {k: {f: v.get(f) for f in ("p50_s", "p99_s", "period_s", "rtf", "cpu_max_core", "overhead_ratio",
                                                 "answering_processes", "nodes_per_process", "fanout_ratio",
-                                                "ok")}
+                                                "ok", "goals_met")}
                       for k, v in results.items()}}
     print(json.dumps(line))
     return 0 if all(r.get("ok") for r in results.values()) else 1

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from pliant_core.errors import ConfigError
-from pliant_core.pacing import AnswerGate, Pacer
+from pliant_core.pacing import AnswerGate, ClockPeriod, Pacer
 
 
 def run(p: Pacer, walls: list[float], t: float = 0.0) -> tuple[float, list[int]]:
@@ -187,3 +187,44 @@ def test_one_command_for_many_fingers_counts_for_each() -> None:
     assert p.oldest_command(0.2) == pytest.approx(0.3), "finger 2 is still at 0.3"
     p.heard_many(range(3), 0.6, wall=0.3)
     assert p.oldest_command(0.3) == pytest.approx(0.6)
+
+
+def calls_on_steps(period_s: float, steps_ns: list[int]) -> list[int]:
+    p = ClockPeriod(period_s)
+    return [t for t in steps_ns if p.due(t)]
+
+
+def test_clock_period_runs_at_its_rate_on_a_stepped_clock_and_never_twice_on_one_step() -> None:
+    steps = [k * 10_000_000 for k in range(1, 1001)]  # 10 s of 10 ms /clock steps
+    for period_s, per_s in ((0.1, 10), (0.025, 40), (0.02, 50), (0.002, 100)):  # 2 ms: once per step
+        calls = calls_on_steps(period_s, steps)
+        assert len(calls) == pytest.approx(10 * per_s, abs=1), period_s
+        assert len(set(calls)) == len(calls)
+    # 40 Hz on 10 ms steps: 20 and 30 ms apart in turn, never further.
+    gaps = np.diff(calls_on_steps(0.025, steps))
+    assert set(gaps.tolist()) == {20_000_000, 30_000_000}
+
+
+def test_clock_period_skips_what_a_stall_missed_and_keeps_its_phase() -> None:
+    p = ClockPeriod(0.1)
+    assert not p.due(1_000_000_000)  # the first time seen starts the count
+    assert p.due(1_100_000_000)
+    assert p.due(1_550_000_000)  # 0.45 s late: one call, not four
+    assert not p.due(1_590_000_000)
+    assert p.due(1_600_000_000)  # still on the 0.1 s grid from the start
+
+
+def test_clock_period_restarts_when_the_clock_goes_back_and_waits_for_a_time() -> None:
+    p = ClockPeriod(0.1)
+    assert not p.due(0)  # no /clock yet
+    assert not p.due(5_000_000_000)
+    assert p.due(5_100_000_000)
+    assert not p.due(1_000_000_000)  # a reset to 1 s: counting again from there
+    assert not p.due(1_050_000_000)
+    assert p.due(1_100_000_000)
+
+
+@pytest.mark.parametrize("bad", [0.0, -1.0, float("nan"), float("inf")])
+def test_clock_period_names_a_bad_period(bad: float) -> None:
+    with pytest.raises(ConfigError, match="period_s"):
+        ClockPeriod(bad)

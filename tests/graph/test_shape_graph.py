@@ -95,7 +95,9 @@ def test_36_finger_controller_nodes_composed_into_four_containers(tmp_path: Path
 
 
 def test_shape_planner_ignores_an_empty_finger_state_and_a_bad_boundary(graph: Graph) -> None:
+    from builtin_interfaces.msg import Time
     from geometry_msgs.msg import Point32, PolygonStamped
+    from rosgraph_msgs.msg import Clock
     from sensor_msgs.msg import JointState
 
     from pliant_orchestrator.scenario import NodeSpec
@@ -109,13 +111,17 @@ def test_shape_planner_ignores_an_empty_finger_state_and_a_bad_boundary(graph: G
     boundary = graph.publisher(PolygonStamped, "/object/boundary", contract_qos("object_boundary"))
     graph.wait_for_subscribers(fingers)
     graph.wait_for_subscribers(boundary)
+    # The planner reads its newest inputs at its plan rate, in sim time: a clock must run.
+    clock = graph.publisher(Clock, "/clock", contract_qos("clock"))
     bad = PolygonStamped()
     bad.polygon.points = [Point32(x=float("nan"), y=0.0, z=0.0)] * 36
+    steps = iter(range(1, 1_000_000))
 
     def log() -> str:
         return proc.log_path.read_text()
 
     assert wait_until(lambda: (fingers.publish(JointState()), boundary.publish(bad),
-                               "ignored finger state: 0 fingers" in log() and "ignored object boundary" in log())[2],
+                               clock.publish(Clock(clock=Time(sec=next(steps)))),
+                               "ignored finger state: 0 fingers" in log() and "ignored object boundary" in log())[3],
                       15), log()[-2000:]
     assert proc.poll() is None and "Traceback" not in log()

@@ -43,3 +43,56 @@ def test_nodes_on_one_clock_topic_share_its_subscription_and_all_follow_it(ros_d
             n.destroy_node()
     finally:
         rclpy.try_shutdown(context=context)
+
+
+def test_periodic_work_on_sim_time_follows_clock_on_the_events_executor(ros_domain: int) -> None:
+    """Sim-time periodic work is run from /clock (the EventsExecutor's own timers do not follow
+    sim time): both composed nodes, one of them on the other's clock subscription, tick at their
+    rate of sim time; a cancelled one and a destroyed node's stop; on wall time it is a timer."""
+    from rclpy.experimental import EventsExecutor
+    from rclpy.timer import Timer
+
+    from pliant_nodes.runtime import PliantNode
+
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=ros_domain)
+    try:
+        sim = [Parameter("use_sim_time", value=True)]
+        a, b = (PliantNode(n, context=context, parameter_overrides=sim) for n in ("pa", "pb"))
+        wall = PliantNode("pwall", context=context)
+        calls: dict[str, list[int]] = {"a": [], "b": [], "cancelled": []}
+        a.create_periodic(0.1, lambda: calls["a"].append(a.get_clock().now().nanoseconds))
+        b.create_periodic(0.025, lambda: calls["b"].append(b.get_clock().now().nanoseconds))
+        b.create_periodic(0.1, lambda: calls["cancelled"].append(0)).cancel()
+        assert isinstance(wall.create_periodic(10.0, lambda: None), Timer)
+        assert share_clocks([a, b, wall]) == 1
+        pub = wall.create_publisher(Clock, "/clock", 100)
+        executor = EventsExecutor(context=context)
+        for n in (a, b, wall):
+            executor.add_node(n)
+        deadline = time.monotonic() + 20.0
+        step = 0
+        while time.monotonic() < deadline and b.get_clock().now().nanoseconds < 2_000_000_000:
+            if a.count_subscribers("/clock") >= 1:
+                step += 1
+                pub.publish(Clock(clock=rclpy.time.Time(nanoseconds=step * 10_000_000).to_msg()))
+            executor.spin_once(timeout_sec=0.005)
+        assert b.get_clock().now().nanoseconds >= 2_000_000_000, "the clock did not get through"
+        first = min(calls["a"] + calls["b"])
+        span_s = (2_000_000_000 - first) * 1e-9
+        assert len(calls["a"]) == pytest.approx(span_s / 0.1, abs=2), calls["a"]
+        assert len(calls["b"]) == pytest.approx(span_s / 0.025, abs=3), len(calls["b"])
+        assert len(set(calls["b"])) == len(calls["b"]), "never twice on one clock step"
+        assert calls["cancelled"] == []
+        n_a = len(calls["a"])
+        a.destroy_node()
+        for _ in range(30):
+            step += 1
+            pub.publish(Clock(clock=rclpy.time.Time(nanoseconds=step * 10_000_000).to_msg()))
+            executor.spin_once(timeout_sec=0.005)
+        assert len(calls["a"]) == n_a, "a destroyed node's work still ran"
+        executor.shutdown()
+        for n in (b, wall):
+            n.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=context)

@@ -235,3 +235,34 @@ class LoopLatency:
         out = self.percentiles(self.samples)
         self.samples = []
         return out
+
+
+class ClockPeriod:
+    """When periodic work of ``period_s`` is due on a clock that moves in steps.
+
+    Sim time comes one /clock message at a time. Asked on each step, it answers at most once
+    per step, on the first step at or past each due time; late steps skip the periods they
+    missed (no burst of catch-up calls) and keep the phase. The first time seen starts the
+    count (the first call comes one period later); a clock that goes back by more than two
+    periods (a simulator reset) starts it again. Times in integer nanoseconds, as a ROS clock
+    gives them.
+    """
+
+    def __init__(self, period_s: float) -> None:
+        if not (math.isfinite(period_s) and period_s > 0):
+            raise ConfigError(f"period_s must be a positive finite number of seconds, got {period_s!r}")
+        self.period_ns = max(1, round(period_s * 1e9))
+        self.next_ns: int | None = None
+
+    def due(self, now_ns: int) -> bool:
+        """Whether the work is due at clock time ``now_ns`` (0 = no time yet: never due)."""
+        if now_ns <= 0:
+            return False
+        if self.next_ns is None or now_ns < self.next_ns - 2 * self.period_ns:
+            self.next_ns = now_ns + self.period_ns
+            return False
+        if now_ns < self.next_ns:
+            return False
+        missed = (now_ns - self.next_ns) // self.period_ns
+        self.next_ns += (missed + 1) * self.period_ns
+        return True

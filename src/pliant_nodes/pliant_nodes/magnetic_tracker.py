@@ -38,6 +38,8 @@ from pliant_nodes.runtime import PliantNode, run
 
 
 class MagneticTracker(PliantNode):
+    executor_kind = "events"  # its sim-time periodic work runs from /clock (PliantNode.create_periodic)
+
     def __init__(self, **node_options: Any) -> None:
         super().__init__("magnetic_tracker", **node_options)
         self.p = declare_table(self, TRACKER_PARAMS)
@@ -54,8 +56,8 @@ class MagneticTracker(PliantNode):
             # The tracker samples the truth as it is now: no history (a respawned tracker would
             # first sample the actuator's last 10 s of it).
             self.sub = subscription(self, "needle_tip_truth", self.on_truth, volatile=True)
-        self.timer = self.create_timer(1.0 / self.p.rate_hz, self.tick)
-        self.release = self.create_timer(0.002, self.publish_due) if self.latency > 0 else None
+        self.timer = self.create_periodic(1.0 / self.p.rate_hz, self.tick)
+        self.release = self.create_periodic(0.002, self.publish_due) if self.latency > 0 else None
         self.get_logger().info(f"magnetic tracker ({self.backend}) at {self.p.rate_hz:g} Hz")
 
     def on_truth(self, msg: PoseStamped) -> None:

@@ -37,6 +37,8 @@ from pliant_nodes.runtime import CommanderGuard, PliantNode, run
 
 
 class NeedleActuator(PliantNode):
+    executor_kind = "events"  # the needle loop's stage: its timers run on wall time (it is the clock)
+
     def __init__(self, **node_options: Any) -> None:
         super().__init__("needle_actuator", **node_options)
         self.p = declare_table(self, {**ACTUATOR_PARAMS, **PACING_PARAMS})

@@ -49,6 +49,8 @@ from pliant_nodes.runtime import PliantNode, run
 
 
 class NeedleController(PliantNode):
+    executor_kind = "events"  # its sim-time periodic work runs from /clock (PliantNode.create_periodic)
+
     def __init__(self, **node_options: Any) -> None:
         super().__init__("needle_controller", **node_options)
         self.p = declare_table(self, CONTROLLER_PARAMS)
@@ -57,7 +59,7 @@ class NeedleController(PliantNode):
         self.sub_e = subscription(self, "needle_estimate", self.on_estimate)
         self.sub_t = subscription(self, "needle_target", self.on_target)
         self.sub_j = subscription(self, "needle_joint_states", self.on_joints)
-        self.timer = self.create_timer(1.0 / self.p.control_rate_hz, self.tick)
+        self.timer = self.create_periodic(1.0 / self.p.control_rate_hz, self.tick)
         self.get_logger().info(f"needle controller: curvature {self.p.curvature:g} 1/m (nominal), insertion "
                                f"{self.p.insertion_speed * 1e3:g} mm/s; waiting for a target and an estimate")
 

@@ -52,6 +52,8 @@ MODE_MESSAGES = {"stale": "tracker data stale: no estimate published", "predicti
 
 
 class NeedleEkfNode(PliantNode):
+    executor_kind = "events"  # its sim-time periodic work runs from /clock (PliantNode.create_periodic)
+
     def __init__(self, **node_options: Any) -> None:
         super().__init__("needle_ekf", **node_options)
         self.p = declare_table(self, EKF_PARAMS)
@@ -66,8 +68,8 @@ class NeedleEkfNode(PliantNode):
         self.pub_diag = publisher(self, "needle_ekf_diagnostics")
         self.sub_j = subscription(self, "needle_joint_states", self.on_joints)
         self.sub_m = subscription(self, "tracker_pose", self.on_measurement)
-        self.timer = self.create_timer(1.0 / self.node_p.tracker_rate_hz, self.tick)
-        self.diag_timer = self.create_timer(0.5, self.publish_diagnostics)
+        self.timer = self.create_periodic(1.0 / self.node_p.tracker_rate_hz, self.tick)
+        self.diag_timer = self.create_periodic(0.5, self.publish_diagnostics)
         sigma = f"σ {self.p.measurement_sigma * 1e3:g} mm" + (
             f" at the start, adapted in [{self.p.sigma_min * 1e3:g}, {self.p.sigma_max * 1e3:g}] mm "
             f"(τ {self.p.noise_time_constant_s:g} s)" if self.p.adaptive_noise else " (fixed)")

@@ -54,6 +54,8 @@ NODE_PARAMS: dict[str, Param] = {
 
 
 class NeedleMonitor(PliantNode):
+    executor_kind = "events"  # six streams at up to 100 Hz: the SingleThreadedExecutor took 35-39 % of a core
+
     def __init__(self, **node_options: Any) -> None:
         super().__init__("needle_monitor", **node_options)
         self.p = declare_table(self, NODE_PARAMS)

@@ -17,6 +17,8 @@ from pliant_nodes.runtime import PliantNode, run
 
 
 class NeedleTarget(PliantNode):
+    executor_kind = "events"  # its sim-time periodic work runs from /clock (PliantNode.create_periodic)
+
     def __init__(self, **node_options: Any) -> None:
         super().__init__("needle_target", **node_options)
         self.p = declare_table(self, TARGET_PARAMS)
@@ -26,7 +28,7 @@ class NeedleTarget(PliantNode):
             raise ConfigError(f"target and drift must be [x, y, z], got {self.p.target} and {self.p.drift}")
         self.t0: float | None = None
         self.pub = publisher(self, "needle_target")
-        self.timer = self.create_timer(1.0 / self.p.publish_rate_hz, self.tick)
+        self.timer = self.create_periodic(1.0 / self.p.publish_rate_hz, self.tick)
         self.get_logger().info(f"target at {np.round(self.target * 1e3, 2).tolist()} mm, drift "
                                f"{np.round(self.drift * 1e3, 3).tolist()} mm/s")
 

@@ -37,6 +37,7 @@ from rclpy.subscription import Subscription
 from pliant_core import checkpoint
 from pliant_core.contract import same_run
 from pliant_core.errors import InputError
+from pliant_core.pacing import ClockPeriod
 from pliant_core.stamps import time_problem
 from pliant_nodes import conversions as cv
 from pliant_nodes.interfaces import contract_frame, publisher
@@ -128,6 +129,38 @@ class ThrottledLogger:
         return getattr(self._inner, name)
 
 
+class ClockWork:
+    """Periodic work of one node on sim time, run from /clock (:meth:`PliantNode.create_periodic`)."""
+
+    def __init__(self, node: Node, period_s: float, callback: Callable[[], None]) -> None:
+        self.node, self.callback = node, callback
+        self.period = ClockPeriod(period_s)
+        self.cancelled = False
+
+    def cancel(self) -> None:
+        self.cancelled = True
+
+    def is_canceled(self) -> bool:
+        return self.cancelled
+
+    def run_if_due(self) -> None:
+        if not self.cancelled and self.period.due(self.node.get_clock().now().nanoseconds):
+            self.callback()
+
+
+_CLOCK_WORK: list[ClockWork] = []  # this process's periodic work on sim time, in creation order
+
+
+def run_clock_periods() -> None:
+    """Run the periodic work that has come due on its node's clock.
+
+    Called after a /clock message was taken: in a container one subscription sets every node's
+    clock (:func:`share_clocks`).
+    """
+    for work in list(_CLOCK_WORK):
+        work.run_if_due()
+
+
 class PliantNode(Node):
     """A Node that can ask to end the process and report run metrics and completion.
 
@@ -183,6 +216,7 @@ class PliantNode(Node):
             if last is None or last <= t <= last + jump:
                 state["last"], state["pending"] = t, None
                 inner(msg)
+                run_clock_periods()
                 return
             now = self.steady_s()
             pending = state["pending"]
@@ -198,9 +232,27 @@ class PliantNode(Node):
                                       f"there for {CLOCK_SETTLE_S:g} s: following it")
             state["last"], state["pending"] = t, None
             inner(msg)
+            run_clock_periods()
 
         sub.callback = guarded
         sub._pliant_guarded = True
+
+    def uses_sim_time(self) -> bool:
+        return bool(self.get_parameter("use_sim_time").value)
+
+    def create_periodic(self, period_s: float, callback: Callable[[], None]) -> Any:
+        """Call ``callback`` every ``period_s`` of this node's clock; a handle with ``cancel()``.
+
+        On sim time the calls are driven by /clock — each accepted /clock message of this
+        process runs the periodic work that has come due (:class:`pliant_core.pacing.ClockPeriod`)
+        — rather than by an rclpy timer: the EventsExecutor's timers do not follow sim time,
+        and these nodes are to run on it. On wall time it is an rclpy timer.
+        """
+        if not self.uses_sim_time():
+            return self.create_timer(period_s, callback)
+        work = ClockWork(self, period_s, callback)
+        _CLOCK_WORK.append(work)
+        return work
 
     def frame_refused(self, header: Header, topic_id: str, what: str) -> bool:
         """True (and a throttled warning) when ``header.frame_id`` is not the frame the
@@ -253,6 +305,7 @@ class PliantNode(Node):
     def destroy_node(self) -> None:
         """The node's own teardown is done (subclasses call this last): from here on only
         rclpy/DDS work remains, bounded by the teardown watchdog."""
+        _CLOCK_WORK[:] = [w for w in _CLOCK_WORK if w.node is not self]
         if _TEARDOWN.is_set() and threading.current_thread() is threading.main_thread():
             signal.signal(signal.SIGALRM, signal.SIG_DFL)
             signal.alarm(TEARDOWN_WATCHDOG_S)
@@ -469,19 +522,20 @@ EXECUTORS = ("events", "single")
 def make_executor(kind: str = "single") -> Executor:
     """The executor a node process spins: ``single`` (default) or ``events``.
 
-    ``events`` is rclpy's EventsExecutor (C++ event queue), for the closed loops' hot path —
-    ``deformable_sim`` and ``finger_controller`` (their class's ``executor_kind``), which have no
-    sim-time timers. The SingleThreadedExecutor rebuilds its wait set in Python on every spin:
-    free-running at 1.0x on 2 cores the per-finger shape scenario (8 processes) ended at 0.72 of
-    the radius RMS with it (commands 38 ms p50 / 229 ms p99 behind their state) and at 7.5e-5
-    with the EventsExecutor. It is spun with ``spin_once(timeout_sec=...)`` only: its ``spin()``
-    busy-loops and ignores signals in Jazzy. Nodes with sim-time timers keep ``single``: with
-    every node on the EventsExecutor, a fresh-clone suite with two busy loops beside it failed
-    target_point (8.7 mm, goal 0.5 mm) and the serial-actuator needle run (the stage never
-    driven), and one needle_ekf hung at a stop holding the GIL (SIGKILLed) — although idle the
-    needle graph did better on it on a slow VM (0.55-0.60 mm vs 1.2-2.3 mm). The recorder needs
-    the message info, which the EventsExecutor does not pass. ``PLIANT_EXECUTOR`` in the
-    environment overrides the choice for every node (to compare the two).
+    ``events`` is rclpy's EventsExecutor (C++ event queue), which every node of the shipped
+    scenarios runs but the recorder (their class's ``executor_kind``; the finger driver, probe
+    and fuzzer keep ``single``). The SingleThreadedExecutor rebuilds its
+    wait set in Python on every spin: free-running at 1.0x on 2 cores the per-finger shape
+    scenario (8 processes) ended at 0.72 of the radius RMS with it (commands 38 ms p50 / 229 ms
+    p99 behind their state) and at 7.5e-5 with the EventsExecutor; the target planner spent 62 %
+    of its time in that wait set (43 % of a core). The EventsExecutor's own timers do not follow
+    sim time, so a node's sim-time periodic work is run from /clock instead
+    (:meth:`PliantNode.create_periodic`): with rclpy timers, every node on the EventsExecutor
+    had failed target_point (8.7 mm, goal 0.5 mm) and the serial-actuator needle run (the stage
+    never driven) under load. It is spun with ``spin_once(timeout_sec=...)`` only: its
+    ``spin()`` busy-loops and ignores signals in Jazzy. The recorder needs the message info,
+    which the EventsExecutor does not pass. ``PLIANT_EXECUTOR`` in the environment overrides
+    the choice for every node (to compare the two).
     """
     kind = os.environ.get("PLIANT_EXECUTOR") or kind  # empty = unset
     if kind not in EXECUTORS:

@@ -1,7 +1,7 @@
 """``shape_planner``: desired contact points and the shape error, from the object state.
 
-Subscribes to ``object/boundary`` and ``fingers/state``; at ``plan_rate_hz`` (node clock —
-sim time with use_sim_time) publishes ``shape/desired_contacts`` (finger k's desired point
+Reads the newest ``object/boundary`` and ``fingers/state`` at ``plan_rate_hz`` (node clock —
+sim time with use_sim_time) and publishes ``shape/desired_contacts`` (finger k's desired point
 is pose k), ``shape/rms_error`` and ``shape/contact_errors``. It accumulates the run's
 metrics and, after ``task_duration_s`` of sim time, writes ``shape_trace.npz`` into the
 run directory, publishes the metrics and reports the task complete.
@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 from geometry_msgs.msg import PolygonStamped
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, Float64MultiArray
 
@@ -43,6 +44,8 @@ NODE_PARAMS = {
 
 
 class ShapePlanner(PliantNode):
+    executor_kind = "events"  # its sim-time periodic work runs from /clock (PliantNode.create_periodic)
+
     def __init__(self, **node_options: Any) -> None:
         super().__init__("shape_planner", **node_options)
         self.p = declare_table(self, PLANNER_PARAMS)
@@ -69,9 +72,15 @@ class ShapePlanner(PliantNode):
         self.pub_desired = publisher(self, "shape_desired_contacts")
         self.pub_rms = publisher(self, "shape_rms_error")
         self.pub_errors = publisher(self, "shape_contact_errors")
-        self.sub_b = subscription(self, "object_boundary", self.on_boundary)
-        self.sub_f = subscription(self, "finger_state", self.on_fingers)
-        self.timer = self.create_timer(1.0 / self.p.plan_rate_hz, self.tick)
+        # Newest sample only, raw, read at the plan rate: the inputs come at 100 Hz and the
+        # plan at 10; taking every one as a Python message made this node busier than the
+        # simulator (23-30 % of a core in shape_ellipse).
+        self.reader = cv.JointStateReader()
+        self.raw_boundary: bytes | None = None
+        self.raw_fingers: bytes | None = None
+        self.sub_b = subscription(self, "object_boundary", self.on_boundary_raw, raw=True, latest_only=True)
+        self.sub_f = subscription(self, "finger_state", self.on_fingers_raw, raw=True, latest_only=True)
+        self.timer = self.create_periodic(1.0 / self.p.plan_rate_hz, self.tick)
         self.get_logger().info(f"{self.planner.name} planner for {self.planner.curve.description}")
         self.resume()
 
@@ -99,6 +108,31 @@ class ShapePlanner(PliantNode):
         self.get_logger().info(f"resumed the run from its checkpoint: task started at {t0:.2f} s, "
                                f"{len(metrics.t)} samples, plan kept")
 
+    def on_boundary_raw(self, raw: bytes) -> None:
+        self.raw_boundary = raw
+
+    def on_fingers_raw(self, raw: bytes) -> None:
+        self.raw_fingers = raw
+
+    def take_inputs(self) -> None:
+        """Read the newest boundary and finger state that came since the last plan."""
+        raw, self.raw_boundary = self.raw_boundary, None
+        if raw is not None:
+            try:
+                boundary = deserialize_message(raw, PolygonStamped)
+            except Exception as exc:  # the type support's own error on bytes that are no polygon
+                self.get_logger().warning(f"ignored object boundary: undecodable ({exc})", throttle_duration_sec=2.0)
+            else:
+                self.on_boundary(boundary)
+        raw, self.raw_fingers = self.raw_fingers, None
+        if raw is not None:
+            try:
+                state = self.reader.read(raw)
+            except Exception as exc:
+                self.get_logger().warning(f"ignored finger state: undecodable ({exc})", throttle_duration_sec=2.0)
+            else:
+                self.on_fingers(state)
+
     def on_boundary(self, msg: PolygonStamped) -> None:
         pts = cv.points_from_polygon(msg)
         if len(pts) < 3 or not np.all(np.isfinite(pts)):
@@ -108,7 +142,7 @@ class ShapePlanner(PliantNode):
             return
         self.boundary = pts
 
-    def on_fingers(self, msg: JointState) -> None:
+    def on_fingers(self, msg: JointState | cv.RawJointState) -> None:
         try:
             pos, _, force = cv.parse_finger_state(msg)
             if len(pos) != self.n_expected:
@@ -121,7 +155,10 @@ class ShapePlanner(PliantNode):
         self.n_fingers, self.contacts, self.forces = len(pos), pos, force
 
     def tick(self) -> None:
-        if self.done or self.contacts is None or self.boundary is None:
+        if self.done:
+            return
+        self.take_inputs()
+        if self.contacts is None or self.boundary is None:
             return
         now = self.get_clock().now()
         t = now.nanoseconds * 1e-9

@@ -35,6 +35,7 @@ from typing import Any
 
 import numpy as np
 from geometry_msgs.msg import PointStamped, PolygonStamped, Vector3Stamped
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Int32MultiArray
 
@@ -49,6 +50,8 @@ from pliant_nodes.runtime import PliantNode, run
 
 
 class TargetPlanner(PliantNode):
+    executor_kind = "events"  # its sim-time periodic work runs from /clock (PliantNode.create_periodic)
+
     def __init__(self, **node_options: Any) -> None:
         super().__init__("target_planner", **node_options)
         self.p = declare_table(self, PLANNER_PARAMS)
@@ -57,18 +60,23 @@ class TargetPlanner(PliantNode):
             raise ConfigError(f"finger_namespace must contain {{k}} (finger 0, 1, 2), got {pattern!r}")
         self.task = TargetTask(self.p)
         self.goal = self.task.goal
-        self.boundary: np.ndarray | None = None
+        self.parsed_boundary: np.ndarray | None = None
+        self.raw_boundary: bytes | None = None  # the newest, read only when used (plan, start)
+        self.reader = cv.JointStateReader()
         self.target: np.ndarray | None = None
         self.ticks = 0
         self.pub_place = publisher(self, "finger_placement")
         self.pub_contacts = publisher(self, "target_contacts")
         self.pub_desired = publisher(self, "target_desired")
-        self.sub_b = subscription(self, "object_boundary", self.on_boundary)
+        # The boundary (36 points at 100 Hz) is used twice, to plan and at the start: it is kept
+        # raw and read then. Every input taken as a Python message, on the SingleThreadedExecutor,
+        # had made this node the busiest of the target graph (43 % of a core).
+        self.sub_b = subscription(self, "object_boundary", self.on_boundary_raw, raw=True, latest_only=True)
         self.sub_t = subscription(self, "object_target", self.on_target)
-        self.sub_f = subscription(self, "finger_state", self.on_fingers)
+        self.sub_f = subscription(self, "finger_state", self.on_fingers_raw, raw=True)
         self.sub_ports = [subscription(self, "target_port", self.port_callback(k), namespace=pattern.format(k=k))
                           for k in range(3)]
-        self.timer = self.create_timer(1.0 / self.p.reference_rate_hz, self.tick)
+        self.timer = self.create_periodic(1.0 / self.p.reference_rate_hz, self.tick)
         self.get_logger().info(f"target task: to ({self.goal[0]:.4f}, {self.goal[1]:.4f}) m at "
                                f"{self.p.speed:g} m/s; waiting for the object")
         self.resume()
@@ -97,8 +105,27 @@ class TargetPlanner(PliantNode):
         return float(self.get_clock().now().nanoseconds) * 1e-9
 
     # ------------------------------------------------------------------ inputs
-    def on_boundary(self, msg: PolygonStamped) -> None:
-        self.boundary = cv.points_from_polygon(msg)
+    def on_boundary_raw(self, raw: bytes) -> None:
+        self.raw_boundary = raw
+
+    @property
+    def boundary(self) -> np.ndarray | None:
+        """The newest object boundary (read from its bytes when a newer one came)."""
+        raw, self.raw_boundary = self.raw_boundary, None
+        if raw is not None:
+            try:
+                self.parsed_boundary = cv.points_from_polygon(deserialize_message(raw, PolygonStamped))
+            except Exception as exc:  # the type support's own error on bytes that are no polygon
+                self.get_logger().warning(f"ignored object boundary: undecodable ({exc})", throttle_duration_sec=2.0)
+        return self.parsed_boundary
+
+    def on_fingers_raw(self, raw: bytes) -> None:
+        try:
+            msg = self.reader.read(raw)
+        except Exception as exc:  # the type support's own error on bytes that are no JointState
+            self.get_logger().warning(f"ignored finger state: undecodable ({exc})", throttle_duration_sec=2.0)
+            return
+        self.on_fingers(msg)
 
     def on_target(self, msg: PointStamped) -> None:
         checked = self.checked_point(msg, "object_target", "target")
@@ -107,7 +134,7 @@ class TargetPlanner(PliantNode):
         t, self.target = checked
         self.task.observe_target(t, self.target)
 
-    def on_fingers(self, msg: JointState) -> None:
+    def on_fingers(self, msg: JointState | cv.RawJointState) -> None:
         if self.task.plan is None or self.done:
             return
         try:
@@ -137,9 +164,10 @@ class TargetPlanner(PliantNode):
 
     # ------------------------------------------------------------------ task
     def make_plan(self) -> None:
-        assert self.boundary is not None and self.target is not None
+        boundary = self.boundary
+        assert boundary is not None and self.target is not None
         try:
-            plan = self.task.make_plan(self.boundary, inward_normals(self.boundary), self.target)
+            plan = self.task.make_plan(boundary, inward_normals(boundary), self.target)
         except (PlanningError, ConfigError) as exc:
             self.fail(f"no contact plan: {exc}")
             return
@@ -167,8 +195,9 @@ class TargetPlanner(PliantNode):
                       f"{self.p.finger_namespace})")
 
     def start_motion(self) -> None:
-        assert self.target is not None and self.boundary is not None
-        t0 = self.task.start(self.now_s(), self.target, self.boundary)
+        boundary = self.boundary
+        assert self.target is not None and boundary is not None
+        t0 = self.task.start(self.now_s(), self.target, boundary)
         traj = self.task.traj
         assert traj is not None
         self.get_logger().info(f"fingers placed; motion starts at t = {t0:.3f} s "
