@@ -124,4 +124,8 @@ def test_shape_planner_ignores_an_empty_finger_state_and_a_bad_boundary(graph: G
                                clock.publish(Clock(clock=Time(sec=next(steps)))),
                                "ignored finger state: 0 fingers" in log() and "ignored object boundary" in log())[3],
                       15), log()[-2000:]
+    # Bytes that are no polygon at all (the planner reads its inputs raw): named, and it runs on.
+    assert wait_until(lambda: (boundary.publish(b"\x00\x01\x00\x00" + b"\xff" * 12),
+                               clock.publish(Clock(clock=Time(sec=next(steps)))),
+                               "ignored object boundary: undecodable" in log())[2], 15), log()[-2000:]
     assert proc.poll() is None and "Traceback" not in log()

@@ -68,12 +68,9 @@ class FingerControllerNode(PliantNode):
         return apply
 
     def on_state_raw(self, raw: bytes) -> None:
-        try:
-            msg = self.reader.read(raw)
-        except Exception as exc:  # the type support's own error on bytes that are no JointState
-            self.get_logger().warning(f"ignored finger state: undecodable ({exc})", throttle_duration_sec=2.0)
-            return
-        self.on_state(msg)
+        msg = self.decoded(raw, self.reader.read, "finger state")
+        if msg is not None:
+            self.on_state(msg)
 
     def on_state(self, msg: JointState | cv.RawJointState) -> None:
         try:

@@ -21,6 +21,7 @@ from typing import TYPE_CHECKING, Any, ClassVar, TypeVar
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+from geometry_msgs.msg import PolygonStamped
 from rclpy._rclpy_pybind11 import RCLError
 from rclpy.clock import Clock, ClockType, ROSClock
 from rclpy.exceptions import (
@@ -48,6 +49,7 @@ if TYPE_CHECKING:
     from std_msgs.msg import Header
 
 N = TypeVar("N", bound="PliantNode")
+T = TypeVar("T")
 # Set when any node of this process asks to exit: the spin loop then looks at which (looking at
 # every node after each callback cost a 36-node container 3 % of its time).
 _EXIT_REQUESTED = threading.Event()
@@ -127,6 +129,13 @@ class ThrottledLogger:
 
     def __getattr__(self, name: str) -> Any:
         return getattr(self._inner, name)
+
+
+def read_polygon(raw: bytes) -> PolygonStamped:
+    """A serialized ``geometry_msgs/PolygonStamped`` (read only when used: see the planners)."""
+    from rclpy.serialization import deserialize_message
+
+    return deserialize_message(raw, PolygonStamped)
 
 
 class ClockWork:
@@ -236,6 +245,15 @@ class PliantNode(Node):
 
         sub.callback = guarded
         sub._pliant_guarded = True
+
+    def decoded(self, raw: bytes, read: Callable[[bytes], T], what: str) -> T | None:
+        """``read(raw)`` — a raw subscription's bytes made a message — or None, with a throttled
+        warning naming ``what``, when they are no such message (the type support's own error)."""
+        try:
+            return read(raw)
+        except Exception as exc:
+            self.get_logger().warning(f"ignored {what}: undecodable ({exc})", throttle_duration_sec=2.0)
+            return None
 
     def uses_sim_time(self) -> bool:
         return bool(self.get_parameter("use_sim_time").value)

@@ -20,7 +20,6 @@ from typing import Any
 
 import numpy as np
 from geometry_msgs.msg import PolygonStamped
-from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, Float64MultiArray
 
@@ -34,7 +33,7 @@ from pliant_core.shape.trace import ShapeTrace
 from pliant_nodes import conversions as cv
 from pliant_nodes.interfaces import publisher, subscription
 from pliant_nodes.params import declare_table
-from pliant_nodes.runtime import PliantNode, run
+from pliant_nodes.runtime import PliantNode, read_polygon, run
 
 NODE_PARAMS = {
     "metric_prefix": Param("", "prefix of this planner's run metrics (e.g. 'proposed.')"),
@@ -117,21 +116,13 @@ class ShapePlanner(PliantNode):
     def take_inputs(self) -> None:
         """Read the newest boundary and finger state that came since the last plan."""
         raw, self.raw_boundary = self.raw_boundary, None
-        if raw is not None:
-            try:
-                boundary = deserialize_message(raw, PolygonStamped)
-            except Exception as exc:  # the type support's own error on bytes that are no polygon
-                self.get_logger().warning(f"ignored object boundary: undecodable ({exc})", throttle_duration_sec=2.0)
-            else:
-                self.on_boundary(boundary)
+        boundary = None if raw is None else self.decoded(raw, read_polygon, "object boundary")
+        if boundary is not None:
+            self.on_boundary(boundary)
         raw, self.raw_fingers = self.raw_fingers, None
-        if raw is not None:
-            try:
-                state = self.reader.read(raw)
-            except Exception as exc:
-                self.get_logger().warning(f"ignored finger state: undecodable ({exc})", throttle_duration_sec=2.0)
-            else:
-                self.on_fingers(state)
+        state = None if raw is None else self.decoded(raw, self.reader.read, "finger state")
+        if state is not None:
+            self.on_fingers(state)
 
     def on_boundary(self, msg: PolygonStamped) -> None:
         pts = cv.points_from_polygon(msg)

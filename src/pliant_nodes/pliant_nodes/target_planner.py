@@ -34,8 +34,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from geometry_msgs.msg import PointStamped, PolygonStamped, Vector3Stamped
-from rclpy.serialization import deserialize_message
+from geometry_msgs.msg import PointStamped, Vector3Stamped
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Int32MultiArray
 
@@ -46,7 +45,7 @@ from pliant_core.target_point.task import PLANNER_PARAMS
 from pliant_nodes import conversions as cv
 from pliant_nodes.interfaces import publisher, subscription
 from pliant_nodes.params import declare_table
-from pliant_nodes.runtime import PliantNode, run
+from pliant_nodes.runtime import PliantNode, read_polygon, run
 
 
 class TargetPlanner(PliantNode):
@@ -112,20 +111,15 @@ class TargetPlanner(PliantNode):
     def boundary(self) -> np.ndarray | None:
         """The newest object boundary (read from its bytes when a newer one came)."""
         raw, self.raw_boundary = self.raw_boundary, None
-        if raw is not None:
-            try:
-                self.parsed_boundary = cv.points_from_polygon(deserialize_message(raw, PolygonStamped))
-            except Exception as exc:  # the type support's own error on bytes that are no polygon
-                self.get_logger().warning(f"ignored object boundary: undecodable ({exc})", throttle_duration_sec=2.0)
+        msg = None if raw is None else self.decoded(raw, read_polygon, "object boundary")
+        if msg is not None:
+            self.parsed_boundary = cv.points_from_polygon(msg)
         return self.parsed_boundary
 
     def on_fingers_raw(self, raw: bytes) -> None:
-        try:
-            msg = self.reader.read(raw)
-        except Exception as exc:  # the type support's own error on bytes that are no JointState
-            self.get_logger().warning(f"ignored finger state: undecodable ({exc})", throttle_duration_sec=2.0)
-            return
-        self.on_fingers(msg)
+        msg = self.decoded(raw, self.reader.read, "finger state")
+        if msg is not None:
+            self.on_fingers(msg)
 
     def on_target(self, msg: PointStamped) -> None:
         checked = self.checked_point(msg, "object_target", "target")
