@@ -10,9 +10,9 @@ In one run on this machine, side by side:
    as the loop's processes hold (a container's 9) (``ovh/fan``);
 2. each closed loop as a real graph run (``pliant run``), free-running at 1.0x: the loop
    latency deformable_sim measures (wall time from publishing a finger state to receiving the
-   command that answers it), the achieved real-time factor, the busiest node's CPU and the
-   orchestrator's, and what the row misses of its goals (the scenario's own expectations,
-   and the two below) — each node on the executor it ships with (the EventsExecutor, the
+   command that answers it), the achieved real-time factor, the CPU of every process (the
+   busiest in the table) and the orchestrator's, and what the row misses of its goals (the
+   scenario's own expectations, and the two below) — each node on the executor it ships with (the EventsExecutor, the
    recorder aside) and, for two loops, every node on the SingleThreadedExecutor for
    comparison;
 3. the ellipse at ``n_boundary`` 36, 72 and 144 (implicit integrator above 36), and the
@@ -210,6 +210,8 @@ def graph_run(scenario: str, domain: int, executor: str, extra: list[str], tmp: 
         return {"ok": False, "error": proc.stdout[-500:] + proc.stderr[-500:], "wall_s": wall}
     m = summary["metrics"]
     cpu = {name: n.get("cpu_core_fraction") for name, n in summary["nodes"].items()}
+    # Per process: a container's nodes all report their process's share, so it counts once.
+    per_process = {n.get("container") or name: n.get("cpu_core_fraction") for name, n in summary["nodes"].items()}
     busiest = max((v, k) for k, v in cpu.items() if v is not None) if any(cpu.values()) else (None, "")
     failed = [f"{e['metric']}={e['value']}" for e in summary.get("expectations", []) if not e["ok"]]
     # The processes that answer each finger state (a container counts once), and their nodes.
@@ -220,7 +222,7 @@ def graph_run(scenario: str, domain: int, executor: str, extra: list[str], tmp: 
             "rtf": m.get("sim_real_time_factor"), "cpu_max_core": busiest[0], "cpu_max_node": busiest[1],
             "cpu_orchestrator": summary.get("orchestrator_cpu_core_fraction"), "nodes": len(cpu),
             "goal": ", ".join(failed) or "met", "wall_s": wall, "period_s": PERIODS.get(scenario, PERIOD_S),
-            "answering_processes": len(answering),
+            "answering_processes": len(answering), "cpu_per_process": per_process,
             "nodes_per_process": -(-len(answering_nodes) // len(answering)) if answering else 0}
 
 
@@ -324,6 +326,12 @@ def main(argv: list[str]) -> int:
               f"{layout(r):>5} {fmt(r.get('overhead_ratio'), 1, '.1f'):>8} "
               f"{fmt(r.get('fanout_ratio'), 1, '.1f'):>7} {fmt(r['rtf']):>5} {cpu:>7}% {orch:>5}%  "
               f"{'; '.join(r['misses']) or 'met'}")
+    print("CPU per process, % of a core (a node, or a container by its name):")
+    for label, r in results.items():
+        shares = sorted(((v, k) for k, v in (r.get("cpu_per_process") or {}).items() if v is not None), reverse=True)
+        if shares:
+            print(f"  {label}: " + ", ".join(f"{k} {v * 100:.0f}" for v, k in shares[:8]) +
+                  (f", ... ({len(shares) - 8} more)" if len(shares) > 8 else ""))
     print(f"raw hop one-way p99 {hop['p99_s'] * 1e3:.3f} ms; goal p99 ≤ 2 control periods "
           f"(finger loops {2 * PERIOD_S * 1e3:.0f} ms, needle {2 * PERIODS['needle_insertion'] * 1e3:.0f} ms); "
           "p99/T = p99 over one period; procs = the processes answering each state (x the nodes in each); "
@@ -338,7 +346,7 @@ def main(argv: list[str]) -> int:
                                      for (c, per, f), h in sorted(fan.items())},
             "loops": {k: {f: v.get(f) for f in ("p50_s", "p99_s", "period_s", "rtf", "cpu_max_core", "overhead_ratio",
                                                 "answering_processes", "nodes_per_process", "fanout_ratio",
-                                                "ok", "goals_met")}
+                                                "ok", "goals_met", "cpu_per_process")}
                       for k, v in results.items()}}
     print(json.dumps(line))
     return 0 if all(r.get("ok") for r in results.values()) else 1
