@@ -205,6 +205,15 @@ def test_clock_period_runs_at_its_rate_on_a_stepped_clock_and_never_twice_on_one
     assert set(gaps.tolist()) == {20_000_000, 30_000_000}
 
 
+def test_clock_period_ticks_on_the_multiples_of_its_period_whenever_it_starts() -> None:
+    """A replay of a run's /clock must tick at the run's instants, whatever /clock it saw first."""
+    steps = [10_004_000_000 + k * 10_000_000 for k in range(300)]  # 10 ms steps, phase 4 ms
+    run = calls_on_steps(0.1, steps)
+    for late in (1, 7, 33):  # a planner that first sees the clock 10, 70, 330 ms later
+        assert calls_on_steps(0.1, steps[late:]) == [t for t in run if t > steps[late]]
+    assert {t % 100_000_000 for t in run} == {4_000_000}  # the first step past each 0.1 s
+
+
 def test_clock_period_skips_what_a_stall_missed_and_keeps_its_phase() -> None:
     p = ClockPeriod(0.1)
     assert not p.due(1_000_000_000)  # the first time seen starts the count

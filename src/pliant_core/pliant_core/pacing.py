@@ -242,10 +242,12 @@ class ClockPeriod:
 
     Sim time comes one /clock message at a time. Asked on each step, it answers at most once
     per step, on the first step at or past each due time; late steps skip the periods they
-    missed (no burst of catch-up calls) and keep the phase. The first time seen starts the
-    count (the first call comes one period later); a clock that goes back by more than two
-    periods (a simulator reset) starts it again. Times in integer nanoseconds, as a ROS clock
-    gives them.
+    missed (no burst of catch-up calls). The due times are the multiples of the period of the
+    clock's own time, not counted from the first time seen: a replay of a run's /clock ticks
+    at the instants the run did (counted from the first /clock, a replayed shape planner
+    planned up to 70 ms away from the recorded plans). Never due on the first time seen; a
+    clock that goes back by more than two periods (a simulator reset) starts it again. Times
+    in integer nanoseconds, as a ROS clock gives them.
     """
 
     def __init__(self, period_s: float) -> None:
@@ -258,11 +260,11 @@ class ClockPeriod:
         """Whether the work is due at clock time ``now_ns`` (0 = no time yet: never due)."""
         if now_ns <= 0:
             return False
+        following = (now_ns // self.period_ns + 1) * self.period_ns  # the next multiple after now
         if self.next_ns is None or now_ns < self.next_ns - 2 * self.period_ns:
-            self.next_ns = now_ns + self.period_ns
+            self.next_ns = following
             return False
         if now_ns < self.next_ns:
             return False
-        missed = (now_ns - self.next_ns) // self.period_ns
-        self.next_ns += (missed + 1) * self.period_ns
+        self.next_ns = following
         return True
