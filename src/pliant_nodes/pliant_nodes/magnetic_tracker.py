@@ -47,9 +47,10 @@ class MagneticTracker(PliantNode):
         self.device: TrackerBackend = load_device(self, "tracker", self.backend, self.p)
         self.truth: Any = None
         self.last_sample_t: float | None = None
-        self.queue: deque[tuple[float, Any, TrackerSample, str]] = deque()
+        self.queue: deque[tuple[int, Any, TrackerSample, str]] = deque()  # (due ns, stamp, sample, error)
         self.samples = self.lost = 0  # samples taken, and those not visible: tracker_lost_fraction
         self.latency = self.p.latency_s if self.device.needs_truth else 0.0
+        self.latency_ns = round(self.latency * 1e9)
         self.pub_pose = publisher(self, "tracker_pose")
         self.pub_status = publisher(self, "tracker_status")
         if self.device.needs_truth:
@@ -98,13 +99,15 @@ class MagneticTracker(PliantNode):
         self.lost += 0 if sample.visible else 1
         if self.samples % max(1, round(self.p.rate_hz)) == 0:  # about once a second
             self.publish_metrics({"tracker_lost_fraction": self.lost / self.samples})
-        self.queue.append((now.nanoseconds * 1e-9 + self.latency, stamp, sample, error))
+        self.queue.append((now.nanoseconds + self.latency_ns, stamp, sample, error))
         if self.release is None:
             self.publish_due()
 
     def publish_due(self) -> None:
-        t = self.get_clock().now().nanoseconds * 1e-9 + 1e-6  # due on the clock step it falls on, not one after
-        while self.queue and self.queue[0][0] <= t:
+        # Due times in integer ns: a pose due on a clock step goes out on it (in float seconds
+        # the sum could round past the step and wait for the next).
+        now_ns = self.get_clock().now().nanoseconds
+        while self.queue and self.queue[0][0] <= now_ns:
             _, stamp, s, error = self.queue.popleft()
             values = {"visible": "1" if s.visible else "0", "quality_m": repr(s.quality),
                       "frame_number": str(s.frame), "reason": s.reason,

@@ -17,7 +17,7 @@ import threading
 import time
 from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, ClassVar, TypeVar
+from typing import TYPE_CHECKING, Any, ClassVar, Generic, TypeVar
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
@@ -168,6 +168,26 @@ def run_clock_periods() -> None:
     """
     for work in list(_CLOCK_WORK):
         work.run_if_due()
+
+
+class LatestRaw(Generic[T]):
+    """The newest bytes of a raw subscription, made a message only when used.
+
+    For inputs that come faster than a node uses them (a planner reading 100 Hz states at
+    10 Hz): ``put`` is the subscription's callback and only keeps the bytes; ``take`` decodes
+    the newest once — None when nothing new came or it did not decode (warned, throttled, by
+    :meth:`PliantNode.decoded`)."""
+
+    def __init__(self, node: PliantNode, read: Callable[[bytes], T], what: str) -> None:
+        self.node, self.read, self.what = node, read, what
+        self.raw: bytes | None = None
+
+    def put(self, raw: bytes) -> None:
+        self.raw = raw
+
+    def take(self) -> T | None:
+        raw, self.raw = self.raw, None
+        return None if raw is None else self.node.decoded(raw, self.read, self.what)
 
 
 class PliantNode(Node):

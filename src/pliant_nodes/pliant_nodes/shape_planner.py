@@ -33,7 +33,7 @@ from pliant_core.shape.trace import ShapeTrace
 from pliant_nodes import conversions as cv
 from pliant_nodes.interfaces import publisher, subscription
 from pliant_nodes.params import declare_table
-from pliant_nodes.runtime import PliantNode, read_polygon, run
+from pliant_nodes.runtime import LatestRaw, PliantNode, read_polygon, run
 
 NODE_PARAMS = {
     "metric_prefix": Param("", "prefix of this planner's run metrics (e.g. 'proposed.')"),
@@ -75,10 +75,10 @@ class ShapePlanner(PliantNode):
         # plan at 10; taking every one as a Python message made this node busier than the
         # simulator (23-30 % of a core in shape_ellipse).
         self.reader = cv.JointStateReader()
-        self.raw_boundary: bytes | None = None
-        self.raw_fingers: bytes | None = None
-        self.sub_b = subscription(self, "object_boundary", self.on_boundary_raw, raw=True, latest_only=True)
-        self.sub_f = subscription(self, "finger_state", self.on_fingers_raw, raw=True, latest_only=True)
+        self.boundary_in = LatestRaw(self, read_polygon, "object boundary")
+        self.fingers_in = LatestRaw(self, self.reader.read, "finger state")
+        self.sub_b = subscription(self, "object_boundary", self.boundary_in.put, raw=True, latest_only=True)
+        self.sub_f = subscription(self, "finger_state", self.fingers_in.put, raw=True, latest_only=True)
         self.timer = self.create_periodic(1.0 / self.p.plan_rate_hz, self.tick)
         self.get_logger().info(f"{self.planner.name} planner for {self.planner.curve.description}")
         self.resume()
@@ -107,20 +107,12 @@ class ShapePlanner(PliantNode):
         self.get_logger().info(f"resumed the run from its checkpoint: task started at {t0:.2f} s, "
                                f"{len(metrics.t)} samples, plan kept")
 
-    def on_boundary_raw(self, raw: bytes) -> None:
-        self.raw_boundary = raw
-
-    def on_fingers_raw(self, raw: bytes) -> None:
-        self.raw_fingers = raw
-
     def take_inputs(self) -> None:
         """Read the newest boundary and finger state that came since the last plan."""
-        raw, self.raw_boundary = self.raw_boundary, None
-        boundary = None if raw is None else self.decoded(raw, read_polygon, "object boundary")
+        boundary = self.boundary_in.take()
         if boundary is not None:
             self.on_boundary(boundary)
-        raw, self.raw_fingers = self.raw_fingers, None
-        state = None if raw is None else self.decoded(raw, self.reader.read, "finger state")
+        state = self.fingers_in.take()
         if state is not None:
             self.on_fingers(state)
 

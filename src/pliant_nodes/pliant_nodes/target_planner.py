@@ -45,7 +45,7 @@ from pliant_core.target_point.task import PLANNER_PARAMS
 from pliant_nodes import conversions as cv
 from pliant_nodes.interfaces import publisher, subscription
 from pliant_nodes.params import declare_table
-from pliant_nodes.runtime import PliantNode, read_polygon, run
+from pliant_nodes.runtime import LatestRaw, PliantNode, read_polygon, run
 
 
 class TargetPlanner(PliantNode):
@@ -59,8 +59,8 @@ class TargetPlanner(PliantNode):
             raise ConfigError(f"finger_namespace must contain {{k}} (finger 0, 1, 2), got {pattern!r}")
         self.task = TargetTask(self.p)
         self.goal = self.task.goal
-        self.parsed_boundary: np.ndarray | None = None
-        self.raw_boundary: bytes | None = None  # the newest, read only when used (plan, start)
+        self.boundary: np.ndarray | None = None  # the newest read; see latest_boundary()
+        self.boundary_in = LatestRaw(self, read_polygon, "object boundary")  # read only when used
         self.reader = cv.JointStateReader()
         self.target: np.ndarray | None = None
         self.ticks = 0
@@ -70,7 +70,7 @@ class TargetPlanner(PliantNode):
         # The boundary (36 points at 100 Hz) is used twice, to plan and at the start: it is kept
         # raw and read then. Every input taken as a Python message, on the SingleThreadedExecutor,
         # had made this node the busiest of the target graph (43 % of a core).
-        self.sub_b = subscription(self, "object_boundary", self.on_boundary_raw, raw=True, latest_only=True)
+        self.sub_b = subscription(self, "object_boundary", self.boundary_in.put, raw=True, latest_only=True)
         self.sub_t = subscription(self, "object_target", self.on_target)
         self.sub_f = subscription(self, "finger_state", self.on_fingers_raw, raw=True)
         self.sub_ports = [subscription(self, "target_port", self.port_callback(k), namespace=pattern.format(k=k))
@@ -104,17 +104,13 @@ class TargetPlanner(PliantNode):
         return float(self.get_clock().now().nanoseconds) * 1e-9
 
     # ------------------------------------------------------------------ inputs
-    def on_boundary_raw(self, raw: bytes) -> None:
-        self.raw_boundary = raw
-
-    @property
-    def boundary(self) -> np.ndarray | None:
-        """The newest object boundary (read from its bytes when a newer one came)."""
-        raw, self.raw_boundary = self.raw_boundary, None
-        msg = None if raw is None else self.decoded(raw, read_polygon, "object boundary")
+    def latest_boundary(self) -> np.ndarray | None:
+        """The newest object boundary: read from its bytes if a newer one came since the last
+        call, else the one read then (None before any)."""
+        msg = self.boundary_in.take()
         if msg is not None:
-            self.parsed_boundary = cv.points_from_polygon(msg)
-        return self.parsed_boundary
+            self.boundary = cv.points_from_polygon(msg)
+        return self.boundary
 
     def on_fingers_raw(self, raw: bytes) -> None:
         msg = self.decoded(raw, self.reader.read, "finger state")
@@ -158,7 +154,7 @@ class TargetPlanner(PliantNode):
 
     # ------------------------------------------------------------------ task
     def make_plan(self) -> None:
-        boundary = self.boundary
+        boundary = self.latest_boundary()
         assert boundary is not None and self.target is not None
         try:
             plan = self.task.make_plan(boundary, inward_normals(boundary), self.target)
@@ -189,7 +185,7 @@ class TargetPlanner(PliantNode):
                       f"{self.p.finger_namespace})")
 
     def start_motion(self) -> None:
-        boundary = self.boundary
+        boundary = self.latest_boundary()
         assert self.target is not None and boundary is not None
         t0 = self.task.start(self.now_s(), self.target, boundary)
         traj = self.task.traj
@@ -202,7 +198,7 @@ class TargetPlanner(PliantNode):
         if self.done:
             return
         if self.task.plan is None:
-            if self.boundary is not None and self.target is not None:
+            if self.latest_boundary() is not None and self.target is not None:
                 self.make_plan()
             return
         if self.task.traj is None:
