@@ -91,16 +91,25 @@ qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
 ex = EventsExecutor()
 # argv[3] nodes in this process, each with its own subscription and publisher, as a container's
 # controllers have: each answers every message.
+nodes = []
 for j in range(int(sys.argv[3])):
     node = Node(f"bench_echo_{j}")
     pub = node.create_publisher(JointState, "/bench/back" + sys.argv[2], qos)
     node.create_subscription(JointState, "/bench/out", lambda raw, pub=pub: pub.publish(raw), qos, raw=True)
     ex.add_node(node)
+    nodes.append(node)
 try:
     while rclpy.ok():
         ex.spin_once(timeout_sec=0.1)
 except Exception:  # terminated by the benchmark: the context is shut down under the loop
     pass
+# Torn down before the interpreter exits: left to the exit handlers, Fast DDS's participant
+# factory disabled the participant there and spun at 100 % of a core for good (a gdb stack:
+# DomainParticipantFactory::~DomainParticipantFactory -> DomainParticipant::set_listener).
+ex.shutdown()
+for node in nodes:
+    node.destroy_node()
+rclpy.try_shutdown()
 """
 
 
@@ -188,7 +197,14 @@ def raw_hop(domain: int, n: int = 1000, echoers: int = 1, period_s: float = PERI
         for echo in echoes:
             echo.terminate()
         for echo in echoes:
-            echo.wait(timeout=10)
+            try:
+                echo.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                # Its work is done; a hung exit must not end the benchmark (nor go on
+                # spinning beside the next rows).
+                echo.kill()
+                echo.wait()
+                print(f"  (echo process {echo.pid} did not exit on SIGTERM within 10 s: killed)", flush=True)
     return LoopLatency.percentiles([r / 2 for r in rtt])
 
 
