@@ -15,6 +15,7 @@ import math
 import struct
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from builtin_interfaces.msg import Time
@@ -307,20 +308,19 @@ def _find_once(raw: bytes, pattern: bytes, what: str) -> int:
     return at
 
 
-@dataclass(frozen=True)
-class RawStamp:
+# Named tuples, not dataclasses: a simulator reads thousands of these a second, and a tuple is
+# built in half the time.
+class RawStamp(NamedTuple):
     sec: int
     nanosec: int
 
 
-@dataclass(frozen=True)
-class RawHeader:
+class RawHeader(NamedTuple):
     stamp: RawStamp
     frame_id: str
 
 
-@dataclass(frozen=True)
-class RawJointState:
+class RawJointState(NamedTuple):
     """A JointState read from its serialized bytes by :class:`JointStateReader`: the fields the
     parsers here use, the arrays as read-only views of the bytes."""
 
@@ -337,6 +337,12 @@ class _JointLayout:
     frame_id: str
     names: tuple[str, ...]
     counts: tuple[tuple[int, int, int], ...]  # (offset of the count, count, offset of the doubles) per array
+
+
+# Byte order ("<" or ">", from the CDR encapsulation) → the reader's fixed-size fields.
+_STAMP = {e: struct.Struct(f"{e}iI") for e in "<>"}
+_U32 = {e: struct.Struct(f"{e}I") for e in "<>"}
+_F8 = {e: np.dtype(f"{e}f8") for e in "<>"}
 
 
 class JointStateReader:
@@ -377,11 +383,21 @@ class JointStateReader:
         if len(raw) < 16 or raw[0] != 0 or raw[1] not in (0, 1):
             raise ValueError("not plain CDR")
         e = "<" if raw[1] == 1 else ">"
-        sec, nanosec = struct.unpack_from(f"{e}iI", raw, 4)
-        for size, by_prefix in self._layouts.get(len(raw), {}).items():
-            lay = by_prefix.get(raw[12:12 + size])
-            if lay is not None and all(struct.unpack_from(f"{e}I", raw, at)[0] == n for at, n, _ in lay.counts):
-                return self._view(raw, e, sec, nanosec, lay)
+        sec, nanosec = _STAMP[e].unpack_from(raw, 4)
+        by_size = self._layouts.get(len(raw))
+        if by_size is not None:
+            u32 = _U32[e].unpack_from
+            for size, by_prefix in by_size.items():
+                lay = by_prefix.get(raw[12:12 + size])
+                if lay is None:
+                    continue
+                (p_at, p_n, p_off), (v_at, v_n, v_off), (f_at, f_n, f_off) = lay.counts
+                if u32(raw, p_at)[0] == p_n and u32(raw, v_at)[0] == v_n and u32(raw, f_at)[0] == f_n:
+                    f8 = _F8[e]
+                    return RawJointState(RawHeader(RawStamp(sec, nanosec), lay.frame_id), lay.names,
+                                         np.frombuffer(raw, dtype=f8, count=p_n, offset=p_off),
+                                         np.frombuffer(raw, dtype=f8, count=v_n, offset=v_off),
+                                         np.frombuffer(raw, dtype=f8, count=f_n, offset=f_off))
         lay = self._parse_layout(raw, e)
         msg = self._view(raw, e, sec, nanosec, lay)
         self._verify(raw, msg)
@@ -427,8 +443,7 @@ class JointStateReader:
 
     @staticmethod
     def _view(raw: bytes, e: str, sec: int, nanosec: int, lay: _JointLayout) -> RawJointState:
-        dtype = np.dtype(f"{e}f8")
-        arrays = [np.frombuffer(raw, dtype=dtype, count=n, offset=at) for _, n, at in lay.counts]
+        arrays = [np.frombuffer(raw, dtype=_F8[e], count=n, offset=at) for _, n, at in lay.counts]
         return RawJointState(RawHeader(RawStamp(sec, nanosec), lay.frame_id), lay.names, *arrays)
 
     def _verify(self, raw: bytes, got: RawJointState) -> None:

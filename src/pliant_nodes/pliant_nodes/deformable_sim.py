@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import math
 import sys
+import time
 from typing import Any
 
 import numpy as np
@@ -194,7 +195,7 @@ class DeformableSim(PliantNode):
         return self.get_clock().now().to_msg()
 
     def wall_s(self) -> float:
-        return float(self.get_clock().now().nanoseconds) * 1e-9  # this node is the clock: never sim time
+        return time.time()  # this node is the clock, on system time (what its ROS clock reads): never sim time
 
     def tick(self) -> None:
         if not self.paused:

@@ -333,7 +333,9 @@ class PliantNode(Node):
         return clock
 
     def steady_s(self) -> float:
-        return float(self.steady.now().nanoseconds) * 1e-9
+        """Monotonic wall time, s: the steady clock's time, read without an rclpy call (a
+        tenth of the cost; the simulator asks once per finger command)."""
+        return time.monotonic()
 
     @property
     def drain_progress(self) -> int:

@@ -230,6 +230,7 @@ class Simulator:
         else:
             self.target_tri, self.target_w = -1, np.zeros(3)
         self._fc = np.zeros((nf, 2))
+        self._rest_contact = self.rest_x[self.contact_nodes]  # (nf, 2): each finger's rest point
         self.dt_limit = self.stable_dt()
         if self.cfg.integrator == "semi_implicit" and self.cfg.dt >= self.dt_limit:
             raise StabilityError(
@@ -237,7 +238,7 @@ class Simulator:
                 f"(Gershgorin bound on stiffness and damping); lower dt or use integrator: implicit"
             )
         self.state = self.initial_state()
-        self._inT = np.ascontiguousarray(self.state.inputs.T)
+        self._refresh_inputs()
         self.forces(self.state.xv, self.state.q)
 
     # ---------------------------------------------------------------- set-up
@@ -301,9 +302,15 @@ class Simulator:
         self._lu: Any = None
         self._lu_pattern = b""
         self._lu_age = 0
+        self._refresh_inputs()
+        self.forces(self.state.xv, self.state.q)
+
+    def _refresh_inputs(self) -> None:
+        # What the force computation derives from the inputs: done once per step, not once per
+        # command (a simulator of 36 finger nodes takes 3,600 commands a second).
         self._any_force = bool(self.state.force_mode.any())
         self._inT = np.ascontiguousarray(self.state.inputs.T)
-        self.forces(self.state.xv, self.state.q)
+        self._inputs_changed = False
 
     def stable_dt(self) -> float:
         """Largest semi-implicit Euler step: ω²dt² + 2γdt < 4 with Gershgorin bounds on ω², γ."""
@@ -335,23 +342,28 @@ class Simulator:
             raise InputError(f"finger index repeated in one command: {listed}")
         return ids
 
-    def _check_values(self, values: FloatArray | Sequence[Sequence[float]], ids: NDArray[np.int64],
-                      what: str) -> FloatArray:
+    @staticmethod
+    def _values(values: FloatArray | Sequence[Sequence[float]], ids: NDArray[np.int64], what: str) -> FloatArray:
         arr = np.asarray(values, dtype=float)
         if arr.shape != (ids.size, 2):
             raise InputError(f"{what}: expected shape ({ids.size}, 2), got {arr.shape}")
+        return arr
+
+    @staticmethod
+    def _finite(arr: FloatArray, what: str) -> None:
         if not np.isfinite(arr).all():
             raise InputError(f"{what}: NaN or infinite value")
-        return arr
 
     def set_position_targets(self, fingers: Sequence[int], targets: FloatArray | Sequence[Sequence[float]]) -> None:
         """Position targets (m, object frame); beyond a finger's reach → InputError, nothing changes."""
         ids = self._finger_ids(fingers)
-        arr = self._check_values(targets, ids, "position target")
-        dist = np.linalg.norm(arr - self.rest_x[self.contact_nodes[ids]], axis=1)
-        bad = dist > self.reach[ids]
-        if np.any(bad):
-            k = int(np.flatnonzero(bad)[0])
+        arr = self._values(targets, ids, "position target")
+        d = arr - self._rest_contact[ids]
+        dist = np.hypot(d[:, 0], d[:, 1])
+        ok = dist <= self.reach[ids]  # False for NaN too: one test for both (every command)
+        if not ok.all():
+            self._finite(arr, "position target")
+            k = int(np.flatnonzero(~ok)[0])
             raise InputError(f"position target of finger {int(ids[k])} is {dist[k]:.4g} m from its rest point; "
                              f"reach is {self.reach[ids][k]:.4g} m")
         self._accept(ids, arr, force=False)
@@ -359,11 +371,12 @@ class Simulator:
     def set_forces(self, fingers: Sequence[int], forces: FloatArray | Sequence[Sequence[float]]) -> None:
         """Actuator forces (N); beyond a finger's force limit → InputError, nothing changes."""
         ids = self._finger_ids(fingers)
-        arr = self._check_values(forces, ids, "force command")
+        arr = self._values(forces, ids, "force command")
         mag = np.hypot(arr[:, 0], arr[:, 1])
-        bad = mag > self.fmax[ids] * (1 + 1e-12)
-        if bad.any():
-            k = int(np.flatnonzero(bad)[0])
+        ok = mag <= self.fmax[ids] * (1 + 1e-12)  # False for NaN too
+        if not ok.all():
+            self._finite(arr, "force command")
+            k = int(np.flatnonzero(~ok)[0])
             raise InputError(f"force command of finger {int(ids[k])} is {mag[k]:.4g} N; "
                              f"limit {self.fmax[ids][k]:.4g} N")
         self._accept(ids, arr, force=True)
@@ -374,8 +387,7 @@ class Simulator:
         s.force_mode[ids] = force
         s.held[ids] = False
         s.last_command_t[ids] = s.t
-        self._any_force = bool(s.force_mode.any())
-        self._inT = np.ascontiguousarray(s.inputs.T)
+        self._inputs_changed = True
 
     def hold(self, fingers: Sequence[int]) -> None:
         """Hold the fingers where they are (position targets at their current positions)."""
@@ -384,8 +396,7 @@ class Simulator:
         s.inputs[ids] = s.x[self.fp[ids]]
         s.force_mode[ids] = False
         s.held[ids] = True
-        self._any_force = bool(s.force_mode.any())
-        self._inT = np.ascontiguousarray(s.inputs.T)
+        self._inputs_changed = True
 
     # ---------------------------------------------------------------- forces
     def _actuation(self, g: FloatArray) -> tuple[FloatArray, NDArray[np.bool_]]:
@@ -394,6 +405,8 @@ class Simulator:
         Position servo: PD to the target; both modes limited to the force limit.
         """
         s = self.state
+        if self._inputs_changed:
+            self._refresh_inputs()
         u = self.kp * (self._inT - g[:2]) - self.kd * g[2:]
         if self._any_force:
             u = np.where(s.force_mode, self._inT, u)
