@@ -76,6 +76,41 @@ def test_allocation_is_push_only_exact_and_least_norm() -> None:
         allocate(np.stack([unit(0), unit(0.5), unit(1.0)]), np.array([1.0, 0.0]))
 
 
+def test_the_law_in_floats_is_its_vector_formula() -> None:
+    """TargetPI computes in Python floats (numpy's per-call cost on 2-vectors was most of a
+    controller's time): every step equals the law written with arrays — error, clipped
+    integral, PI(D) force, push-only least-norm shares with preload, force limit — to 1e-12,
+    with the limits active in some steps."""
+    u = np.stack([unit(0.3), unit(2.5), unit(4.4)])
+    g = TargetGains(kp=25.0, ki=50.0, kd=0.5, preload=0.02, force_limit=0.4, integral_limit=0.05)
+    law = TargetPI(u, g)
+    n = null_vector(u)
+    n *= np.sign(n[0])
+    integral = np.zeros(2)
+    rng = np.random.default_rng(21)
+    clipped = limited = 0
+    for step in range(400):
+        x, v, x_d, v_d = (rng.normal(scale=s, size=2) for s in (0.01, 0.02, 0.01, 0.02))
+        dt, integrate = 0.01, step % 7 != 0
+        e = x_d - x
+        if integrate:
+            integral = integral + e * dt
+        lim = g.integral_limit / g.ki
+        if np.linalg.norm(integral) > lim:
+            integral = integral * (lim / np.linalg.norm(integral))
+            clipped += 1
+        force = g.kp * e + g.ki * integral + g.kd * (v_d - v)
+        lam_p = np.linalg.lstsq(u.T, force, rcond=None)[0]
+        ref = lam_p + max(float(np.max(-lam_p / n)), 0.0) * n
+        ref = ref + max(0.0, float(np.max((g.preload - ref) / n))) * n
+        if ref.max() > g.force_limit:
+            ref = ref * (g.force_limit / ref.max())
+            limited += 1
+        got = law.update(x, tuple(v), x_d, v_d, dt, integrate=integrate)
+        assert np.abs(got - ref).max() < 1e-12 and np.abs(law.integral - integral).max() < 1e-15
+    assert clipped > 10 and limited > 10, "both limits were exercised"
+
+
 def test_a_kept_allocator_matches_the_least_norm_solution_of_each_force() -> None:
     """The controller sets the allocation up once per plan (PushAllocator): every later force
     gets what solving from scratch gives (lstsq's minimum-norm λ moved along n), preload too."""

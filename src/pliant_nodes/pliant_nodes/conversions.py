@@ -102,12 +102,13 @@ def parse_contacts(msg: PoseArray) -> tuple[FloatArray, FloatArray]:
 
 def point_from_msg(msg: PointStamped) -> FloatArray:
     """(2,) m; InputError for NaN, infinite values or beyond ``POSE_SANITY_M``."""
-    p = np.array([msg.point.x, msg.point.y], dtype=float)
-    if not np.all(np.isfinite(p)):
-        raise InputError(f"point: non-finite value {p.tolist()}")
-    if float(np.abs(p).max()) > POSE_SANITY_M:
-        raise InputError(f"point {p.tolist()} m: beyond the {POSE_SANITY_M:g} m sanity bound")
-    return p
+    point = msg.point
+    x, y = point.x, point.y
+    if not (abs(x) <= POSE_SANITY_M and abs(y) <= POSE_SANITY_M):  # False for NaN too: one test per message
+        if not (math.isfinite(x) and math.isfinite(y)):
+            raise InputError(f"point: non-finite value {[x, y]}")
+        raise InputError(f"point {[x, y]} m: beyond the {POSE_SANITY_M:g} m sanity bound")
+    return np.array((x, y))
 
 
 def point_stamped(p: FloatArray, h: Header) -> PointStamped:

@@ -216,8 +216,8 @@ class TargetFingerController(PliantNode):
         if self.answers % CHECKPOINT_EVERY == 0:
             self.save_checkpoint(checkpoint.nest("law", self.finger.state()))
         port = self.finger.port
-        self.pub_port.publish(Vector3Stamped(header=cv.header(cv.stamp_from_seconds(t_x), ""),
-                                             vector=Vector3(x=port.energy, y=port.alpha, z=f)))
+        self.pub_port.publish(Vector3Stamped(header=cv.header(stamp, ""), vector=Vector3(x=port.energy, y=port.alpha,
+                                                                                         z=f)))
 
 
 def main(args: list[str] | None = None) -> int:

@@ -71,15 +71,28 @@ class PushAllocator:
         self.map = U.T @ np.linalg.inv(U @ U.T)  # (3, 2): λ_p = Uᵀ (U Uᵀ)⁻¹ F
         n = null_vector(u)
         self.n = n * np.sign(n[0])  # all positive
+        # The same as Python floats: a call is a dozen multiply-adds, which numpy's per-call
+        # cost made 15-20 µs (each controller computes one per state, 100 times a second).
+        (a0, a1), (b0, b1), (c0, c1) = self.map.tolist()
+        self._rows = (a0, a1, b0, b1, c0, c1)
+        self._n = tuple(self.n.tolist())
+
+    def shares(self, fx: float, fy: float, preload: float = 0.0) -> tuple[float, float, float]:
+        """:meth:`__call__` of the force (``fx``, ``fy``) N, as three floats."""
+        a0, a1, b0, b1, c0, c1 = self._rows
+        n0, n1, n2 = self._n
+        l0, l1, l2 = a0 * fx + a1 * fy, b0 * fx + b1 * fy, c0 * fx + c1 * fy
+        s = max(-l0 / n0, -l1 / n1, -l2 / n2, 0.0)
+        l0, l1, l2 = l0 + s * n0, l1 + s * n1, l2 + s * n2
+        if preload > 0:
+            s = max(0.0, (preload - l0) / n0, (preload - l1) / n1, (preload - l2) / n2)
+            l0, l1, l2 = l0 + s * n0, l1 + s * n1, l2 + s * n2
+        return max(l0, 0.0), max(l1, 0.0), max(l2, 0.0)
 
     def __call__(self, force: FloatArray, *, preload: float = 0.0) -> FloatArray:
         """Shares λ (3,) N ≥ 0 producing ``force`` (2,) N; ``preload`` as in :func:`allocate`."""
-        n = self.n
-        lam = self.map @ np.asarray(force, dtype=float)
-        lam = lam + max(float(np.max(-lam / n)), 0.0) * n
-        if preload > 0:
-            lam = lam + max(0.0, float(np.max((preload - lam) / n))) * n
-        return np.asarray(np.maximum(lam, 0.0))
+        fx, fy = np.asarray(force, dtype=float).reshape(2).tolist()
+        return np.array(self.shares(fx, fy, preload))
 
 
 def allocate(u: FloatArray, force: FloatArray, *, preload: float = 0.0) -> FloatArray:

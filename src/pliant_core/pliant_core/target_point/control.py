@@ -16,6 +16,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -25,6 +26,7 @@ from pliant_core.errors import ConfigError, InputError
 from pliant_core.target_point.contacts import PushAllocator
 
 FloatArray = NDArray[np.float64]
+Vec2 = FloatArray | Sequence[float]  # a 2-vector: an array or two floats
 
 
 @dataclass(frozen=True)
@@ -83,8 +85,7 @@ class TargetPI:
         self.g = gains or TargetGains()
         self.integral = np.zeros(2)
 
-    def update(self, x: FloatArray, v: FloatArray, x_d: FloatArray, v_d: FloatArray, dt: float, *,
-               integrate: bool = True) -> FloatArray:
+    def update(self, x: Vec2, v: Vec2, x_d: Vec2, v_d: Vec2, dt: float, *, integrate: bool = True) -> FloatArray:
         """Push forces (3,) N ≥ 0 for the three fingers.
 
         ``integrate`` False holds the integral (conditional integration: the loop is open
@@ -94,19 +95,24 @@ class TargetPI:
             if np.shape(a) != (2,) or not math.isfinite(a[0]) or not math.isfinite(a[1]):
                 raise InputError(f"target controller: {name} must be 2 finite numbers")
         g = self.g
-        e = np.asarray(x_d) - np.asarray(x)
+        # In Python floats: on 2-vectors numpy's per-call cost was most of this law's time.
+        ex, ey = float(x_d[0]) - float(x[0]), float(x_d[1]) - float(x[1])
+        ix, iy = self.integral.tolist()
         if integrate:
-            self.integral += e * dt
+            ix, iy = ix + ex * dt, iy + ey * dt
         lim = g.integral_limit / max(g.ki, 1e-12)
-        norm = float(np.linalg.norm(self.integral))
+        norm = math.hypot(ix, iy)
         if norm > lim:
-            self.integral *= lim / norm
-        force = g.kp * e + g.ki * self.integral + g.kd * (np.asarray(v_d) - np.asarray(v))
-        lam = self.allocate(force, preload=g.preload)
-        top = float(lam.max())
+            ix, iy = ix * (lim / norm), iy * (lim / norm)
+        self.integral = np.array((ix, iy))
+        fx = g.kp * ex + g.ki * ix + g.kd * (float(v_d[0]) - float(v[0]))
+        fy = g.kp * ey + g.ki * iy + g.kd * (float(v_d[1]) - float(v[1]))
+        lam = self.allocate.shares(fx, fy, g.preload)
+        top = max(lam)
         if top > g.force_limit:
-            lam *= g.force_limit / top
-        return lam
+            k = g.force_limit / top
+            lam = (lam[0] * k, lam[1] * k, lam[2] * k)
+        return np.array(lam)
 
 
 class PassivityPort:

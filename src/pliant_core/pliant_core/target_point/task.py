@@ -145,6 +145,7 @@ class TargetFinger:
             raise InputError(f"contact plan must give 3 finite push directions, got shape {u.shape}")
         self.index = index
         self.u = u / np.linalg.norm(u, axis=1, keepdims=True)
+        self._u_own = tuple(self.u[index].tolist())  # this finger's push direction, as floats
         self.passivity = p["target_control"] == "passivity"
         gains = TargetGains(kp=p["target_kp"], ki=p["target_ki"], kd=p["target_kd"], preload=p["preload"],
                             force_limit=p["target_force_limit"], integral_limit=p["target_integral_limit"])
@@ -163,7 +164,10 @@ class TargetFinger:
         self.law_sent: float | None = None  # measurement time of the last law sent
         self.peers: dict[int, tuple[float, FloatArray, bool]] = {}  # finger → (stamp, integral, agrees)
         self.unused: set[int] = set()  # peers whose latest law has not been agreed with yet
-        self.history: deque[tuple[float, FloatArray]] = deque(maxlen=64)  # own (stamp, integral)
+        # Own (stamp, integral - history_shift): the corrections agree() makes move every kept
+        # integral, which the shift does at once (rebuilding the 64 entries took ~45 µs a law).
+        self.history: deque[tuple[float, FloatArray]] = deque(maxlen=64)
+        self.history_shift = np.zeros(2)
         self.agrees = True
         self.joined: str | None = None
         self.frozen_s = 0.0
@@ -257,13 +261,10 @@ class TargetFinger:
 
     def own_integral_at(self, t: float) -> FloatArray | None:
         """This finger's integral as it was at stamp t (the latest at or before it), if kept."""
-        found = None
-        for stamp, value in self.history:
+        for stamp, value in reversed(self.history):  # the peers' stamps are recent: from the newest
             if stamp <= t + 1e-12:
-                found = value
-            else:
-                break
-        return found
+                return value + self.history_shift
+        return None
 
     def join(self, t: float, e: FloatArray) -> None:
         """Take the agreeing peers' integral (all three's mean when none agrees).
@@ -296,7 +297,7 @@ class TargetFinger:
         self.unused.clear()
         if np.any(step):
             self.law.integral = self.law.integral + step
-            self.history = deque(((stamp, v + step) for stamp, v in self.history), maxlen=self.history.maxlen)
+            self.history_shift = self.history_shift + step
 
     def update(self, t: float, x: FloatArray, x_d: FloatArray, v_d: FloatArray) -> float:
         """Push force of this finger, N (≥ 0), along its direction ``u[index]``."""
@@ -314,7 +315,9 @@ class TargetFinger:
             self.gaps += 1
             self.t_prev, self.x_prev = t, x
             return self.force
-        v = (x - self.x_prev) / dt
+        x0, x1 = x.tolist()
+        p0, p1 = self.x_prev.tolist()
+        v = ((x0 - p0) / dt, (x1 - p1) / dt)  # floats: numpy's per-call cost on 2-vectors dominated
         self.t_prev, self.x_prev = t, x
         x_d = np.asarray(x_d, float)
         heard = self.peers_heard(t)
@@ -327,9 +330,10 @@ class TargetFinger:
         else:
             self.frozen_s += dt
             self.held_s += dt
-        lam = self.law.update(x, v, x_d, np.asarray(v_d, float), dt, integrate=heard)
-        self.history.append((t, self.law.integral.copy()))
-        port_velocity = float(self.u[self.index] @ (np.asarray(v_d, float) - v))
+        lam = self.law.update(x, v, x_d, v_d, dt, integrate=heard)
+        self.history.append((t, self.law.integral - self.history_shift))
+        u0, u1 = self._u_own
+        port_velocity = u0 * (float(v_d[0]) - v[0]) + u1 * (float(v_d[1]) - v[1])
         self.force = self.port.step(float(lam[self.index]), port_velocity, dt, enabled=self.passivity)
         return self.force
 
