@@ -392,13 +392,9 @@ class JointStateReader:
                 lay = by_prefix.get(raw[12:12 + size])
                 if lay is None:
                     continue
-                (p_at, p_n, p_off), (v_at, v_n, v_off), (f_at, f_n, f_off) = lay.counts
+                (p_at, p_n, _), (v_at, v_n, _), (f_at, f_n, _) = lay.counts
                 if u32(raw, p_at)[0] == p_n and u32(raw, v_at)[0] == v_n and u32(raw, f_at)[0] == f_n:
-                    f8 = _F8[e]
-                    return RawJointState(RawHeader(RawStamp(sec, nanosec), lay.frame_id), lay.names,
-                                         np.frombuffer(raw, dtype=f8, count=p_n, offset=p_off),
-                                         np.frombuffer(raw, dtype=f8, count=v_n, offset=v_off),
-                                         np.frombuffer(raw, dtype=f8, count=f_n, offset=f_off))
+                    return self._view(raw, e, sec, nanosec, lay)
         lay = self._parse_layout(raw, e)
         msg = self._view(raw, e, sec, nanosec, lay)
         self._verify(raw, msg)
@@ -444,8 +440,12 @@ class JointStateReader:
 
     @staticmethod
     def _view(raw: bytes, e: str, sec: int, nanosec: int, lay: _JointLayout) -> RawJointState:
-        arrays = [np.frombuffer(raw, dtype=_F8[e], count=n, offset=at) for _, n, at in lay.counts]
-        return RawJointState(RawHeader(RawStamp(sec, nanosec), lay.frame_id), lay.names, *arrays)
+        f8 = _F8[e]
+        (_, p_n, p_off), (_, v_n, v_off), (_, f_n, f_off) = lay.counts
+        return RawJointState(RawHeader(RawStamp(sec, nanosec), lay.frame_id), lay.names,
+                             np.frombuffer(raw, dtype=f8, count=p_n, offset=p_off),
+                             np.frombuffer(raw, dtype=f8, count=v_n, offset=v_off),
+                             np.frombuffer(raw, dtype=f8, count=f_n, offset=f_off))
 
     def _verify(self, raw: bytes, got: RawJointState) -> None:
         from rclpy.serialization import deserialize_message

@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import math
 import sys
-import time
 from typing import Any
 
 import numpy as np
@@ -195,7 +194,7 @@ class DeformableSim(PliantNode):
         return self.get_clock().now().to_msg()
 
     def wall_s(self) -> float:
-        return time.time()  # this node is the clock, on system time (what its ROS clock reads): never sim time
+        return float(self.get_clock().now().nanoseconds) * 1e-9  # this node is the clock: never sim time
 
     def tick(self) -> None:
         if not self.paused:

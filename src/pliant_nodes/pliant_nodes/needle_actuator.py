@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import math
 import sys
-import time
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
@@ -127,7 +126,7 @@ class NeedleActuator(PliantNode):
         self.get_logger().error(f"actuator device failed, axes stopped, e-stop latched: {why}")
 
     def wall_s(self) -> float:
-        return time.time()  # this node is the clock, on system time (what its ROS clock reads): never sim time
+        return float(self.get_clock().now().nanoseconds) * 1e-9  # this node is the clock: never sim time
 
     def tick(self) -> None:
         due = self.pacer.steps(self.wall_s(), self.sim_t)
