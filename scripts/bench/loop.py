@@ -7,7 +7,8 @@ In one run on this machine, side by side:
    raw bytes both ways and both processes on the EventsExecutor, one-way time = round trip /
    2, 1,000 samples; and the same fan-out as each loop without the nodes' work: as many echo
    processes as the loop has processes answering each state, each with as many echoing nodes
-   as the loop's processes hold (a container's 9) (``ovh/fan``);
+   as the loop's processes hold (a container's 9), reading it through one subscription per
+   process as a container's nodes do (``ovh/fan``);
 2. each closed loop as a real graph run (``pliant run``), free-running at 1.0x: the loop
    latency deformable_sim measures (wall time from publishing a finger state to receiving the
    command that answers it), the achieved real-time factor, the CPU of every process (the
@@ -89,15 +90,23 @@ from sensor_msgs.msg import JointState
 rclpy.init(domain_id=int(sys.argv[1]))
 qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
 ex = EventsExecutor()
-# argv[3] nodes in this process, each with its own subscription and publisher, as a container's
-# controllers have: each answers every message.
-nodes = []
+# argv[3] nodes in this process, each with its own publisher, as a container's controllers
+# have: each answers every message. They read it through one subscription, as a container's
+# nodes share a topic they all read raw (pliant_nodes.runtime.InputShares).
+nodes, pubs = [], []
 for j in range(int(sys.argv[3])):
     node = Node(f"bench_echo_{j}")
-    pub = node.create_publisher(JointState, "/bench/back" + sys.argv[2], qos)
-    node.create_subscription(JointState, "/bench/out", lambda raw, pub=pub: pub.publish(raw), qos, raw=True)
+    pubs.append(node.create_publisher(JointState, "/bench/back" + sys.argv[2], qos))
     ex.add_node(node)
     nodes.append(node)
+
+
+def answer(raw):
+    for pub in pubs:
+        pub.publish(raw)
+
+
+nodes[0].create_subscription(JointState, "/bench/out", answer, qos, raw=True)
 try:
     while rclpy.ok():
         ex.spin_once(timeout_sec=0.1)
@@ -125,7 +134,8 @@ def raw_hop(domain: int, n: int = 1000, echoers: int = 1, period_s: float = PERI
 
     With ``echoers`` > 1, that many processes echo each message, as that many controller
     processes answer each finger state, and with ``per_process`` > 1 each of them holds that
-    many echoing nodes, as a container does: every reply is a sample.
+    many echoing nodes, as a container does, all fed by one subscription as a container's raw
+    readers of one topic are: every reply is a sample.
     """
     import rclpy
     from rclpy.experimental import EventsExecutor
@@ -174,7 +184,7 @@ def raw_hop(domain: int, n: int = 1000, echoers: int = 1, period_s: float = PERI
     ex.add_node(node)
     try:
         deadline = time.monotonic() + 20.0
-        while pub.get_subscription_count() < replies or \
+        while pub.get_subscription_count() < echoers or \
                 any(node.count_publishers(f"/bench/back{i}") < per_process for i in range(echoers)):
             ex.spin_once(timeout_sec=0.05)
             if time.monotonic() > deadline:

@@ -617,6 +617,76 @@ def share_clocks(nodes: Sequence[Node]) -> int:
     return shared
 
 
+class _SharedInput:
+    """One raw subscription of a process that hands each sample to several nodes' callbacks."""
+
+    def __init__(self, owner: Node, sub: Subscription, members: list[tuple[Node, Callable[[Any], None]]]) -> None:
+        self.owner, self.sub, self.members = owner, sub, members
+
+    def __call__(self, raw: bytes) -> None:
+        failed: BaseException | None = None
+        for _, callback in self.members:
+            try:
+                callback(raw)
+            except Exception as exc:  # the others still get the sample, as with subscriptions of their own
+                failed = failed or exc
+        if failed is not None:
+            raise failed
+
+
+class InputShares:
+    """The raw inputs the nodes of one process share (:meth:`share`), and who reads each."""
+
+    def __init__(self) -> None:
+        self.groups: list[_SharedInput] = []
+
+    def share(self, nodes: Sequence[Node]) -> int:
+        """Let nodes that read the same topic raw, with the same type and QoS, share one
+        subscription: the first such node's delivers each sample to every reader's callback,
+        in the order the nodes were made, and the others' own subscriptions are destroyed. Nine
+        composed finger controllers each took every 72-joint state from DDS: the simulator
+        wrote each state to 37 readers, and each container's executor took it nine times.
+        Only raw subscriptions whose callback takes the message alone are shared (a Python
+        message is the node's to change; a callback with message info asks for its own
+        subscription's). Returns how many subscriptions were folded into another's."""
+        found: dict[tuple[Any, ...], list[tuple[Node, Subscription]]] = {}
+        for node in nodes:
+            for sub in list(node.subscriptions):
+                if not sub.raw or sub._callback_type != Subscription.CallbackType.MessageOnly:
+                    continue
+                q = sub.qos_profile
+                key = (sub.topic_name, sub.msg_type, q.history, q.depth, q.reliability, q.durability,
+                       q.liveliness, *(d.nanoseconds for d in (q.deadline, q.lifespan, q.liveliness_lease_duration)))
+                found.setdefault(key, []).append((node, sub))
+        folded = 0
+        for readers in found.values():
+            if len(readers) < 2:
+                continue
+            owner, sub = readers[0]
+            group = _SharedInput(owner, sub, [(node, s.callback) for node, s in readers])
+            for node, s in readers[1:]:
+                node.destroy_subscription(s)
+                folded += 1
+            sub.callback = group
+            self.groups.append(group)
+        return folded
+
+    def leave(self, node: Node) -> None:
+        """``node`` leaves the process's spin (it asked to exit): its callbacks get no more
+        samples, and a subscription it held for others is opened anew by the next reader."""
+        for group in list(self.groups):
+            group.members = [(n, cb) for n, cb in group.members if n is not node]
+            if group.owner is not node:
+                continue
+            if not group.members:
+                self.groups.remove(group)
+                continue
+            old = group.sub
+            group.owner = group.members[0][0]
+            group.sub = group.owner.create_subscription(old.msg_type, old.topic_name, group, old.qos_profile, raw=True)
+            node.destroy_subscription(old)
+
+
 def run_nodes(factories: Sequence[tuple[str, Callable[[], PliantNode]]], args: list[str] | None = None, *,
               executor_kind: str = "single") -> int:
     """Create several nodes in this process (``(label, factory)`` each: a container, or one
@@ -657,6 +727,11 @@ def run_nodes(factories: Sequence[tuple[str, Callable[[], PliantNode]]], args: l
         if shared:
             print(f"[INFO] container: {shared} of {len(nodes)} nodes take sim time from another node's /clock "
                   "subscription (one per topic in this process)", flush=True)
+        inputs = InputShares()
+        folded = inputs.share(nodes)
+        if folded:
+            print(f"[INFO] container: {folded} raw subscriptions folded into {len(inputs.groups)} shared ones "
+                  "(one per topic and QoS in this process)", flush=True)
         for node in nodes:
             executor.add_node(node)
         live = list(nodes)
@@ -686,6 +761,7 @@ def run_nodes(factories: Sequence[tuple[str, Callable[[], PliantNode]]], args: l
             for node in [n for n in live if n.exit_code is not None]:
                 codes.append(int(node.exit_code or 0))
                 live.remove(node)
+                inputs.leave(node)
                 executor.remove_node(node)
                 if len(nodes) > 1:
                     node.get_logger().info(f"finished (code {node.exit_code}); {len(live)} of "
