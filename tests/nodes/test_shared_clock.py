@@ -96,3 +96,55 @@ def test_periodic_work_on_sim_time_follows_clock_on_the_events_executor(ros_doma
             n.destroy_node()
     finally:
         rclpy.try_shutdown(context=context)
+
+
+def test_the_shared_clock_moves_to_the_next_node_when_its_owner_leaves(ros_domain: int) -> None:
+    """A container's node that exits first is taken out of the spin: had it kept the only
+    /clock subscription, the others' sim time would have stood still from then on."""
+    from rclpy.experimental import EventsExecutor
+
+    from pliant_nodes.runtime import InputShares
+
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=ros_domain)
+    try:
+        sim = [Parameter("use_sim_time", value=True)]
+        a, b, c = (Node(n, context=context, parameter_overrides=sim) for n in ("oa", "ob", "oc"))
+        wall = Node("owall", context=context)
+        shares = InputShares()
+        assert share_clocks([a, b, c, wall], shares) == 2
+        assert len(shares.clocks) == 1 and shares.clocks[0].owner is a
+        pub = wall.create_publisher(Clock, "/clock", 10)
+        executor = EventsExecutor(context=context)
+        for n in (a, b, c, wall):
+            executor.add_node(n)
+
+        def reach(seconds: float, nodes: tuple[Node, ...]) -> bool:
+            want = int(seconds * 1e9)
+            deadline = time.monotonic() + 10.0
+            while time.monotonic() < deadline:
+                if all(n.get_clock().now().nanoseconds == want for n in nodes):
+                    return True
+                pub.publish(Clock(clock=rclpy.time.Time(nanoseconds=want).to_msg()))
+                executor.spin_once(timeout_sec=0.02)
+            return False
+
+        assert reach(1.0, (a, b, c))
+        shares.leave(a)
+        executor.remove_node(a)  # as run_nodes does with a node that asked to exit
+        assert shares.clocks[0].owner is b
+        deadline = time.monotonic() + 5.0  # the old one goes once the executor lets go of it
+        while b.count_subscribers("/clock") != 1 and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.02)
+        assert b.count_subscribers("/clock") == 1, "one /clock subscription for the process, not two"
+        assert reach(2.0, (b, c)), "the others' sim time stood still after the owner left"
+        shares.leave(c)  # a member leaving changes nothing for the owner
+        executor.remove_node(c)
+        assert reach(3.0, (b,))
+        shares.leave(b)
+        assert shares.clocks == []
+        executor.shutdown()
+        for n in (a, b, c, wall):
+            n.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=context)

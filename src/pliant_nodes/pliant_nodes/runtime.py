@@ -594,13 +594,15 @@ def run(factory: Callable[[], N], args: list[str] | None = None, *, executor_kin
     return run_nodes([("", factory)], args, executor_kind=kind)
 
 
-def share_clocks(nodes: Sequence[Node]) -> int:
+def share_clocks(nodes: Sequence[Node], shares: InputShares | None = None) -> int:
     """Let the nodes of one process that follow the same ``/clock`` topic share one
     subscription to it: the first node's time source sets every such node's clock, and the
     others' own subscriptions are destroyed. Nine composed finger controllers each took every
     /clock message (900 a second at 100 Hz), about as many callbacks as their states. Nodes on
-    a remapped clock topic keep theirs. Returns how many nodes now share another's."""
-    first: dict[str, Node] = {}
+    a remapped clock topic keep theirs. With ``shares``, the groups are kept there, so that
+    the subscription moves to another member when its owner leaves the spin
+    (:meth:`InputShares.leave`). Returns how many nodes now share another's."""
+    first: dict[str, _SharedClock] = {}
     shared = 0
     for node in nodes:
         source = getattr(node, "_time_source", None)
@@ -608,13 +610,24 @@ def share_clocks(nodes: Sequence[Node]) -> int:
         if source is None or sub is None:
             continue
         clock = node.get_clock()
-        owner = first.setdefault(sub.topic_name, node)
-        if owner is node or not isinstance(clock, ROSClock):
+        group = first.setdefault(sub.topic_name, _SharedClock(node, source, sub))
+        if group.owner is node or not isinstance(clock, ROSClock):
             continue
         source.detach_node()  # destroys this node's own /clock subscription
-        owner._time_source.attach_clock(clock)
+        group.source.attach_clock(clock)
+        group.members.append(node)
         shared += 1
+    if shares is not None:
+        shares.clocks.extend(g for g in first.values() if g.members)
     return shared
+
+
+class _SharedClock:
+    """A /clock subscription of one node whose time source sets other nodes' clocks too."""
+
+    def __init__(self, owner: Node, source: Any, sub: Subscription) -> None:
+        self.owner, self.source, self.sub = owner, source, sub
+        self.members: list[Node] = []  # the nodes whose clocks it sets besides the owner
 
 
 class _SharedInput:
@@ -639,6 +652,7 @@ class InputShares:
 
     def __init__(self) -> None:
         self.groups: list[_SharedInput] = []
+        self.clocks: list[_SharedClock] = []  # filled by share_clocks(nodes, shares)
 
     def share(self, nodes: Sequence[Node]) -> int:
         """Let nodes that read the same topic raw, with the same type and QoS, share one
@@ -673,7 +687,22 @@ class InputShares:
 
     def leave(self, node: Node) -> None:
         """``node`` leaves the process's spin (it asked to exit): its callbacks get no more
-        samples, and a subscription it held for others is opened anew by the next reader."""
+        samples, and a subscription it held for others — a raw input, or the /clock that sets
+        other nodes' sim time — is opened anew by the next reader. A node out of the spin no
+        longer takes from its subscriptions: left there, the others' input (or clock) stops."""
+        for clock in list(self.clocks):
+            if node in clock.members:
+                clock.members.remove(node)
+            elif clock.owner is node:
+                if clock.members:
+                    old_sub, clock.owner = clock.sub, clock.members.pop(0)
+                    # The owner's time source goes on setting the clocks; only its input moves.
+                    clock.sub = clock.owner.create_subscription(old_sub.msg_type, old_sub.topic_name,
+                                                                clock.source.clock_callback, old_sub.qos_profile)
+                    clock.source._clock_sub = None  # not the leaving node's to destroy again
+                    node.destroy_subscription(old_sub)
+            if not clock.members:
+                self.clocks.remove(clock)
         for group in list(self.groups):
             group.members = [(n, cb) for n, cb in group.members if n is not node]
             if group.owner is not node:
@@ -723,11 +752,11 @@ def run_nodes(factories: Sequence[tuple[str, Callable[[], PliantNode]]], args: l
         except ValueError as exc:  # a bad PLIANT_EXECUTOR
             print(f"[FATAL] cannot start: {exc}", file=sys.stderr, flush=True)
             return 2
-        shared = share_clocks(nodes)
+        inputs = InputShares()
+        shared = share_clocks(nodes, inputs)
         if shared:
             print(f"[INFO] container: {shared} of {len(nodes)} nodes take sim time from another node's /clock "
                   "subscription (one per topic in this process)", flush=True)
-        inputs = InputShares()
         folded = inputs.share(nodes)
         if folded:
             print(f"[INFO] container: {folded} raw subscriptions folded into {len(inputs.groups)} shared ones "
