@@ -43,6 +43,7 @@ from pathlib import Path
 from typing import Any
 
 import yaml
+from _procs import stop_processes
 
 ROOT = Path(__file__).resolve().parents[2]
 PERIOD_S = 0.01  # the finger controllers' control period (100 Hz)
@@ -204,17 +205,8 @@ def raw_hop(domain: int, n: int = 1000, echoers: int = 1, period_s: float = PERI
         ex.shutdown()
         node.destroy_node()
         rclpy.try_shutdown(context=ctx)
-        for echo in echoes:
-            echo.terminate()
-        for echo in echoes:
-            try:
-                echo.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                # Its work is done; a hung exit must not end the benchmark (nor go on
-                # spinning beside the next rows).
-                echo.kill()
-                echo.wait()
-                print(f"  (echo process {echo.pid} did not exit on SIGTERM within 10 s: killed)", flush=True)
+        for pid in stop_processes(echoes):
+            print(f"  (echo process {pid} did not exit on SIGTERM within 10 s: killed)", flush=True)
     return LoopLatency.percentiles([r / 2 for r in rtt])
 
 

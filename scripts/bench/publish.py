@@ -31,6 +31,8 @@ import sys
 import time
 from typing import Any
 
+from _procs import stop_processes
+
 READER = """
 import sys, rclpy
 from rclpy.node import Node
@@ -110,14 +112,8 @@ def run_case(domain: int, readers: int, samples: int) -> dict[str, dict[str, flo
         node.destroy_node()
     finally:
         rclpy.try_shutdown(context=ctx)
-        for p in procs:
-            p.terminate()
-        for p in procs:
-            try:
-                p.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait()
+        for pid in stop_processes(procs):
+            print(f"  (reader process {pid} did not exit on SIGTERM within 10 s: killed)", flush=True)
     return out
 
 
