@@ -98,3 +98,40 @@ def test_the_orchestrator_counts_a_watchdog_exit_as_clean(tmp_path: Path) -> Non
     p.proc = subprocess.Popen([sys.executable, "-c", "import os, signal; os.kill(os.getpid(), signal.SIGALRM)"])
     p.proc.wait(timeout=30)
     assert p.poll() == 0 and p.last_exit_code == 0 and p.teardown_watchdog == 1
+
+
+REANNOUNCING = """
+import sys, time
+from pliant_nodes import runtime
+original, t0 = runtime.reannounce_entities, time.monotonic()
+
+
+def counted(node):
+    before = len(list(node.subscriptions))
+    original(node)
+    print(f"reannounced at {time.monotonic() - t0:.2f} s, subscriptions {before} -> {len(list(node.subscriptions))}",
+          flush=True)
+
+
+runtime.reannounce_entities = counted
+from pliant_nodes.probe import main
+sys.exit(main(["probe", "--ros-args", "-p", "rate_hz:=20.0", "-p", "exit_after_s:=5.0"]))
+"""
+
+
+def test_a_node_process_announces_its_entities_again_after_it_starts(ros_domain: int) -> None:
+    """Discovery names endpoints from the process's announcements; one lost under load held a
+    respawned controller's commands unnamed (refused) for 7 s: each process announces again at
+    REANNOUNCE_AFTER_S of its spin, and the hidden subscription that does it does not stay."""
+    from pliant_nodes.runtime import REANNOUNCE_AFTER_S
+
+    env = {**os.environ, "ROS_DOMAIN_ID": str(ros_domain), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+    done = subprocess.run([sys.executable, "-u", "-c", REANNOUNCING], capture_output=True, text=True,
+                          timeout=60, env=env, cwd=ROOT)
+    out = done.stdout + done.stderr
+    assert done.returncode == 0, out
+    lines = [ln.split() for ln in done.stdout.splitlines() if ln.startswith("reannounced at")]
+    assert len(lines) == len(REANNOUNCE_AFTER_S) == 3, out
+    at = [float(ln[2]) for ln in lines]
+    assert at == sorted(at) and at[-1] - at[0] >= REANNOUNCE_AFTER_S[-1] - REANNOUNCE_AFTER_S[0] - 0.2, at
+    assert all(ln[5] == ln[7] for ln in lines), "the announcing subscription stayed"

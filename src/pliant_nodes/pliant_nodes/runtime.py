@@ -61,6 +61,15 @@ TEARDOWN_DUMP_S = 3.0  # a teardown longer than this writes every thread's stack
 TEARDOWN_WATCHDOG_S = 4
 _TEARDOWN = threading.Event()  # set while run_nodes tears its nodes down
 UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"  # rmw's node name for an endpoint whose participant is not yet known
+# Discovery names a process's endpoints (which node owns each) from what its participant
+# announces on ros_discovery_info whenever its entities change (reliable, transient local).
+# Under load a respawned shape controller's publisher stayed unnamed at a respawned simulator
+# for over 7 s, the rest of the task — its CommanderGuard refuses commands while a publisher
+# is unnamed, so the fingers were held: an announcement lost on the way waits for Fast DDS's
+# reliable repair (a heartbeat every 3 s). A fresh announcement to peers that have matched
+# goes out at once, so each node process announces its entities again this long (wall time)
+# after it starts spinning (:func:`reannounce_entities`).
+REANNOUNCE_AFTER_S = (1.0, 2.0, 4.0)
 CLOCK_JUMP_S = 5.0  # a /clock this far ahead of the last one taken (or any behind it) is a jump
 CLOCK_SETTLE_S = 1.0  # wall time a jumped /clock must keep to its new timeline to be followed
 
@@ -594,6 +603,16 @@ def run(factory: Callable[[], N], args: list[str] | None = None, *, executor_kin
     return run_nodes([("", factory)], args, executor_kind=kind)
 
 
+def reannounce_entities(node: Node) -> None:
+    """Have the process's participant announce its nodes and endpoints again: creating and
+    destroying a subscription on a hidden topic makes rmw publish them on ros_discovery_info
+    (there is no call for it). See ``REANNOUNCE_AFTER_S``."""
+    from std_msgs.msg import Empty
+
+    sub = node.create_subscription(Empty, "_pliant_reannounce", lambda _: None, 1)
+    node.destroy_subscription(sub)
+
+
 def share_clocks(nodes: Sequence[Node], shares: InputShares | None = None) -> int:
     """Let the nodes of one process that follow the same ``/clock`` topic share one
     subscription to it: the first node's time source sets every such node's clock, and the
@@ -766,10 +785,15 @@ def run_nodes(factories: Sequence[tuple[str, Callable[[], PliantNode]]], args: l
         live = list(nodes)
         failures = 0
         context = rclpy.get_default_context()
+        spin_start = time.monotonic()
+        reannounce = list(REANNOUNCE_AFTER_S)
         while live and not stop.requested.is_set() and context.ok():
             try:
                 executor.spin_once(timeout_sec=0.1)
                 failures = 0
+                if reannounce and time.monotonic() - spin_start >= reannounce[0]:
+                    reannounce.pop(0)
+                    reannounce_entities(live[0])
             except Exception as exc:
                 # rclpy (Jazzy) can fail inside a take or a timer creation while the signal
                 # handler is shutting the context down (RCLError, RuntimeError, an invalid
