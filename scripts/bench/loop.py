@@ -19,7 +19,9 @@ In one run on this machine, side by side:
 3. the ellipse at ``n_boundary`` 36, 72 and 144 (implicit integrator above 36), and the
    36-node decentralized ellipse with its delay-tolerant gains besides the default ones.
 
-Prints a table and, last, one JSON line with the numbers. Goals: each loop's p99 at most two
+Prints a table and, last, one JSON line with the numbers. A row that fails, misses its
+scenario's expectations or its p99 goal keeps its run directory under ``./runs/bench-loop``
+(the others are temporary). Goals: each loop's p99 at most two
 control periods (0.02 s at 100 Hz), and each finger loop's node overhead (its p50 latency,
 answered on arrival: no rate quantization) at most twice its two raw hops (``ovh/hops`` ≤ 2).
 The needle loop's latency (tracker → EKF → controller) is what ``needle_controller``
@@ -34,6 +36,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shutil
 import struct
 import subprocess
 import sys
@@ -225,7 +228,7 @@ def graph_run(scenario: str, domain: int, executor: str, extra: list[str], tmp: 
     try:
         summary = json.loads((run_dir / "summary.json").read_text())
     except (OSError, ValueError):
-        return {"ok": False, "error": proc.stdout[-500:] + proc.stderr[-500:], "wall_s": wall}
+        return {"ok": False, "error": proc.stdout[-500:] + proc.stderr[-500:], "wall_s": wall, "run_dir": str(run_dir)}
     m = summary["metrics"]
     cpu = {name: n.get("cpu_core_fraction") for name, n in summary["nodes"].items()}
     # Per process: a container's nodes all report their process's share, so it counts once.
@@ -240,8 +243,24 @@ def graph_run(scenario: str, domain: int, executor: str, extra: list[str], tmp: 
             "rtf": m.get("sim_real_time_factor"), "cpu_max_core": busiest[0], "cpu_max_node": busiest[1],
             "cpu_orchestrator": summary.get("orchestrator_cpu_core_fraction"), "nodes": len(cpu),
             "goal": ", ".join(failed) or "met", "wall_s": wall, "period_s": PERIODS.get(scenario, PERIOD_S),
+            "run_dir": str(run_dir),
             "answering_processes": len(answering), "cpu_per_process": per_process,
             "nodes_per_process": -(-len(answering_nodes) // len(answering)) if answering else 0}
+
+
+def keep_if_missed(r: dict[str, Any], label: str) -> str | None:
+    """A row that failed, missed its scenario's expectations or its p99 goal keeps its run
+    directory (logs, summary, trace) under ./runs/bench-loop — the benchmark's own are
+    temporary — so that a miss seen once can be looked into. Returns where, or None."""
+    missed = (not r.get("ok") or r.get("goal", "met") != "met"
+              or (r.get("p99_s") is not None and r["p99_s"] > 2 * r["period_s"] + 1e-9))
+    src = Path(r.get("run_dir", ""))
+    if not missed or not src.is_dir():
+        return None
+    name = "".join(c if c.isalnum() or c in "-_" else "_" for c in label)
+    dest = Path.cwd() / "runs" / "bench-loop" / f"{name}-{time.strftime('%Y%m%d-%H%M%S')}"
+    shutil.copytree(src, dest)
+    return str(dest)
 
 
 def fmt(v: Any, scale: float = 1.0, spec: str = ".2f") -> str:
@@ -305,6 +324,10 @@ def main(argv: list[str]) -> int:
             results[label]["hop_fingers"] = fingers_of[scenario]
             results[label]["overhead_ratio"] = overhead_ratio(results[label], scenario,
                                                               hops[fingers_of[scenario]]["p50_s"])
+            kept = keep_if_missed(results[label], label)
+            if kept:
+                results[label]["kept_run_dir"] = kept
+                print(f"  missed its goal: run directory kept at {kept}", flush=True)
     # The same fan-out without the nodes' work: as many echo processes as each loop has
     # answering processes, each with as many echoing nodes as the loop's have (9 in a
     # container), at the loops' 100 Hz. On two cores most of a many-process loop's latency is
@@ -364,7 +387,7 @@ def main(argv: list[str]) -> int:
                                      for (c, per, f), h in sorted(fan.items())},
             "loops": {k: {f: v.get(f) for f in ("p50_s", "p99_s", "period_s", "rtf", "cpu_max_core", "overhead_ratio",
                                                 "answering_processes", "nodes_per_process", "fanout_ratio",
-                                                "ok", "goals_met", "cpu_per_process")}
+                                                "ok", "goals_met", "cpu_per_process", "kept_run_dir")}
                       for k, v in results.items()}}
     print(json.dumps(line))
     return 0 if all(r.get("ok") for r in results.values()) else 1
