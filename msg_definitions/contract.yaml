@@ -101,6 +101,17 @@ topics:
     subscribers: ["*"]
     description: "Simulation time; nodes with use_sim_time follow it. Published by the simulators (publish_clock) or by the player (clock: true)."
 
+  - id: graph_reannounce
+    name: _pliant/reannounce
+    type: std_msgs/msg/Empty
+    qos: {reliability: reliable, durability: volatile, depth: 1}
+    units: "none (no message is ever sent)"
+    frame: ""
+    rate_hz: 0
+    publishers: ["*"]
+    subscribers: []
+    description: "Never carries data: every node process creates and destroys a publisher here 1, 2 and 4 s into its spin, so that its participant announces its nodes and endpoints again (discovery names publishers from those announcements; one lost under load kept a respawned controller's commands refused for 7 s)."
+
   - id: object_boundary
     name: object/boundary
     type: geometry_msgs/msg/PolygonStamped

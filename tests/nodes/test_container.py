@@ -107,9 +107,9 @@ original, t0 = runtime.reannounce_entities, time.monotonic()
 
 
 def counted(node):
-    before = len(list(node.subscriptions))
+    before = len(list(node.publishers))
     original(node)
-    print(f"reannounced at {time.monotonic() - t0:.2f} s, subscriptions {before} -> {len(list(node.subscriptions))}",
+    print(f"reannounced at {time.monotonic() - t0:.2f} s, publishers {before} -> {len(list(node.publishers))}",
           flush=True)
 
 
@@ -122,7 +122,7 @@ sys.exit(main(["probe", "--ros-args", "-p", "rate_hz:=20.0", "-p", "exit_after_s
 def test_a_node_process_announces_its_entities_again_after_it_starts(ros_domain: int) -> None:
     """Discovery names endpoints from the process's announcements; one lost under load held a
     respawned controller's commands unnamed (refused) for 7 s: each process announces again at
-    REANNOUNCE_AFTER_S of its spin, and the hidden subscription that does it does not stay."""
+    REANNOUNCE_AFTER_S of its spin, and the hidden publisher that does it does not stay."""
     from pliant_nodes.runtime import REANNOUNCE_AFTER_S
 
     env = {**os.environ, "ROS_DOMAIN_ID": str(ros_domain), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
@@ -134,4 +134,4 @@ def test_a_node_process_announces_its_entities_again_after_it_starts(ros_domain:
     assert len(lines) == len(REANNOUNCE_AFTER_S) == 3, out
     at = [float(ln[2]) for ln in lines]
     assert at == sorted(at) and at[-1] - at[0] >= REANNOUNCE_AFTER_S[-1] - REANNOUNCE_AFTER_S[0] - 0.2, at
-    assert all(ln[5] == ln[7] for ln in lines), "the announcing subscription stayed"
+    assert all(ln[5] == ln[7] for ln in lines), "the announcing publisher stayed"

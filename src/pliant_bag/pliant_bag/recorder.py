@@ -2,7 +2,8 @@
 
 Subscribes with ``raw=True`` (no deserialisation) to every topic of the contract by default
 (also inside namespaces), or to ``topics``, or to every topic in the graph (``all_topics``),
-filtered by the ``include`` / ``exclude`` regular expressions; it scans the graph every
+filtered by the ``include`` / ``exclude`` regular expressions; hidden topics (a name part
+starting with ``_``) only when listed in ``topics``, as ``ros2 bag record``. It scans the graph every
 ``scan_period_s`` and picks up topics that appear later. Each topic is subscribed with the
 QoS its publishers offer (reliable / transient_local only if they all are) — the contract's
 topics in the recorder's namespace are subscribed at start-up with the contract's QoS, so
@@ -140,6 +141,8 @@ class Recorder(PliantNode):
     def wanted(self, name: str) -> bool:
         if self.explicit:
             ok = name in self.explicit
+        elif any(part.startswith("_") for part in name.split("/")):
+            ok = False  # hidden (as ros2 bag record): e.g. graph_reannounce, which never carries data
         elif self.all_topics:
             ok = not name.endswith(("/rosout", "/parameter_events"))
         else:

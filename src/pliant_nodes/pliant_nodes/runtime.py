@@ -605,12 +605,10 @@ def run(factory: Callable[[], N], args: list[str] | None = None, *, executor_kin
 
 def reannounce_entities(node: Node) -> None:
     """Have the process's participant announce its nodes and endpoints again: creating and
-    destroying a subscription on a hidden topic makes rmw publish them on ros_discovery_info
-    (there is no call for it). See ``REANNOUNCE_AFTER_S``."""
-    from std_msgs.msg import Empty
-
-    sub = node.create_subscription(Empty, "_pliant_reannounce", lambda _: None, 1)
-    node.destroy_subscription(sub)
+    destroying a publisher on a hidden topic (contract ``graph_reannounce``; no executor
+    holds a publisher) makes rmw publish them on ros_discovery_info (there is no call for
+    it). See ``REANNOUNCE_AFTER_S``."""
+    node.destroy_publisher(publisher(node, "graph_reannounce"))
 
 
 def share_clocks(nodes: Sequence[Node], shares: InputShares | None = None) -> int:
