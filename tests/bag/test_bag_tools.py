@@ -13,6 +13,7 @@ import sys
 from collections.abc import Callable
 from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
 
@@ -297,3 +298,32 @@ def test_reindex_of_an_unreadable_database_leaves_it_alone(tmp_path: Path) -> No
     with pytest.raises(BagError, match=r"nothing could be read.*left as it was"):
         reindex(bag)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["junk"] and (bag / "junk_0.db3").stat().st_size == 5700
+
+
+def test_commands_with_junk_after_their_last_field_are_read_and_exported(tmp_path: Path) -> None:
+    """Bags recorded before the finger controllers cut their commands to length (8 junk bytes
+    after the last field, which every ROS 2 reader ignores) export; a message whose fields end
+    short still fails with rosbags' own error."""
+    t = STORE.types
+    msg = t["sensor_msgs/msg/JointState"](
+        header=t["std_msgs/msg/Header"](stamp=t["builtin_interfaces/msg/Time"](sec=4, nanosec=0), frame_id="world"),
+        name=["finger_3/x", "finger_3/y"], position=np.array([0.25, -0.5]), velocity=np.zeros(0), effort=np.zeros(0))
+    exact = bytes(STORE.serialize_cdr(msg, "sensor_msgs/msg/JointState"))
+    path = tmp_path / "old_commands"
+    w = BagWriter(path, storage="mcap")
+    w.add("/fingers/command", "sensor_msgs/msg/JointState")
+    for k in range(3):
+        w.write("/fingers/command", 1_000 + k, exact + b"\xa6\x01\x00\x00\xab\x01\x00\x00")
+    w.close()
+    with pytest.raises(Exception, match="size mismatch"):  # rosbags alone refuses them
+        STORE.deserialize_cdr(raw(path)[0][2], "sensor_msgs/msg/JointState")
+    with Bag(path) as bag:
+        conn = bag.connections[0]
+        got = [bag.decode(conn, d) for _, _, d in bag.messages()]
+    assert [list(m.position) for m in got] == [[0.25, -0.5]] * 3 and got[0].name == ["finger_3/x", "finger_3/y"]
+    assert raw(path)[0][2].endswith(b"\xab\x01\x00\x00"), "the bag itself is left as recorded"
+    out = tmp_path / "cmd.csv"
+    assert export(path, "/fingers/command", ["position"], out) == 3
+    from pliant_bag.reader import deserialize
+    with pytest.raises(Exception, match="Could not deserialize"):
+        deserialize(STORE, exact[:-12], "sensor_msgs/msg/JointState")

@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import re
+from typing import Any
 
 import numpy as np
 import pytest
 from geometry_msgs.msg import PolygonStamped
 from rclpy.serialization import deserialize_message, serialize_message
+from rosbags.typesys import Stores, get_typestore
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
 
@@ -90,6 +92,37 @@ def test_serialized_polygons_equal_built_ones(n: int, frame: str) -> None:
         assert np.allclose(cv.points_from_polygon(got), pts, atol=1e-8)  # float32 on the wire
     with pytest.raises(ValueError, match=rf"\({n}, 2\) points expected"):
         writer.serialize(cv.stamp_from_seconds(0.0), np.zeros((n + 1, 2)))
+
+
+@pytest.mark.parametrize("make", [
+    lambda: (cv.FingerCommandWriter([4], "position", "world"), lambda w, st: w.serialize(st, RNG.normal(size=(1, 2)))),
+    lambda: (cv.FingerCommandWriter(range(36), "force", "w"), lambda w, st: w.serialize(st, RNG.normal(size=(36, 2)))),
+    lambda: (cv.FingerStateWriter(range(3), "world"), lambda w, st: w.serialize(st, *RNG.normal(size=(3, 3, 2)))),
+    lambda: (cv.PolygonWriter(36, "odd"), lambda w, st: w.serialize(st, RNG.normal(size=(36, 2)))),
+])
+def test_writers_messages_are_exactly_as_long_as_their_fields(make: Any) -> None:
+    """What the writers publish is read by rosbags (as the bag tools read a recorded run) to the
+    same message, with no bytes over: rclpy's serialize_message had left 8 junk bytes after a
+    finger command (its empty velocity and effort) and rosbags refused every recorded command."""
+    store = get_typestore(Stores.ROS2_JAZZY)
+    writer, write = make()
+    msgtype = "geometry_msgs/msg/PolygonStamped" if isinstance(writer, cv.PolygonWriter) \
+        else "sensor_msgs/msg/JointState"
+    raw = bytes(write(writer, cv.stamp_from_seconds(3.5)))
+    read = store.deserialize_cdr(raw, msgtype)
+    assert read.header.stamp.sec == 3 and read.header.stamp.nanosec == 500_000_000
+    assert len(raw) == len(store.serialize_cdr(read, msgtype)), "as many bytes as rosbags writes for it"
+    with pytest.raises(Exception):  # noqa: B017 - the type support's own error: one byte short is too few
+        deserialize_message(raw[:-1], JointState if msgtype.endswith("JointState") else PolygonStamped)
+
+
+def test_serialized_exactly_cuts_only_what_no_field_uses() -> None:
+    msg = JointState(name=["abc"], position=[1.0])  # velocity and effort empty
+    raw = cv.serialized_exactly(msg)
+    assert len(serialize_message(msg)) - len(raw) == 8, "rclpy's buffer counted 4 bytes per empty double sequence"
+    assert deserialize_message(raw, JointState) == msg
+    full = JointState(name=["a"], position=[1.0], velocity=[2.0], effort=[3.0])
+    assert cv.serialized_exactly(full) == serialize_message(full), "nothing over: nothing cut"
 
 
 def test_finger_motion_reads_only_the_wanted_fingers() -> None:

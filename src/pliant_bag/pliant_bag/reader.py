@@ -15,6 +15,7 @@ from typing import Any
 import yaml
 from rosbags.interfaces import Connection
 from rosbags.rosbag2 import Reader
+from rosbags.serde import SerdeError
 from rosbags.typesys.store import Typestore
 
 from pliant_bag.errors import BagError, BagUnsupported
@@ -122,7 +123,7 @@ class Bag:
         if msgtype not in self.store.fielddefs:
             why = self.unknown.get(msgtype, "not installed and not stored in the bag")
             raise BagError(f"cannot decode {conn.topic} [{conn.msgtype}]: {why}")
-        return self.store.deserialize_cdr(data, msgtype)
+        return deserialize(self.store, data, msgtype)
 
     def select(self, topics: Sequence[str] | None) -> list[Connection]:
         if topics is None:
@@ -183,7 +184,31 @@ def zstd_decompress(data: bytes) -> bytes:
 
 def decode(conn: Connection, data: bytes) -> Any:
     """Decode with the installed types (a :class:`Bag`'s ``decode`` also knows its own)."""
-    return typestore().deserialize_cdr(data, normalize_type(conn.msgtype))
+    return deserialize(typestore(), data, normalize_type(conn.msgtype))
+
+
+# At most this many bytes after a message's last field are taken for the serializer's junk.
+TRAILING_JUNK_MAX = 16
+
+
+def deserialize(store: Typestore, data: bytes | memoryview, msgtype: str) -> Any:
+    """``data`` deserialized as ``msgtype``. rosbags refuses a message with more than 3 bytes
+    after its last field; the finger controllers of Pliant up to 2d04cc2 published commands with
+    8 junk bytes there (rclpy's serialize_message counts alignment for empty sequences of
+    doubles that it does not write), and every ROS 2 reader ignores them. Such a message is
+    read without the bytes over (at most ``TRAILING_JUNK_MAX``): cutting bytes from the end
+    can only succeed where the fields ended early, so any other error stands."""
+    try:
+        return store.deserialize_cdr(data, msgtype)
+    except SerdeError as first:
+        for cut in range(4, TRAILING_JUNK_MAX + 1, 4):
+            if len(data) - cut < 4:
+                break
+            try:
+                return store.deserialize_cdr(data[:-cut], msgtype)
+            except SerdeError:
+                continue
+        raise first
 
 
 def messages(path: Path, topics: Sequence[str] | None = None) -> Iterator[tuple[Connection, int, bytes]]:

@@ -15,7 +15,7 @@ import math
 import struct
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 from builtin_interfaces.msg import Time
@@ -198,15 +198,13 @@ class FingerCommandWriter:
     _SEC, _NSEC = 0x1A2B3C4D, 0x0A1B2C3D
 
     def __init__(self, fingers: Sequence[int], mode: str, frame_id: str) -> None:
-        from rclpy.serialization import serialize_message
-
         n = 2 * len(fingers)
         if n == 0:
             raise ValueError("FingerCommandWriter needs at least one finger")
         markers = [float.fromhex(f"0x1.{i + 1:03x}5a5a5a5a5p-1011") for i in range(n)]
         msg = finger_command(header(Time(sec=self._SEC, nanosec=self._NSEC), frame_id), fingers,
                              np.array(markers).reshape(-1, 2), mode=mode)
-        raw = serialize_message(msg)
+        raw = serialized_exactly(msg)
         order = "<" if raw[1] == 1 else ">"  # CDR encapsulation: 0x0001 little, 0x0000 big endian
         self._stamp_fmt, self._values_fmt = f"{order}iI", f"{order}{n}d"
         self._stamp_at = _find_once(raw, struct.pack(self._stamp_fmt, self._SEC, self._NSEC), "stamp")
@@ -234,8 +232,6 @@ class FingerStateWriter:
     _SEC, _NSEC = 0x1A2B3C4D, 0x0A1B2C3D
 
     def __init__(self, fingers: Sequence[int], frame_id: str) -> None:
-        from rclpy.serialization import serialize_message
-
         n = 2 * len(fingers)
         if n == 0:
             raise ValueError("FingerStateWriter needs at least one finger")
@@ -243,7 +239,7 @@ class FingerStateWriter:
         pos, vel, eff = (np.array(m).reshape(-1, 2) for m in marks)
         msg = finger_state(header(Time(sec=self._SEC, nanosec=self._NSEC), frame_id), pos, vel, eff,
                            fingers=list(fingers))
-        raw = serialize_message(msg)
+        raw = serialized_exactly(msg)
         order = "<" if raw[1] == 1 else ">"
         self._stamp_fmt = f"{order}iI"
         self._stamp_at = _find_once(raw, struct.pack(self._stamp_fmt, self._SEC, self._NSEC), "stamp")
@@ -274,14 +270,12 @@ class PolygonWriter:
     _SEC, _NSEC = 0x1A2B3C4D, 0x0A1B2C3D
 
     def __init__(self, n_points: int, frame_id: str) -> None:
-        from rclpy.serialization import serialize_message
-
         if n_points < 1:
             raise ValueError("PolygonWriter needs at least one point")
         marks = np.array([[1000.25 + 2 * i, 1001.25 + 2 * i, -1.5 - i] for i in range(n_points)], dtype=np.float32)
         msg = PolygonStamped(header=header(Time(sec=self._SEC, nanosec=self._NSEC), frame_id), polygon=Polygon(
             points=[Point32(x=float(x), y=float(y), z=float(z)) for x, y, z in marks]))
-        raw = serialize_message(msg)
+        raw = serialized_exactly(msg)
         order = "<" if raw[1] == 1 else ">"
         self._stamp_fmt = f"{order}iI"
         self._stamp_at = _find_once(raw, struct.pack(self._stamp_fmt, self._SEC, self._NSEC), "stamp")
@@ -300,6 +294,29 @@ class PolygonWriter:
         self._points[:, :2] = pts
         struct.pack_into(self._stamp_fmt, self._buf, self._stamp_at, stamp.sec, stamp.nanosec)
         return bytes(self._buf)
+
+
+def serialized_exactly(msg: Any, max_cut: int = 64) -> bytes:
+    """``msg`` serialized by the middleware's type support, cut to the bytes its fields take:
+    the template of a writer above. rclpy's ``serialize_message`` returns the buffer the type
+    support sized for the message, and that size counts alignment for empty sequences of
+    8-byte values that the serializer then does not write: a finger command (velocity and
+    effort empty) came out 8 bytes longer than the same message published by rclpy, with junk
+    in them, and rosbags rejects such a message ("CDR message size mismatch"), so a recorded
+    run's commands could not be exported. The length kept is that of the shortest prefix
+    that still deserializes to an equal message (a shorter one fails to deserialize)."""
+    from rclpy.serialization import deserialize_message, serialize_message
+
+    raw = serialize_message(msg)
+    n = len(raw)
+    while n > max(4, len(raw) - max_cut):
+        try:
+            if deserialize_message(raw[:n - 1], type(msg)) != msg:
+                break
+        except Exception:  # the type support's error on too few bytes: n is the exact length
+            break
+        n -= 1
+    return raw[:n]
 
 
 def _find_once(raw: bytes, pattern: bytes, what: str) -> int:
