@@ -45,6 +45,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import yaml
 from _procs import stop_processes
 
@@ -145,11 +146,10 @@ def raw_hop(domain: int, n: int = 1000, echoers: int = 1, period_s: float = PERI
     from rclpy.experimental import EventsExecutor
     from rclpy.node import Node
     from rclpy.qos import QoSProfile, ReliabilityPolicy
-    from rclpy.serialization import serialize_message
     from sensor_msgs.msg import JointState
 
     from pliant_core.pacing import LoopLatency
-    from pliant_nodes.conversions import _find_once  # the message writers' own template search
+    from pliant_nodes.conversions import FingerStateWriter, RawStamp, _find_once
 
     env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
     echoes = [subprocess.Popen([sys.executable, "-c", ECHO, str(domain), str(i), str(per_process)], env=env)
@@ -163,14 +163,13 @@ def raw_hop(domain: int, n: int = 1000, echoers: int = 1, period_s: float = PERI
     sent: dict[int, float] = {}
     answers: dict[int, int] = {}
     rtt: list[float] = []
-    names = [f"finger_{k}/{a}" for k in range(fingers) for a in "xy"]
-    zeros = [0.0] * len(names)
-    template = JointState(name=names, position=zeros, velocity=zeros, effort=zeros)
-    # The stamp's nanoseconds, found in the serialized template rather than assumed.
-    template.header.stamp.sec, template.header.stamp.nanosec = 0x1A2B3C4D, 0x0A1B2C3D
-    out = bytearray(serialize_message(template))
-    order = "<" if out[1] == 1 else ">"
-    at = _find_once(bytes(out), struct.pack(f"{order}iI", 0x1A2B3C4D, 0x0A1B2C3D), "stamp") + 4
+    # The simulator's own finger state (its writer), the sequence number in the stamp's
+    # nanoseconds, found in the serialized message rather than assumed.
+    writer = FingerStateWriter(range(fingers), "world")
+    zeros = np.zeros((fingers, 2))
+    marked = writer.serialize(RawStamp(0x1A2B3C4D, 0x0A1B2C3D), zeros, zeros, zeros)
+    order = "<" if marked[1] == 1 else ">"
+    at = _find_once(marked, struct.pack(f"{order}iI", 0x1A2B3C4D, 0x0A1B2C3D), "stamp") + 4
 
     def back(raw: bytes) -> None:
         k = struct.unpack_from(f"{order}I", raw, at)[0]
@@ -197,8 +196,7 @@ def raw_hop(domain: int, n: int = 1000, echoers: int = 1, period_s: float = PERI
         next_t = time.perf_counter()
         while len(rtt) < n * replies and k < 2 * n:
             if time.perf_counter() >= next_t:
-                struct.pack_into(f"{order}I", out, at, k)
-                msg = bytes(out)
+                msg = writer.serialize(RawStamp(0, k), zeros, zeros, zeros)
                 sent[k] = time.perf_counter()
                 pub.publish(msg)
                 k += 1

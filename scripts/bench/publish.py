@@ -1,13 +1,16 @@
 """What one ``Publisher.publish`` of a finger command costs (``scripts/pliant bench publish``).
 
-A finger command as the controllers send it (a serialized 2-joint ``sensor_msgs/JointState``,
-published raw, reliable, depth 100 like ``fingers/command``), to 0, 1 or 2 reader processes
-(each on the EventsExecutor, reading raw), measured side by side in one run:
+A finger command as the controllers send it (a 2-joint ``sensor_msgs/JointState`` from their
+``FingerCommandWriter``, published raw, reliable, depth 100 like ``fingers/command``), to 0,
+1 or 2 reader processes (each on the EventsExecutor, reading raw), measured side by side in
+one run:
 
 - ``100 Hz``: one publish per 10 ms, the publisher asleep in between, as a finger node
   answering a 100 Hz state is;
 - ``100 Hz x9``: nine publishes back to back per 10 ms, as a container of nine finger nodes
   answers one state (``first`` = the first of the nine, ``rest`` = the mean of the others);
+- ``100 Hz 9 pubs``: the same nine, each from its own node's writer (nine nodes of one
+  process), as the container's nodes publish: what one writer shared among them would save;
 - ``100 Hz awake``: one publish per 10 ms, the publisher busy-waiting in between (awake, its
   caches its own): what of the ``100 Hz`` cost is waking up;
 - ``1 kHz``: one publish per millisecond.
@@ -31,6 +34,7 @@ import sys
 import time
 from typing import Any
 
+import numpy as np
 from _procs import stop_processes
 
 READER = """
@@ -55,11 +59,11 @@ node.destroy_node()
 rclpy.try_shutdown()
 """
 
-CASES = [("100 Hz", 0.01, 1, False), ("100 Hz x9", 0.01, 9, False), ("100 Hz awake", 0.01, 1, True),
-         ("1 kHz", 0.001, 1, False)]
+CASES = [("100 Hz", 0.01, 1, False, 1), ("100 Hz x9", 0.01, 9, False, 1),
+         ("100 Hz 9 pubs", 0.01, 9, False, 9), ("100 Hz awake", 0.01, 1, True, 1), ("1 kHz", 0.001, 1, False, 1)]
 
 
-def measure(pub: Any, raw: bytes, period_s: float, burst: int, n: int, awake: bool = False) -> dict[str, float]:
+def measure(pubs: list[Any], raw: bytes, period_s: float, burst: int, n: int, awake: bool = False) -> dict[str, float]:
     """Mean CPU and wall time per publish (s), and of a burst's first and other publishes."""
     first: list[float] = []
     rest: list[float] = []
@@ -74,7 +78,7 @@ def measure(pub: Any, raw: bytes, period_s: float, burst: int, n: int, awake: bo
         next_t += period_s
         for j in range(burst):
             w0, c0 = time.perf_counter(), time.thread_time()
-            pub.publish(raw)
+            pubs[j % len(pubs)].publish(raw)
             c1, w1 = time.thread_time(), time.perf_counter()
             (first if j == 0 else rest).append(c1 - c0)
             wall += w1 - w0
@@ -87,8 +91,9 @@ def run_case(domain: int, readers: int, samples: int) -> dict[str, dict[str, flo
     import rclpy
     from rclpy.node import Node
     from rclpy.qos import QoSProfile, ReliabilityPolicy
-    from rclpy.serialization import serialize_message
     from sensor_msgs.msg import JointState
+
+    from pliant_nodes.conversions import FingerCommandWriter, RawStamp
 
     env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
     procs = [subprocess.Popen([sys.executable, "-c", READER, str(domain)], env=env) for _ in range(readers)]
@@ -97,19 +102,23 @@ def run_case(domain: int, readers: int, samples: int) -> dict[str, dict[str, flo
     out: dict[str, dict[str, float]] = {}
     try:
         node = Node("bench_publish", context=ctx)
-        pub = node.create_publisher(JointState, "/bench/command",
-                                    QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
-        raw = serialize_message(JointState(name=["finger_3/x", "finger_3/y"], effort=[0.5, -0.25]))
+        qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+        # Nine nodes of one process (one DDS participant), each with its own writer, as a
+        # container of nine finger controllers is; the cases of one writer use the first.
+        nodes = [node] + [Node(f"bench_publish_{k}", context=ctx) for k in range(1, 9)]
+        pubs = [n.create_publisher(JointState, "/bench/command", qos) for n in nodes]
+        raw = FingerCommandWriter([3], "force", "world").serialize(RawStamp(1, 0), np.array([[0.5, -0.25]]))
         deadline = time.monotonic() + 20.0
-        while pub.get_subscription_count() < readers:
+        while min(p.get_subscription_count() for p in pubs) < readers:
             if time.monotonic() > deadline:
                 raise RuntimeError(f"the {readers} reader processes were not discovered within 20 s")
             time.sleep(0.05)
         time.sleep(1.0)  # reliable matching settles
-        for label, period_s, burst, awake in CASES:
+        for label, period_s, burst, awake, writers in CASES:
             n = samples * 4 if period_s < 0.005 else samples
-            out[label] = measure(pub, raw, period_s, burst, n, awake)
-        node.destroy_node()
+            out[label] = measure(pubs[:writers], raw, period_s, burst, n, awake)
+        for n_ in nodes:
+            n_.destroy_node()
     finally:
         rclpy.try_shutdown(context=ctx)
         for pid in stop_processes(procs):
