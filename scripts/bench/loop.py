@@ -13,15 +13,16 @@ In one run on this machine, side by side:
    latency deformable_sim measures (wall time from publishing a finger state to receiving the
    command that answers it), the achieved real-time factor, the CPU of every process (the
    busiest in the table) and the orchestrator's, and what the row misses of its goals (the
-   scenario's own expectations, and the two below) — each node on the executor it ships with (the EventsExecutor, the
+   scenario's own expectations, and the three below) — each node on the executor it ships with (the EventsExecutor, the
    recorder aside) and, for two loops, every node on the SingleThreadedExecutor for
    comparison;
 3. the ellipse at ``n_boundary`` 36, 72 and 144 (implicit integrator above 36), and the
    36-node decentralized ellipse with its delay-tolerant gains besides the default ones.
 
 Prints a table and, last, one JSON line with the numbers. A row that fails, misses its
-scenario's expectations or its p99 goal keeps its run directory under ``./runs/bench-loop``
-(the others are temporary). Goals: each loop's p99 at most two
+scenario's expectations, real time or its p99 goal keeps its run directory under
+``./runs/bench-loop`` (the others are temporary). Goals: real time kept (the simulator's
+achieved real-time factor at least ``RTF_GOAL``, 0.99), each loop's p99 at most two
 control periods (0.02 s at 100 Hz), and each finger loop's node overhead (its p50 latency,
 answered on arrival: no rate quantization) at most twice its two raw hops (``ovh/hops`` ≤ 2).
 The needle loop's latency (tracker → EKF → controller) is what ``needle_controller``
@@ -52,6 +53,9 @@ from _procs import stop_processes
 ROOT = Path(__file__).resolve().parents[2]
 PERIOD_S = 0.01  # the finger controllers' control period (100 Hz)
 PERIODS = {"needle_insertion": 0.02}  # needle_controller at 50 Hz
+# Real time kept: the simulator's achieved real-time factor over the run at least this (a
+# free-running simulator that falls behind is no longer the rig it stands in for).
+RTF_GOAL = 0.99
 # The raw hop carries a JointState of as many fingers as the loop's messages: every shape loop
 # carries the object's 36 fingers' state; the target loops a point in and 1-3 fingers back.
 HOP_FINGERS = 36
@@ -71,9 +75,12 @@ DEFAULT_GAINS = {k: v for k, v in yaml.safe_load((ROOT / "config" / "params" / "
 
 
 def misses(r: dict[str, Any]) -> list[str]:
-    """What a row misses of its goals: the scenario's own expectations (accuracy), p99 ≤ 2
-    control periods, node overhead ≤ 2x its raw hops (where rated)."""
+    """What a row misses of its goals: the scenario's own expectations (accuracy), real time
+    (rtf ≥ RTF_GOAL, where the simulator reports it), p99 ≤ 2 control periods, node overhead
+    ≤ 2x its raw hops (where rated)."""
     out = [] if r["goal"] == "met" else [r["goal"]]
+    if slow(r):
+        out.append(f"rtf {r['rtf']:.2f}")
     if r.get("p99_s") is not None and r["p99_s"] > 2 * r["period_s"] + 1e-9:
         out.append(f"p99 {r['p99_s'] / r['period_s']:.2f} periods")
     if r.get("overhead_ratio") is not None and r["overhead_ratio"] > 2.0:
@@ -246,11 +253,16 @@ def graph_run(scenario: str, domain: int, executor: str, extra: list[str], tmp: 
             "nodes_per_process": -(-len(answering_nodes) // len(answering)) if answering else 0}
 
 
+def slow(r: dict[str, Any]) -> bool:
+    """The row's simulator did not keep real time (its achieved factor below RTF_GOAL)."""
+    return r.get("rtf") is not None and r["rtf"] < RTF_GOAL
+
+
 def keep_if_missed(r: dict[str, Any], label: str) -> str | None:
-    """A row that failed, missed its scenario's expectations or its p99 goal keeps its run
-    directory (logs, summary, trace) under ./runs/bench-loop — the benchmark's own are
-    temporary — so that a miss seen once can be looked into. Returns where, or None."""
-    missed = (not r.get("ok") or r.get("goal", "met") != "met"
+    """A row that failed, missed its scenario's expectations, real time or its p99 goal keeps
+    its run directory (logs, summary, trace) under ./runs/bench-loop — the benchmark's own
+    are temporary — so that a miss seen once can be looked into. Returns where, or None."""
+    missed = (not r.get("ok") or r.get("goal", "met") != "met" or slow(r)
               or (r.get("p99_s") is not None and r["p99_s"] > 2 * r["period_s"] + 1e-9))
     src = Path(r.get("run_dir", ""))
     if not missed or not src.is_dir():
@@ -378,7 +390,7 @@ def main(argv: list[str]) -> int:
           "p50 over its two raw hops (goal ≤ 2; the needle's sim-time latency moves in 10 ms steps: not rated); "
           "ovh/fan = the same over two raw hops of the loop's own fan-out: as many echo processes, each with "
           "as many echoing nodes, as the loop has answering; goal = what a row misses of its scenario's "
-          "expectations, the p99 goal and the overhead goal, else met")
+          f"expectations, real time (rtf ≥ {RTF_GOAL:g}), the p99 goal and the overhead goal, else met")
     line = {"raw_hop_p50_s": hop["p50_s"], "raw_hop_p99_s": hop["p99_s"],
             "raw_hop_p50_s_by_fingers": {str(f): h["p50_s"] for f, h in sorted(hops.items())},
             "raw_fanout_hop_p50_s": {f"{c}x{per} ({f} fingers)": h["p50_s"]
