@@ -1,13 +1,14 @@
 """Who may call a restricted service (the simulator's reset/pause/resume): verdicts from what
 discovery shows, with a stand-in node (no DDS), including a caller discovery does not show yet,
-and the caller's side: calling again while unseen."""
+and the caller's side: calling again while unseen, and sending a request again that got no
+answer."""
 
 from __future__ import annotations
 
 from typing import Any
 
 from pliant_nodes.runtime import UNSEEN_CALLER, call_refusal
-from pliant_orchestrator.monitor import call_while_unseen
+from pliant_orchestrator.monitor import call_while_unseen, first_answer
 
 SERVICE = "/sim/resume"
 
@@ -100,3 +101,42 @@ def test_other_refusals_are_not_called_again_and_an_unseen_caller_gives_up_at_th
     ok, message = call(never, timeout_s=2.0)
     assert not ok and UNSEEN_CALLER in message and "after 20 calls" in message
     assert never.now <= 2.0 and never.calls == 20
+
+
+class Answers:
+    """A service whose answers to the first ``dropped`` requests are lost (its response writer
+    had not matched the caller yet); each other request is answered ``delay_s`` after it was
+    sent. Time passes only by the caller's waits."""
+
+    def __init__(self, dropped: int, delay_s: float = 0.05) -> None:
+        self.dropped, self.delay_s, self.now = dropped, delay_s, 0.0
+        self.sent: list[float] = []
+
+    def send(self) -> Any:
+        self.sent.append(self.now)
+        k, at = len(self.sent), self.now + self.delay_s
+        server = self
+
+        class Future:
+            def done(self) -> bool:
+                return k > server.dropped and server.now >= at
+
+            def result(self) -> str:
+                return f"answer to request {k}"
+        return Future()
+
+    def wait(self, dt: float) -> None:
+        self.now += dt
+
+
+def test_a_request_with_no_answer_is_sent_again_and_the_first_answer_taken() -> None:
+    lost = Answers(dropped=1)
+    assert first_answer(lost.send, lost.wait, 10.0, 2.0, clock=lambda: lost.now) == ("answer to request 2", 2)
+    assert abs(lost.sent[1] - 2.0) < 0.02, "sent again 2 s after the first"
+    late = Answers(dropped=0, delay_s=3.0)  # the first answer comes after the second request
+    assert first_answer(late.send, late.wait, 10.0, 2.0, clock=lambda: late.now) == ("answer to request 1", 2)
+    quick = Answers(dropped=0)
+    assert first_answer(quick.send, quick.wait, 10.0, 2.0, clock=lambda: quick.now) == ("answer to request 1", 1)
+    never = Answers(dropped=10**6)
+    assert first_answer(never.send, never.wait, 5.0, 2.0, clock=lambda: never.now) == (None, 3)
+    assert 5.0 <= never.now < 5.05, "gives up at the timeout"

@@ -51,6 +51,36 @@ def call_while_unseen(call: Callable[[], tuple[bool, str]], timeout_s: float, pa
     return ok, message
 
 
+# A request of a Trigger call with no answer this long after it was sent is sent again.
+RESEND_AFTER_S = 2.0
+
+
+def first_answer(send: Callable[[], Any], wait: Callable[[float], object], timeout_s: float,
+                 resend_after_s: float = RESEND_AFTER_S,
+                 clock: Callable[[], float] = time.monotonic) -> tuple[Any | None, int]:
+    """The first answer to a service request (``send()`` sends one and gives its future), and
+    how many requests were sent: with no answer ``resend_after_s`` after the last one, the
+    request is sent again, the earlier ones still awaited (whichever answer comes first is
+    taken); (None, n) after ``timeout_s``. A server whose response writer has not yet matched
+    this client's response reader drops its answer (rmw: "failed to send response
+    (timeout)"): a refused first /sim/resume of a run was never answered, and the run failed
+    10 s later. Calls are therefore at least once: a service called so must be idempotent."""
+    futures = [send()]
+    deadline = clock() + timeout_s
+    resend_at = clock() + resend_after_s
+    while True:
+        for future in futures:
+            if future.done():
+                return future.result(), len(futures)
+        now = clock()
+        if now >= deadline:
+            return None, len(futures)
+        if now >= resend_at:
+            futures.append(send())
+            resend_at = now + resend_after_s
+        wait(0.01)
+
+
 class GraphMonitor:
     def __init__(self, domain_id: int, contract: Contract, watch_topics: Iterable[tuple[str, str]] = (),
                  *, watch_clock: bool = False, run_id: str = "", liveness: Iterable[tuple[str, str]] = (),
@@ -258,8 +288,9 @@ class GraphMonitor:
 
     def call_trigger(self, name: str, timeout_s: float = 10.0) -> tuple[bool, str]:
         """Call the std_srvs/Trigger service ``name``: (success, message); (False, why) when it
-        is not there or does not answer within ``timeout_s``. A refusal because the server does
-        not see this client yet is called again (:func:`call_while_unseen`). The client lives as
+        is not there or does not answer within ``timeout_s``. A request with no answer is sent
+        again (:func:`first_answer`), and a refusal because the server does not see this client
+        yet is called again (:func:`call_while_unseen`). The client lives as
         long as the node (destroyed under the spinning executor, its writer would be deleted
         from that thread)."""
         from std_srvs.srv import Trigger
@@ -269,14 +300,12 @@ class GraphMonitor:
             return False, f"service {name} not available after {timeout_s:g} s"
 
         def once() -> tuple[bool, str]:
-            future = client.call_async(Trigger.Request())
-            deadline = time.monotonic() + timeout_s
-            while not future.done() and time.monotonic() < deadline:
-                self.new_data.wait(0.01)  # the executor thread completes the future
-            result = future.result() if future.done() else None
+            # The executor thread completes the futures.
+            result, sent = first_answer(lambda: client.call_async(Trigger.Request()), self.new_data.wait, timeout_s)
             if result is None:
-                return False, f"service {name} did not answer within {timeout_s:g} s"
-            return bool(result.success), str(result.message)
+                return False, f"service {name} did not answer within {timeout_s:g} s ({sent} requests sent)"
+            again = f" (answered after {sent} requests: the first got no answer)" if sent > 1 else ""
+            return bool(result.success), str(result.message) + again
 
         return call_while_unseen(once, timeout_s)
 

@@ -215,20 +215,21 @@ def contract_qos(topic_id: str) -> Any:
 
 def call_trigger(graph: Graph, name: str, timeout_s: float = 10.0) -> Any:
     """Call a std_srvs/Trigger service and return its response (the test fails on a timeout).
-    Like the orchestrator, it calls again while the server refuses for not seeing this client
-    yet (:func:`pliant_orchestrator.monitor.call_while_unseen`)."""
+    Like the orchestrator, it sends the request again when no answer comes
+    (:func:`pliant_orchestrator.monitor.first_answer`) and calls again while the server refuses
+    for not seeing this client yet (:func:`pliant_orchestrator.monitor.call_while_unseen`)."""
     from std_srvs.srv import Trigger
 
-    from pliant_orchestrator.monitor import call_while_unseen
+    from pliant_orchestrator.monitor import call_while_unseen, first_answer
 
     client = graph.node.create_client(Trigger, name)
     assert client.wait_for_service(timeout_sec=timeout_s), f"service {name} not available"
     last: list[Any] = []
 
     def once() -> tuple[bool, str]:
-        future = client.call_async(Trigger.Request())
-        assert wait_until(future.done, timeout_s), f"service {name} did not answer"
-        last[:] = [future.result()]
+        result, sent = first_answer(lambda: client.call_async(Trigger.Request()), time.sleep, timeout_s)
+        assert result is not None, f"service {name} did not answer ({sent} requests sent)"
+        last[:] = [result]
         return bool(last[0].success), str(last[0].message)
 
     call_while_unseen(once, timeout_s)
