@@ -293,13 +293,16 @@ def _client(node: Any, fqn: str, timeout: float) -> Any:
     return client
 
 
-def _wait(node: Any, future: Any, timeout: float, what: str) -> Any:
-    end = time.monotonic() + timeout
-    while not future.done():
-        if time.monotonic() > end:
-            raise PliantError(f"{what}: no answer within {timeout:g} s")
-        node.spin(0.05)
-    return future.result()
+def _wait(node: Any, send: Any, timeout: float, what: str) -> Any:
+    """The answer to the request ``send()`` sends, sent again while none comes (a node that
+    has not matched this fresh client yet drops its answer; get, list, describe and setting
+    one value are all idempotent): :func:`pliant_orchestrator.monitor.first_answer`."""
+    from pliant_orchestrator.monitor import first_answer
+
+    result, sent = first_answer(send, node.spin, timeout)
+    if result is None:
+        raise PliantError(f"{what}: no answer within {timeout:g} s ({sent} requests sent)")
+    return result
 
 
 def _value(pv: Any) -> Any:
@@ -310,13 +313,13 @@ def _value(pv: Any) -> Any:
 
 def param_list(node: Any, fqn: str, timeout: float) -> str:
     client = _client(node, fqn, timeout)
-    names = sorted(_wait(node, client.list_parameters(), timeout, f"{fqn} list").result.names)
+    names = sorted(_wait(node, lambda: client.list_parameters(), timeout, f"{fqn} list").result.names)
     return f"{fqn}:\n" + "\n".join(f"  {n}" for n in names)
 
 
 def param_get(node: Any, fqn: str, name: str, timeout: float) -> str:
     client = _client(node, fqn, timeout)
-    values = _wait(node, client.get_parameters([name]), timeout, f"{fqn} get").values
+    values = _wait(node, lambda: client.get_parameters([name]), timeout, f"{fqn} get").values
     if not values or values[0].type == 0:
         raise PliantError(f"{fqn} has no parameter {name!r} (`scripts/pliant param list {fqn}`)")
     kind = TYPE_NAMES.get(values[0].type, "unknown").capitalize()
@@ -331,10 +334,11 @@ def param_set(node: Any, fqn: str, name: str, text: str, timeout: float) -> tupl
     client = _client(node, fqn, timeout)
     if isinstance(value, int) and not isinstance(value, bool):
         # a double parameter given "30" is meant as 30.0: follow the parameter's declared type
-        current = _wait(node, client.get_parameters([name]), timeout, f"{fqn} get").values
+        current = _wait(node, lambda: client.get_parameters([name]), timeout, f"{fqn} get").values
         if current and current[0].type == 3:
             value = float(value)
-    result = _wait(node, client.set_parameters([Parameter(name, value=value)]), timeout, f"{fqn} set").results[0]
+    wanted = [Parameter(name, value=value)]
+    result = _wait(node, lambda: client.set_parameters(wanted), timeout, f"{fqn} set").results[0]
     if result.successful:
         return True, "Set parameter successful"
     return False, f"Setting parameter failed: {result.reason or 'refused (no reason given)'}"
@@ -342,7 +346,7 @@ def param_set(node: Any, fqn: str, name: str, text: str, timeout: float) -> tupl
 
 def param_describe(node: Any, fqn: str, name: str, timeout: float) -> str:
     client = _client(node, fqn, timeout)
-    descs = _wait(node, client.describe_parameters([name]), timeout, f"{fqn} describe").descriptors
+    descs = _wait(node, lambda: client.describe_parameters([name]), timeout, f"{fqn} describe").descriptors
     if not descs or descs[0].type == 0:
         raise PliantError(f"{fqn} has no parameter {name!r} (`scripts/pliant param list {fqn}`)")
     d = descs[0]
