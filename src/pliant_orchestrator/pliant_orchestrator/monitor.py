@@ -51,7 +51,8 @@ def call_while_unseen(call: Callable[[], tuple[bool, str]], timeout_s: float, pa
     return ok, message
 
 
-# A request of a Trigger call with no answer this long after it was sent is sent again.
+# A service request (a Trigger call, a parameter request) with no answer this long after it
+# was sent is sent again.
 RESEND_AFTER_S = 2.0
 
 
