@@ -81,7 +81,7 @@ def misses(r: dict[str, Any]) -> list[str]:
     out = [] if r["goal"] == "met" else [r["goal"]]
     if slow(r):
         out.append(f"rtf {r['rtf']:.2f}")
-    if r.get("p99_s") is not None and r["p99_s"] > 2 * r["period_s"] + 1e-9:
+    if late(r):
         out.append(f"p99 {r['p99_s'] / r['period_s']:.2f} periods")
     if r.get("overhead_ratio") is not None and r["overhead_ratio"] > 2.0:
         out.append(f"ovh {r['overhead_ratio']:.1f}x hops")
@@ -258,12 +258,17 @@ def slow(r: dict[str, Any]) -> bool:
     return r.get("rtf") is not None and r["rtf"] < RTF_GOAL
 
 
+def late(r: dict[str, Any]) -> bool:
+    """The row's p99 latency is beyond two control periods (the latency goal)."""
+    return r.get("p99_s") is not None and r["p99_s"] > 2 * r["period_s"] + 1e-9
+
+
 def keep_if_missed(r: dict[str, Any], label: str) -> str | None:
     """A row that failed, missed its scenario's expectations, real time or its p99 goal keeps
     its run directory (logs, summary, trace) under ./runs/bench-loop — the benchmark's own
     are temporary — so that a miss seen once can be looked into. Returns where, or None."""
     missed = (not r.get("ok") or r.get("goal", "met") != "met" or slow(r)
-              or (r.get("p99_s") is not None and r["p99_s"] > 2 * r["period_s"] + 1e-9))
+              or late(r))
     src = Path(r.get("run_dir", ""))
     if not missed or not src.is_dir():
         return None
